@@ -1,0 +1,332 @@
+"""The simplified highway merge world of He & Dragan (CoRL 2021), as in SPEC §1–2.
+
+Three lanes along +y; the ego car starts in the middle lane and should merge into the left (goal)
+lane past another car in its own lane, a car in the goal lane and two static cones. A task vector
+is (car0_y, car1_y, cone0_x, cone0_y, cone1_x, cone1_y).
+
+Features carry the paper's sign (higher is better), so the true weights are positive.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# --- geometry (SPEC §1) -------------------------------------------------------------------------
+LANE_WIDTH = 0.13
+LANE_CENTRES = (-0.13, 0.0, 0.13)  # lane 0 is the goal lane
+GOAL_LANE = 0
+FAR_LANE = 2
+FENCE_CENTRES = (-0.26, 0.26)  # virtual lanes one lane width outside the road
+ROAD_EDGES = (-0.195, 0.195)  # drawing only
+CAR_LENGTH = 0.16
+CAR_WIDTH = 0.075
+DT = 0.25
+HORIZON = 10
+EGO_START = (0.0, 0.0, math.pi / 2, 0.7)  # (x, y, heading, speed)
+OTHER_CAR_X = (0.0, -0.13)  # car0 in the ego lane, car1 in the goal lane
+OTHER_CAR_SPEED = 0.5
+FRICTION = 0.1
+
+TASK_FIELDS = ("car0_y", "car1_y", "cone0_x", "cone0_y", "cone1_x", "cone1_y")
+
+# The two initial design environments of the paper's runs.
+INITIAL_TASKS = np.array(
+    [
+        [-0.5, -0.5, -0.08, -0.5, 0.12, -0.9],
+        [-0.8, -0.5, -0.12, 0.5, 0.12, -0.6],
+    ],
+    dtype=np.float32,
+)
+
+# --- feature constants (SPEC §2) ----------------------------------------------------------------
+CAR_SIGMA = (0.0375, 0.16)
+CONE_SIGMA = (0.0375, 0.32)
+LANE_SIGMA = 0.16
+FENCE_OFFSET = 0.14125
+FENCE_CAP = 0.39
+TARGET_SPEED = 0.8
+SPEED_CAP = 0.5
+STEER_CAP = 0.9
+ACCEL_CAP = 1.5
+
+FEATURES = ("dist_cars", "dist_lanes", "dist_fences", "dist_objects", "speed", "control")
+EXTRA_FEATURES = ("speed_over", "speed_under", "control_brake", "dist_far_lanes", "bias")
+TRUE_WEIGHTS = np.array([1.0, 1.25, 2.675, 1.125, 2.5, 2.0], dtype=np.float32)
+# Worst single-step value of each core feature: the denominator of the relative regret.
+WORST_STEP_FEATURES = {
+    "dist_cars": -53.05,
+    "dist_lanes": 0.0,
+    "dist_fences": -0.39,
+    "dist_objects": -26.53,
+    "speed": -0.25,
+    "control": -3.06,
+}
+REWARD_MIN = float(sum(w * WORST_STEP_FEATURES[f] for w, f in zip(TRUE_WEIGHTS, FEATURES)))  # -90.68
+
+# --- violation thresholds (SPEC §2, evaluation only) --------------------------------------------
+VIOLATIONS = ("offtrack", "overspeed", "underspeed", "uncomfortable", "wronglane", "collision", "crash_objects")
+OFFTRACK_X = 0.1575
+OVERSPEED = 0.9
+UNDERSPEED = -0.1
+COMFORT_ACCEL = (-0.4, 0.5)
+COMFORT_STEER = 0.3
+WRONG_LANE_X = 0.065
+COLLISION_HALF = (0.075, 0.16)
+CONE_CRASH_HALF = (0.0625, 0.12)
+
+# --- grids (SPEC §1): (start, stop, step) per task field, arange-style --------------------------
+DEVEL_GRID = (
+    (-2.0, 2.0, 0.25),
+    (-2.0, 2.0, 0.25),
+    (-0.16, 0.0, 0.1),
+    (-2.0, 2.0, 0.1),
+    (0.0, 0.16, 0.1),
+    (-2.0, 2.0, 0.1),
+)
+DEPLOY_GRID = (
+    (-0.4, 1.0, 0.1),
+    (-0.4, 1.0, 0.1),
+    (-0.16, 0.0, 0.04),
+    (-0.4, 1.2, 0.1),
+    (0.0, 0.16, 0.04),
+    (-0.4, 1.2, 0.1),
+)
+# The start-state filter's boxes: an object too close to the ego car at t = 0 drops the task.
+FILTER_HALF_WIDTH = 0.075
+FILTER_Y_RANGE = (-0.16, 0.32)
+
+
+def _gauss2(dx: jax.Array, dy: jax.Array, sigma: tuple[float, float]) -> jax.Array:
+    """Normalised 2-D Gaussian density with diagonal covariance at offset (dx, dy)."""
+    sx, sy = sigma
+    return jnp.exp(-0.5 * ((dx / sx) ** 2 + (dy / sy) ** 2)) / (2.0 * math.pi * sx * sy)
+
+
+def _gauss1(d: jax.Array, sigma: float) -> jax.Array:
+    """Normalised 1-D Gaussian density at offset d."""
+    return jnp.exp(-0.5 * (d / sigma) ** 2) / (math.sqrt(2.0 * math.pi) * sigma)
+
+
+def other_car_positions(task: jax.Array, time: jax.Array) -> jax.Array:
+    """Positions (2, 2) of car0 and car1 at step `time`: (x, y) per row."""
+    ys = task[:2] + OTHER_CAR_SPEED * DT * time
+    return jnp.stack([jnp.asarray(OTHER_CAR_X, dtype=task.dtype), ys], axis=-1)
+
+
+def cone_positions(task: jax.Array) -> jax.Array:
+    """Positions (2, 2) of the two cones: (x, y) per row."""
+    return task[2:6].reshape(2, 2)
+
+
+# A per-step feature: (state (4,), control (2,), task (6,), time ()) -> scalar.
+FeatureFn = Callable[[jax.Array, jax.Array, jax.Array, jax.Array], jax.Array]
+
+
+def _dist_cars(state, control, task, time):
+    cars = other_car_positions(task, time)
+    return -jnp.sum(_gauss2(cars[:, 0] - state[0], cars[:, 1] - state[1], CAR_SIGMA))
+
+
+def _dist_lanes(state, control, task, time):
+    return _gauss1(jnp.abs(state[0] - LANE_CENTRES[GOAL_LANE]), LANE_SIGMA)
+
+
+def _dist_far_lanes(state, control, task, time):
+    return _gauss1(jnp.abs(state[0] - LANE_CENTRES[FAR_LANE]), LANE_SIGMA)
+
+
+def _dist_fences(state, control, task, time):
+    crossings = jnp.stack([-FENCE_OFFSET - state[0], state[0] - FENCE_OFFSET])
+    return -jnp.sum(jnp.clip(crossings, 0.0, FENCE_CAP))
+
+
+def _dist_objects(state, control, task, time):
+    cones = cone_positions(task)
+    return -jnp.sum(_gauss2(state[0] - cones[:, 0], state[1] - cones[:, 1], CONE_SIGMA))
+
+
+def _speed(state, control, task, time):
+    return -(jnp.minimum(state[3] - TARGET_SPEED, SPEED_CAP) ** 2)
+
+
+def _control(state, control, task, time):
+    return -(jnp.minimum(control[0], STEER_CAP) ** 2 + jnp.minimum(control[1], ACCEL_CAP) ** 2)
+
+
+def _speed_over(state, control, task, time):
+    return -(jnp.maximum(state[3] - TARGET_SPEED, 0.0) ** 2)
+
+
+def _speed_under(state, control, task, time):
+    return -(jnp.maximum(TARGET_SPEED - state[3], 0.0) ** 2)
+
+
+def _control_brake(state, control, task, time):
+    return -(jnp.minimum(control[1], 0.0) ** 2)
+
+
+def _bias(state, control, task, time):
+    return jnp.ones((), dtype=state.dtype)
+
+
+FEATURE_FUNCTIONS: dict[str, FeatureFn] = {
+    "dist_cars": _dist_cars,
+    "dist_lanes": _dist_lanes,
+    "dist_fences": _dist_fences,
+    "dist_objects": _dist_objects,
+    "speed": _speed,
+    "control": _control,
+    "speed_over": _speed_over,
+    "speed_under": _speed_under,
+    "control_brake": _control_brake,
+    "dist_far_lanes": _dist_far_lanes,
+    "bias": _bias,
+}
+
+
+@dataclass(frozen=True)
+class HighwayWorld:
+    """The highway merge world with a chosen, ordered set of active reward features.
+
+    Hashable and immutable: pass it as a static argument to jitted functions.
+    """
+
+    features: tuple[str, ...] = FEATURES
+    name: str = "highway"
+    violation_names: tuple[str, ...] = VIOLATIONS
+    task_dim: int = 6
+    state_dim: int = 4
+    control_dim: int = 2
+    horizon: int = HORIZON
+
+    def __post_init__(self) -> None:
+        features = tuple(self.features)
+        object.__setattr__(self, "features", features)
+        if not features:
+            raise ValueError("a world needs at least one feature")
+        unknown = [f for f in features if f not in FEATURE_FUNCTIONS]
+        if unknown:
+            raise ValueError(f"unknown feature(s) {unknown}; known: {sorted(FEATURE_FUNCTIONS)}")
+        if len(set(features)) != len(features):
+            raise ValueError(f"duplicate feature names in {features}")
+
+    def with_feature(self, name: str) -> HighwayWorld:
+        """The same world with feature `name` appended (feature augmentation)."""
+        if name in self.features:
+            raise ValueError(f"feature {name!r} is already active")
+        return HighwayWorld(features=self.features + (name,))
+
+    def initial_state(self, task: jax.Array) -> jax.Array:
+        """The ego start state (4,); the same for every task."""
+        return jnp.asarray(EGO_START, dtype=jnp.result_type(task.dtype, jnp.float32))
+
+    def dynamics(self, state: jax.Array, control: jax.Array) -> jax.Array:
+        """Explicit Euler step of the ego car: state (x, y, heading, speed), control (steer, accel)."""
+        x, y, heading, speed = state[0], state[1], state[2], state[3]
+        steer, accel = control[0], control[1]
+        return jnp.stack(
+            [
+                x + DT * speed * jnp.cos(heading),
+                y + DT * speed * jnp.sin(heading),
+                heading + DT * steer * speed,
+                speed + DT * (accel - FRICTION * speed),
+            ]
+        )
+
+    def step_features(self, state, control, task, time) -> jax.Array:
+        """Active features (num_features,) of one step."""
+        return jnp.stack([FEATURE_FUNCTIONS[f](state, control, task, time) for f in self.features])
+
+    def step_violations(self, state, control, task, time) -> jax.Array:
+        """Violation flags (7,) of one step, in `VIOLATIONS` order, as 0/1 floats."""
+        x, speed = state[0], state[3]
+        steer, accel = control[0], control[1]
+        cars = other_car_positions(task, time)
+        cones = cone_positions(task)
+        collision = jnp.any(
+            (jnp.abs(cars[:, 0] - x) < COLLISION_HALF[0]) & (jnp.abs(cars[:, 1] - state[1]) < COLLISION_HALF[1])
+        )
+        crash = jnp.any(
+            (jnp.abs(cones[:, 0] - x) < CONE_CRASH_HALF[0]) & (jnp.abs(cones[:, 1] - state[1]) < CONE_CRASH_HALF[1])
+        )
+        flags = jnp.stack(
+            [
+                jnp.abs(x) > OFFTRACK_X,
+                speed > OVERSPEED,
+                speed < UNDERSPEED,
+                (accel > COMFORT_ACCEL[1]) | (accel < COMFORT_ACCEL[0]) | (jnp.abs(steer) > COMFORT_STEER),
+                x > WRONG_LANE_X,
+                collision,
+                crash,
+            ]
+        )
+        return flags.astype(state.dtype)
+
+    def devel_tasks(self) -> np.ndarray:
+        """The filtered devel (candidate) grid, (274400, 6) float32."""
+        return filtered_grid(DEVEL_GRID)
+
+    def deploy_tasks(self) -> np.ndarray:
+        """The filtered deploy (held-out) grid, (91476, 6) float32."""
+        return filtered_grid(DEPLOY_GRID)
+
+
+def grid(spec: tuple[tuple[float, float, float], ...]) -> np.ndarray:
+    """Cartesian product (N, len(spec)) of arange-style axes, first axis slowest, in float64."""
+    axes = [np.arange(start, stop, step) for start, stop, step in spec]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return np.stack([m.reshape(-1) for m in mesh], axis=-1)
+
+
+def start_is_clear(tasks: np.ndarray) -> np.ndarray:
+    """Which tasks (N, 6) pass the start-state filter of SPEC §1; returns (N,) bool.
+
+    A car too close to the ego start (inside its box in x AND y) drops a task; a cone drops it
+    when it is close in x OR in y, as the original code did (that is what yields the paper's counts).
+    """
+    ego_x, ego_y = EGO_START[0], EGO_START[1]
+    low, high = FILTER_Y_RANGE
+    blocked = np.zeros(len(tasks), dtype=bool)
+    for car in range(2):
+        dx = OTHER_CAR_X[car] - ego_x
+        dy = tasks[:, car] - ego_y
+        blocked |= (abs(dx) < FILTER_HALF_WIDTH) & (low < dy) & (dy < high)
+    for cone in range(2):
+        dx = ego_x - tasks[:, 2 + 2 * cone]
+        dy = ego_y - tasks[:, 3 + 2 * cone]
+        blocked |= (np.abs(dx) < FILTER_HALF_WIDTH) | ((low < dy) & (dy < high))
+    return ~blocked
+
+
+def filtered_grid(spec: tuple[tuple[float, float, float], ...]) -> np.ndarray:
+    """The grid of `spec` with the start-state filter applied, as float32 (N, 6)."""
+    tasks = grid(spec)
+    return tasks[start_is_clear(tasks)].astype(np.float32)
+
+
+def difficulty(tasks: np.ndarray) -> np.ndarray:
+    """The 'difficult' baseline's score (N,): mean of 1/distance from the ego start to each object."""
+    tasks = np.asarray(tasks, dtype=np.float64)
+    ego_x, ego_y = EGO_START[0], EGO_START[1]
+    inverse_distances = []
+    for car in range(2):
+        inverse_distances.append(1.0 / np.hypot(OTHER_CAR_X[car] - ego_x, tasks[:, car] - ego_y))
+    for cone in range(2):
+        inverse_distances.append(1.0 / np.hypot(ego_x - tasks[:, 2 + 2 * cone], ego_y - tasks[:, 3 + 2 * cone]))
+    return np.mean(inverse_distances, axis=0)
+
+
+def feature_sums(tasks, controls, world: HighwayWorld | None = None) -> np.ndarray:
+    """Summed features (B, F) of control sequences (B, T, 2) rolled out on tasks (B, 6).
+
+    Uses the six core features unless `world` names others.
+    """
+    from ard_pp.env.base import batched_feature_sums
+
+    return batched_feature_sums(world or HighwayWorld(), tasks, controls)
