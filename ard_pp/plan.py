@@ -38,7 +38,12 @@ class PlannerConfig:
         Reuse one config object: a fresh optimizer instance compiles anew.
       num_steps: optimiser steps per solve.
       replan_every: controls executed from each solve before re-planning; must divide the horizon.
-      init_control: the constant initial guess of every control entry.
+      init_control: the constant initial guess of every control entry (always one start).
+      initial_guesses: names of the world's extra starting control sequences
+        (`world.control_guesses`); every solve optimises all starts in the same batch and keeps
+        the one with the highest planned reward.
+      warm_start: re-plans also start from the previous plan shifted by the executed steps.
+      replan_num_steps: optimiser steps of the re-plans (None: `num_steps`).
       chunk_sizes: the batch buckets the planner is compiled for, ascending; a batch runs as
         chunks of the smallest bucket that holds it, or of the largest one repeated.
       num_threads: chunks planned concurrently (XLA runs one chunk on one core); None = all cores.
@@ -50,6 +55,9 @@ class PlannerConfig:
     num_steps: int = 200
     replan_every: int = 5
     init_control: float = 1e-5
+    initial_guesses: tuple[str, ...] = ()
+    warm_start: bool = False
+    replan_num_steps: int | None = None
     chunk_sizes: tuple[int, ...] = (1, 16, 64, 256)
     num_threads: int | None = field(default=None, compare=False)
     name: str = "custom"
@@ -57,6 +65,8 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         if self.num_steps < 1:
             raise ValueError(f"num_steps must be >= 1, got {self.num_steps}")
+        if self.replan_num_steps is not None and self.replan_num_steps < 1:
+            raise ValueError(f"replan_num_steps must be >= 1 or None, got {self.replan_num_steps}")
         if self.replan_every < 1:
             raise ValueError(f"replan_every must be >= 1, got {self.replan_every}")
         if self.num_threads is not None and self.num_threads < 1:
@@ -73,6 +83,7 @@ PAPER = PlannerConfig(
     init_control=1e-5,
     name="paper",
 )
+PRESETS: dict[str, PlannerConfig] = {"paper": PAPER}
 DEFAULT = PAPER
 
 
@@ -96,14 +107,15 @@ class PlanResult(NamedTuple):
         return np.sum(np.asarray(weights, dtype=np.float32) * self.features, axis=-1)
 
 
-def build_solve_fn(world: World, config: PlannerConfig) -> Callable:
-    """The open-loop solve for one (weights, task) pair.
+def build_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = None) -> Callable:
+    """The open-loop solve for one (weights, task) pair from one starting control sequence.
 
     Returns:
       solve(weights (F,), task (task_dim,), state (state_dim,), start_time (), init (H, control_dim))
         -> optimised controls (H, control_dim).
     """
     optimizer = config.optimizer
+    num_steps = num_steps or config.num_steps
 
     def negative_reward(controls, weights, task, state, start_time):
         return -rollout_reward(world, weights, task, state, controls, start_time)
@@ -117,10 +129,40 @@ def build_solve_fn(world: World, config: PlannerConfig) -> Callable:
             updates, opt_state = optimizer.update(grads, opt_state, controls)
             return (optax.apply_updates(controls, updates), opt_state), None
 
-        (controls, _), _ = jax.lax.scan(step, (init, optimizer.init(init)), None, length=config.num_steps)
+        (controls, _), _ = jax.lax.scan(step, (init, optimizer.init(init)), None, length=num_steps)
         return controls
 
     return solve
+
+
+def build_multistart_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = None) -> Callable:
+    """Solve from several starting sequences at once and keep the best by the planned reward.
+
+    Returns:
+      solve(weights (F,), task, state, start_time, inits (K, H, control_dim))
+        -> (best controls (H, control_dim), planned rewards of all K solutions (K,)).
+    """
+    solve = build_solve_fn(world, config, num_steps)
+
+    def multistart(weights, task, state, start_time, inits):
+        plans = jax.vmap(solve, in_axes=(None, None, None, None, 0))(weights, task, state, start_time, inits)
+        rewards = jax.vmap(lambda plan: rollout_reward(world, weights, task, state, plan, start_time))(plans)
+        return plans[jnp.argmax(rewards)], rewards
+
+    return multistart
+
+
+def starting_sequences(world: World, config: PlannerConfig, dtype=jnp.float32) -> jax.Array:
+    """The starts every solve uses: the constant `init_control`, then the named world guesses.
+
+    Returns:
+      (1 + len(config.initial_guesses), H, control_dim).
+    """
+    constant = jnp.full((1, world.horizon, world.control_dim), config.init_control, dtype=dtype)
+    if not config.initial_guesses:
+        return constant
+    guesses = jnp.asarray(world.control_guesses(config.initial_guesses), dtype=dtype)
+    return jnp.concatenate([constant, guesses], axis=0)
 
 
 def build_trajectory_fn(world: World, config: PlannerConfig) -> Callable:
@@ -132,15 +174,23 @@ def build_trajectory_fn(world: World, config: PlannerConfig) -> Callable:
     horizon, execute = world.horizon, config.replan_every
     if horizon % execute:
         raise ValueError(f"replan_every={execute} must divide the horizon {horizon}")
-    solve = build_solve_fn(world, config)
+    first_solve = build_multistart_solve_fn(world, config)
+    replan_solve = build_multistart_solve_fn(world, config, config.replan_num_steps)
 
     def trajectory(weights, task):
         state = world.initial_state(task)
         dtype = state.dtype
+        starts = starting_sequences(world, config, dtype)
         executed = []
+        plan = None
         for start in range(0, horizon, execute):
-            init = jnp.full((horizon, world.control_dim), config.init_control, dtype=dtype)
-            plan = solve(weights, task, state, jnp.asarray(start, dtype=dtype), init)
+            inits = starts
+            if config.warm_start and plan is not None:
+                # The rest of the previous plan, its last control held for the new tail.
+                shifted = jnp.concatenate([plan[execute:], jnp.repeat(plan[-1:], execute, axis=0)])
+                inits = jnp.concatenate([starts, shifted[None]], axis=0)
+            solve = first_solve if start == 0 else replan_solve
+            plan, _ = solve(weights, task, state, jnp.asarray(start, dtype=dtype), inits)
             # Re-plan from the true state reached by the executed part of this plan.
             state = rollout(world, state, plan[:execute])[-1]
             executed.append(plan[:execute])

@@ -47,6 +47,10 @@ class World(Protocol):
         """Per-step violation flags (num_violations,) as 0/1 floats, in `violation_names` order."""
         ...
 
+    def control_guesses(self, names: tuple[str, ...]) -> np.ndarray:
+        """Named starting control sequences (len(names), horizon, control_dim) for multi-start planning."""
+        ...
+
     def devel_tasks(self) -> np.ndarray:
         """The candidate environments (N, task_dim) that proposals are drawn from."""
         ...

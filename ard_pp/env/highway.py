@@ -190,6 +190,26 @@ FEATURE_FUNCTIONS: dict[str, FeatureFn] = {
 }
 
 
+def _guess(horizon: int, steer: tuple[float, ...] = (), accel: float = 0.0) -> np.ndarray:
+    """A control sequence (horizon, 2): the given steer profile (then 0) and a constant accel."""
+    controls = np.zeros((horizon, 2), dtype=np.float32)
+    controls[: len(steer), 0] = steer[:horizon]
+    controls[:, 1] = accel
+    return controls
+
+
+# Steering +θ̇ turns the ego car left (towards -x, the goal lane) when heading +y.
+_MERGE = (0.4, 0.4, 0.4, -0.4, -0.4, -0.4)
+CONTROL_GUESSES: dict[str, Callable[[int], np.ndarray]] = {
+    "brake": lambda h: _guess(h, accel=-0.4),
+    "accelerate": lambda h: _guess(h, accel=0.5),
+    "merge_left": lambda h: _guess(h, _MERGE),
+    "merge_right": lambda h: _guess(h, tuple(-s for s in _MERGE)),
+    "merge_left_accelerate": lambda h: _guess(h, _MERGE, accel=0.5),
+    "merge_left_brake": lambda h: _guess(h, _MERGE, accel=-0.4),
+}
+
+
 @dataclass(frozen=True)
 class HighwayWorld:
     """The highway merge world with a chosen, ordered set of active reward features.
@@ -267,6 +287,17 @@ class HighwayWorld:
             ]
         )
         return flags.astype(state.dtype)
+
+    def control_guesses(self, names: tuple[str, ...]) -> np.ndarray:
+        """Named starting control sequences (len(names), horizon, 2) for multi-start planning.
+
+        They seed the optimiser in the basins it rarely finds from rest: slowing behind a car,
+        speeding past it, and lane changes to either side.
+        """
+        unknown = [n for n in names if n not in CONTROL_GUESSES]
+        if unknown:
+            raise ValueError(f"unknown control guess(es) {unknown}; known: {sorted(CONTROL_GUESSES)}")
+        return np.stack([CONTROL_GUESSES[n](self.horizon) for n in names]).astype(np.float32)
 
     def devel_tasks(self) -> np.ndarray:
         """The filtered devel (candidate) grid, (274400, 6) float32."""

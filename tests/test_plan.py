@@ -1,0 +1,197 @@
+"""The batched MPC planner of SPEC §3: structure, batching, compilation, quality and bad input."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ard_pp.env import base, highway
+from ard_pp.env.highway import INITIAL_TASKS, TRUE_WEIGHTS
+from ard_pp.plan import PAPER, build_solve_fn, chunk_plan, compiled_chunk_count, plan_trajectories
+
+
+@pytest.fixture(scope="session")
+def pairs(world):
+    """Five varied (weights, task) pairs: w* and perturbed weights on initial and deploy tasks."""
+    rng = np.random.default_rng(1)
+    weights = TRUE_WEIGHTS * np.exp(rng.normal(scale=0.7, size=(5, 6))).astype(np.float32)
+    tasks = np.concatenate([INITIAL_TASKS, world.deploy_tasks()[[5, 5000, 70000]]])
+    return weights.astype(np.float32), tasks
+
+
+@pytest.fixture(scope="session")
+def batched(pairs):
+    return plan_trajectories(*pairs, PAPER)
+
+
+def test_result_shapes_and_types(batched):
+    assert batched.controls.shape == (5, 10, 2)
+    assert batched.states.shape == (5, 11, 4)
+    assert batched.features.shape == (5, 6)
+    assert set(batched.violations) == set(highway.VIOLATIONS)
+    assert all(v.shape == (5,) and v.dtype == np.int32 for v in batched.violations.values())
+
+
+def test_batched_planning_equals_one_at_a_time(pairs, batched):
+    """One-at-a-time runs the bucket-1 program, the batch a vectorised one: they differ by an ulp here
+    and there, and Adam's near-sign-sized steps can amplify that where a gradient is ~0 (pair 4 here:
+    1e-7 in s_5 becomes 6e-3 in the re-planned steer). So: most pairs agree to float precision, and
+    every pair to well under a percent of reward."""
+    weights, tasks = pairs
+    control_gaps = []
+    for i in range(len(weights)):
+        single = plan_trajectories(weights[i], tasks[i], PAPER)
+        control_gaps.append(np.abs(single.controls[0] - batched.controls[i]).max())
+        np.testing.assert_allclose(single.controls[0], batched.controls[i], atol=2e-2)
+        np.testing.assert_allclose(single.rewards(weights[i]), batched.rewards(weights[i])[i], rtol=5e-3)
+    assert np.sum(np.array(control_gaps) < 1e-5) >= 4, control_gaps
+
+
+def test_outputs_are_consistent_with_the_world(world, pairs, batched):
+    _, tasks = pairs
+    np.testing.assert_allclose(highway.feature_sums(tasks, batched.controls), batched.features, rtol=1e-4, atol=1e-4)
+    for i in range(len(tasks)):
+        task = jnp.asarray(tasks[i])
+        states = base.rollout(world, world.initial_state(task), jnp.asarray(batched.controls[i]))
+        np.testing.assert_allclose(states, batched.states[i], atol=1e-5)
+        counts = base.violation_counts(world, task, states, jnp.asarray(batched.controls[i]))
+        np.testing.assert_array_equal(counts, [batched.violations[n][i] for n in highway.VIOLATIONS])
+
+
+def test_second_half_is_a_fresh_solve_from_the_true_state(world, pairs, batched):
+    """Model-predictive: the last 5 controls come from re-planning at s_5 (time 5), not the first plan."""
+    weights, tasks = pairs
+    solve = jax.jit(build_solve_fn(world, PAPER))
+    init = jnp.full((10, 2), PAPER.init_control)
+    i = 0
+    first = solve(weights[i], tasks[i], world.initial_state(jnp.asarray(tasks[i])), 0.0, init)
+    np.testing.assert_allclose(first[:5], batched.controls[i, :5], atol=2e-4)
+    second = solve(weights[i], tasks[i], jnp.asarray(batched.states[i, 5]), 5.0, init)
+    np.testing.assert_allclose(second[:5], batched.controls[i, 5:], atol=2e-4)
+
+
+def test_planning_improves_on_zero_control_on_the_initial_tasks():
+    tasks = INITIAL_TASKS
+    result = plan_trajectories(np.tile(TRUE_WEIGHTS, (2, 1)), tasks, PAPER)
+    zero = highway.feature_sums(tasks, np.zeros((2, 10, 2), np.float32)) @ TRUE_WEIGHTS
+    planned = result.rewards(TRUE_WEIGHTS)
+    assert np.all(planned > zero + 1.0), (planned, zero)
+
+
+def test_repeated_batches_never_recompile(pairs):
+    weights, tasks = pairs
+    sizes = [1, 3, 16, 17, 40, 3]
+
+    def run_all():
+        for size in sizes:
+            index = np.arange(size) % len(weights)
+            plan_trajectories(weights[index], tasks[index], PAPER)
+
+    run_all()
+    compiled = compiled_chunk_count()
+    run_all()
+    run_all()
+    assert compiled_chunk_count() == compiled
+
+
+@pytest.mark.parametrize("batch_size, pieces", [(1, 1), (5, 2), (16, 2), (500, 2), (3000, 2), (7, 8), (1000, 1)])
+def test_chunk_plan_covers_every_row_once(batch_size, pieces):
+    chunks = chunk_plan(batch_size, PAPER.chunk_sizes, pieces)
+    covered = np.concatenate([np.arange(start, stop) for start, stop, _ in chunks])
+    np.testing.assert_array_equal(covered, np.arange(batch_size))
+    assert all(bucket in PAPER.chunk_sizes and stop - start <= bucket for start, stop, bucket in chunks)
+
+
+def test_progress_reports_reach_the_total(pairs):
+    seen = []
+    plan_trajectories(*pairs, PAPER, progress=lambda done, total: seen.append((done, total)))
+    assert seen[-1] == (5, 5)
+    assert [d for d, _ in seen] == sorted(d for d, _ in seen)
+
+
+@pytest.mark.parametrize(
+    "weights, tasks, message",
+    [
+        (np.ones((2, 5)), np.zeros((2, 6)), "weights must have shape"),
+        (np.ones((2, 6)), np.zeros((2, 7)), "tasks must have shape"),
+        (np.ones((2, 6)), np.zeros((3, 6)), "batch sizes differ"),
+        (np.full((1, 6), np.nan), np.zeros((1, 6)), "weights has 6 non-finite"),
+        (np.ones((1, 6)), np.array([[0, 0, np.inf, 0, 0, 0]]), "tasks has 1 non-finite value.*column 2"),
+        (np.ones((0, 6)), np.zeros((0, 6)), "empty"),
+        (np.ones((2, 3, 6)), np.zeros((2, 6)), "weights must have shape"),
+        ("heavy", np.zeros((1, 6)), "weights must be numeric"),
+    ],
+)
+def test_bad_input_raises_a_clear_value_error(weights, tasks, message):
+    with pytest.raises(ValueError, match=message):
+        plan_trajectories(weights, tasks, PAPER)
+
+
+def test_unknown_feature_names_are_rejected():
+    from ard_pp.validation import weights_by_name
+
+    world = highway.HighwayWorld()
+    with pytest.raises(ValueError, match="unknown feature.*jerk"):
+        weights_by_name(world, {**dict(zip(world.features, TRUE_WEIGHTS)), "jerk": 1.0})
+    with pytest.raises(ValueError, match="missing weight"):
+        weights_by_name(world, {"speed": 1.0})
+    np.testing.assert_array_equal(weights_by_name(world, dict(zip(world.features, TRUE_WEIGHTS))), TRUE_WEIGHTS)
+
+
+def test_planner_config_validation():
+
+    with pytest.raises(ValueError, match="num_steps"):
+        dataclasses.replace(PAPER, num_steps=0)
+    with pytest.raises(ValueError, match="chunk_sizes"):
+        dataclasses.replace(PAPER, chunk_sizes=(64, 16))
+    with pytest.raises(ValueError, match="must divide the horizon"):
+        plan_trajectories(TRUE_WEIGHTS, INITIAL_TASKS[0], dataclasses.replace(PAPER, replan_every=3))
+    # num_threads is not part of the compiled identity
+    assert dataclasses.replace(PAPER, num_threads=1) == PAPER
+
+
+MULTISTART = dataclasses.replace(
+    PAPER, num_steps=40, initial_guesses=("merge_left", "accelerate", "brake"), warm_start=True, name="test-multistart"
+)
+
+
+def test_multistart_keeps_the_best_planned_candidate(world):
+    from ard_pp.plan import build_multistart_solve_fn, starting_sequences
+
+    solve = jax.jit(build_multistart_solve_fn(world, MULTISTART))
+    task = jnp.asarray(INITIAL_TASKS[1])
+    inits = starting_sequences(world, MULTISTART)
+    assert inits.shape == (4, 10, 2)
+    best, rewards = solve(jnp.asarray(TRUE_WEIGHTS), task, world.initial_state(task), 0.0, inits)
+    single = jax.jit(build_solve_fn(world, MULTISTART))
+    for k in range(len(inits)):
+        plan = single(jnp.asarray(TRUE_WEIGHTS), task, world.initial_state(task), 0.0, inits[k])
+        reward = base.rollout_reward(world, jnp.asarray(TRUE_WEIGHTS), task, world.initial_state(task), plan)
+        np.testing.assert_allclose(reward, rewards[k], rtol=1e-4, atol=1e-4)
+    assert float(base.rollout_reward(world, jnp.asarray(TRUE_WEIGHTS), task, world.initial_state(task), best)) == (
+        pytest.approx(float(rewards.max()), rel=1e-5)
+    )
+
+
+@pytest.mark.parametrize("config", [PAPER, MULTISTART], ids=lambda c: c.name)
+def test_every_option_improves_on_zero_control(config, world):
+    tasks = np.concatenate([INITIAL_TASKS, world.deploy_tasks()[[11, 40000]]])
+    result = plan_trajectories(np.tile(TRUE_WEIGHTS, (len(tasks), 1)), tasks, config)
+    zero = highway.feature_sums(tasks, np.zeros((len(tasks), 10, 2), np.float32)) @ TRUE_WEIGHTS
+    assert np.all(result.rewards(TRUE_WEIGHTS) >= zero - 1e-4)
+
+
+def test_multistart_batched_equals_one_at_a_time(world):
+    tasks = np.concatenate([INITIAL_TASKS, world.deploy_tasks()[[11]]])
+    weights = np.tile(TRUE_WEIGHTS, (3, 1))
+    batched = plan_trajectories(weights, tasks, MULTISTART)
+    for i in range(3):
+        single = plan_trajectories(weights[i], tasks[i], MULTISTART)
+        np.testing.assert_allclose(single.rewards(TRUE_WEIGHTS), batched.rewards(TRUE_WEIGHTS)[i], rtol=5e-3)
+
+
+def test_unknown_control_guess_is_rejected():
+    with pytest.raises(ValueError, match="unknown control guess"):
+        plan_trajectories(TRUE_WEIGHTS, INITIAL_TASKS[0], dataclasses.replace(PAPER, initial_guesses=("teleport",)))
