@@ -1,0 +1,209 @@
+"""The evidence a design session has gathered: proxies, their environments, and the planned
+trajectories the observation model needs (SPEC §4).
+
+`Evidence` is an immutable value: every step returns a new one. It owns the K normaliser samples
+ŵ_k and a per-environment cache of their planned feature sums, so each environment is planned once
+however many observations mention it. Proxies keep their executed controls, so a feature added
+mid-design can be scored on the very same trajectories.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+
+import jax
+import numpy as np
+
+from ard_pp.env.base import World, batched_feature_sums
+from ard_pp.model import ModelConfig, ObservationData, sample_prior
+from ard_pp.plan import PlannerConfig, plan_trajectories
+from ard_pp.validation import as_finite_matrix
+
+
+def task_key(task: np.ndarray) -> bytes:
+    """A hashable key of one environment (its float32 bytes)."""
+    return np.ascontiguousarray(task, dtype=np.float32).tobytes()
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One proxy given by the designer.
+
+    Attributes:
+      proxy_weights: w̃ (F,), positive, in the world's feature order.
+      tasks: the environment set 𝓜 it was tuned on (M, task_dim).
+      proxy_features: feature sums of w̃'s plan on each environment (M, F).
+      proxy_controls: the executed controls of those plans (M, H, control_dim).
+    """
+
+    proxy_weights: np.ndarray
+    tasks: np.ndarray
+    proxy_features: np.ndarray
+    proxy_controls: np.ndarray
+
+
+def check_proxy(world: World, proxy_weights) -> np.ndarray:
+    """A proxy as a positive, finite (F,) float32 vector; ValueError otherwise."""
+    proxy = np.asarray(proxy_weights, dtype=np.float32)
+    if proxy.shape != (len(world.features),):
+        raise ValueError(
+            f"proxy must have one weight per feature {list(world.features)} (shape ({len(world.features)},)), "
+            f"got shape {proxy.shape}"
+        )
+    if not np.all(np.isfinite(proxy)):
+        raise ValueError(f"proxy weights must be finite, got {proxy.tolist()}")
+    if np.any(proxy <= 0):
+        raise ValueError(f"proxy weights must be positive (the prior is over log weights), got {proxy.tolist()}")
+    return proxy
+
+
+def check_environment_set(world: World, tasks) -> np.ndarray:
+    """An environment set as a finite (M >= 1, task_dim) float32 array; ValueError otherwise."""
+    if tasks is None or np.size(tasks) == 0:
+        raise ValueError("the environment set is empty: a proxy must come with at least one environment")
+    return as_finite_matrix("environments", tasks, world.task_dim, "task field")
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """Normalisers, their per-environment plans, and the observations so far.
+
+    Attributes:
+      world: the world (its active features define F).
+      model: the observation model's settings.
+      planner: the planner used for every trajectory.
+      normaliser_log_weights: θ of the K normaliser samples (K, F).
+      normaliser_features: environment key -> feature sums (K, F) of the normalisers' plans there.
+      observations: in the order given.
+    """
+
+    world: World
+    model: ModelConfig
+    planner: PlannerConfig
+    normaliser_log_weights: np.ndarray
+    normaliser_features: Mapping[bytes, np.ndarray] = field(default_factory=dict)
+    observations: tuple[Observation, ...] = ()
+
+    @property
+    def num_features(self) -> int:
+        return len(self.world.features)
+
+    @property
+    def num_observations(self) -> int:
+        return len(self.observations)
+
+    def environments(self) -> np.ndarray:
+        """Every distinct environment seen so far, in order of first appearance (E, task_dim)."""
+        seen: dict[bytes, np.ndarray] = {}
+        for observation in self.observations:
+            for task in observation.tasks:
+                seen.setdefault(task_key(task), task)
+        return np.array(list(seen.values()), dtype=np.float32).reshape(-1, self.world.task_dim)
+
+    def normaliser_features_on(self, tasks: np.ndarray) -> np.ndarray:
+        """Mean over `tasks` (M, task_dim) of the normalisers' feature sums: φ̄(ŵ_k) (K, F)."""
+        missing = [i for i, task in enumerate(tasks) if task_key(task) not in self.normaliser_features]
+        if missing:
+            raise KeyError(f"environments {missing} have not been planned for the normalisers")
+        return np.mean([self.normaliser_features[task_key(task)] for task in tasks], axis=0)
+
+    def data(self) -> ObservationData:
+        """The observations reduced for the likelihood (unpadded)."""
+        if not self.observations:
+            raise ValueError("no observations yet")
+        proxy = np.stack([o.proxy_features.mean(axis=0) for o in self.observations])
+        normalisers = np.stack([self.normaliser_features_on(o.tasks) for o in self.observations])
+        return ObservationData(
+            proxy_features=jax.numpy.asarray(proxy),
+            normaliser_features=jax.numpy.asarray(normalisers),
+            mask=jax.numpy.ones(len(self.observations)),
+        )
+
+
+def environment_set(evidence: Evidence, new_tasks) -> np.ndarray:
+    """The environments a new proxy counts as evidence about (SPEC §4).
+
+    Independent mode: only the new environments. Joint mode: every environment seen so far, then
+    the new ones (duplicates dropped).
+    """
+    new_tasks = check_environment_set(evidence.world, new_tasks)
+    if evidence.model.mode == "independent" or not evidence.observations:
+        return new_tasks
+    seen = {task_key(t) for t in evidence.environments()}
+    fresh = [t for t in new_tasks if task_key(t) not in seen]
+    return np.concatenate([evidence.environments(), np.array(fresh, np.float32).reshape(-1, evidence.world.task_dim)])
+
+
+def new_evidence(rng_key: jax.Array, world: World, model: ModelConfig, planner: PlannerConfig) -> Evidence:
+    """Evidence with freshly drawn normalisers and no observations."""
+    log_weights = np.asarray(sample_prior(rng_key, model.num_normalisers, len(world.features), model))
+    return Evidence(world=world, model=model, planner=planner, normaliser_log_weights=log_weights)
+
+
+def plan_normalisers(evidence: Evidence, tasks: np.ndarray, progress=None) -> Evidence:
+    """Evidence whose cache also holds the normalisers' plans on `tasks` (only missing ones are planned)."""
+    new = {}
+    for task in tasks:
+        key = task_key(task)
+        if key not in evidence.normaliser_features and key not in new:
+            new[key] = task
+    if not new:
+        return evidence
+    num_normalisers = len(evidence.normaliser_log_weights)
+    pending = np.array(list(new.values()), dtype=np.float32)
+    weights = np.tile(np.exp(evidence.normaliser_log_weights), (len(pending), 1))
+    all_tasks = np.repeat(pending, num_normalisers, axis=0)
+    result = plan_trajectories(weights, all_tasks, evidence.planner, evidence.world, progress=progress)
+    features = result.features.reshape(len(pending), num_normalisers, -1)
+    cache = dict(evidence.normaliser_features)
+    for key, block in zip(new, features):
+        cache[key] = block
+    return replace(evidence, normaliser_features=cache)
+
+
+def observe(evidence: Evidence, proxy_weights, tasks, progress=None) -> Evidence:
+    """Evidence with one more observation: the proxy is planned on its environments, and the
+    normalisers on any environment not yet seen.
+
+    Raises:
+      ValueError: on a malformed proxy or environment set. `evidence` itself is never changed.
+    """
+    proxy = check_proxy(evidence.world, proxy_weights)
+    tasks = check_environment_set(evidence.world, tasks)
+    plans = plan_trajectories(np.tile(proxy, (len(tasks), 1)), tasks, evidence.planner, evidence.world)
+    evidence = plan_normalisers(evidence, tasks, progress=progress)
+    observation = Observation(proxy, tasks, plans.features, plans.controls)
+    return replace(evidence, observations=evidence.observations + (observation,))
+
+
+def add_feature(rng_key: jax.Array, evidence: Evidence, name: str, progress=None) -> Evidence:
+    """Feature augmentation (SPEC §4): the world gains feature `name`.
+
+    Old observations are re-scored with the new feature computed on their own trajectories (the old
+    proxy's weight on it is 0); the normalisers are redrawn in F + 1 dimensions and re-planned on
+    every environment seen so far.
+    """
+    world = evidence.world.with_feature(name)
+    observations = []
+    for o in evidence.observations:
+        features = batched_feature_sums(world, o.tasks, o.proxy_controls)
+        weights = np.concatenate([o.proxy_weights, np.zeros(1, np.float32)])
+        observations.append(Observation(weights, o.tasks, features, o.proxy_controls))
+    fresh = new_evidence(rng_key, world, evidence.model, evidence.planner)
+    fresh = plan_normalisers(fresh, evidence.environments(), progress=progress)
+    return replace(fresh, observations=tuple(observations))
+
+
+def simulated_proxy(
+    rng_key: jax.Array, evidence: Evidence, tasks: np.ndarray, true_weights: np.ndarray, beta: float = 0.1
+) -> np.ndarray:
+    """The simulated designer of SPEC §4: a proxy drawn from the normalisers with probability
+    softmax(β · mean_{M∈𝓜} R_{w*}(ξ_{ŵ_k, M})).
+
+    `tasks` must already be planned for the normalisers (`plan_normalisers`). Returns w̃ (F,).
+    """
+    features = evidence.normaliser_features_on(np.asarray(tasks, dtype=np.float32))  # (K, F)
+    logits = beta * features @ np.asarray(true_weights, dtype=np.float32)
+    index = int(jax.random.categorical(rng_key, jax.numpy.asarray(logits)))
+    return np.exp(evidence.normaliser_log_weights[index]).astype(np.float32)

@@ -1,0 +1,185 @@
+"""The designer observation model of SPEC §4 (Inverse Reward Design), written once.
+
+An observation is a proxy weight vector w̃ together with the environments 𝓜 it was tuned on.
+Given the feature sums of planned trajectories, the likelihood is linear algebra in w:
+
+    log P(w̃ | w, 𝓜) = β w·φ̄(w̃) − log Z(w),
+    Z(w) ≈ (1/(K+1)) [Σ_k exp(β w·φ̄(ŵ_k)) + exp(β w·φ̄(w̃))],
+
+where φ̄(v) is the mean over M ∈ 𝓜 of the feature sums of v's plan on M, and ŵ_1..K are fixed
+prior samples (the normalisers), each planned once per environment. Inference runs over
+θ = log w with a box prior θ_f ~ Uniform(low, high).
+
+`ObservationData` holds the reduced arrays; `log_prior`, `log_likelihood` and `log_posterior` are
+the pure JAX densities BlackJAX uses; `designer_model` is the same model for NumPyro. Samplers move
+in an unconstrained space z with θ = low + (high − low)·sigmoid(z) (`to_log_weights`), whose
+prior density is smooth, so HMC never meets the box's walls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import numpyro
+import numpyro.distributions as dist
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Static settings of the observation model.
+
+    Attributes:
+      beta: the designer's rationality β (> 0).
+      prior_low, prior_high: the box prior on log weights.
+      num_normalisers: K, prior samples used in the normaliser Z(w).
+      mode: "independent" (a proxy is evidence about its newest environment only) or "joint"
+        (about every environment so far).
+    """
+
+    beta: float = 0.1
+    prior_low: float = -15.0
+    prior_high: float = 15.0
+    num_normalisers: int = 3000
+    mode: str = "independent"
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.beta) and self.beta > 0):
+            raise ValueError(f"beta must be a positive finite number, got {self.beta}")
+        if not (np.isfinite(self.prior_low) and np.isfinite(self.prior_high) and self.prior_low < self.prior_high):
+            raise ValueError(f"prior bounds must be finite with low < high, got ({self.prior_low}, {self.prior_high})")
+        if self.num_normalisers < 1:
+            raise ValueError(f"num_normalisers must be >= 1, got {self.num_normalisers}")
+        if self.mode not in ("independent", "joint"):
+            raise ValueError(f"mode must be 'independent' or 'joint', got {self.mode!r}")
+
+
+class ObservationData(NamedTuple):
+    """Every observation reduced to what the likelihood needs.
+
+    Attributes:
+      proxy_features: φ̄(w̃_n) (N, F), the proxy's mean feature sums over its environment set.
+      normaliser_features: φ̄(ŵ_k) on observation n's environment set (N, K, F).
+      mask: (N,) 1.0 for a real observation, 0.0 for padding (fixed shapes avoid recompiles).
+    """
+
+    proxy_features: jax.Array
+    normaliser_features: jax.Array
+    mask: jax.Array
+
+    @property
+    def num_observations(self) -> int:
+        return int(np.sum(np.asarray(self.mask)))
+
+
+def pad_observations(data: ObservationData, size: int) -> ObservationData:
+    """`data` padded with masked-out rows to `size` observations (a static bucket)."""
+    extra = size - data.proxy_features.shape[0]
+    if extra < 0:
+        raise ValueError(f"cannot pad {data.proxy_features.shape[0]} observations to {size}")
+    if extra == 0:
+        return data
+    pad = lambda x: jnp.concatenate([jnp.asarray(x), jnp.zeros((extra,) + x.shape[1:], x.dtype)])  # noqa: E731
+    return ObservationData(pad(data.proxy_features), pad(data.normaliser_features), pad(data.mask))
+
+
+def observation_bucket(num_observations: int) -> int:
+    """The padded observation count for `num_observations`: the next power of two (at least 4)."""
+    return max(4, 1 << (max(num_observations, 1) - 1).bit_length())
+
+
+# --- the box prior and its unconstrained parameterisation ---------------------------------------
+
+
+def to_log_weights(z: jax.Array, config: ModelConfig) -> jax.Array:
+    """Unconstrained z (…, F) -> log weights θ in the prior box."""
+    return config.prior_low + (config.prior_high - config.prior_low) * jax.nn.sigmoid(z)
+
+
+def to_unconstrained(log_weights: jax.Array, config: ModelConfig) -> jax.Array:
+    """Log weights θ (…, F) strictly inside the box -> unconstrained z."""
+    unit = (log_weights - config.prior_low) / (config.prior_high - config.prior_low)
+    unit = jnp.clip(unit, 1e-6, 1 - 1e-6)  # float32 draws can sit on the box's edge
+    return jnp.log(unit) - jnp.log1p(-unit)
+
+
+def log_prior(log_weights: jax.Array, config: ModelConfig) -> jax.Array:
+    """Log density () of θ (F,) under the box prior: −F log(high − low) inside, −inf outside."""
+    inside = jnp.all((log_weights >= config.prior_low) & (log_weights <= config.prior_high))
+    value = -log_weights.shape[-1] * jnp.log(config.prior_high - config.prior_low)
+    return jnp.where(inside, value, -jnp.inf)
+
+
+def log_prior_unconstrained(z: jax.Array, config: ModelConfig) -> jax.Array:
+    """Log density () of z (F,): the box prior pushed through the logistic map (with its Jacobian)."""
+    # θ = low + (high − low) σ(z): log|dθ/dz| = log(high − low) + log σ(z) + log σ(−z); the
+    # log(high − low) terms cancel against the uniform density.
+    return jnp.sum(jax.nn.log_sigmoid(z) + jax.nn.log_sigmoid(-z))
+
+
+def sample_prior(rng_key: jax.Array, num_samples: int, num_features: int, config: ModelConfig) -> jax.Array:
+    """Draws (num_samples, F) of θ from the box prior."""
+    return jax.random.uniform(rng_key, (num_samples, num_features), minval=config.prior_low, maxval=config.prior_high)
+
+
+# --- the likelihood ------------------------------------------------------------------------------
+
+
+def observation_log_likelihoods(log_weights: jax.Array, data: ObservationData, beta: float) -> jax.Array:
+    """Per-observation IRD log likelihoods (N,) of θ (F,); padded rows give 0."""
+    weights = jnp.exp(log_weights)
+    proxy_reward = beta * (data.proxy_features @ weights)  # (N,)
+    normaliser_rewards = beta * (data.normaliser_features @ weights)  # (N, K)
+    num_normalisers = data.normaliser_features.shape[1]
+    # The observed proxy's own term is part of Z (the paper's choice).
+    terms = jnp.concatenate([normaliser_rewards, proxy_reward[:, None]], axis=1)
+    log_z = jax.nn.logsumexp(terms, axis=1) - jnp.log(num_normalisers + 1.0)
+    return data.mask * (proxy_reward - log_z)
+
+
+def log_likelihood(log_weights: jax.Array, data: ObservationData, beta: float) -> jax.Array:
+    """Total IRD log likelihood () of θ (F,) over every observation."""
+    return jnp.sum(observation_log_likelihoods(log_weights, data, beta))
+
+
+def log_posterior(log_weights: jax.Array, data: ObservationData, config: ModelConfig) -> jax.Array:
+    """Unnormalised log posterior () of θ (F,)."""
+    return log_prior(log_weights, config) + log_likelihood(log_weights, data, config.beta)
+
+
+def log_posterior_unconstrained(z: jax.Array, data: ObservationData, config: ModelConfig) -> jax.Array:
+    """Unnormalised log posterior () of z (F,), the space the samplers move in."""
+    return log_prior_unconstrained(z, config) + log_likelihood(to_log_weights(z, config), data, config.beta)
+
+
+def designer_model(data: ObservationData, config: ModelConfig) -> None:
+    """The same model as a NumPyro program: a site `log_weights` (F,) and a factor for the designer."""
+    num_features = data.proxy_features.shape[-1]
+    log_weights = numpyro.sample(
+        "log_weights",
+        dist.Uniform(config.prior_low, config.prior_high).expand([num_features]).to_event(1),
+    )
+    numpyro.factor("designer", log_likelihood(log_weights, data, config.beta))
+
+
+def numpyro_log_density(log_weights: jax.Array, data: ObservationData, config: ModelConfig) -> jax.Array:
+    """NumPyro's joint log density () of `designer_model` at θ (F,), in the constrained space."""
+    from numpyro.infer.util import log_density
+
+    value, _ = log_density(designer_model, (data, config), {}, {"log_weights": log_weights})
+    return value
+
+
+def numpyro_potential_fn(data: ObservationData, config: ModelConfig):
+    """NumPyro's potential (negative log density in its unconstrained space) of `designer_model`.
+
+    Returns:
+      (potential_fn(params dict) -> (), postprocess_fn(params dict) -> constrained dict).
+    """
+    from numpyro.infer.util import initialize_model
+
+    info = initialize_model(jax.random.key(0), designer_model, model_args=(data, config), dynamic_args=False)
+    return info.potential_fn, info.postprocess_fn

@@ -1,0 +1,112 @@
+"""The observation model: its formula, the NumPyro program agreeing with the pure JAX density,
+the prior's reparameterisation, and bad settings."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.special import logsumexp
+
+from ard_pp.model import (
+    ModelConfig,
+    ObservationData,
+    designer_model,
+    log_likelihood,
+    log_posterior,
+    log_posterior_unconstrained,
+    log_prior,
+    numpyro_log_density,
+    numpyro_potential_fn,
+    observation_bucket,
+    observation_log_likelihoods,
+    pad_observations,
+    to_log_weights,
+    to_unconstrained,
+)
+
+CONFIG = ModelConfig(beta=0.7, prior_low=-3.0, prior_high=3.0, num_normalisers=4)
+
+
+@pytest.fixture(scope="module")
+def data():
+    rng = np.random.default_rng(3)
+    return ObservationData(
+        proxy_features=jnp.asarray(rng.normal(size=(3, 2)), jnp.float32),
+        normaliser_features=jnp.asarray(rng.normal(size=(3, 4, 2)), jnp.float32),
+        mask=jnp.ones(3),
+    )
+
+
+def test_likelihood_is_the_ird_formula_with_the_proxy_in_z(data):
+    theta = np.array([0.3, -1.2])
+    w = np.exp(theta)
+    expected = 0.0
+    for n in range(3):
+        proxy = CONFIG.beta * np.asarray(data.proxy_features[n]) @ w
+        normalisers = CONFIG.beta * np.asarray(data.normaliser_features[n]) @ w
+        expected += proxy - (logsumexp(np.append(normalisers, proxy)) - np.log(5))
+    np.testing.assert_allclose(log_likelihood(jnp.asarray(theta), data, CONFIG.beta), expected, rtol=1e-5)
+
+
+def test_likelihood_is_bounded_by_log_k_plus_one(data):
+    # The proxy's own term in Z caps each observation's log likelihood at log(K + 1).
+    thetas = jax.random.uniform(jax.random.key(0), (200, 2), minval=-3, maxval=3)
+    values = jax.vmap(lambda t: observation_log_likelihoods(t, data, CONFIG.beta))(thetas)
+    assert np.all(np.asarray(values) <= np.log(5) + 1e-5)
+
+
+def test_numpyro_model_agrees_with_the_pure_jax_density(data):
+    for theta in jax.random.uniform(jax.random.key(1), (5, 2), minval=-2.9, maxval=2.9):
+        np.testing.assert_allclose(
+            numpyro_log_density(theta, data, CONFIG), log_posterior(theta, data, CONFIG), rtol=1e-5, atol=1e-5
+        )
+
+
+def test_numpyro_potential_is_our_unconstrained_density(data):
+    potential_fn, postprocess_fn = numpyro_potential_fn(data, CONFIG)
+    for z in jax.random.normal(jax.random.key(2), (5, 2)) * 2:
+        np.testing.assert_allclose(
+            -potential_fn({"log_weights": z}), log_posterior_unconstrained(z, data, CONFIG), rtol=1e-5, atol=1e-5
+        )
+        np.testing.assert_allclose(
+            postprocess_fn({"log_weights": z})["log_weights"], to_log_weights(z, CONFIG), rtol=1e-5
+        )
+
+
+def test_model_is_a_plain_numpyro_program(data):
+    from numpyro.handlers import seed, trace
+
+    sites = trace(seed(designer_model, 0)).get_trace(data, CONFIG)
+    assert sites["log_weights"]["value"].shape == (2,)
+    assert sites["designer"]["type"] == "sample"  # numpyro.factor is an observed pseudo-site
+
+
+def test_box_prior_and_its_reparameterisation():
+    assert float(log_prior(jnp.array([0.0, 2.9]), CONFIG)) == pytest.approx(-2 * np.log(6.0))
+    assert float(log_prior(jnp.array([0.0, 3.1]), CONFIG)) == -np.inf
+    theta = jnp.array([-2.5, 0.0, 2.5])
+    np.testing.assert_allclose(to_log_weights(to_unconstrained(theta, CONFIG), CONFIG), theta, atol=1e-5)
+
+
+def test_padding_changes_nothing(data):
+    theta = jnp.array([0.5, 0.1])
+    padded = pad_observations(data, 8)
+    assert padded.proxy_features.shape == (8, 2) and padded.num_observations == 3
+    np.testing.assert_allclose(log_likelihood(theta, padded, 0.7), log_likelihood(theta, data, 0.7), rtol=1e-6)
+    assert [observation_bucket(n) for n in (1, 4, 5, 9, 17)] == [4, 4, 8, 16, 32]
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"beta": 0.0}, "beta must be a positive"),
+        ({"beta": -1.0}, "beta must be a positive"),
+        ({"beta": float("nan")}, "beta must be a positive"),
+        ({"prior_low": 2.0, "prior_high": 1.0}, "low < high"),
+        ({"num_normalisers": 0}, "num_normalisers"),
+        ({"mode": "together"}, "mode must be"),
+    ],
+)
+def test_bad_model_settings(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        ModelConfig(**kwargs)
