@@ -40,12 +40,14 @@ def to_datatree(posterior: Posterior):
             attrs[name] = value.item()
         else:
             attrs[name] = value.tolist()
-    return az.from_dict(
+    tree = az.from_dict(
         {"posterior": {"log_weights": draws, "weights": np.exp(draws)}, "sample_stats": sample_stats},
         dims={"log_weights": ["feature"], "weights": ["feature"]},
         coords={"feature": list(posterior.features)},
-        attrs=attrs,
     )
+    tree.attrs.update(attrs)
+    tree["sample_stats"].attrs.update(attrs)
+    return tree
 
 
 def to_netcdf_bytes(posterior: Posterior) -> bytes:
@@ -79,10 +81,15 @@ def rhat(posterior: Posterior) -> np.ndarray:
 def pareto_khat(posterior: Posterior) -> float:
     """Pareto k̂ of the log importance weights (NaN when they are uniform)."""
     log_p = np.asarray(posterior.log_particle_weights).reshape(-1)
-    if np.ptp(log_p) < 1e-12:
+    if not is_weighted(posterior):
         return float("nan")
     _, khat = bjd.psis_weights(jnp.asarray(log_p))
     return float(khat)
+
+
+def is_weighted(posterior: Posterior) -> bool:
+    """Whether the draws carry non-uniform importance weights."""
+    return bool(np.ptp(posterior.log_particle_weights) > 1e-12)
 
 
 def is_particle_set(posterior: Posterior) -> bool:
@@ -152,8 +159,10 @@ def warnings(posterior: Posterior) -> list[str]:
         if before is not None and float(before) < 0.01 * posterior.num_draws:
             found.append(f"the last update left a weight ESS of {float(before):.0f} before resampling")
         khat = pareto_khat(posterior)
-        if np.isfinite(khat) and khat > KHAT_LIMIT:
+        if khat > KHAT_LIMIT:
             found.append(f"Pareto k-hat {khat:.2f} > {KHAT_LIMIT}: importance weights are unreliable")
+        elif np.isnan(khat) and is_weighted(posterior):
+            found.append("Pareto k-hat could not be estimated: the weights' tail is too extreme")
         return found
     if posterior.num_chains > 1:
         values = rhat(posterior)

@@ -17,3 +17,13 @@ def world() -> HighwayWorld:
 @pytest.fixture(scope="session")
 def rng() -> np.random.Generator:
     return np.random.default_rng(0)
+
+
+@pytest.fixture(scope="session")
+def fast_planner():
+    """A cheap planner for tests of what sits on top of planning (compiled once per session)."""
+    import dataclasses
+
+    from ard_pp.plan import PAPER
+
+    return dataclasses.replace(PAPER, num_steps=20, chunk_sizes=(1, 16, 64), name="test-fast")

@@ -1,0 +1,105 @@
+"""Diagnostics: agreement with ArviZ on the same draws, the DataTree layout, the summary table,
+and warnings that fire on a deliberately broken posterior (and stay quiet on a good one)."""
+
+import arviz as az
+import numpy as np
+import pytest
+
+from ard_pp import diagnostics
+from ard_pp.infer import Posterior
+
+FEATURES = ("a", "b", "c")
+
+
+def chains_posterior(draws: np.ndarray, backend: str = "mcmc-nuts", **info) -> Posterior:
+    num = draws.shape[0] * draws.shape[1]
+    return Posterior(draws, np.full(draws.shape[:2], -np.log(num)), backend, FEATURES, 2, info)
+
+
+@pytest.fixture(scope="module")
+def mixed():
+    rng = np.random.default_rng(0)
+    # AR(1) chains: autocorrelated but well mixed.
+    draws = np.zeros((4, 800, 3))
+    for t in range(1, 800):
+        draws[:, t] = 0.6 * draws[:, t - 1] + rng.normal(size=(4, 3))
+    return chains_posterior(draws, acceptance_rate=rng.random((4, 800)), diverging=np.zeros((4, 800), bool))
+
+
+@pytest.fixture(scope="module")
+def stuck():
+    rng = np.random.default_rng(1)
+    draws = rng.normal(size=(4, 800, 3))
+    draws[0] += 5.0  # one chain sits somewhere else
+    return chains_posterior(draws)
+
+
+def test_ess_and_rhat_equal_arviz_on_the_same_draws(mixed, stuck):
+    """BlackJAX computes in float32 and ArviZ in float64: agreement to 1% on ESS (values near 7 for
+    the stuck chains), 1e-4 on R-hat."""
+    for posterior in (mixed, stuck):
+        tree = diagnostics.to_datatree(posterior)
+        np.testing.assert_allclose(
+            diagnostics.ess_bulk(posterior), az.ess(tree, var_names=["log_weights"])["log_weights"].values, rtol=1e-2
+        )
+        arviz_tail = az.ess(tree, var_names=["log_weights"], method="tail", prob=(0.05, 0.95))["log_weights"].values
+        np.testing.assert_allclose(diagnostics.ess_tail(posterior), arviz_tail, rtol=1e-2)
+        np.testing.assert_allclose(
+            diagnostics.rhat(posterior), az.rhat(tree, var_names=["log_weights"])["log_weights"].values, rtol=1e-4
+        )
+
+
+def test_datatree_layout(mixed):
+    tree = diagnostics.to_datatree(mixed)
+    assert tree["posterior"]["log_weights"].dims == ("chain", "draw", "feature")
+    assert list(tree["posterior"]["feature"].values) == list(FEATURES)
+    np.testing.assert_allclose(tree["posterior"]["weights"].values, np.exp(mixed.log_weights))
+    assert set(tree["sample_stats"].data_vars) >= {"acceptance_rate", "diverging", "log_particle_weight"}
+    assert tree.attrs["backend"] == "mcmc-nuts"
+
+
+def test_netcdf_round_trip(mixed, tmp_path):
+    data = diagnostics.to_netcdf_bytes(mixed)
+    path = tmp_path / "p.nc"
+    path.write_bytes(data)
+    tree = az.from_netcdf(str(path))
+    np.testing.assert_allclose(tree["posterior"]["log_weights"].values, mixed.log_weights)
+
+
+def test_summary_states_its_interval_and_matches_numpy(mixed):
+    table = diagnostics.summary(mixed, ci_prob=0.9)
+    assert table.attrs["interval"] == "equal-tailed, 90%"
+    assert list(table.columns[:4]) == ["mean", "sd", "eti90_lb", "eti90_ub"]
+    flat = mixed.log_weights.reshape(-1, 3)
+    np.testing.assert_allclose(table["mean"], flat.mean(axis=0), atol=1e-9)
+    np.testing.assert_allclose(table["eti90_lb"], np.quantile(flat, 0.05, axis=0), atol=0.02)
+    assert np.all(table["r_hat"] < 1.01) and np.all(table["mcse_mean"] > 0)
+
+
+def test_warnings_flag_a_non_mixed_chain_and_not_a_good_one(mixed, stuck):
+    assert diagnostics.warnings(mixed) == []
+    found = diagnostics.warnings(stuck)
+    assert any("R-hat" in w for w in found), found
+
+
+def test_particle_sets_report_weight_ess_and_pareto_k():
+    rng = np.random.default_rng(2)
+    draws = rng.normal(size=(1, 2000, 3))
+    heavy = rng.exponential(size=2000) * 1.2  # weights with a Pareto tail of index ~1.2
+    log_p = heavy - np.logaddexp.reduce(heavy)
+    posterior = Posterior(draws, log_p[None], "sir", FEATURES, 1, {})
+    table = diagnostics.summary(posterior)
+    assert {"weight_ess", "pareto_k", "unique_particles"} <= set(table.columns)
+    assert table["weight_ess"].iloc[0] == pytest.approx(1 / np.sum(np.exp(2 * log_p)))
+    assert table["pareto_k"].iloc[0] > 0.7
+    assert any("k-hat" in w for w in diagnostics.warnings(posterior))
+    # Weighted moments.
+    p = np.exp(log_p)
+    np.testing.assert_allclose(table["mean"], p @ draws[0], atol=1e-9)
+
+
+def test_collapsed_particles_are_flagged():
+    draws = np.repeat(np.random.default_rng(3).normal(size=(1, 5, 3)), 200, axis=1)  # 5 distinct of 1000
+    posterior = Posterior(draws, np.full((1, 1000), -np.log(1000)), "sir", FEATURES, 1, {})
+    assert any("collapsed" in w for w in diagnostics.warnings(posterior))
+    assert diagnostics.particle_ess(posterior) == 5
