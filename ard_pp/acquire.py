@@ -1,0 +1,221 @@
+"""Proposing the next environment (SPEC §5): maximal information and the paper's baselines.
+
+Maximal information plans N_p posterior particles on N_cand candidate environments in one batched
+call. For candidate M and a hypothesised truth w_j (a particle), the next proxy is taken to be w_j
+itself; the belief after it is q_j(i) ∝ π(i) P(w_j | w_i, {M}), with Z from the particles' own
+plans on M. The score is H[π] − mean_j H[q_j], with the Monte-Carlo standard error of that mean
+over the hypotheses j. Two entropy estimators: the original's sum over features of histogram
+entropies of log w, and the discrete entropy of the particle weights.
+
+Baselines: random (uniform over the candidate pool), difficult (uniform among the most difficult
+pool tasks) and violations (most violations by the posterior mean's plan).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ard_pp.env.base import World
+from ard_pp.env.highway import difficulty
+from ard_pp.infer.posterior import Posterior
+from ard_pp.model import ModelConfig
+from ard_pp.plan import PlannerConfig, plan_trajectories
+
+ACQUISITIONS = ("max_info", "random", "difficult", "violations")
+ENTROPIES = ("histogram", "weights")
+
+
+@dataclass(frozen=True)
+class AcquisitionSettings:
+    """Attributes:
+    num_candidates: N_cand environments drawn uniformly from the pool (paper 64).
+    num_particles: N_p posterior particles planned on every candidate (paper 500).
+    entropy: "histogram" (the original's estimator) or "weights" (discrete entropy of q).
+    num_bins: histogram bins over the prior box, per feature.
+    num_difficult: the size of the 'most difficult' set the difficult baseline draws from.
+    """
+
+    num_candidates: int = 64
+    num_particles: int = 500
+    entropy: str = "histogram"
+    num_bins: int = 200
+    num_difficult: int = 1000
+
+    def __post_init__(self) -> None:
+        if self.entropy not in ENTROPIES:
+            raise ValueError(f"entropy must be one of {ENTROPIES}, got {self.entropy!r}")
+        for name in ("num_candidates", "num_particles", "num_bins", "num_difficult"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+
+class Proposal(NamedTuple):
+    """Proposed environments, best first.
+
+    Attributes:
+      acquisition: the acquisition's name.
+      tasks: the top-k environments (k, task_dim).
+      scores: their scores (k,) (random: 0; difficult: the difficulty metric).
+      standard_errors: Monte-Carlo standard errors of the scores (k,) (0 where exact).
+      candidate_tasks: every candidate scored (N_cand, task_dim).
+      candidate_scores: their scores (N_cand,).
+      candidate_standard_errors: (N_cand,).
+    """
+
+    acquisition: str
+    tasks: np.ndarray
+    scores: np.ndarray
+    standard_errors: np.ndarray
+    candidate_tasks: np.ndarray
+    candidate_scores: np.ndarray
+    candidate_standard_errors: np.ndarray
+
+
+def _entropy(probabilities: jax.Array, bins: jax.Array, kind: str, num_bins: int) -> jax.Array:
+    """Entropy of each column of `probabilities` (N_i, N_j) over the particles i.
+
+    "weights": −Σ_i q log q. "histogram": Σ_f of the entropy of the q-weighted histogram of θ_f,
+    with particle i in bin bins[f, i].
+    """
+    if kind == "weights":
+        return -jnp.sum(jax.scipy.special.xlogy(probabilities, probabilities), axis=0)
+    total = jnp.zeros(probabilities.shape[1], probabilities.dtype)
+    for f in range(bins.shape[0]):
+        histogram = jax.ops.segment_sum(probabilities, bins[f], num_segments=num_bins)  # (num_bins, N_j)
+        total = total - jnp.sum(jax.scipy.special.xlogy(histogram, histogram), axis=0)
+    return total
+
+
+@partial(jax.jit, static_argnames=("kind", "num_bins"))
+def information_gain(
+    log_weights: jax.Array,
+    log_pi: jax.Array,
+    features: jax.Array,
+    beta: float,
+    bins: jax.Array,
+    kind: str = "histogram",
+    num_bins: int = 200,
+) -> tuple[jax.Array, jax.Array]:
+    """Expected information gain of each candidate, and its Monte-Carlo standard error.
+
+    Args:
+      log_weights: particles θ_i (N, F).
+      log_pi: their normalised log weights π (N,).
+      features: feature sums of particle i's plan on candidate c (C, N, F).
+      beta: the designer's rationality.
+      bins: histogram bin of particle i for feature f (F, N), for kind="histogram".
+      kind: "histogram" or "weights".
+      num_bins: number of histogram bins.
+
+    Returns:
+      (scores (C,), standard errors (C,)).
+    """
+    weights = jnp.exp(log_weights)
+    num = log_weights.shape[0]
+    pi = jnp.exp(log_pi)
+    prior_entropy = _entropy(pi[:, None], bins, kind, num_bins)[0]
+
+    def per_candidate(phi):
+        rewards = beta * weights @ phi.T  # [i, k] = β w_i · Φ_k
+        log_z = jax.nn.logsumexp(rewards, axis=1) - jnp.log(num)  # Z(w_i) from the particles' own plans
+        log_q = log_pi[:, None] + rewards - log_z[:, None]  # hypothesis j in column j
+        q = jnp.exp(log_q - jax.nn.logsumexp(log_q, axis=0, keepdims=True))
+        gains = prior_entropy - _entropy(q, bins, kind, num_bins)  # (N_j,)
+        mean = pi @ gains
+        variance = pi @ (gains - mean) ** 2
+        return mean, jnp.sqrt(variance / num)
+
+    return jax.lax.map(per_candidate, features)
+
+
+def histogram_bins(log_weights: np.ndarray, model: ModelConfig, num_bins: int) -> np.ndarray:
+    """Bin index (F, N) of each particle's θ_f on `num_bins` equal bins over the prior box."""
+    unit = (np.asarray(log_weights) - model.prior_low) / (model.prior_high - model.prior_low)
+    return np.clip(np.floor(unit * num_bins), 0, num_bins - 1).astype(np.int32).T
+
+
+def check_request(acquisition: str, num_candidates: int, top_k: int, pool_size: int) -> None:
+    """ValueError naming the problem with an acquisition request."""
+    if acquisition not in ACQUISITIONS:
+        raise ValueError(f"unknown acquisition {acquisition!r}; known: {list(ACQUISITIONS)}")
+    if not 1 <= num_candidates <= pool_size:
+        raise ValueError(f"num_candidates must be in [1, {pool_size}] (the candidate pool), got {num_candidates}")
+    if not 1 <= top_k <= num_candidates:
+        raise ValueError(f"top_k must be in [1, num_candidates={num_candidates}], got {top_k}")
+
+
+def _top(acquisition, candidates, scores, errors, top_k) -> Proposal:
+    order = np.argsort(-scores, kind="stable")[:top_k]
+    return Proposal(acquisition, candidates[order], scores[order], errors[order], candidates, scores, errors)
+
+
+def propose(
+    rng_key: jax.Array,
+    acquisition: str,
+    posterior: Posterior | None,
+    world: World,
+    planner: PlannerConfig,
+    model: ModelConfig,
+    pool: np.ndarray,
+    settings: AcquisitionSettings | None = None,
+    top_k: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> Proposal:
+    """Score candidates drawn from `pool` (N, task_dim) and return the top-k.
+
+    Raises:
+      ValueError: unknown acquisition, N_cand or top_k out of range, or no posterior yet (every
+        acquisition but random and difficult needs one).
+    """
+    settings = settings or AcquisitionSettings()
+    check_request(acquisition, settings.num_candidates, top_k, len(pool))
+    key_candidates, key_particles = jax.random.split(rng_key)
+
+    if acquisition == "difficult":
+        hardest = np.argsort(-difficulty(pool), kind="stable")[: settings.num_difficult]
+        chosen = np.asarray(
+            jax.random.choice(key_candidates, hardest, (min(settings.num_candidates, len(hardest)),), replace=False)
+        )
+        candidates = pool[chosen]
+        return _top(acquisition, candidates, difficulty(candidates), np.zeros(len(candidates)), top_k)
+
+    index = np.asarray(jax.random.choice(key_candidates, len(pool), (settings.num_candidates,), replace=False))
+    candidates = np.asarray(pool[index], dtype=np.float32)
+    if acquisition == "random":
+        zeros = np.zeros(len(candidates))
+        return Proposal(acquisition, candidates[:top_k], zeros[:top_k], zeros[:top_k], candidates, zeros, zeros)
+
+    if posterior is None:
+        raise ValueError(f"acquisition {acquisition!r} needs a posterior: give at least one observation first")
+    if posterior.features != tuple(world.features):
+        raise ValueError(f"posterior features {posterior.features} differ from the world's {world.features}")
+
+    if acquisition == "violations":
+        mean_weights = np.exp(posterior.mean())
+        plans = plan_trajectories(np.tile(mean_weights, (len(candidates), 1)), candidates, planner, world, progress)
+        counts = np.sum([plans.violations[name] for name in world.violation_names], axis=0).astype(float)
+        return _top(acquisition, candidates, counts, np.zeros(len(candidates)), top_k)
+
+    particles = posterior.resample(key_particles, settings.num_particles)  # equal weights
+    num = len(particles)
+    plans = plan_trajectories(
+        np.tile(np.exp(particles), (len(candidates), 1)), np.repeat(candidates, num, axis=0), planner, world, progress
+    )
+    features = plans.features.reshape(len(candidates), num, -1)
+    scores, errors = information_gain(
+        jnp.asarray(particles),
+        jnp.full(num, -np.log(num)),
+        jnp.asarray(features),
+        model.beta,
+        jnp.asarray(histogram_bins(particles, model, settings.num_bins)),
+        kind=settings.entropy,
+        num_bins=settings.num_bins,
+    )
+    return _top(acquisition, candidates, np.asarray(scores, np.float64), np.asarray(errors, np.float64), top_k)

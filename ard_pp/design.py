@@ -1,0 +1,223 @@
+"""The assisted design loop: one immutable session value and pure steps on it.
+
+    session = start_session(DesignConfig(...), seed=0)
+    session = update(session, proxy, [task])          # a proxy from the designer (or simulated_update)
+    proposal = propose(session, "max_info", top_k=1)  # the next environment to look at
+    report = evaluate(session, reference)             # regret on held-out environments
+
+Every random draw comes from `jax.random.fold_in(key(seed), step)`, so a session rebuilt from its
+observations proposes exactly what the original would have. A step that fails raises and leaves
+the session it was given untouched.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any, NamedTuple
+
+import jax
+import numpy as np
+
+from ard_pp import acquire, evidence
+from ard_pp.env.base import World
+from ard_pp.env.highway import HighwayWorld
+from ard_pp.evaluate import DeployReference, Evaluation, evaluate_weights, true_weights_for
+from ard_pp.infer import Posterior, default_settings, infer
+from ard_pp.model import ModelConfig
+from ard_pp.plan import DEFAULT, PlannerConfig
+
+# Stream identifiers for fold_in: each kind of draw has its own key stream.
+_NORMALISERS, _INFERENCE, _PROPOSAL, _DESIGNER, _EVALUATION = range(5)
+
+
+@dataclass(frozen=True)
+class DesignConfig:
+    """Static settings of a design session.
+
+    Attributes:
+      world: the world (active features included).
+      model: the observation model (β, prior box, K normalisers, mode).
+      planner: the planner of every trajectory.
+      backend: "sir", "smc", "mcmc" or "rwm".
+      backend_settings: the backend's settings (its defaults when None).
+      acquisition: the acquisition's sizes and estimator.
+    """
+
+    world: World = field(default_factory=HighwayWorld)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    planner: PlannerConfig = DEFAULT
+    backend: str = "sir"
+    backend_settings: Any = None
+    acquisition: acquire.AcquisitionSettings = field(default_factory=acquire.AcquisitionSettings)
+
+    def __post_init__(self) -> None:
+        settings = default_settings(self.backend) if self.backend_settings is None else self.backend_settings
+        expected = type(default_settings(self.backend))
+        if not isinstance(settings, expected):
+            raise ValueError(f"backend {self.backend!r} takes {expected.__name__}, got {type(settings).__name__}")
+        object.__setattr__(self, "backend_settings", settings)
+
+
+class UpdateRecord(NamedTuple):
+    """What one update did: the proxy, its environment set, and the belief afterwards."""
+
+    proxy: np.ndarray
+    tasks: np.ndarray
+    posterior_mean: np.ndarray
+    posterior_sd: np.ndarray
+    log_evidence_increment: float
+
+
+@dataclass(frozen=True)
+class DesignSession:
+    """A design session: configuration, seed, evidence, the current posterior and its history."""
+
+    config: DesignConfig
+    seed: int
+    evidence: evidence.Evidence
+    posterior: Posterior | None = None
+    history: tuple[UpdateRecord, ...] = ()
+
+    @property
+    def world(self) -> World:
+        return self.evidence.world
+
+    @property
+    def version(self) -> int:
+        """The number of updates applied."""
+        return len(self.history)
+
+    def key(self, stream: int, *extra: int) -> jax.Array:
+        """The key of draw `stream` at this version (and `extra` sub-indices)."""
+        key = jax.random.fold_in(jax.random.fold_in(jax.random.key(self.seed), stream), self.version)
+        for index in extra:
+            key = jax.random.fold_in(key, index)
+        return key
+
+
+def start_session(config: DesignConfig, seed: int = 0) -> DesignSession:
+    """A new session with its normalisers drawn and nothing observed."""
+    key = jax.random.fold_in(jax.random.key(seed), _NORMALISERS)
+    return DesignSession(config, seed, evidence.new_evidence(key, config.world, config.model, config.planner))
+
+
+def _log_evidence_increment(posterior: Posterior, previous: Posterior | None) -> float:
+    if "log_evidence_increment" in posterior.info:
+        return float(posterior.info["log_evidence_increment"])
+    if "log_evidence" in posterior.info:
+        before = float(previous.info.get("log_evidence", 0.0)) if previous is not None else 0.0
+        return float(posterior.info["log_evidence"]) - before
+    return float("nan")
+
+
+def update(
+    session: DesignSession, proxy, new_tasks, progress: Callable[[int, int], None] | None = None
+) -> DesignSession:
+    """The session after the designer gave `proxy` (F,) tuned on `new_tasks` (M, task_dim).
+
+    The environment set follows the mode (independent: `new_tasks`; joint: every environment so far
+    plus `new_tasks`).
+    """
+    environments = evidence.environment_set(session.evidence, new_tasks)
+    gathered = evidence.observe(session.evidence, proxy, environments, progress=progress)
+    return _reinfer(session, gathered, proxy=np.asarray(proxy, np.float32), tasks=environments)
+
+
+def _reinfer(session: DesignSession, gathered: evidence.Evidence, proxy, tasks) -> DesignSession:
+    config = session.config
+    previous = (
+        session.posterior
+        if session.posterior is not None and session.posterior.features == gathered.world.features
+        else None
+    )
+    posterior = infer(
+        config.backend,
+        session.key(_INFERENCE),
+        gathered.data(),
+        config.model,
+        gathered.world.features,
+        config.backend_settings,
+        previous=previous,
+    )
+    record = UpdateRecord(proxy, tasks, posterior.mean(), posterior.sd(), _log_evidence_increment(posterior, previous))
+    return replace(session, evidence=gathered, posterior=posterior, history=session.history + (record,))
+
+
+def add_feature(session: DesignSession, name: str, progress: Callable[[int, int], None] | None = None) -> DesignSession:
+    """Feature augmentation: the world gains `name`, old observations are re-scored, normalisers
+    redrawn and re-planned, and the posterior is inferred afresh over F + 1 features."""
+    if not session.evidence.observations:
+        world = session.world.with_feature(name)
+        return start_session(replace(session.config, world=world), session.seed)
+    gathered = evidence.add_feature(session.key(_NORMALISERS), session.evidence, name, progress=progress)
+    last = session.history[-1]
+    return _reinfer(replace(session, posterior=None), gathered, proxy=np.append(last.proxy, 0.0), tasks=last.tasks)
+
+
+def simulated_update(
+    session: DesignSession, new_tasks, true_weights: np.ndarray | None = None, beta: float = 0.1
+) -> DesignSession:
+    """An update with the simulated designer of SPEC §4 choosing the proxy."""
+    true_weights = true_weights_for(session.world) if true_weights is None else true_weights
+    environments = evidence.environment_set(session.evidence, new_tasks)
+    planned = evidence.plan_normalisers(session.evidence, environments)
+    proxy = evidence.simulated_proxy(session.key(_DESIGNER), planned, environments, true_weights, beta)
+    return update(replace(session, evidence=planned), proxy, new_tasks)
+
+
+def propose(
+    session: DesignSession,
+    acquisition: str = "max_info",
+    top_k: int = 1,
+    num_candidates: int | None = None,
+    seed: int | None = None,
+    pool: np.ndarray | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> acquire.Proposal:
+    """The top-k next environments under the current posterior.
+
+    Raises:
+      ValueError: no observation yet (for posterior-based acquisitions), an unknown acquisition,
+        or sizes out of range.
+    """
+    settings = session.config.acquisition
+    if num_candidates is not None:
+        settings = replace(settings, num_candidates=num_candidates)
+    if session.posterior is None and acquisition in ("max_info", "violations"):
+        raise ValueError("a proposal needs a posterior: update the session with at least one observation first")
+    pool = session.world.devel_tasks() if pool is None else pool
+    key = session.key(_PROPOSAL) if seed is None else jax.random.key(seed)
+    return acquire.propose(
+        key,
+        acquisition,
+        session.posterior,
+        session.world,
+        session.config.planner,
+        session.config.model,
+        pool,
+        settings,
+        top_k,
+        progress,
+    )
+
+
+def posterior_weight_samples(session: DesignSession, num_samples: int) -> np.ndarray:
+    """Equal-weight draws of w (linear) from the posterior (num_samples, F)."""
+    if session.posterior is None:
+        raise ValueError("no posterior yet: update the session with at least one observation first")
+    return np.exp(session.posterior.resample(session.key(_EVALUATION), num_samples))
+
+
+def evaluate(
+    session: DesignSession,
+    reference: DeployReference,
+    num_samples: int = 64,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Evaluation]:
+    """Regret and violations of `num_samples` posterior draws and of the latest proxy."""
+    samples = posterior_weight_samples(session, num_samples)
+    world, planner = session.world, session.config.planner
+    report = {"posterior": evaluate_weights(samples, reference, world, planner, progress)}
+    report["proxy"] = evaluate_weights(session.history[-1].proxy[None], reference, world, planner)
+    return report

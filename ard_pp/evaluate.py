@@ -1,0 +1,112 @@
+"""Evaluating reward weights on held-out environments (SPEC §6).
+
+Relative regret of weights w on environment M:
+    (R_{w*}(ξ*) − R_{w*}(ξ_w)) / (R_{w*}(ξ*) − R_min),
+where ξ* is the plan of the true weights w* and R_min the worst one-step reward under w*. The w*
+plans on the deploy sample are computed once (`build_deploy_reference`) and reused.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import numpy as np
+
+from ard_pp.env import highway
+from ard_pp.env.base import World
+from ard_pp.plan import PlannerConfig, plan_trajectories
+
+DEPLOY_SAMPLE_SEED = 6  # the fixed key of the 500-task deploy sample: the same for every run
+
+
+def true_weights_for(world: World, true_weights: dict[str, float] | None = None) -> np.ndarray:
+    """w* in the world's feature order (F,), zero on features the true reward does not use."""
+    true_weights = true_weights or dict(zip(highway.FEATURES, highway.TRUE_WEIGHTS.tolist()))
+    return np.array([true_weights.get(f, 0.0) for f in world.features], dtype=np.float32)
+
+
+class DeployReference(NamedTuple):
+    """The w* plans on a fixed deploy sample.
+
+    Attributes:
+      tasks: (M, task_dim).
+      true_rewards: R_{w*}(ξ*) per task (M,).
+      true_violations: name -> counts of ξ* (M,).
+      reward_min: R_min of the regret's denominator.
+    """
+
+    tasks: np.ndarray
+    true_rewards: np.ndarray
+    true_violations: dict[str, np.ndarray]
+    reward_min: float
+
+
+class Evaluation(NamedTuple):
+    """Regret and violations of S weight vectors on M tasks.
+
+    Attributes:
+      regret: relative regret (S, M).
+      mean_regret: over tasks and weights.
+      violations: name -> mean count per trajectory.
+      true_rewards: R_{w*} of the weights' plans (S, M).
+    """
+
+    regret: np.ndarray
+    mean_regret: float
+    violations: dict[str, float]
+    true_rewards: np.ndarray
+
+
+def deploy_sample(world: World, num_tasks: int = 500, seed: int = DEPLOY_SAMPLE_SEED) -> np.ndarray:
+    """`num_tasks` deploy environments drawn without replacement with a fixed key."""
+    deploy = world.deploy_tasks()
+    if not 1 <= num_tasks <= len(deploy):
+        raise ValueError(f"num_tasks must be in [1, {len(deploy)}], got {num_tasks}")
+    index = np.asarray(jax.random.choice(jax.random.key(seed), len(deploy), (num_tasks,), replace=False))
+    return deploy[np.sort(index)]
+
+
+def build_deploy_reference(
+    world: World,
+    planner: PlannerConfig,
+    num_tasks: int = 500,
+    seed: int = DEPLOY_SAMPLE_SEED,
+    tasks: np.ndarray | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> DeployReference:
+    """Plan w* once on the deploy sample (or on `tasks`)."""
+    tasks = deploy_sample(world, num_tasks, seed) if tasks is None else np.asarray(tasks, np.float32)
+    true_weights = true_weights_for(world)
+    plans = plan_trajectories(np.tile(true_weights, (len(tasks), 1)), tasks, planner, world, progress)
+    return DeployReference(tasks, plans.rewards(true_weights), plans.violations, highway.REWARD_MIN)
+
+
+def evaluate_weights(
+    weights: np.ndarray,
+    reference: DeployReference,
+    world: World,
+    planner: PlannerConfig,
+    progress: Callable[[int, int], None] | None = None,
+) -> Evaluation:
+    """Plan each of `weights` (S, F) (linear, positive) on every reference task and score the plans."""
+    weights = np.atleast_2d(np.asarray(weights, dtype=np.float32))
+    num_weights, num_tasks = len(weights), len(reference.tasks)
+    plans = plan_trajectories(
+        np.repeat(weights, num_tasks, axis=0), np.tile(reference.tasks, (num_weights, 1)), planner, world, progress
+    )
+    true_rewards = plans.rewards(true_weights_for(world)).reshape(num_weights, num_tasks)
+    denominator = reference.true_rewards - reference.reward_min
+    regret = (reference.true_rewards - true_rewards) / denominator
+    violations = {name: float(np.mean(counts)) for name, counts in plans.violations.items()}
+    return Evaluation(regret, float(np.mean(regret)), violations, true_rewards)
+
+
+def edge_case_ratio(
+    weights: np.ndarray, task: np.ndarray, deploy_evaluation: Evaluation, world: World, planner: PlannerConfig
+) -> float:
+    """Mean regret of `weights` on `task` over their mean regret on the deploy sample."""
+    reference = build_deploy_reference(world, planner, tasks=np.asarray(task, np.float32).reshape(1, -1))
+    on_task = evaluate_weights(weights, reference, world, planner)
+    return float(on_task.mean_regret / max(deploy_evaluation.mean_regret, 1e-12))

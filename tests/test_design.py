@@ -1,0 +1,91 @@
+"""The design loop end to end with tiny sizes: it improves regret, is reproducible, and a failed
+step leaves the session as it was."""
+
+import numpy as np
+import pytest
+
+from ard_pp import design
+from ard_pp.acquire import AcquisitionSettings
+from ard_pp.env.highway import INITIAL_TASKS, HighwayWorld
+from ard_pp.evaluate import build_deploy_reference
+from ard_pp.infer import SIRSettings
+from ard_pp.model import ModelConfig
+from ard_pp.plan import PAPER
+
+
+@pytest.fixture(scope="module")
+def config():
+    # The paper planner: with a weaker one every reward plans alike and regret says little.
+    return design.DesignConfig(
+        world=HighwayWorld(),
+        model=ModelConfig(num_normalisers=300, mode="joint"),
+        planner=PAPER,
+        backend="sir",
+        backend_settings=SIRSettings(num_particles=2000, rejuvenation_steps=5),
+        acquisition=AcquisitionSettings(num_candidates=8, num_particles=24),
+    )
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return build_deploy_reference(HighwayWorld(), PAPER, num_tasks=40)
+
+
+@pytest.fixture(scope="module")
+def loop(config, reference):
+    """Start on T1, then three rounds of max-info proposals answered by the simulated designer."""
+    session = design.simulated_update(design.start_session(config, seed=3), INITIAL_TASKS[:1])
+    regrets = [design.evaluate(session, reference, num_samples=16)["posterior"].mean_regret]
+    for _ in range(3):
+        proposal = design.propose(session, "max_info")
+        session = design.simulated_update(session, proposal.tasks[:1])
+        regrets.append(design.evaluate(session, reference, num_samples=16)["posterior"].mean_regret)
+    return session, regrets
+
+
+def test_a_short_loop_improves_regret(loop):
+    session, regrets = loop
+    assert session.version == 4 and session.posterior.num_observations == 4
+    assert regrets[-1] < regrets[0], regrets
+
+
+def test_joint_mode_accumulates_environments(loop):
+    session, _ = loop
+    sizes = [len(record.tasks) for record in session.history]
+    assert sizes == [1, 2, 3, 4]
+
+
+def test_a_rebuilt_session_proposes_the_same(loop, config):
+    session, _ = loop
+    rebuilt = design.start_session(config, seed=3)
+    for record in session.history:
+        rebuilt = design.update(rebuilt, record.proxy, record.tasks[-1:])
+    np.testing.assert_allclose(rebuilt.posterior.mean(), session.posterior.mean(), rtol=1e-5)
+    np.testing.assert_array_equal(design.propose(rebuilt).tasks, design.propose(session).tasks)
+
+
+def test_a_failed_update_leaves_the_session_intact(loop):
+    session, _ = loop
+    before = session.posterior
+    with pytest.raises(ValueError, match="must be positive"):
+        design.update(session, -np.ones(6), INITIAL_TASKS[:1])
+    with pytest.raises(ValueError, match="environment set is empty"):
+        design.update(session, np.ones(6), np.zeros((0, 6)))
+    assert session.posterior is before and session.version == 4
+
+
+def test_proposal_before_any_observation_is_refused(config):
+    with pytest.raises(ValueError, match="at least one observation"):
+        design.propose(design.start_session(config), "max_info")
+    # Random needs no posterior.
+    assert design.propose(design.start_session(config), "random").tasks.shape == (1, 6)
+
+
+def test_feature_augmentation_in_a_session(loop):
+    session, _ = loop
+    augmented = design.add_feature(session, "speed_over")
+    assert augmented.world.features[-1] == "speed_over"
+    assert augmented.posterior.log_weights.shape[-1] == 7
+    assert augmented.evidence.normaliser_log_weights.shape == (300, 7)
+    assert augmented.evidence.num_observations == 4
+    assert design.propose(augmented).tasks.shape == (1, 6)
