@@ -1,4 +1,8 @@
-"""The `ard` command line: `ard demo` plans and renders the paper's two initial environments."""
+"""The `ard` command line.
+
+ard demo      an assisted design session (simulated designer), max-info against random
+ard initial   plan and render the paper's two initial environments
+"""
 
 from __future__ import annotations
 
@@ -9,7 +13,8 @@ import sys
 import time
 
 
-def _demo(args: argparse.Namespace) -> int:
+def _initial(args: argparse.Namespace) -> int:
+    """Plan and render the paper's two initial environments with w* and a cone-blind proxy."""
     import numpy as np
 
     from ard_pp.env import highway
@@ -42,9 +47,8 @@ def _demo(args: argparse.Namespace) -> int:
             i = d * len(tasks) + t
             flagged = {k: int(v[i]) for k, v in result.violations.items() if v[i]}
             print(f"T{t + 1:<4} {name:<22} {true_rewards[i]:>12.3f}  {flagged or 'none'}")
-            summary.append(
-                {"task": f"T{t + 1}", "design": name, "true_reward": float(true_rewards[i]), "violations": flagged}
-            )
+            row = {"task": f"T{t + 1}", "design": name, "true_reward": float(true_rewards[i]), "violations": flagged}
+            summary.append(row)
 
     for t in range(len(tasks)):
         trajectories = {name: result.states[d * len(tasks) + t] for d, name in enumerate(designs)}
@@ -56,12 +60,94 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _preset(args: argparse.Namespace):
+    import dataclasses
+
+    from ard_pp.experiment import PRESETS_BY_NAME
+
+    preset = PRESETS_BY_NAME[args.preset]
+    overrides = {
+        "num_iterations": args.iterations,
+        "num_normalisers": args.normalisers,
+        "num_particles": args.particles,
+        "num_candidates": args.candidates,
+        "planner": args.planner,
+    }
+    return dataclasses.replace(preset, **{k: v for k, v in overrides.items() if v is not None})
+
+
+def _demo(args: argparse.Namespace) -> int:
+    """An assisted design session with the simulated designer: max-info against random."""
+    from tqdm import tqdm
+
+    from ard_pp import figures
+    from ard_pp.experiment import RunSpec, run_experiment
+
+    _initial(args)
+    preset = _preset(args)
+    specs = [RunSpec(seed=args.seed, acquisition=a, mode=args.mode) for a in args.acquisitions.split(",")]
+    path = os.path.join(args.out, "demo_runs.json")
+    print(
+        f"\nassisted design ({args.mode} mode, seed {args.seed}, preset {preset.name!r}: K={preset.num_normalisers}, "
+        f"N_p={preset.num_particles}, N_cand={preset.num_candidates}, {preset.num_iterations} iterations, "
+        f"planner {preset.planner!r}); progress is saved to {path}"
+    )
+    bar = tqdm(total=len(specs) * preset.num_iterations, desc="design iterations", unit="it", leave=False)
+    header = (
+        f"{'run':<30} {'it':>2} {'regret post.':>12} {'regret proxy':>12} {'violations post.':>16} "
+        f"{'score':>12} {'edge ratio':>10}"
+    )
+
+    def log(message: str) -> None:
+        if message.startswith("  ") and "iteration" in message:
+            bar.update(1)
+        else:
+            tqdm.write(message)
+
+    record = run_experiment(specs, preset, path, resume=not args.fresh, log=log)
+    bar.close()
+    print("\n" + header + "\n" + "-" * len(header))
+    for spec in specs:
+        run = record.runs[spec.key]
+        for row in run["iterations"]:
+            violations = sum(row["violations_posterior"].values())
+            score = f"{row['proposal_score']:.3f}±{row['proposal_standard_error']:.3f}"
+            print(
+                f"{spec.key:<30} {row['iteration'] + 1:>2} {row['regret_posterior']:>12.3f} "
+                f"{row['regret_proxy']:>12.3f} "
+                f"{violations:>16.2f} {score:>12} {row['edge_case_ratio']:>10.2f}"
+            )
+        final = run["final"]
+        print(f"{spec.key:<30} {'end':>2} {final['regret_posterior']:>12.3f} {final['regret_proxy']:>12.3f}")
+
+    figures.plot_regret(record.runs, [args.mode], os.path.join(args.out, "regret.png"), title="assisted design demo")
+    figures.plot_edge_case_ratio(record.runs, [args.mode], os.path.join(args.out, "edge_case_ratio.png"))
+    for spec in specs:
+        picture = os.path.join(args.out, f"proposals_{spec.acquisition}.png")
+        figures.plot_proposals(record.runs[spec.key], preset.planner_config(), picture)
+    print(f"\nwrote {args.out}/regret.png, edge_case_ratio.png and proposals_*.png")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="ard", description="Assisted reward design: inference and proposals.")
     commands = parser.add_subparsers(dest="command", required=True)
-    demo = commands.add_parser("demo", help="plan and render the paper's initial environments")
-    demo.add_argument("--out", default="out/demo", help="folder for the pictures and summary.json")
+    demo = commands.add_parser("demo", help="an assisted design session with the simulated designer")
+    demo.add_argument("--out", default="out/demo", help="folder for the pictures, tables and JSON")
+    demo.add_argument("--preset", default="demo", choices=["demo", "reduced", "paper", "tiny"], help="sizes")
+    demo.add_argument("--mode", default="joint", choices=["joint", "independent"])
+    demo.add_argument("--acquisitions", default="max_info,random", help="comma-separated acquisitions")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--iterations", type=int, default=None, help="override the preset's iterations")
+    demo.add_argument("--normalisers", type=int, default=None, help="override K (paper: 3000)")
+    demo.add_argument("--particles", type=int, default=None, help="override N_p (paper: 500)")
+    demo.add_argument("--candidates", type=int, default=None, help="override N_cand (paper: 64)")
+    demo.add_argument("--planner", default=None, help="planner preset name")
+    demo.add_argument("--fresh", action="store_true", help="ignore a saved run in --out instead of resuming it")
     demo.set_defaults(handler=_demo)
+    initial = commands.add_parser("initial", help="plan and render the paper's two initial environments")
+    initial.add_argument("--out", default="out/initial")
+    initial.set_defaults(handler=_initial)
     args = parser.parse_args(argv)
     return args.handler(args)
 

@@ -46,7 +46,7 @@ def backends(quick: bool) -> dict[str, tuple[str, object]]:
 
 
 def reference_settings(quick: bool) -> NUTSSettings:
-    return NUTSSettings(num_chains=8, num_warmup=1000, num_draws=2000 if quick else 5000)
+    return NUTSSettings(num_chains=8, num_warmup=600, num_draws=1500 if quick else 4000)
 
 
 def equal_weight_draws(posterior, num: int, seed: int) -> np.ndarray:

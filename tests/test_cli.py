@@ -1,12 +1,12 @@
-"""The `ard demo` command end to end (the main job of `make demo`)."""
+"""The `ard initial` command (the demo is tested in test_experiment.py)."""
 
 import json
 
 from ard_pp.cli import main
 
 
-def test_demo_plans_and_renders_the_initial_tasks(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path)]) == 0
+def test_initial_plans_and_renders_the_initial_tasks(tmp_path, capsys):
+    assert main(["initial", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "initial_task_T1.png").stat().st_size > 10_000
     assert (tmp_path / "initial_task_T2.png").stat().st_size > 10_000
     summary = json.loads((tmp_path / "summary.json").read_text())

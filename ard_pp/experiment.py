@@ -1,0 +1,218 @@
+"""Assisted design runs with the simulated designer (SPEC §6), recorded iteration by iteration.
+
+A *run* is one (seed, acquisition, mode): proxies on the initial environments, then at each
+iteration an evaluation on the deploy sample, a proposal, its edge-case ratio, and the designer's
+proxy on the proposed environment. Runs are written to a JSON file after every iteration; an
+interrupted file is resumed by replaying the recorded environments (the simulated designer is
+seeded, so the replayed session is the one that was interrupted) and carrying on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ard_pp import design
+from ard_pp.acquire import AcquisitionSettings
+from ard_pp.env.highway import INITIAL_TASKS, HighwayWorld
+from ard_pp.evaluate import DeployReference, build_deploy_reference, evaluate_weights
+from ard_pp.infer import SIRSettings
+from ard_pp.model import ModelConfig
+from ard_pp.plan import DEFAULT, PRESETS, PlannerConfig
+
+
+@dataclass(frozen=True)
+class ExperimentPreset:
+    """Sizes of an experiment.
+
+    Attributes:
+      num_normalisers: K.
+      num_particles, num_candidates: N_p and N_cand of max-info.
+      num_eval_samples: posterior draws evaluated per iteration.
+      num_deploy_tasks: the deploy sample's size.
+      num_iterations: proposals per run (after the initial environments).
+      num_sir_particles, rejuvenation_steps: the SIR backend's settings.
+      planner: the name of a planner preset.
+    """
+
+    name: str
+    num_normalisers: int
+    num_particles: int
+    num_candidates: int
+    num_eval_samples: int
+    num_deploy_tasks: int
+    num_iterations: int
+    num_sir_particles: int = 4000
+    rejuvenation_steps: int = 10
+    planner: str = DEFAULT.name
+
+    def planner_config(self) -> PlannerConfig:
+        if self.planner not in PRESETS:
+            raise ValueError(f"unknown planner preset {self.planner!r}; known: {sorted(PRESETS)}")
+        return PRESETS[self.planner]
+
+
+PRESETS_BY_NAME = {
+    "paper": ExperimentPreset("paper", 3000, 500, 64, 64, 500, 10),
+    "reduced": ExperimentPreset("reduced", 1000, 100, 16, 16, 100, 8),
+    "demo": ExperimentPreset("demo", 1000, 100, 32, 16, 100, 6),
+    "tiny": ExperimentPreset("tiny", 100, 16, 4, 4, 12, 2, num_sir_particles=500, rejuvenation_steps=2),
+}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of an experiment."""
+
+    seed: int
+    acquisition: str
+    mode: str
+
+    @property
+    def key(self) -> str:
+        return f"{self.mode}/{self.acquisition}/seed{self.seed}"
+
+
+@dataclass
+class ExperimentRecord:
+    """Everything recorded so far; serialisable to JSON."""
+
+    preset: dict
+    runs: dict[str, dict] = field(default_factory=dict)
+
+    def to_json(self) -> str:
+        return json.dumps({"preset": self.preset, "runs": self.runs}, indent=1)
+
+    @staticmethod
+    def load(path: str) -> ExperimentRecord:
+        with open(path) as handle:
+            data = json.load(handle)
+        return ExperimentRecord(preset=data["preset"], runs=data["runs"])
+
+
+def design_config(preset: ExperimentPreset, mode: str) -> design.DesignConfig:
+    return design.DesignConfig(
+        world=HighwayWorld(),
+        model=ModelConfig(num_normalisers=preset.num_normalisers, mode=mode),
+        planner=preset.planner_config(),
+        backend="sir",
+        backend_settings=SIRSettings(
+            num_particles=preset.num_sir_particles, rejuvenation_steps=preset.rejuvenation_steps
+        ),
+        acquisition=AcquisitionSettings(num_candidates=preset.num_candidates, num_particles=preset.num_particles),
+    )
+
+
+def _evaluate(session: design.DesignSession, reference: DeployReference, preset: ExperimentPreset) -> dict:
+    report = design.evaluate(session, reference, num_samples=preset.num_eval_samples)
+    return {
+        "regret_posterior": report["posterior"].mean_regret,
+        "regret_proxy": report["proxy"].mean_regret,
+        "violations_posterior": report["posterior"].violations,
+        "violations_proxy": report["proxy"].violations,
+    }
+
+
+def _edge_case_ratio(session, task, deploy_regret: float, preset: ExperimentPreset) -> float:
+    samples = design.posterior_weight_samples(session, preset.num_eval_samples)
+    world, planner = session.world, session.config.planner
+    on_task = build_deploy_reference(world, planner, tasks=task[None])
+    regret = evaluate_weights(samples, on_task, world, planner).mean_regret
+    return float(regret / max(deploy_regret, 1e-12))
+
+
+def run_one(
+    spec: RunSpec,
+    preset: ExperimentPreset,
+    reference: DeployReference,
+    previous: dict | None = None,
+    on_iteration: Callable[[dict], None] | None = None,
+) -> dict:
+    """One run, continuing `previous` (a partial record of the same run) when given.
+
+    Returns:
+      {"spec": ..., "iterations": [...], "complete": bool}; `on_iteration` gets it after each step.
+    """
+    config = design_config(preset, spec.mode)
+    session = design.start_session(config, seed=spec.seed)
+    for task in INITIAL_TASKS:
+        session = design.simulated_update(session, task[None])
+    record = previous or {"spec": dataclasses.asdict(spec), "iterations": [], "complete": False}
+    # Replay what was recorded: the proposals' environments, answered by the seeded designer.
+    for iteration in record["iterations"]:
+        session = design.simulated_update(session, np.asarray(iteration["proposed_task"], np.float32)[None])
+    for index in range(len(record["iterations"]), preset.num_iterations):
+        started = time.perf_counter()
+        row = {"iteration": index, **_evaluate(session, reference, preset)}
+        row["posterior_mean_log_weights"] = session.posterior.mean().tolist()
+        proposal = design.propose(session, spec.acquisition)
+        task = proposal.tasks[0]
+        row["proposed_task"] = task.tolist()
+        row["proposal_score"] = float(proposal.scores[0])
+        row["proposal_standard_error"] = float(proposal.standard_errors[0])
+        row["edge_case_ratio"] = _edge_case_ratio(session, task, row["regret_posterior"], preset)
+        session = design.simulated_update(session, task[None])
+        row["seconds"] = time.perf_counter() - started
+        record["iterations"].append(row)
+        if on_iteration is not None:
+            on_iteration(record)
+    final = _evaluate(session, reference, preset)
+    record["final"] = final
+    record["complete"] = True
+    if on_iteration is not None:
+        on_iteration(record)
+    return record
+
+
+def run_experiment(
+    specs: list[RunSpec],
+    preset: ExperimentPreset,
+    path: str,
+    resume: bool = True,
+    log: Callable[[str], None] = print,
+) -> ExperimentRecord:
+    """Run every spec, writing `path` (JSON) after each iteration; resume from it when it exists."""
+    record = ExperimentRecord(preset=dataclasses.asdict(preset))
+    if resume and os.path.exists(path):
+        record = ExperimentRecord.load(path)
+        if record.preset != dataclasses.asdict(preset):
+            raise ValueError(f"{path} was written with preset {record.preset['name']!r} sizes; use a new file")
+        done = sum(1 for r in record.runs.values() if r.get("complete"))
+        log(f"resuming {path}: {done} complete run(s), {len(record.runs) - done} partial")
+
+    def save(run: dict) -> None:
+        record.runs[RunSpec(**run["spec"]).key] = run
+        temporary = path + ".tmp"
+        with open(temporary, "w") as handle:
+            handle.write(record.to_json())
+        os.replace(temporary, path)  # atomic: an interruption never leaves half a file
+
+    world = HighwayWorld()
+    log(f"planning w* on {preset.num_deploy_tasks} deploy tasks ...")
+    reference = build_deploy_reference(world, preset.planner_config(), num_tasks=preset.num_deploy_tasks)
+    for number, spec in enumerate(specs, 1):
+        previous = record.runs.get(spec.key)
+        if previous is not None and previous.get("complete"):
+            continue
+        started = time.perf_counter()
+
+        def progress(run: dict, spec=spec) -> None:
+            save(run)
+            if run["iterations"] and not run.get("final"):
+                last = run["iterations"][-1]
+                log(
+                    f"  {spec.key:<32} iteration {last['iteration'] + 1}/{preset.num_iterations}: "
+                    f"regret {last['regret_posterior']:.3f} (proxy {last['regret_proxy']:.3f}), "
+                    f"score {last['proposal_score']:.3f}, edge-case ratio {last['edge_case_ratio']:.2f}"
+                )
+
+        log(f"run {number}/{len(specs)}: {spec.key}")
+        run_one(spec, preset, reference, previous, on_iteration=progress)
+        log(f"  done in {time.perf_counter() - started:.0f} s")
+    return record

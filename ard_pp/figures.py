@@ -1,0 +1,102 @@
+"""Figures of design runs: regret curves with bands, edge-case ratios, proposed environments."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ard_pp.env.highway import TRUE_WEIGHTS  # noqa: E402
+from ard_pp.plan import PlannerConfig, plan_trajectories  # noqa: E402
+from ard_pp.render import draw_environment  # noqa: E402
+
+COLOURS = {"max_info": "tab:blue", "random": "tab:orange", "difficult": "tab:green", "violations": "tab:red"}
+
+
+def regret_series(runs: dict[str, dict], mode: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """acquisition -> (posterior regret (seeds, T + 1), proxy regret (seeds, T + 1)) of complete runs."""
+    grouped = defaultdict(list)
+    for run in runs.values():
+        if run["spec"]["mode"] != mode or not run.get("complete") or "final" not in run:
+            continue
+        posterior = [row["regret_posterior"] for row in run["iterations"]] + [run["final"]["regret_posterior"]]
+        proxy = [row["regret_proxy"] for row in run["iterations"]] + [run["final"]["regret_proxy"]]
+        grouped[run["spec"]["acquisition"]].append((posterior, proxy))
+    return {a: (np.array([p for p, _ in rows]), np.array([q for _, q in rows])) for a, rows in grouped.items()}
+
+
+def plot_regret(runs: dict[str, dict], modes: list[str], path: str, title: str = "") -> None:
+    """Mean regret and its 5–95 % band over seeds per acquisition; proxies dashed."""
+    fig, axes = plt.subplots(1, len(modes), figsize=(5.5 * len(modes), 4), squeeze=False)
+    for ax, mode in zip(axes[0], modes):
+        for acquisition, (posterior, proxy) in sorted(regret_series(runs, mode).items()):
+            colour = COLOURS.get(acquisition, None)
+            steps = np.arange(posterior.shape[1])
+            ax.plot(steps, posterior.mean(axis=0), "-o", ms=3, color=colour, label=f"{acquisition} (posterior)")
+            if len(posterior) > 1:
+                low, high = np.percentile(posterior, [5, 95], axis=0)
+                ax.fill_between(steps, low, high, color=colour, alpha=0.15)
+            ax.plot(steps, proxy.mean(axis=0), "--", color=colour, alpha=0.8, label=f"{acquisition} (proxy)")
+        ax.set_title(f"{mode} mode")
+        ax.set_xlabel("iteration (after the initial environments)")
+        ax.set_ylabel("relative regret on the deploy sample")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_edge_case_ratio(runs: dict[str, dict], modes: list[str], path: str) -> None:
+    """Mean edge-case ratio of the proposed environments per iteration and acquisition."""
+    fig, axes = plt.subplots(1, len(modes), figsize=(5.5 * len(modes), 3.6), squeeze=False)
+    for ax, mode in zip(axes[0], modes):
+        grouped = defaultdict(list)
+        for run in runs.values():
+            if run["spec"]["mode"] == mode and run["iterations"]:
+                grouped[run["spec"]["acquisition"]].append([row["edge_case_ratio"] for row in run["iterations"]])
+        for acquisition, rows in sorted(grouped.items()):
+            length = min(len(r) for r in rows)
+            values = np.array([r[:length] for r in rows])
+            ax.plot(
+                np.arange(length), values.mean(axis=0), "-o", ms=3, color=COLOURS.get(acquisition), label=acquisition
+            )
+        ax.axhline(1.0, color="k", lw=0.8, ls=":")
+        ax.set_yscale("log")
+        ax.set_title(f"{mode} mode")
+        ax.set_xlabel("iteration")
+        ax.set_ylabel("edge-case ratio (regret there / on deploy)")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_proposals(run: dict, planner: PlannerConfig, path: str, max_rows: int = 6) -> None:
+    """The proposed environments of a run with the plans of the posterior mean and of w*."""
+    rows = run["iterations"][:max_rows]
+    if not rows:
+        return
+    tasks = np.array([row["proposed_task"] for row in rows], np.float32)
+    means = np.exp(np.array([row["posterior_mean_log_weights"] for row in rows], np.float32))
+    plans = plan_trajectories(
+        np.concatenate([means, np.tile(TRUE_WEIGHTS, (len(rows), 1))]), np.concatenate([tasks, tasks]), planner
+    )
+    fig, axes = plt.subplots(len(rows), 1, figsize=(11, 2.6 * len(rows)), squeeze=False)
+    for i, row in enumerate(rows):
+        trajectories = {"posterior mean": plans.states[i], "true reward w*": plans.states[len(rows) + i]}
+        title = (
+            f"iteration {row['iteration'] + 1}: {run['spec']['acquisition']} proposal, score "
+            f"{row['proposal_score']:.3f} ± {row['proposal_standard_error']:.3f}, "
+            f"edge-case ratio {row['edge_case_ratio']:.2f}"
+        )
+        draw_environment(tasks[i], trajectories, ax=axes[i, 0], title=title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

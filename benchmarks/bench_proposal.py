@@ -1,0 +1,93 @@
+"""Wall time of one max-info proposal step at the paper's sizes (N_p = 500, N_cand = 64), beside the
+paper's 4 minutes on 4 vCPU. The posterior is a real one: SIR after the simulated designer's proxies
+on T1 and T2 (K normalisers).
+
+    python benchmarks/bench_proposal.py --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+import jax
+import numpy as np
+
+from ard_pp import design
+from ard_pp.acquire import AcquisitionSettings
+from ard_pp.env.highway import INITIAL_TASKS
+from ard_pp.model import ModelConfig
+from ard_pp.plan import DEFAULT
+
+PAPER_SECONDS = 240.0  # "4 minutes on 4 vCPU"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--particles", type=int, default=500)
+    parser.add_argument("--candidates", type=int, default=64)
+    parser.add_argument("--normalisers", type=int, default=3000)
+    parser.add_argument("--entropy", default="histogram", choices=["histogram", "weights"])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+
+    config = design.DesignConfig(
+        model=ModelConfig(num_normalisers=args.normalisers),
+        planner=DEFAULT,
+        acquisition=AcquisitionSettings(
+            num_candidates=args.candidates, num_particles=args.particles, entropy=args.entropy
+        ),
+    )
+    session = design.start_session(config, seed=0)
+    for task in INITIAL_TASKS:
+        session = design.simulated_update(session, task[None])
+
+    started = time.perf_counter()
+    design.propose(session, "max_info", seed=0)
+    first = time.perf_counter() - started
+    times = []
+    for repeat in range(args.repeats):
+        started = time.perf_counter()
+        proposal = design.propose(session, "max_info", seed=repeat + 1)
+        times.append(time.perf_counter() - started)
+    seconds = float(np.median(times))
+    report = {
+        "benchmark": "proposal",
+        "seconds": seconds,
+        "seconds_all": times,
+        "compile_s": max(first - seconds, 0.0),
+        "num_particles": args.particles,
+        "num_candidates": args.candidates,
+        "num_plans": args.particles * args.candidates,
+        "entropy": args.entropy,
+        "planner": DEFAULT.name,
+        "paper_seconds": PAPER_SECONDS,
+        "speedup_vs_paper": PAPER_SECONDS / seconds,
+        "best_score": float(proposal.scores[0]),
+        "machine": {"device": str(jax.devices()[0]), "cpu_count": os.cpu_count()},
+        "versions": {"python": platform.python_version(), "jax": jax.__version__},
+        "date": time.strftime("%Y-%m-%d"),
+    }
+    text = json.dumps(report, indent=2)
+    if args.out:
+        with open(args.out, "w") as handle:
+            handle.write(text + "\n")
+    if args.json:
+        print(text)
+    else:
+        print(
+            f"one proposal step (N_p={args.particles}, N_cand={args.candidates}): {seconds:.2f} s steady state, "
+            f"{report['compile_s']:.1f} s compile; paper: {PAPER_SECONDS:.0f} s on 4 vCPU "
+            f"({report['speedup_vs_paper']:.0f}x)"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,119 @@
+"""The paper's experiment (SPEC §6): 2 initial environments, then proposals answered by the simulated
+designer; max-info vs difficult vs random, independent and joint modes, several seeds.
+
+    python benchmarks/paper_experiment.py --preset reduced          # ~30 minutes or less here
+    python benchmarks/paper_experiment.py --preset paper            # the paper's sizes
+    python benchmarks/paper_experiment.py --preset reduced --planner paper
+
+Writes (in --out): runs.json (every iteration; an interrupted run resumes from it), regret.png
+(mean and 5–95 % band per method, proxies dashed), edge_case_ratio.png and results.md (final
+regrets and one-sided paired tests of max-info against each baseline).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+
+import numpy as np
+from scipy import stats
+
+from ard_pp import figures
+from ard_pp.experiment import PRESETS_BY_NAME, RunSpec, run_experiment
+
+METHODS = ("max_info", "difficult", "random")
+MODES = ("independent", "joint")
+
+
+def final_regrets(runs: dict, mode: str, acquisition: str) -> dict[int, float]:
+    return {
+        run["spec"]["seed"]: run["final"]["regret_posterior"]
+        for run in runs.values()
+        if run["spec"]["mode"] == mode and run["spec"]["acquisition"] == acquisition and "final" in run
+    }
+
+
+def results_table(runs: dict, preset_name: str, planner: str) -> str:
+    lines = [
+        f"Preset `{preset_name}`, planner `{planner}`. Final relative regret of the posterior on the deploy "
+        "sample (mean ± sd over seeds); paired one-sided t-test (and Wilcoxon) that max-info is lower.",
+        "",
+        "| mode | method | final regret | mean edge-case ratio | p (t) vs max-info | p (Wilcoxon) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for mode in MODES:
+        best = final_regrets(runs, mode, "max_info")
+        for method in METHODS:
+            values = final_regrets(runs, mode, method)
+            if not values:
+                continue
+            ratios = [
+                row["edge_case_ratio"]
+                for run in runs.values()
+                if run["spec"]["mode"] == mode and run["spec"]["acquisition"] == method
+                for row in run["iterations"]
+            ]
+            p_t = p_w = "–"
+            seeds = sorted(set(values) & set(best))
+            if method != "max_info" and len(seeds) >= 2:
+                a = np.array([best[s] for s in seeds])
+                b = np.array([values[s] for s in seeds])
+                p_t = f"{stats.ttest_rel(a, b, alternative='less').pvalue:.3f}"
+                if np.any(a != b):
+                    p_w = f"{stats.wilcoxon(a, b, alternative='less').pvalue:.3f}"
+            mean, sd = np.mean(list(values.values())), np.std(list(values.values()))
+            lines.append(
+                f"| {mode} | {method} | {mean:.3f} ± {sd:.3f} (n={len(values)}) | {np.mean(ratios):.2f} "
+                f"| {p_t} | {p_w} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="reduced", choices=sorted(PRESETS_BY_NAME))
+    parser.add_argument("--planner", default=None, help="planner preset (default: the preset's)")
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--iterations", type=int, default=None)
+    parser.add_argument("--methods", default=",".join(METHODS))
+    parser.add_argument("--modes", default=",".join(MODES))
+    parser.add_argument("--out", default="benchmarks/results/paper_experiment")
+    parser.add_argument("--fresh", action="store_true", help="start over instead of resuming runs.json")
+    args = parser.parse_args()
+
+    preset = PRESETS_BY_NAME[args.preset]
+    if args.planner:
+        preset = dataclasses.replace(preset, planner=args.planner)
+    if args.iterations:
+        preset = dataclasses.replace(preset, num_iterations=args.iterations)
+    modes = args.modes.split(",")
+    specs = [
+        RunSpec(seed, method, mode)
+        for mode in modes
+        for seed in range(args.seeds)
+        for method in args.methods.split(",")
+    ]
+    os.makedirs(args.out, exist_ok=True)
+    path = os.path.join(args.out, "runs.json")
+    started = time.perf_counter()
+    record = run_experiment(specs, preset, path, resume=not args.fresh, log=lambda m: print(m, flush=True))
+    elapsed = time.perf_counter() - started
+
+    figures.plot_regret(record.runs, modes, os.path.join(args.out, "regret.png"), title=f"preset {preset.name}")
+    figures.plot_edge_case_ratio(record.runs, modes, os.path.join(args.out, "edge_case_ratio.png"))
+    table = results_table(record.runs, preset.name, preset.planner)
+    with open(os.path.join(args.out, "results.md"), "w") as handle:
+        handle.write(table)
+    with open(os.path.join(args.out, "timing.json"), "w") as handle:
+        json.dump({"seconds_this_invocation": elapsed, "preset": dataclasses.asdict(preset)}, handle, indent=2)
+    print(table)
+    print(f"{elapsed:.0f} s; wrote {args.out}/runs.json, regret.png, edge_case_ratio.png, results.md")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

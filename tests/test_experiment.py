@@ -1,0 +1,70 @@
+"""Design runs recorded to JSON: an interrupted run resumes to exactly what an uninterrupted one gives;
+the demo command end to end at tiny sizes."""
+
+import json
+
+import pytest
+
+from ard_pp.cli import main
+from ard_pp.experiment import PRESETS_BY_NAME, ExperimentRecord, RunSpec, run_experiment
+
+TINY = PRESETS_BY_NAME["tiny"]
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    path = str(tmp_path_factory.mktemp("experiment") / "runs.json")
+    record = run_experiment([RunSpec(0, "max_info", "joint")], TINY, path, log=lambda m: None)
+    return path, record
+
+
+def test_runs_are_recorded_per_iteration(finished):
+    _, record = finished
+    run = record.runs["joint/max_info/seed0"]
+    assert run["complete"] and len(run["iterations"]) == TINY.num_iterations
+    row = run["iterations"][0]
+    assert {"regret_posterior", "regret_proxy", "proposal_score", "edge_case_ratio", "proposed_task"} <= set(row)
+    assert 0 <= row["regret_posterior"] and row["edge_case_ratio"] > 0
+
+
+def test_an_interrupted_run_resumes_to_the_same_result(finished, tmp_path):
+    path, record = finished
+    full = record.runs["joint/max_info/seed0"]
+    # Cut the file back to its state after the first iteration, as if the process had been killed.
+    partial = json.loads(json.dumps(full))
+    partial["iterations"] = partial["iterations"][:1]
+    partial["complete"] = False
+    partial.pop("final")
+    cut = tmp_path / "runs.json"
+    cut.write_text(json.dumps({"preset": record.preset, "runs": {"joint/max_info/seed0": partial}}))
+    messages = []
+    resumed = run_experiment([RunSpec(0, "max_info", "joint")], TINY, str(cut), log=messages.append)
+    assert any("resuming" in m for m in messages)
+    again = resumed.runs["joint/max_info/seed0"]
+    assert again["complete"]
+    for a, b in zip(again["iterations"], full["iterations"]):
+        assert a["proposed_task"] == b["proposed_task"]
+        assert a["regret_posterior"] == pytest.approx(b["regret_posterior"], rel=1e-4)
+    assert ExperimentRecord.load(str(cut)).runs["joint/max_info/seed0"]["complete"]
+
+
+def test_a_file_from_other_sizes_is_refused(finished):
+    import dataclasses
+
+    path, _ = finished
+    with pytest.raises(ValueError, match="use a new file"):
+        run_experiment([RunSpec(0, "max_info", "joint")], dataclasses.replace(TINY, num_iterations=3), path)
+
+
+def test_demo_command_runs_end_to_end(tmp_path, capsys):
+    assert main(["demo", "--preset", "tiny", "--out", str(tmp_path), "--iterations", "1"]) == 0
+    for name in (
+        "initial_task_T1.png",
+        "regret.png",
+        "edge_case_ratio.png",
+        "proposals_max_info.png",
+        "demo_runs.json",
+    ):
+        assert (tmp_path / name).stat().st_size > 1000, name
+    out = capsys.readouterr().out
+    assert "joint/max_info/seed0" in out and "joint/random/seed0" in out
