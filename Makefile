@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow bench lint clean
+.PHONY: demo test test-slow bench lint clean protos protos-check
 
 $(STAMP): pyproject.toml constraints.txt
 	@PY=$$(./scripts/find-python) || exit 1; \
@@ -30,3 +30,14 @@ lint: $(STAMP)
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
+
+# Generated gRPC code: `make protos` regenerates it; `make protos-check` fails when it is stale.
+PROTO := protos/service/ard/v1/ard.proto
+protos: $(STAMP)
+	$(BIN)/python -m grpc_tools.protoc -I protos --python_out=. --grpc_python_out=. --pyi_out=. $(PROTO)
+
+protos-check: $(STAMP)
+	@tmp=$$(mktemp -d); $(BIN)/python -m grpc_tools.protoc -I protos --python_out=$$tmp --grpc_python_out=$$tmp --pyi_out=$$tmp $(PROTO) && \
+	  for f in ard_pb2.py ard_pb2_grpc.py ard_pb2.pyi; do \
+	    cmp -s $$tmp/service/ard/v1/$$f service/ard/v1/$$f || { echo "service/ard/v1/$$f is stale: run 'make protos'"; rm -rf $$tmp; exit 1; }; \
+	  done; rm -rf $$tmp; echo "generated code is up to date"

@@ -130,6 +130,12 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["serve"]:
+        # The service is a separate package (ard_pp itself knows nothing of grpc).
+        from service.app import main as serve_main
+
+        return serve_main(argv[1:])
     parser = argparse.ArgumentParser(prog="ard", description="Assisted reward design: inference and proposals.")
     commands = parser.add_subparsers(dest="command", required=True)
     demo = commands.add_parser("demo", help="an assisted design session with the simulated designer")
@@ -148,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     initial = commands.add_parser("initial", help="plan and render the paper's two initial environments")
     initial.add_argument("--out", default="out/initial")
     initial.set_defaults(handler=_initial)
+    commands.add_parser("serve", help="serve the ard.v1 gRPC API (ard serve --help)", add_help=False)
     args = parser.parse_args(argv)
     return args.handler(args)
 

@@ -144,13 +144,19 @@ def _reinfer(session: DesignSession, gathered: evidence.Evidence, proxy, tasks) 
     return replace(session, evidence=gathered, posterior=posterior, history=session.history + (record,))
 
 
-def add_feature(session: DesignSession, name: str, progress: Callable[[int, int], None] | None = None) -> DesignSession:
+def add_feature(
+    session: DesignSession, name: str, reinfer: bool = True, progress: Callable[[int, int], None] | None = None
+) -> DesignSession:
     """Feature augmentation: the world gains `name`, old observations are re-scored, normalisers
-    redrawn and re-planned, and the posterior is inferred afresh over F + 1 features."""
+    redrawn and re-planned. With `reinfer`, the posterior is inferred afresh over F + 1 features (a
+    new version); without, it is dropped until the next `update` (which then infers over F + 1)."""
     if not session.evidence.observations:
         world = session.world.with_feature(name)
-        return start_session(replace(session.config, world=world), session.seed)
+        fresh = start_session(replace(session.config, world=world), session.seed)
+        return replace(fresh, history=session.history)
     gathered = evidence.add_feature(session.key(_NORMALISERS), session.evidence, name, progress=progress)
+    if not reinfer:
+        return replace(session, evidence=gathered, posterior=None)
     last = session.history[-1]
     return _reinfer(replace(session, posterior=None), gathered, proxy=np.append(last.proxy, 0.0), tasks=last.tasks)
 

@@ -34,6 +34,8 @@ def to_datatree(posterior: Posterior):
     attrs: dict[str, object] = {"backend": posterior.backend, "num_observations": posterior.num_observations}
     for name, value in posterior.info.items():
         value = np.asarray(value)
+        if value.dtype == bool:  # netCDF has no boolean type
+            value = value.astype(np.int8)
         if name in _PER_DRAW and value.shape == draws.shape[:2]:
             sample_stats[name] = value
         elif value.size == 1:

@@ -1,0 +1,346 @@
+from google.protobuf.internal import containers as _containers
+from google.protobuf import descriptor as _descriptor
+from google.protobuf import message as _message
+from collections.abc import Iterable as _Iterable, Mapping as _Mapping
+from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
+
+DESCRIPTOR: _descriptor.FileDescriptor
+
+class Environment(_message.Message):
+    __slots__ = ("task",)
+    TASK_FIELD_NUMBER: _ClassVar[int]
+    task: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, task: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class EnvironmentRef(_message.Message):
+    __slots__ = ("environment", "environment_id")
+    ENVIRONMENT_FIELD_NUMBER: _ClassVar[int]
+    ENVIRONMENT_ID_FIELD_NUMBER: _ClassVar[int]
+    environment: Environment
+    environment_id: str
+    def __init__(self, environment: _Optional[_Union[Environment, _Mapping]] = ..., environment_id: _Optional[str] = ...) -> None: ...
+
+class KnownEnvironment(_message.Message):
+    __slots__ = ("environment_id", "environment")
+    ENVIRONMENT_ID_FIELD_NUMBER: _ClassVar[int]
+    ENVIRONMENT_FIELD_NUMBER: _ClassVar[int]
+    environment_id: str
+    environment: Environment
+    def __init__(self, environment_id: _Optional[str] = ..., environment: _Optional[_Union[Environment, _Mapping]] = ...) -> None: ...
+
+class SessionConfig(_message.Message):
+    __slots__ = ("world", "features", "prior_low", "prior_high", "backend", "mode", "num_particles", "num_normalisers", "num_candidates", "num_proposal_particles", "beta", "seed", "initial_environments", "rejuvenation_steps")
+    WORLD_FIELD_NUMBER: _ClassVar[int]
+    FEATURES_FIELD_NUMBER: _ClassVar[int]
+    PRIOR_LOW_FIELD_NUMBER: _ClassVar[int]
+    PRIOR_HIGH_FIELD_NUMBER: _ClassVar[int]
+    BACKEND_FIELD_NUMBER: _ClassVar[int]
+    MODE_FIELD_NUMBER: _ClassVar[int]
+    NUM_PARTICLES_FIELD_NUMBER: _ClassVar[int]
+    NUM_NORMALISERS_FIELD_NUMBER: _ClassVar[int]
+    NUM_CANDIDATES_FIELD_NUMBER: _ClassVar[int]
+    NUM_PROPOSAL_PARTICLES_FIELD_NUMBER: _ClassVar[int]
+    BETA_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    INITIAL_ENVIRONMENTS_FIELD_NUMBER: _ClassVar[int]
+    REJUVENATION_STEPS_FIELD_NUMBER: _ClassVar[int]
+    world: str
+    features: _containers.RepeatedScalarFieldContainer[str]
+    prior_low: float
+    prior_high: float
+    backend: str
+    mode: str
+    num_particles: int
+    num_normalisers: int
+    num_candidates: int
+    num_proposal_particles: int
+    beta: float
+    seed: int
+    initial_environments: _containers.RepeatedCompositeFieldContainer[Environment]
+    rejuvenation_steps: int
+    def __init__(self, world: _Optional[str] = ..., features: _Optional[_Iterable[str]] = ..., prior_low: _Optional[float] = ..., prior_high: _Optional[float] = ..., backend: _Optional[str] = ..., mode: _Optional[str] = ..., num_particles: _Optional[int] = ..., num_normalisers: _Optional[int] = ..., num_candidates: _Optional[int] = ..., num_proposal_particles: _Optional[int] = ..., beta: _Optional[float] = ..., seed: _Optional[int] = ..., initial_environments: _Optional[_Iterable[_Union[Environment, _Mapping]]] = ..., rejuvenation_steps: _Optional[int] = ...) -> None: ...
+
+class Session(_message.Message):
+    __slots__ = ("session_id", "config", "version", "features", "environments", "create_time")
+    SESSION_ID_FIELD_NUMBER: _ClassVar[int]
+    CONFIG_FIELD_NUMBER: _ClassVar[int]
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    FEATURES_FIELD_NUMBER: _ClassVar[int]
+    ENVIRONMENTS_FIELD_NUMBER: _ClassVar[int]
+    CREATE_TIME_FIELD_NUMBER: _ClassVar[int]
+    session_id: str
+    config: SessionConfig
+    version: int
+    features: _containers.RepeatedScalarFieldContainer[str]
+    environments: _containers.RepeatedCompositeFieldContainer[KnownEnvironment]
+    create_time: str
+    def __init__(self, session_id: _Optional[str] = ..., config: _Optional[_Union[SessionConfig, _Mapping]] = ..., version: _Optional[int] = ..., features: _Optional[_Iterable[str]] = ..., environments: _Optional[_Iterable[_Union[KnownEnvironment, _Mapping]]] = ..., create_time: _Optional[str] = ...) -> None: ...
+
+class CreateSessionRequest(_message.Message):
+    __slots__ = ("config",)
+    CONFIG_FIELD_NUMBER: _ClassVar[int]
+    config: SessionConfig
+    def __init__(self, config: _Optional[_Union[SessionConfig, _Mapping]] = ...) -> None: ...
+
+class CreateSessionResponse(_message.Message):
+    __slots__ = ("session",)
+    SESSION_FIELD_NUMBER: _ClassVar[int]
+    session: Session
+    def __init__(self, session: _Optional[_Union[Session, _Mapping]] = ...) -> None: ...
+
+class GetSessionRequest(_message.Message):
+    __slots__ = ("session_id",)
+    SESSION_ID_FIELD_NUMBER: _ClassVar[int]
+    session_id: str
+    def __init__(self, session_id: _Optional[str] = ...) -> None: ...
+
+class GetSessionResponse(_message.Message):
+    __slots__ = ("session",)
+    SESSION_FIELD_NUMBER: _ClassVar[int]
+    session: Session
+    def __init__(self, session: _Optional[_Union[Session, _Mapping]] = ...) -> None: ...
+
+class ListSessionsRequest(_message.Message):
+    __slots__ = ()
+    def __init__(self) -> None: ...
+
+class ListSessionsResponse(_message.Message):
+    __slots__ = ("sessions",)
+    SESSIONS_FIELD_NUMBER: _ClassVar[int]
+    sessions: _containers.RepeatedCompositeFieldContainer[Session]
+    def __init__(self, sessions: _Optional[_Iterable[_Union[Session, _Mapping]]] = ...) -> None: ...
+
+class DeleteSessionRequest(_message.Message):
+    __slots__ = ("session_id",)
+    SESSION_ID_FIELD_NUMBER: _ClassVar[int]
+    session_id: str
+    def __init__(self, session_id: _Optional[str] = ...) -> None: ...
+
+class DeleteSessionResponse(_message.Message):
+    __slots__ = ()
+    def __init__(self) -> None: ...
+
+class UpdateBeliefRequest(_message.Message):
+    __slots__ = ("session_id", "proxy", "environments", "add_feature", "request_id", "expected_version")
+    class ProxyEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    SESSION_ID_FIELD_NUMBER: _ClassVar[int]
+    PROXY_FIELD_NUMBER: _ClassVar[int]
+    ENVIRONMENTS_FIELD_NUMBER: _ClassVar[int]
+    ADD_FEATURE_FIELD_NUMBER: _ClassVar[int]
+    REQUEST_ID_FIELD_NUMBER: _ClassVar[int]
+    EXPECTED_VERSION_FIELD_NUMBER: _ClassVar[int]
+    session_id: str
+    proxy: _containers.ScalarMap[str, float]
+    environments: _containers.RepeatedCompositeFieldContainer[EnvironmentRef]
+    add_feature: str
+    request_id: str
+    expected_version: int
+    def __init__(self, session_id: _Optional[str] = ..., proxy: _Optional[_Mapping[str, float]] = ..., environments: _Optional[_Iterable[_Union[EnvironmentRef, _Mapping]]] = ..., add_feature: _Optional[str] = ..., request_id: _Optional[str] = ..., expected_version: _Optional[int] = ...) -> None: ...
+
+class FeatureSummary(_message.Message):
+    __slots__ = ("feature", "mean", "sd", "interval_low", "interval_high", "ess", "rhat", "weight_mean")
+    FEATURE_FIELD_NUMBER: _ClassVar[int]
+    MEAN_FIELD_NUMBER: _ClassVar[int]
+    SD_FIELD_NUMBER: _ClassVar[int]
+    INTERVAL_LOW_FIELD_NUMBER: _ClassVar[int]
+    INTERVAL_HIGH_FIELD_NUMBER: _ClassVar[int]
+    ESS_FIELD_NUMBER: _ClassVar[int]
+    RHAT_FIELD_NUMBER: _ClassVar[int]
+    WEIGHT_MEAN_FIELD_NUMBER: _ClassVar[int]
+    feature: str
+    mean: float
+    sd: float
+    interval_low: float
+    interval_high: float
+    ess: float
+    rhat: float
+    weight_mean: float
+    def __init__(self, feature: _Optional[str] = ..., mean: _Optional[float] = ..., sd: _Optional[float] = ..., interval_low: _Optional[float] = ..., interval_high: _Optional[float] = ..., ess: _Optional[float] = ..., rhat: _Optional[float] = ..., weight_mean: _Optional[float] = ...) -> None: ...
+
+class PosteriorSummary(_message.Message):
+    __slots__ = ("features", "interval_kind", "interval_probability", "backend", "num_observations", "warnings")
+    FEATURES_FIELD_NUMBER: _ClassVar[int]
+    INTERVAL_KIND_FIELD_NUMBER: _ClassVar[int]
+    INTERVAL_PROBABILITY_FIELD_NUMBER: _ClassVar[int]
+    BACKEND_FIELD_NUMBER: _ClassVar[int]
+    NUM_OBSERVATIONS_FIELD_NUMBER: _ClassVar[int]
+    WARNINGS_FIELD_NUMBER: _ClassVar[int]
+    features: _containers.RepeatedCompositeFieldContainer[FeatureSummary]
+    interval_kind: str
+    interval_probability: float
+    backend: str
+    num_observations: int
+    warnings: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, features: _Optional[_Iterable[_Union[FeatureSummary, _Mapping]]] = ..., interval_kind: _Optional[str] = ..., interval_probability: _Optional[float] = ..., backend: _Optional[str] = ..., num_observations: _Optional[int] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...
+
+class UpdateBeliefResponse(_message.Message):
+    __slots__ = ("version", "summary", "evidence_increment", "environments")
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    SUMMARY_FIELD_NUMBER: _ClassVar[int]
+    EVIDENCE_INCREMENT_FIELD_NUMBER: _ClassVar[int]
+    ENVIRONMENTS_FIELD_NUMBER: _ClassVar[int]
+    version: int
+    summary: PosteriorSummary
+    evidence_increment: float
+    environments: _containers.RepeatedCompositeFieldContainer[KnownEnvironment]
+    def __init__(self, version: _Optional[int] = ..., summary: _Optional[_Union[PosteriorSummary, _Mapping]] = ..., evidence_increment: _Optional[float] = ..., environments: _Optional[_Iterable[_Union[KnownEnvironment, _Mapping]]] = ...) -> None: ...
+
+class ProposeEnvironmentRequest(_message.Message):
+    __slots__ = ("session_id", "acquisition", "num_candidates", "top_k", "seed")
+    SESSION_ID_FIELD_NUMBER: _ClassVar[int]
+    ACQUISITION_FIELD_NUMBER: _ClassVar[int]
+    NUM_CANDIDATES_FIELD_NUMBER: _ClassVar[int]
+    TOP_K_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    session_id: str
+    acquisition: str
+    num_candidates: int
+    top_k: int
+    seed: int
+    def __init__(self, session_id: _Optional[str] = ..., acquisition: _Optional[str] = ..., num_candidates: _Optional[int] = ..., top_k: _Optional[int] = ..., seed: _Optional[int] = ...) -> None: ...
+
+class Progress(_message.Message):
+    __slots__ = ("stage", "done", "total")
+    STAGE_FIELD_NUMBER: _ClassVar[int]
+    DONE_FIELD_NUMBER: _ClassVar[int]
+    TOTAL_FIELD_NUMBER: _ClassVar[int]
+    stage: str
+    done: int
+    total: int
+    def __init__(self, stage: _Optional[str] = ..., done: _Optional[int] = ..., total: _Optional[int] = ...) -> None: ...
+
+class Proposal(_message.Message):
+    __slots__ = ("environment_id", "environment", "score", "standard_error")
+    ENVIRONMENT_ID_FIELD_NUMBER: _ClassVar[int]
+    ENVIRONMENT_FIELD_NUMBER: _ClassVar[int]
+    SCORE_FIELD_NUMBER: _ClassVar[int]
+    STANDARD_ERROR_FIELD_NUMBER: _ClassVar[int]
+    environment_id: str
+    environment: Environment
+    score: float
+    standard_error: float
+    def __init__(self, environment_id: _Optional[str] = ..., environment: _Optional[_Union[Environment, _Mapping]] = ..., score: _Optional[float] = ..., standard_error: _Optional[float] = ...) -> None: ...
+
+class ProposeEnvironmentResult(_message.Message):
+    __slots__ = ("proposals", "acquisition", "version")
+    PROPOSALS_FIELD_NUMBER: _ClassVar[int]
+    ACQUISITION_FIELD_NUMBER: _ClassVar[int]
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    proposals: _containers.RepeatedCompositeFieldContainer[Proposal]
+    acquisition: str
+    version: int
+    def __init__(self, proposals: _Optional[_Iterable[_Union[Proposal, _Mapping]]] = ..., acquisition: _Optional[str] = ..., version: _Optional[int] = ...) -> None: ...
+
+class ProposeEnvironmentEvent(_message.Message):
+    __slots__ = ("progress", "result")
+    PROGRESS_FIELD_NUMBER: _ClassVar[int]
+    RESULT_FIELD_NUMBER: _ClassVar[int]
+    progress: Progress
+    result: ProposeEnvironmentResult
+    def __init__(self, progress: _Optional[_Union[Progress, _Mapping]] = ..., result: _Optional[_Union[ProposeEnvironmentResult, _Mapping]] = ...) -> None: ...
+
+class GetPosteriorRequest(_message.Message):
+    __slots__ = ("session_id", "include_netcdf")
+    SESSION_ID_FIELD_NUMBER: _ClassVar[int]
+    INCLUDE_NETCDF_FIELD_NUMBER: _ClassVar[int]
+    session_id: str
+    include_netcdf: bool
+    def __init__(self, session_id: _Optional[str] = ..., include_netcdf: _Optional[bool] = ...) -> None: ...
+
+class GetPosteriorResponse(_message.Message):
+    __slots__ = ("features", "num_chains", "num_draws", "log_weights", "log_particle_weights", "netcdf", "version", "backend")
+    FEATURES_FIELD_NUMBER: _ClassVar[int]
+    NUM_CHAINS_FIELD_NUMBER: _ClassVar[int]
+    NUM_DRAWS_FIELD_NUMBER: _ClassVar[int]
+    LOG_WEIGHTS_FIELD_NUMBER: _ClassVar[int]
+    LOG_PARTICLE_WEIGHTS_FIELD_NUMBER: _ClassVar[int]
+    NETCDF_FIELD_NUMBER: _ClassVar[int]
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    BACKEND_FIELD_NUMBER: _ClassVar[int]
+    features: _containers.RepeatedScalarFieldContainer[str]
+    num_chains: int
+    num_draws: int
+    log_weights: _containers.RepeatedScalarFieldContainer[float]
+    log_particle_weights: _containers.RepeatedScalarFieldContainer[float]
+    netcdf: bytes
+    version: int
+    backend: str
+    def __init__(self, features: _Optional[_Iterable[str]] = ..., num_chains: _Optional[int] = ..., num_draws: _Optional[int] = ..., log_weights: _Optional[_Iterable[float]] = ..., log_particle_weights: _Optional[_Iterable[float]] = ..., netcdf: _Optional[bytes] = ..., version: _Optional[int] = ..., backend: _Optional[str] = ...) -> None: ...
+
+class Weights(_message.Message):
+    __slots__ = ("weights", "label")
+    class WeightsEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    WEIGHTS_FIELD_NUMBER: _ClassVar[int]
+    LABEL_FIELD_NUMBER: _ClassVar[int]
+    weights: _containers.ScalarMap[str, float]
+    label: str
+    def __init__(self, weights: _Optional[_Mapping[str, float]] = ..., label: _Optional[str] = ...) -> None: ...
+
+class EvaluateRequest(_message.Message):
+    __slots__ = ("session_id", "weights", "num_posterior_samples", "num_deploy_tasks", "environments")
+    SESSION_ID_FIELD_NUMBER: _ClassVar[int]
+    WEIGHTS_FIELD_NUMBER: _ClassVar[int]
+    NUM_POSTERIOR_SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    NUM_DEPLOY_TASKS_FIELD_NUMBER: _ClassVar[int]
+    ENVIRONMENTS_FIELD_NUMBER: _ClassVar[int]
+    session_id: str
+    weights: _containers.RepeatedCompositeFieldContainer[Weights]
+    num_posterior_samples: int
+    num_deploy_tasks: int
+    environments: _containers.RepeatedCompositeFieldContainer[Environment]
+    def __init__(self, session_id: _Optional[str] = ..., weights: _Optional[_Iterable[_Union[Weights, _Mapping]]] = ..., num_posterior_samples: _Optional[int] = ..., num_deploy_tasks: _Optional[int] = ..., environments: _Optional[_Iterable[_Union[Environment, _Mapping]]] = ...) -> None: ...
+
+class Evaluation(_message.Message):
+    __slots__ = ("label", "mean_regret", "violations")
+    class ViolationsEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    LABEL_FIELD_NUMBER: _ClassVar[int]
+    MEAN_REGRET_FIELD_NUMBER: _ClassVar[int]
+    VIOLATIONS_FIELD_NUMBER: _ClassVar[int]
+    label: str
+    mean_regret: float
+    violations: _containers.ScalarMap[str, float]
+    def __init__(self, label: _Optional[str] = ..., mean_regret: _Optional[float] = ..., violations: _Optional[_Mapping[str, float]] = ...) -> None: ...
+
+class EvaluateResponse(_message.Message):
+    __slots__ = ("evaluations", "num_tasks")
+    EVALUATIONS_FIELD_NUMBER: _ClassVar[int]
+    NUM_TASKS_FIELD_NUMBER: _ClassVar[int]
+    evaluations: _containers.RepeatedCompositeFieldContainer[Evaluation]
+    num_tasks: int
+    def __init__(self, evaluations: _Optional[_Iterable[_Union[Evaluation, _Mapping]]] = ..., num_tasks: _Optional[int] = ...) -> None: ...
+
+class RenderRequest(_message.Message):
+    __slots__ = ("session_id", "environment", "weights", "title")
+    SESSION_ID_FIELD_NUMBER: _ClassVar[int]
+    ENVIRONMENT_FIELD_NUMBER: _ClassVar[int]
+    WEIGHTS_FIELD_NUMBER: _ClassVar[int]
+    TITLE_FIELD_NUMBER: _ClassVar[int]
+    session_id: str
+    environment: EnvironmentRef
+    weights: _containers.RepeatedCompositeFieldContainer[Weights]
+    title: str
+    def __init__(self, session_id: _Optional[str] = ..., environment: _Optional[_Union[EnvironmentRef, _Mapping]] = ..., weights: _Optional[_Iterable[_Union[Weights, _Mapping]]] = ..., title: _Optional[str] = ...) -> None: ...
+
+class RenderResponse(_message.Message):
+    __slots__ = ("png",)
+    PNG_FIELD_NUMBER: _ClassVar[int]
+    png: bytes
+    def __init__(self, png: _Optional[bytes] = ...) -> None: ...

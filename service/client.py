@@ -1,0 +1,172 @@
+"""A small Python client of the ard.v1 service.
+
+from service.client import ArdClient
+with ArdClient("127.0.0.1:50051") as client:
+    session = client.create_session(num_normalisers=1000, mode="joint")
+    answer = client.update_belief(session.session_id, proxy, [task])
+    result = client.propose_environment(session.session_id, top_k=3)
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Callable, Iterable, Mapping, Sequence
+
+import grpc
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+from service.ard.v1 import ard_pb2 as pb
+from service.ard.v1 import ard_pb2_grpc
+
+
+def environment_ref(environment: str | Sequence[float]) -> pb.EnvironmentRef:
+    """An environment id ("env-3") or a task vector as a reference."""
+    if isinstance(environment, str):
+        return pb.EnvironmentRef(environment_id=environment)
+    return pb.EnvironmentRef(environment=pb.Environment(task=[float(x) for x in environment]))
+
+
+class ArdClient:
+    """Blocking client; every call takes an optional `timeout` (seconds) as its deadline."""
+
+    def __init__(
+        self,
+        address: str,
+        token: str | None = None,
+        root_certificates: bytes | None = None,
+        max_message_bytes: int = 64 * 1024 * 1024,
+    ) -> None:
+        options = [
+            ("grpc.max_receive_message_length", max_message_bytes),
+            ("grpc.max_send_message_length", max_message_bytes),
+        ]
+        if root_certificates is not None:
+            self.channel = grpc.secure_channel(
+                address, grpc.ssl_channel_credentials(root_certificates), options=options
+            )
+        else:
+            self.channel = grpc.insecure_channel(address, options=options)
+        self.stub = ard_pb2_grpc.RewardDesignStub(self.channel)
+        self.metadata = (("authorization", f"Bearer {token}"),) if token else ()
+
+    def __enter__(self) -> ArdClient:
+        return self
+
+    def __exit__(self, *_) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.channel.close()
+
+    def healthy(self, timeout: float = 5.0) -> bool:
+        response = health_pb2_grpc.HealthStub(self.channel).Check(
+            health_pb2.HealthCheckRequest(service=""), timeout=timeout
+        )
+        return response.status == health_pb2.HealthCheckResponse.SERVING
+
+    def create_session(self, timeout: float | None = None, **config) -> pb.Session:
+        environments = [pb.Environment(task=list(t)) for t in config.pop("initial_environments", [])]
+        request = pb.CreateSessionRequest(config=pb.SessionConfig(initial_environments=environments, **config))
+        return self.stub.CreateSession(request, metadata=self.metadata, timeout=timeout).session
+
+    def get_session(self, session_id: str, timeout: float | None = None) -> pb.Session:
+        return self.stub.GetSession(
+            pb.GetSessionRequest(session_id=session_id), metadata=self.metadata, timeout=timeout
+        ).session
+
+    def list_sessions(self, timeout: float | None = None) -> list[pb.Session]:
+        return list(self.stub.ListSessions(pb.ListSessionsRequest(), metadata=self.metadata, timeout=timeout).sessions)
+
+    def delete_session(self, session_id: str, timeout: float | None = None) -> None:
+        self.stub.DeleteSession(pb.DeleteSessionRequest(session_id=session_id), metadata=self.metadata, timeout=timeout)
+
+    def update_belief(
+        self,
+        session_id: str,
+        proxy: Mapping[str, float],
+        environments: Iterable[str | Sequence[float]],
+        add_feature: str = "",
+        request_id: str | None = None,
+        expected_version: int | None = None,
+        timeout: float | None = None,
+    ) -> pb.UpdateBeliefResponse:
+        request = pb.UpdateBeliefRequest(
+            session_id=session_id,
+            proxy={k: float(v) for k, v in proxy.items()},
+            environments=[environment_ref(e) for e in environments],
+            add_feature=add_feature,
+            request_id=request_id if request_id is not None else uuid.uuid4().hex,
+        )
+        if expected_version is not None:
+            request.expected_version = expected_version
+        return self.stub.UpdateBelief(request, metadata=self.metadata, timeout=timeout)
+
+    def propose_environment_stream(
+        self,
+        session_id: str,
+        acquisition: str = "max_info",
+        num_candidates: int = 0,
+        top_k: int = 1,
+        seed: int | None = None,
+        timeout: float | None = None,
+    ):
+        """The raw event stream (a cancellable grpc call: `.cancel()`)."""
+        request = pb.ProposeEnvironmentRequest(
+            session_id=session_id, acquisition=acquisition, num_candidates=num_candidates, top_k=top_k
+        )
+        if seed is not None:
+            request.seed = seed
+        return self.stub.ProposeEnvironment(request, metadata=self.metadata, timeout=timeout)
+
+    def propose_environment(
+        self,
+        session_id: str,
+        acquisition: str = "max_info",
+        num_candidates: int = 0,
+        top_k: int = 1,
+        seed: int | None = None,
+        on_progress: Callable[[int, int], None] | None = None,
+        timeout: float | None = None,
+    ) -> pb.ProposeEnvironmentResult:
+        for event in self.propose_environment_stream(session_id, acquisition, num_candidates, top_k, seed, timeout):
+            if event.HasField("progress") and on_progress is not None:
+                on_progress(event.progress.done, event.progress.total)
+            elif event.HasField("result"):
+                return event.result
+        raise RuntimeError("the proposal stream ended without a result")
+
+    def get_posterior(self, session_id: str, include_netcdf: bool = False, timeout: float | None = None):
+        request = pb.GetPosteriorRequest(session_id=session_id, include_netcdf=include_netcdf)
+        return self.stub.GetPosterior(request, metadata=self.metadata, timeout=timeout)
+
+    def evaluate(
+        self,
+        session_id: str,
+        weights: Mapping[str, Mapping[str, float]] | None = None,
+        num_posterior_samples: int = 0,
+        num_deploy_tasks: int = 0,
+        timeout: float | None = None,
+    ) -> pb.EvaluateResponse:
+        request = pb.EvaluateRequest(
+            session_id=session_id,
+            weights=[pb.Weights(label=label, weights=dict(w)) for label, w in (weights or {}).items()],
+            num_posterior_samples=num_posterior_samples,
+            num_deploy_tasks=num_deploy_tasks,
+        )
+        return self.stub.Evaluate(request, metadata=self.metadata, timeout=timeout)
+
+    def render(
+        self,
+        environment: str | Sequence[float],
+        weights: Mapping[str, Mapping[str, float]] | None = None,
+        session_id: str = "",
+        title: str = "",
+        timeout: float | None = None,
+    ) -> bytes:
+        request = pb.RenderRequest(
+            session_id=session_id,
+            environment=environment_ref(environment),
+            weights=[pb.Weights(label=label, weights=dict(w)) for label, w in (weights or {}).items()],
+            title=title,
+        )
+        return self.stub.Render(request, metadata=self.metadata, timeout=timeout).png

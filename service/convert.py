@@ -1,0 +1,164 @@
+"""Translation between the wire (protobuf), the schemas (pydantic) and library types: the one place
+that knows all three."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from service.ard.v1 import ard_pb2 as pb
+from service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec
+from service.sessions import LiveSession, summary_rows
+
+
+def session_spec(config: pb.SessionConfig) -> SessionSpec:
+    """A SessionConfig with zero/empty fields replaced by defaults, validated."""
+    given = {
+        "world": config.world or None,
+        "features": tuple(config.features) or None,
+        "prior_low": config.prior_low if config.prior_low or config.prior_high else None,
+        "prior_high": config.prior_high if config.prior_low or config.prior_high else None,
+        "backend": config.backend or None,
+        "mode": config.mode or None,
+        "num_particles": config.num_particles or None,
+        "num_normalisers": config.num_normalisers or None,
+        "num_candidates": config.num_candidates or None,
+        "num_proposal_particles": config.num_proposal_particles or None,
+        "beta": config.beta if config.beta != 0 else None,
+        "seed": config.seed,
+        "initial_environments": tuple(tuple(e.task) for e in config.initial_environments),
+        "rejuvenation_steps": config.rejuvenation_steps or None,
+    }
+    return SessionSpec(**{k: v for k, v in given.items() if v is not None})
+
+
+def session_message(live: LiveSession) -> pb.Session:
+    spec = live.spec
+    config = pb.SessionConfig(
+        world=spec.world,
+        features=list(spec.features),
+        prior_low=spec.prior_low,
+        prior_high=spec.prior_high,
+        backend=spec.backend,
+        mode=spec.mode,
+        num_particles=spec.num_particles,
+        num_normalisers=spec.num_normalisers,
+        num_candidates=spec.num_candidates,
+        num_proposal_particles=spec.num_proposal_particles,
+        beta=spec.beta,
+        seed=spec.seed,
+        initial_environments=[pb.Environment(task=list(t)) for t in spec.initial_environments],
+        rejuvenation_steps=spec.rejuvenation_steps,
+    )
+    return pb.Session(
+        session_id=live.session_id,
+        config=config,
+        version=live.version,
+        features=list(live.features),
+        environments=known_environments(live.environments),
+        create_time=live.create_time,
+    )
+
+
+def known_environments(rows) -> list[pb.KnownEnvironment]:
+    return [pb.KnownEnvironment(environment_id=i, environment=pb.Environment(task=list(t))) for i, t in rows]
+
+
+def environment_refs(refs) -> list[tuple[str, object]]:
+    out = []
+    for ref in refs:
+        kind = ref.WhichOneof("ref")
+        if kind == "environment_id":
+            out.append(("id", ref.environment_id))
+        elif kind == "environment":
+            out.append(("task", list(ref.environment.task)))
+        else:
+            raise ValueError("an environment reference must set environment or environment_id")
+    return out
+
+
+def update_spec(request: pb.UpdateBeliefRequest, tasks) -> UpdateSpec:
+    return UpdateSpec(proxy=dict(request.proxy), tasks=tasks, add_feature=request.add_feature)
+
+
+def update_response(live: LiveSession, state, environment_set, version: int) -> pb.UpdateBeliefResponse:
+    posterior = state.posterior
+    rows, warnings = summary_rows(posterior)
+    summary = pb.PosteriorSummary(
+        features=[pb.FeatureSummary(**row) for row in rows],
+        interval_kind="equal-tailed",
+        interval_probability=0.9,
+        backend=posterior.backend,
+        num_observations=posterior.num_observations,
+        warnings=warnings,
+    )
+    ids = [(live.environment_id(task), [float(x) for x in task]) for task in environment_set]
+    return pb.UpdateBeliefResponse(
+        version=version,
+        summary=summary,
+        evidence_increment=float(state.history[-1].log_evidence_increment),
+        environments=known_environments(ids),
+    )
+
+
+def propose_spec(request: pb.ProposeEnvironmentRequest, live: LiveSession) -> ProposeSpec:
+    return ProposeSpec(
+        acquisition=request.acquisition or "max_info",
+        num_candidates=request.num_candidates or live.spec.num_candidates,
+        top_k=request.top_k or 1,
+        seed=request.seed if request.HasField("seed") else None,
+    )
+
+
+def propose_result(live: LiveSession, proposal, version: int) -> pb.ProposeEnvironmentResult:
+    return pb.ProposeEnvironmentResult(
+        proposals=[
+            pb.Proposal(
+                environment_id=live.environment_id(task),
+                environment=pb.Environment(task=[float(x) for x in task]),
+                score=float(score),
+                standard_error=float(error),
+            )
+            for task, score, error in zip(proposal.tasks, proposal.scores, proposal.standard_errors)
+        ],
+        acquisition=proposal.acquisition,
+        version=version,
+    )
+
+
+def posterior_response(live: LiveSession, posterior, netcdf: bytes) -> pb.GetPosteriorResponse:
+    return pb.GetPosteriorResponse(
+        features=list(posterior.features),
+        num_chains=posterior.log_weights.shape[0],
+        num_draws=posterior.log_weights.shape[1],
+        log_weights=np.asarray(posterior.log_weights, np.float64).ravel().tolist(),
+        log_particle_weights=np.asarray(posterior.log_particle_weights, np.float64).ravel().tolist(),
+        netcdf=netcdf,
+        version=live.version,
+        backend=posterior.backend,
+    )
+
+
+def evaluate_spec(request: pb.EvaluateRequest) -> EvaluateSpec:
+    weights = tuple((w.label or f"weights {i}", dict(w.weights)) for i, w in enumerate(request.weights))
+    given = {
+        "weights": weights,
+        "num_posterior_samples": request.num_posterior_samples,
+        "num_deploy_tasks": request.num_deploy_tasks or None,
+        "tasks": tuple(tuple(e.task) for e in request.environments),
+    }
+    return EvaluateSpec(**{k: v for k, v in given.items() if v is not None})
+
+
+def evaluate_response(results, num_tasks: int) -> pb.EvaluateResponse:
+    return pb.EvaluateResponse(
+        evaluations=[
+            pb.Evaluation(label=label, mean_regret=e.mean_regret, violations=e.violations) for label, e in results
+        ],
+        num_tasks=num_tasks,
+    )
+
+
+def finite_or_nan(value: float) -> float:
+    return value if math.isfinite(value) else float("nan")

@@ -1,0 +1,201 @@
+"""The RewardDesign servicer: thin methods that authenticate, validate, call the session manager and
+translate errors to status codes."""
+
+from __future__ import annotations
+
+import asyncio
+import functools
+import hashlib
+import hmac
+import logging
+import threading
+
+import grpc
+from pydantic import ValidationError
+
+from service import convert
+from service.ard.v1 import ard_pb2 as pb
+from service.ard.v1 import ard_pb2_grpc
+from service.sessions import Cancelled, NotFound, PreconditionFailed, RequestIdReused, SessionManager, VersionConflict
+
+log = logging.getLogger("ard.service")
+
+ERRORS = (
+    (NotFound, grpc.StatusCode.NOT_FOUND),
+    (PreconditionFailed, grpc.StatusCode.FAILED_PRECONDITION),
+    (VersionConflict, grpc.StatusCode.ABORTED),
+    (RequestIdReused, grpc.StatusCode.ALREADY_EXISTS),
+    (Cancelled, grpc.StatusCode.CANCELLED),
+    (ValueError, grpc.StatusCode.INVALID_ARGUMENT),
+    (KeyError, grpc.StatusCode.INVALID_ARGUMENT),
+)
+
+
+def validation_message(error: ValidationError) -> str:
+    parts = []
+    for item in error.errors():
+        where = ".".join(str(p) for p in item["loc"])
+        message = item["msg"].removeprefix("Value error, ")
+        parts.append(f"{where}: {message}" if where else message)
+    return "; ".join(parts)
+
+
+def status_of(error: Exception) -> tuple[grpc.StatusCode, str]:
+    if isinstance(error, ValidationError):
+        return grpc.StatusCode.INVALID_ARGUMENT, validation_message(error)
+    for kind, code in ERRORS:
+        if isinstance(error, kind):
+            return code, str(error).strip("'\"")
+    log.exception("internal error", exc_info=error)
+    return grpc.StatusCode.INTERNAL, f"internal error: {type(error).__name__}: {error}"
+
+
+class Authenticator:
+    """Bearer tokens from the `authorization` metadata; the owner of a session is its token's hash."""
+
+    def __init__(self, tokens: list[str]) -> None:
+        self.tokens = [t for t in tokens if t]
+
+    def owner(self, context: grpc.aio.ServicerContext) -> str | None:
+        """The caller's owner id, or None when authentication fails."""
+        if not self.tokens:
+            return ""
+        metadata = dict(context.invocation_metadata() or ())
+        header = metadata.get("authorization", "")
+        token = header.removeprefix("Bearer ").strip()
+        if not token or not any(hmac.compare_digest(token, t) for t in self.tokens):
+            return None
+        return hashlib.sha256(token.encode()).hexdigest()
+
+
+def unary(method):
+    """Authenticate, run, and map exceptions to status codes with their messages."""
+
+    @functools.wraps(method)
+    async def wrapper(self, request, context):
+        owner = self.auth.owner(context)
+        if owner is None:
+            await context.abort(grpc.StatusCode.UNAUTHENTICATED, "missing or invalid token (authorization: Bearer ...)")
+        try:
+            return await method(self, request, context, owner)
+        except (asyncio.CancelledError, grpc.aio.AbortError):
+            raise
+        except Exception as error:  # translated, never leaked as a stack trace
+            code, message = status_of(error)
+            await context.abort(code, message)
+
+    return wrapper
+
+
+class RewardDesignServicer(ard_pb2_grpc.RewardDesignServicer):
+    def __init__(self, manager: SessionManager, auth: Authenticator) -> None:
+        self.manager = manager
+        self.auth = auth
+
+    @unary
+    async def CreateSession(self, request, context, owner):
+        live = await self.manager.create(owner, convert.session_spec(request.config))
+        return pb.CreateSessionResponse(session=convert.session_message(live))
+
+    @unary
+    async def GetSession(self, request, context, owner):
+        live = await self.manager.get(owner, request.session_id)
+        return pb.GetSessionResponse(session=convert.session_message(live))
+
+    @unary
+    async def ListSessions(self, request, context, owner):
+        sessions = await self.manager.list(owner)
+        return pb.ListSessionsResponse(sessions=[convert.session_message(s) for s in sessions])
+
+    @unary
+    async def DeleteSession(self, request, context, owner):
+        await self.manager.delete(owner, request.session_id)
+        return pb.DeleteSessionResponse()
+
+    @unary
+    async def UpdateBelief(self, request, context, owner):
+        live = await self.manager.get(owner, request.session_id)
+        tasks = self.manager.resolve(live, convert.environment_refs(request.environments))
+        spec = convert.update_spec(request, tasks)
+        expected = request.expected_version if request.HasField("expected_version") else None
+
+        def build(live, state, _new):
+            return convert.update_response(live, state, state.history[-1].tasks, live.version + 1).SerializeToString()
+
+        data = await self.manager.update(owner, request.session_id, spec, request.request_id, expected, build)
+        return pb.UpdateBeliefResponse.FromString(data)
+
+    async def ProposeEnvironment(self, request, context):
+        owner = self.auth.owner(context)
+        if owner is None:
+            await context.abort(grpc.StatusCode.UNAUTHENTICATED, "missing or invalid token (authorization: Bearer ...)")
+        loop = asyncio.get_running_loop()
+        events: asyncio.Queue = asyncio.Queue()
+        cancel = threading.Event()
+
+        def on_progress(done: int, total: int) -> None:
+            loop.call_soon_threadsafe(events.put_nowait, ("progress", done, total))
+
+        async def compute():
+            live = await self.manager.get(owner, request.session_id)
+            spec = convert.propose_spec(request, live)
+            return await self.manager.propose(owner, request.session_id, spec, on_progress, cancel)
+
+        task = asyncio.ensure_future(compute())
+        task.add_done_callback(lambda _: loop.call_soon_threadsafe(events.put_nowait, ("done", 0, 0)))
+        try:
+            while True:
+                kind, done, total = await events.get()
+                if kind == "done":
+                    break
+                await context.write(
+                    pb.ProposeEnvironmentEvent(progress=pb.Progress(stage="planning", done=done, total=total))
+                )
+            live, state, proposal = task.result()
+            result = convert.propose_result(live, proposal, live.version)
+            await context.write(pb.ProposeEnvironmentEvent(result=result))
+        except asyncio.CancelledError:
+            cancel.set()  # the planner stops at its next chunk
+            raise
+        except Exception as error:
+            code, message = status_of(error)
+            await context.abort(code, message)
+
+    @unary
+    async def GetPosterior(self, request, context, owner):
+        live, posterior = await self.manager.posterior(owner, request.session_id)
+        netcdf = b""
+        if request.include_netcdf:
+            from ard_pp.diagnostics import to_netcdf_bytes
+
+            netcdf = await self.manager._run(to_netcdf_bytes, posterior)
+        return convert.posterior_response(live, posterior, netcdf)
+
+    @unary
+    async def Evaluate(self, request, context, owner):
+        spec = convert.evaluate_spec(request)
+        results, num_tasks = await self.manager.evaluate(owner, request.session_id, spec)
+        return convert.evaluate_response(results, num_tasks)
+
+    @unary
+    async def Render(self, request, context, owner):
+        features = None
+        if request.session_id:
+            live = await self.manager.get(owner, request.session_id)
+            features = live.features
+        refs = convert.environment_refs([request.environment]) if request.HasField("environment") else []
+        if not refs:
+            raise ValueError("Render needs an environment")
+        if refs[0][0] == "id":
+            if not request.session_id:
+                raise ValueError("an environment id needs a session_id")
+            task = self.manager.resolve(live, refs)[0]
+        else:
+            task = tuple(refs[0][1])
+        if len(task) != 6 or not all(map(lambda x: x == x and abs(x) != float("inf"), task)):
+            raise ValueError(f"environment must be 6 finite numbers, got {list(task)}")
+        from ard_pp.env.highway import FEATURES
+
+        weights = [(w.label, dict(w.weights)) for w in request.weights]
+        png = await self.manager.render(tuple(features or FEATURES), task, weights, request.title)
+        return pb.RenderResponse(png=png)

@@ -1,0 +1,182 @@
+"""Validated request models (pydantic). Every check here becomes INVALID_ARGUMENT with its message."""
+
+from __future__ import annotations
+
+import math
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from ard_pp.env import WORLDS
+from ard_pp.env.highway import EXTRA_FEATURES, FEATURES
+
+BACKENDS = ("sir", "smc", "mcmc", "rwm")
+MODES = ("independent", "joint")
+ACQUISITIONS = ("max_info", "random", "difficult", "violations")
+
+# Size limits keep one request from taking the machine (and keep shapes bucketed).
+MAX_PARTICLES = 50_000
+MAX_NORMALISERS = 20_000
+MAX_CANDIDATES = 1024
+MAX_PROPOSAL_PARTICLES = 2000
+MAX_DEPLOY_TASKS = 500
+MAX_POSTERIOR_SAMPLES = 256
+MAX_WEIGHT_VECTORS = 64
+
+
+class SessionSpec(BaseModel):
+    """A session's configuration with defaults filled in."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    world: str = "highway"
+    features: tuple[str, ...] = FEATURES
+    prior_low: float = -15.0
+    prior_high: float = 15.0
+    backend: str = "sir"
+    mode: str = "independent"
+    num_particles: int = Field(0, ge=0, le=MAX_PARTICLES)
+    num_normalisers: int = Field(3000, ge=1, le=MAX_NORMALISERS)
+    num_candidates: int = Field(64, ge=1, le=MAX_CANDIDATES)
+    num_proposal_particles: int = Field(500, ge=1, le=MAX_PROPOSAL_PARTICLES)
+    beta: float = 0.1
+    seed: int = Field(0, ge=0)
+    initial_environments: tuple[tuple[float, ...], ...] = ()
+    rejuvenation_steps: int = Field(10, ge=0, le=1000)
+
+    @field_validator("world")
+    @classmethod
+    def _known_world(cls, value: str) -> str:
+        if value not in WORLDS:
+            raise ValueError(f"unknown world {value!r}; known: {sorted(WORLDS)}")
+        return value
+
+    @field_validator("features")
+    @classmethod
+    def _known_features(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        known = set(FEATURES) | set(EXTRA_FEATURES)
+        unknown = [f for f in value if f not in known]
+        if unknown:
+            raise ValueError(f"unknown feature(s) {unknown}; known: {sorted(known)}")
+        if len(set(value)) != len(value) or not value:
+            raise ValueError(f"features must be distinct and non-empty, got {list(value)}")
+        return value
+
+    @field_validator("backend")
+    @classmethod
+    def _known_backend(cls, value: str) -> str:
+        if value not in BACKENDS:
+            raise ValueError(f"unknown backend {value!r}; known: {list(BACKENDS)}")
+        return value
+
+    @field_validator("mode")
+    @classmethod
+    def _known_mode(cls, value: str) -> str:
+        if value not in MODES:
+            raise ValueError(f"mode must be one of {list(MODES)}, got {value!r}")
+        return value
+
+    @field_validator("beta")
+    @classmethod
+    def _positive_beta(cls, value: float) -> float:
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"beta must be positive and finite, got {value}")
+        return value
+
+    @field_validator("initial_environments")
+    @classmethod
+    def _finite_environments(cls, value):
+        for i, task in enumerate(value):
+            if len(task) != 6 or not all(math.isfinite(x) for x in task):
+                raise ValueError(f"initial environment {i} must be 6 finite numbers, got {list(task)}")
+        return value
+
+    @model_validator(mode="after")
+    def _prior_box(self) -> SessionSpec:
+        if not (math.isfinite(self.prior_low) and math.isfinite(self.prior_high) and self.prior_low < self.prior_high):
+            raise ValueError(f"prior bounds must be finite with low < high, got ({self.prior_low}, {self.prior_high})")
+        return self
+
+
+class UpdateSpec(BaseModel):
+    """An UpdateBelief request after environment ids are resolved."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    proxy: dict[str, float]
+    tasks: tuple[tuple[float, ...], ...]
+    add_feature: str = ""
+
+    @field_validator("proxy")
+    @classmethod
+    def _positive_finite(cls, value: dict[str, float]) -> dict[str, float]:
+        if not value:
+            raise ValueError("proxy is empty: give a weight for every active feature")
+        bad = {k: v for k, v in value.items() if not (math.isfinite(v) and v > 0)}
+        if bad:
+            raise ValueError(f"proxy weights must be positive and finite, got {bad}")
+        return value
+
+    @field_validator("tasks")
+    @classmethod
+    def _environments(cls, value):
+        if not value:
+            raise ValueError("the environment set is empty: a proxy must come with at least one environment")
+        for i, task in enumerate(value):
+            if len(task) != 6:
+                raise ValueError(f"environment {i} must have 6 numbers (the highway task vector), got {len(task)}")
+            if not all(math.isfinite(x) for x in task):
+                raise ValueError(f"environment {i} has non-finite values: {list(task)}")
+        return value
+
+    @field_validator("add_feature")
+    @classmethod
+    def _known_feature(cls, value: str) -> str:
+        if value and value not in set(FEATURES) | set(EXTRA_FEATURES):
+            raise ValueError(f"unknown feature {value!r} to add; known: {sorted(set(FEATURES) | set(EXTRA_FEATURES))}")
+        return value
+
+
+class ProposeSpec(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    acquisition: str = "max_info"
+    num_candidates: int = Field(ge=1, le=MAX_CANDIDATES)
+    top_k: int = Field(1, ge=1)
+    seed: int | None = None
+
+    @field_validator("acquisition")
+    @classmethod
+    def _known(cls, value: str) -> str:
+        if value not in ACQUISITIONS:
+            raise ValueError(f"unknown acquisition {value!r}; known: {list(ACQUISITIONS)}")
+        return value
+
+    @model_validator(mode="after")
+    def _top_k_fits(self) -> ProposeSpec:
+        if self.top_k > self.num_candidates:
+            raise ValueError(f"top_k={self.top_k} exceeds num_candidates={self.num_candidates}")
+        return self
+
+
+class EvaluateSpec(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    weights: tuple[tuple[str, dict[str, float]], ...] = ()
+    num_posterior_samples: int = Field(0, ge=0, le=MAX_POSTERIOR_SAMPLES)
+    num_deploy_tasks: int = Field(100, ge=1, le=MAX_DEPLOY_TASKS)
+    tasks: tuple[tuple[float, ...], ...] = ()
+
+    @model_validator(mode="after")
+    def _something_to_evaluate(self) -> EvaluateSpec:
+        if not self.weights and not self.num_posterior_samples:
+            raise ValueError("nothing to evaluate: give weights or num_posterior_samples > 0")
+        if len(self.weights) > MAX_WEIGHT_VECTORS:
+            raise ValueError(f"at most {MAX_WEIGHT_VECTORS} weight vectors per request, got {len(self.weights)}")
+        for label, weights in self.weights:
+            bad = {k: v for k, v in weights.items() if not (math.isfinite(v) and v > 0)}
+            if bad:
+                raise ValueError(f"weights {label!r} must be positive and finite, got {bad}")
+        for i, task in enumerate(self.tasks):
+            if len(task) != 6 or not all(math.isfinite(x) for x in task):
+                raise ValueError(f"environment {i} must be 6 finite numbers, got {list(task)}")
+        return self

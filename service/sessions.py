@@ -1,0 +1,382 @@
+"""Sessions: their compute (off the event loop), their locks, and their durability.
+
+Each session's state is an immutable `ard_pp.design.DesignSession`. It is rebuilt after a restart
+by replaying the stored updates: every random draw is derived from the session seed and version,
+so the rebuilt session is the one that was acknowledged, and proposes the same environments.
+Updates of one session are serialised by its lock; different sessions run concurrently.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import io
+import json
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from concurrent.futures import Executor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ard_pp import design, diagnostics
+from ard_pp.acquire import AcquisitionSettings
+from ard_pp.env.highway import HighwayWorld
+from ard_pp.evaluate import DeployReference, build_deploy_reference, evaluate_weights
+from ard_pp.evidence import task_key
+from ard_pp.infer import NUTSSettings, Posterior, RWMSettings, SIRSettings, SMCSettings
+from ard_pp.model import ModelConfig
+from ard_pp.plan import DEFAULT, plan_trajectories
+from ard_pp.render import render_environment_png
+from ard_pp.validation import weights_by_name
+from service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec
+from service.storage import Storage, StoredUpdate
+
+
+class NotFound(Exception):
+    """No such session for this caller (NOT_FOUND)."""
+
+
+class PreconditionFailed(Exception):
+    """The session is not in a state for this call (FAILED_PRECONDITION)."""
+
+
+class VersionConflict(Exception):
+    """expected_version is stale (ABORTED)."""
+
+
+class RequestIdReused(Exception):
+    """A request id came back with different content (ALREADY_EXISTS)."""
+
+
+class Cancelled(Exception):
+    """The client went away; the computation stopped early."""
+
+
+def design_config(spec: SessionSpec) -> design.DesignConfig:
+    """The library configuration of a session spec."""
+    if spec.backend == "sir":
+        settings: Any = SIRSettings(
+            num_particles=spec.num_particles or 4000, rejuvenation_steps=spec.rejuvenation_steps
+        )
+    elif spec.backend == "smc":
+        settings = SMCSettings(num_particles=spec.num_particles or 2000)
+    elif spec.backend == "mcmc":
+        settings = NUTSSettings(num_draws=spec.num_particles or 1000)
+    else:
+        settings = RWMSettings(num_draws=spec.num_particles or 40_000)
+    return design.DesignConfig(
+        world=HighwayWorld(features=tuple(spec.features)),
+        model=ModelConfig(
+            beta=spec.beta,
+            prior_low=spec.prior_low,
+            prior_high=spec.prior_high,
+            num_normalisers=spec.num_normalisers,
+            mode=spec.mode,
+        ),
+        planner=DEFAULT,
+        backend=spec.backend,
+        backend_settings=settings,
+        acquisition=AcquisitionSettings(num_candidates=spec.num_candidates, num_particles=spec.num_proposal_particles),
+    )
+
+
+def posterior_to_bytes(posterior: Posterior) -> bytes:
+    """A compact snapshot of a posterior (NumPy .npz)."""
+    buffer = io.BytesIO()
+    info = {f"info_{k}": np.asarray(v) for k, v in posterior.info.items()}
+    np.savez_compressed(
+        buffer,
+        log_weights=posterior.log_weights,
+        log_particle_weights=posterior.log_particle_weights,
+        meta=np.array(
+            json.dumps(
+                {
+                    "backend": posterior.backend,
+                    "features": posterior.features,
+                    "num_observations": posterior.num_observations,
+                }
+            )
+        ),
+        **info,
+    )
+    return buffer.getvalue()
+
+
+@dataclass
+class LiveSession:
+    """A session in memory: its spec, environment catalogue, and (once replayed) its design state."""
+
+    session_id: str
+    owner: str
+    spec: SessionSpec
+    create_time: str
+    environments: list[tuple[str, list[float]]]
+    version: int = 0
+    state: design.DesignSession | None = None
+    lock: asyncio.Lock = field(default_factory=asyncio.Lock)
+
+    def environment_id(self, task) -> str | None:
+        key = task_key(np.asarray(task, np.float32))
+        for env_id, known in self.environments:
+            if task_key(np.asarray(known, np.float32)) == key:
+                return env_id
+        return None
+
+    def register(self, tasks) -> list[tuple[str, list[float]]]:
+        """Ids for `tasks`, adding unknown ones to the catalogue; returns the new (id, task) rows."""
+        new = []
+        for task in tasks:
+            if self.environment_id(task) is None:
+                row = (f"env-{len(self.environments)}", [float(x) for x in task])
+                self.environments.append(row)
+                new.append(row)
+        return new
+
+    @property
+    def features(self) -> tuple[str, ...]:
+        return self.state.world.features if self.state is not None else tuple(self.spec.features)
+
+
+def request_hash(spec: UpdateSpec) -> str:
+    return hashlib.sha256(spec.model_dump_json().encode()).hexdigest()
+
+
+class SessionManager:
+    """Every session of this server, backed by `storage`, computing on `executor`."""
+
+    def __init__(self, storage: Storage, executor: Executor) -> None:
+        self.storage = storage
+        self.executor = executor
+        self._live: dict[str, LiveSession] = {}
+        self._references: dict[int, DeployReference] = {}
+        self._references_lock = threading.Lock()
+
+    async def _run(self, fn: Callable, *args):
+        return await asyncio.get_running_loop().run_in_executor(self.executor, fn, *args)
+
+    # --- lifecycle --------------------------------------------------------------------------------
+
+    async def create(self, owner: str, spec: SessionSpec) -> LiveSession:
+        session_id = uuid.uuid4().hex[:16]
+        create_time = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+        live = LiveSession(session_id, owner, spec, create_time, [])
+        live.register(spec.initial_environments)
+        # Drawing the normalisers is cheap; planning them waits for the first update.
+        live.state = await self._run(design.start_session, design_config(spec), spec.seed)
+        self.storage.create_session(session_id, owner, spec.model_dump(mode="json"), create_time, live.environments)
+        self._live[session_id] = live
+        return live
+
+    async def get(self, owner: str, session_id: str) -> LiveSession:
+        live = self._live.get(session_id)
+        if live is None:
+            stored = self.storage.session(session_id)
+            if stored is None:
+                raise NotFound(f"no session {session_id!r}")
+            stored_owner, config, create_time = stored
+            live = LiveSession(
+                session_id, stored_owner, SessionSpec(**config), create_time, self.storage.environments(session_id)
+            )
+            live.version = len(self.storage.updates(session_id))
+            live = self._live.setdefault(session_id, live)
+        if live.owner != owner:
+            raise NotFound(f"no session {session_id!r}")  # another token's session is invisible
+        return live
+
+    async def list(self, owner: str) -> list[LiveSession]:
+        return [await self.get(owner, session_id) for session_id in self.storage.session_ids(owner)]
+
+    async def delete(self, owner: str, session_id: str) -> None:
+        live = await self.get(owner, session_id)
+        async with live.lock:
+            self.storage.delete_session(session_id)
+            self._live.pop(session_id, None)
+
+    async def materialise(self, live: LiveSession) -> design.DesignSession:
+        """The session's design state, replaying the stored updates after a restart. Hold live.lock."""
+        if live.state is None:
+            live.state = await self._run(self._replay, live)
+        return live.state
+
+    def _replay(self, live: LiveSession) -> design.DesignSession:
+        state = design.start_session(design_config(live.spec), live.spec.seed)
+        for stored in self.storage.updates(live.session_id):
+            state = self._apply(state, UpdateSpec(**stored.request))
+        return state
+
+    @staticmethod
+    def _apply(state: design.DesignSession, spec: UpdateSpec) -> design.DesignSession:
+        if spec.add_feature:
+            state = design.add_feature(state, spec.add_feature, reinfer=False)
+        proxy = weights_by_name(state.world, spec.proxy)
+        return design.update(state, proxy, np.array(spec.tasks, np.float32))
+
+    # --- updates ----------------------------------------------------------------------------------
+
+    def resolve(self, live: LiveSession, refs: list[tuple[str, Any]]) -> tuple[tuple[float, ...], ...]:
+        """Environment references ("id", "env-3") or ("task", [...]) as task tuples."""
+        tasks = []
+        for kind, value in refs:
+            if kind == "id":
+                found = dict(live.environments).get(value)
+                if found is None:
+                    raise ValueError(f"unknown environment id {value!r} in this session")
+                tasks.append(tuple(found))
+            else:
+                tasks.append(tuple(value))
+        return tuple(tasks)
+
+    async def update(
+        self,
+        owner: str,
+        session_id: str,
+        spec: UpdateSpec,
+        request_id: str,
+        expected_version: int | None,
+        build_response: Callable[[LiveSession, design.DesignSession, list[tuple[str, list[float]]]], bytes],
+    ) -> bytes:
+        live = await self.get(owner, session_id)
+        async with live.lock:
+            digest = request_hash(spec)
+            if request_id:
+                stored = self.storage.update_by_request(session_id, request_id)
+                if stored is not None:
+                    if stored.request_hash != digest:
+                        raise RequestIdReused(
+                            f"request_id {request_id!r} was already used for a different update "
+                            f"(version {stored.version})"
+                        )
+                    return stored.response
+            if expected_version is not None and expected_version != live.version:
+                raise VersionConflict(f"expected version {expected_version}, but the session is at {live.version}")
+            state = await self.materialise(live)
+            new_state = await self._run(self._apply, state, spec)
+            environment_set = new_state.history[-1].tasks
+            catalogue_before = list(live.environments)
+            new_environments = live.register(environment_set)
+            try:
+                response = build_response(live, new_state, new_environments)
+                record = StoredUpdate(live.version + 1, request_id, digest, spec.model_dump(mode="json"), response)
+                snapshot = await self._run(posterior_to_bytes, new_state.posterior)
+                self.storage.acknowledge_update(session_id, record, snapshot, new_environments)
+            except BaseException:
+                live.environments[:] = catalogue_before
+                raise
+            live.state = new_state
+            live.version += 1
+            return response
+
+    # --- proposals --------------------------------------------------------------------------------
+
+    async def propose(
+        self,
+        owner: str,
+        session_id: str,
+        spec: ProposeSpec,
+        on_progress: Callable[[int, int], None],
+        cancel: threading.Event,
+    ):
+        live = await self.get(owner, session_id)
+        async with live.lock:
+            state = await self.materialise(live)
+            if state.posterior is None and spec.acquisition in ("max_info", "violations"):
+                raise PreconditionFailed(
+                    f"acquisition {spec.acquisition!r} needs a posterior: call UpdateBelief with a proxy first"
+                )
+
+            def progress(done: int, total: int) -> None:
+                if cancel.is_set():
+                    raise Cancelled("the client cancelled the proposal")
+                on_progress(done, total)
+
+            proposal = await self._run(
+                lambda: design.propose(
+                    state, spec.acquisition, spec.top_k, spec.num_candidates, spec.seed, progress=progress
+                )
+            )
+            new = live.register(proposal.tasks)
+            if new:
+                self.storage.add_environments(session_id, new)
+            return live, state, proposal
+
+    # --- reads ------------------------------------------------------------------------------------
+
+    async def posterior(self, owner: str, session_id: str) -> tuple[LiveSession, Posterior]:
+        live = await self.get(owner, session_id)
+        async with live.lock:
+            state = await self.materialise(live)
+        if state.posterior is None:
+            raise PreconditionFailed("no posterior yet: call UpdateBelief with a proxy first")
+        return live, state.posterior
+
+    def reference(self, num_tasks: int) -> DeployReference:
+        """The w* plans on the fixed deploy sample of `num_tasks` (computed once per size)."""
+        with self._references_lock:
+            if num_tasks not in self._references:
+                self._references[num_tasks] = build_deploy_reference(HighwayWorld(), DEFAULT, num_tasks=num_tasks)
+            return self._references[num_tasks]
+
+    async def evaluate(self, owner: str, session_id: str, spec: EvaluateSpec):
+        live = await self.get(owner, session_id)
+        async with live.lock:
+            state = await self.materialise(live)
+
+        def compute():
+            world = state.world
+            if spec.tasks:
+                reference = build_deploy_reference(world, DEFAULT, tasks=np.array(spec.tasks, np.float32))
+            else:
+                reference = self.reference(spec.num_deploy_tasks)
+            results = []
+            for label, weights in spec.weights:
+                vector = weights_by_name(world, weights)
+                results.append((label, evaluate_weights(vector[None], reference, world, DEFAULT)))
+            if spec.num_posterior_samples:
+                samples = design.posterior_weight_samples(state, spec.num_posterior_samples)
+                results.append(("posterior", evaluate_weights(samples, reference, world, DEFAULT)))
+            return results, len(reference.tasks)
+
+        if spec.num_posterior_samples and state.posterior is None:
+            raise PreconditionFailed("no posterior yet to draw samples from: call UpdateBelief first")
+        return await self._run(compute)
+
+    async def render(self, world_features: tuple[str, ...], task, weights, title: str) -> bytes:
+        def compute():
+            world = HighwayWorld(features=world_features)
+            vectors = [weights_by_name(world, w) for _, w in weights]
+            trajectories = {}
+            if vectors:
+                plans = plan_trajectories(
+                    np.array(vectors), np.tile(np.asarray(task, np.float32), (len(vectors), 1)), DEFAULT, world
+                )
+                trajectories = {label or f"weights {i}": plans.states[i] for i, (label, _) in enumerate(weights)}
+            return render_environment_png(np.asarray(task, np.float32), trajectories, title=title or None)
+
+        return await self._run(compute)
+
+
+def summary_rows(posterior: Posterior) -> tuple[list[dict], list[str]]:
+    """Per-feature summary rows and warnings for the wire."""
+    table = diagnostics.summary(posterior, ci_prob=0.9)
+    draws, p = posterior.flat()
+    weight_means = p @ np.exp(draws)
+    rows = []
+    for i, feature in enumerate(posterior.features):
+        row = table.loc[feature]
+        rows.append(
+            {
+                "feature": feature,
+                "mean": float(row["mean"]),
+                "sd": float(row["sd"]),
+                "interval_low": float(row["eti90_lb"]),
+                "interval_high": float(row["eti90_ub"]),
+                "ess": float(row["ess_bulk"]),
+                "rhat": float(row["r_hat"]),
+                "weight_mean": float(weight_means[i]),
+            }
+        )
+    return rows, diagnostics.warnings(posterior)
