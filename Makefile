@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow bench lint clean protos protos-check
+.PHONY: demo test test-slow bench lint clean protos protos-check serve
 
 $(STAMP): pyproject.toml constraints.txt
 	@PY=$$(./scripts/find-python) || exit 1; \
@@ -16,7 +16,13 @@ $(STAMP): pyproject.toml constraints.txt
 demo: $(STAMP)
 	$(BIN)/ard demo --out out/demo
 
-test: $(STAMP)
+NODE_STAMP := clients/node/node_modules/.installed
+$(NODE_STAMP): clients/node/package.json clients/node/package-lock.json
+	@command -v npm >/dev/null || { echo "error: the service tests run the Node.js client: install Node.js >= 18 and npm"; exit 1; }
+	cd clients/node && npm ci --no-audit --no-fund --loglevel=error
+	@touch $(NODE_STAMP)
+
+test: $(STAMP) $(NODE_STAMP)
 	$(BIN)/python -m pytest -m "not slow" -q
 
 test-slow: $(STAMP)
@@ -28,8 +34,11 @@ bench: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+serve: $(STAMP)
+	$(BIN)/ard serve
+
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) out .pytest_cache clients/node/node_modules
 
 # Generated gRPC code: `make protos` regenerates it; `make protos-check` fails when it is stale.
 PROTO := protos/service/ard/v1/ard.proto

@@ -142,7 +142,9 @@ class LiveSession:
 
 
 def request_hash(spec: UpdateSpec) -> str:
-    return hashlib.sha256(spec.model_dump_json().encode()).hexdigest()
+    """A digest of an update's content, independent of the (unspecified) order of protobuf maps."""
+    canonical = json.dumps(spec.model_dump(mode="json"), sort_keys=True)
+    return hashlib.sha256(canonical.encode()).hexdigest()
 
 
 class SessionManager:

@@ -1,0 +1,161 @@
+#!/usr/bin/env node
+// Drives a whole assisted-design loop against a running ard.v1 server, the way a tool written in
+// another language would: create a session, hand over proxies, ask for proposals, answer them,
+// evaluate, render, delete. Loads the .proto at run time (no generated JavaScript).
+//
+//   node design_loop.js 127.0.0.1:50051 [--token T] [--iterations 2]
+//
+// Exits 0 and prints "design loop ok" when every call behaved; non-zero with the error otherwise.
+"use strict";
+
+const path = require("path");
+const grpc = require("@grpc/grpc-js");
+const protoLoader = require("@grpc/proto-loader");
+
+const PROTO_ROOT = path.join(__dirname, "..", "..", "protos");
+const FEATURES = ["dist_cars", "dist_lanes", "dist_fences", "dist_objects", "speed", "control"];
+const TRUE_WEIGHTS = [1.0, 1.25, 2.675, 1.125, 2.5, 2.0];
+const T1 = [-0.5, -0.5, -0.08, -0.5, 0.12, -0.9];
+const T2 = [-0.8, -0.5, -0.12, 0.5, 0.12, -0.6];
+
+function parseArgs(argv) {
+  const args = { address: argv[0], token: "", iterations: 2 };
+  for (let i = 1; i < argv.length; i += 2) {
+    if (argv[i] === "--token") args.token = argv[i + 1];
+    else if (argv[i] === "--iterations") args.iterations = Number(argv[i + 1]);
+    else throw new Error(`unknown argument ${argv[i]}`);
+  }
+  if (!args.address) throw new Error("usage: node design_loop.js HOST:PORT [--token T] [--iterations N]");
+  return args;
+}
+
+function loadClient(address) {
+  const definition = protoLoader.loadSync("service/ard/v1/ard.proto", {
+    includeDirs: [PROTO_ROOT],
+    keepCase: true,
+    longs: Number,
+    enums: String,
+    defaults: true,
+    oneofs: true,
+  });
+  const ard = grpc.loadPackageDefinition(definition).ard.v1;
+  return new ard.RewardDesign(address, grpc.credentials.createInsecure());
+}
+
+function call(client, metadata, method, request) {
+  return new Promise((resolve, reject) => {
+    const deadline = new Date(Date.now() + 300000);
+    client[method](request, metadata, { deadline }, (error, response) => (error ? reject(error) : resolve(response)));
+  });
+}
+
+function propose(client, metadata, request) {
+  return new Promise((resolve, reject) => {
+    let result = null;
+    let progressEvents = 0;
+    const stream = client.ProposeEnvironment(request, metadata);
+    stream.on("data", (event) => {
+      if (event.event === "progress") progressEvents += 1;
+      if (event.event === "result") result = event.result;
+    });
+    stream.on("error", reject);
+    stream.on("end", () => (result ? resolve({ result, progressEvents }) : reject(new Error("no result"))));
+  });
+}
+
+function proxyFor(weights) {
+  return Object.fromEntries(FEATURES.map((f, i) => [f, weights[i]]));
+}
+
+function check(condition, message) {
+  if (!condition) throw new Error(`check failed: ${message}`);
+}
+
+async function main() {
+  const args = parseArgs(process.argv.slice(2));
+  const client = loadClient(args.address);
+  const metadata = new grpc.Metadata();
+  if (args.token) metadata.set("authorization", `Bearer ${args.token}`);
+
+  const created = await call(client, metadata, "CreateSession", {
+    config: {
+      mode: "joint",
+      num_normalisers: 60,
+      num_particles: 400,
+      rejuvenation_steps: 2,
+      num_candidates: 4,
+      num_proposal_particles: 8,
+      seed: 7,
+      initial_environments: [{ task: T1 }, { task: T2 }],
+    },
+  });
+  const id = created.session.session_id;
+  console.log(`created session ${id} with environments ${created.session.environments.map((e) => e.environment_id)}`);
+
+  // The designer's first two proxies, on the initial environments (by id).
+  let version = 0;
+  const proxies = [TRUE_WEIGHTS.map((w) => w * 1.1), TRUE_WEIGHTS.map((w, i) => (i === 3 ? w * 0.2 : w))];
+  for (const [i, envId] of ["env-0", "env-1"].entries()) {
+    const answer = await call(client, metadata, "UpdateBelief", {
+      session_id: id,
+      proxy: proxyFor(proxies[i]),
+      environments: [{ environment_id: envId }],
+      request_id: `node-${id}-${i}`,
+      expected_version: version,
+    });
+    check(answer.version === version + 1, `version ${answer.version} after update ${i}`);
+    version = answer.version;
+    const means = answer.summary.features.map((f) => `${f.feature}=${f.mean.toFixed(2)}`).join(" ");
+    console.log(`update ${i + 1}: version ${version}, posterior mean log w: ${means}`);
+  }
+
+  for (let iteration = 0; iteration < args.iterations; iteration += 1) {
+    const { result, progressEvents } = await propose(client, metadata, { session_id: id, acquisition: "max_info", top_k: 2 });
+    check(result.proposals.length === 2, "two proposals");
+    check(progressEvents > 0, "progress events streamed");
+    const best = result.proposals[0];
+    console.log(`proposal ${iteration + 1}: ${best.environment_id} score ${best.score.toFixed(3)} ± ${best.standard_error.toFixed(3)}`);
+    const answer = await call(client, metadata, "UpdateBelief", {
+      session_id: id,
+      proxy: proxyFor(TRUE_WEIGHTS),
+      environments: [{ environment_id: best.environment_id }],
+      request_id: `node-${id}-p${iteration}`,
+      expected_version: version,
+    });
+    version = answer.version;
+  }
+
+  const evaluation = await call(client, metadata, "Evaluate", {
+    session_id: id,
+    weights: [{ label: "true reward", weights: proxyFor(TRUE_WEIGHTS) }],
+    num_posterior_samples: 4,
+    num_deploy_tasks: 10,
+  });
+  for (const e of evaluation.evaluations) console.log(`evaluate ${e.label}: mean regret ${e.mean_regret.toFixed(4)}`);
+  check(Math.abs(evaluation.evaluations[0].mean_regret) < 1e-4, "the true reward has no regret");
+
+  const picture = await call(client, metadata, "Render", {
+    session_id: id,
+    environment: { environment_id: "env-0" },
+    weights: [{ label: "w*", weights: proxyFor(TRUE_WEIGHTS) }],
+  });
+  check(picture.png.subarray(1, 4).toString() === "PNG", "a PNG came back");
+
+  const posterior = await call(client, metadata, "GetPosterior", { session_id: id });
+  check(posterior.log_weights.length === posterior.num_chains * posterior.num_draws * FEATURES.length, "posterior shape");
+
+  await call(client, metadata, "DeleteSession", { session_id: id });
+  try {
+    await call(client, metadata, "GetSession", { session_id: id });
+    throw new Error("deleted session still visible");
+  } catch (error) {
+    check(error.code === grpc.status.NOT_FOUND, `NOT_FOUND after delete, got ${error.code}`);
+  }
+  console.log(`design loop ok (${version} updates)`);
+  client.close();
+}
+
+main().catch((error) => {
+  console.error(`design loop failed: ${error.message || error}`);
+  process.exit(1);
+});

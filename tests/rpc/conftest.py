@@ -1,0 +1,19 @@
+"""Fixtures that boot the real server (`ard serve`) on a free port and talk to it over real channels."""
+
+import pytest
+from server_helpers import start_server
+
+
+@pytest.fixture(scope="session")
+def server(tmp_path_factory):
+    running = start_server(str(tmp_path_factory.mktemp("db") / "ard.sqlite"))
+    yield running
+    running.stop()
+
+
+@pytest.fixture()
+def client(server):
+    from service.client import ArdClient
+
+    with ArdClient(server.address) as connection:
+        yield connection

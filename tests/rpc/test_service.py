@@ -1,0 +1,210 @@
+"""The service over a real channel: a whole design loop, every status code with its message, the
+server staying healthy, idempotent retries, and a restart after SIGKILL that loses nothing."""
+
+import grpc
+import numpy as np
+import pytest
+from server_helpers import SMALL_SESSION, TRUE_PROXY, start_server
+
+from service.client import ArdClient
+
+
+def status_of(call):
+    with pytest.raises(grpc.RpcError) as error:
+        call()
+    return error.value.code(), error.value.details()
+
+
+def test_health_and_reflection(client, server):
+    assert client.healthy()
+    from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
+
+    stub = reflection_pb2_grpc.ServerReflectionStub(client.channel)
+    responses = stub.ServerReflectionInfo(iter([reflection_pb2.ServerReflectionRequest(list_services="")]))
+    names = {s.name for r in responses for s in r.list_services_response.service}
+    assert "ard.v1.RewardDesign" in names and "grpc.health.v1.Health" in names
+
+
+def test_a_full_design_loop(client):
+    session = client.create_session(**SMALL_SESSION)
+    assert [e.environment_id for e in session.environments] == ["env-0", "env-1"]
+    assert session.config.backend == "sir" and session.config.num_normalisers == 60
+    answers = []
+    for environments in (["env-0"], ["env-1"], [[0.5, -0.5, -0.16, 1.0, 0.1, -1.0]]):
+        answers.append(client.update_belief(session.session_id, TRUE_PROXY, environments))
+    assert [a.version for a in answers] == [1, 2, 3]
+    assert [len(a.environments) for a in answers] == [1, 2, 3]  # joint mode accumulates
+    summary = answers[-1].summary
+    assert [f.feature for f in summary.features] == list(TRUE_PROXY)
+    assert summary.interval_kind == "equal-tailed" and summary.interval_probability == 0.9
+    assert all(f.interval_low <= f.mean <= f.interval_high for f in summary.features)
+
+    progress = []
+    result = client.propose_environment(session.session_id, top_k=2, on_progress=lambda d, t: progress.append((d, t)))
+    assert len(result.proposals) == 2 and result.version == 3
+    assert progress and progress[-1][0] == progress[-1][1]
+    assert result.proposals[0].score >= result.proposals[1].score
+    assert all(p.environment_id.startswith("env-") for p in result.proposals)
+
+    evaluation = client.evaluate(session.session_id, {"w*": TRUE_PROXY}, num_posterior_samples=4, num_deploy_tasks=10)
+    assert evaluation.num_tasks == 10
+    assert evaluation.evaluations[0].mean_regret == pytest.approx(0.0, abs=1e-5)
+    assert evaluation.evaluations[1].label == "posterior" and set(evaluation.evaluations[1].violations)
+
+    png = client.render(result.proposals[0].environment_id, {"w*": TRUE_PROXY}, session_id=session.session_id)
+    assert png[:4] == b"\x89PNG"
+    posterior = client.get_posterior(session.session_id, include_netcdf=True)
+    assert len(posterior.log_weights) == posterior.num_chains * posterior.num_draws * 6
+    assert posterior.netcdf[:4] == b"\x89HDF"
+
+    assert session.session_id in [s.session_id for s in client.list_sessions()]
+    client.delete_session(session.session_id)
+    code, message = status_of(lambda: client.get_session(session.session_id))
+    assert code == grpc.StatusCode.NOT_FOUND and session.session_id in message
+
+
+@pytest.fixture()
+def observed(client):
+    """A session with one acknowledged update."""
+    session = client.create_session(**SMALL_SESSION)
+    client.update_belief(session.session_id, TRUE_PROXY, ["env-0"])
+    return session.session_id
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"environments": [[0.0] * 5]}, "must have 6 numbers"),
+        ({"environments": [[float("nan")] * 6]}, "non-finite"),
+        ({"environments": []}, "environment set is empty"),
+        ({"environments": ["env-99"]}, "unknown environment id 'env-99'"),
+        ({"proxy": {**TRUE_PROXY, "speed": float("nan")}}, "positive and finite"),
+        ({"proxy": {**TRUE_PROXY, "speed": -1.0}}, "positive and finite"),
+        ({"proxy": {**TRUE_PROXY, "jerk": 1.0}}, "unknown feature"),
+        ({"proxy": {"speed": 1.0}}, "missing weight"),
+        ({"add_feature": "teleport"}, "unknown feature 'teleport'"),
+    ],
+)
+def test_bad_updates_are_invalid_argument_and_change_nothing(client, observed, change, message):
+    request = {"proxy": TRUE_PROXY, "environments": ["env-1"], **change}
+    code, details = status_of(
+        lambda: client.update_belief(
+            observed, request["proxy"], request["environments"], add_feature=request.get("add_feature", "")
+        )
+    )
+    assert code == grpc.StatusCode.INVALID_ARGUMENT
+    assert message in details
+    assert client.get_session(observed).version == 1
+    assert client.healthy()
+
+
+@pytest.mark.parametrize(
+    "config, message",
+    [
+        ({"num_normalisers": 10**6}, "num_normalisers"),
+        ({"backend": "vi"}, "unknown backend"),
+        ({"mode": "together"}, "mode must be one of"),
+        ({"features": ["dist_cars", "jerk"]}, "unknown feature"),
+        ({"beta": -1.0}, "beta must be positive"),
+        ({"prior_low": 5.0, "prior_high": 1.0}, "low < high"),
+        ({"num_candidates": 5000}, "num_candidates"),
+    ],
+)
+def test_bad_session_configs(client, config, message):
+    code, details = status_of(lambda: client.create_session(**config))
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and message in details
+
+
+def test_bad_proposals(client, observed):
+    code, details = status_of(lambda: client.propose_environment(observed, acquisition="thompson"))
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and "unknown acquisition" in details
+    code, details = status_of(lambda: client.propose_environment(observed, num_candidates=4, top_k=9))
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and "top_k" in details
+
+
+def test_not_found(client):
+    code, details = status_of(lambda: client.update_belief("nope", TRUE_PROXY, [[0.0] * 6]))
+    assert code == grpc.StatusCode.NOT_FOUND and "nope" in details
+
+
+def test_proposal_before_any_observation_is_failed_precondition(client):
+    session = client.create_session(**SMALL_SESSION)
+    code, details = status_of(lambda: client.propose_environment(session.session_id))
+    assert code == grpc.StatusCode.FAILED_PRECONDITION and "UpdateBelief" in details
+    # Random needs no posterior.
+    assert len(client.propose_environment(session.session_id, acquisition="random").proposals) == 1
+
+
+def test_stale_version_is_aborted(client, observed):
+    code, details = status_of(lambda: client.update_belief(observed, TRUE_PROXY, ["env-1"], expected_version=0))
+    assert code == grpc.StatusCode.ABORTED and "expected version 0" in details and "at 1" in details
+    assert client.update_belief(observed, TRUE_PROXY, ["env-1"], expected_version=1).version == 2
+
+
+def test_retries_with_the_same_request_id_apply_once(client, observed):
+    first = client.update_belief(observed, TRUE_PROXY, ["env-1"], request_id="retry-1")
+    again = client.update_belief(observed, TRUE_PROXY, ["env-1"], request_id="retry-1")
+    assert again.SerializeToString() == first.SerializeToString()
+    assert client.get_session(observed).version == 2
+    different = {**TRUE_PROXY, "speed": 9.0}
+    code, details = status_of(lambda: client.update_belief(observed, different, ["env-1"], request_id="retry-1"))
+    assert code == grpc.StatusCode.ALREADY_EXISTS and "retry-1" in details
+    assert client.get_session(observed).version == 2
+
+
+def test_oversized_messages_are_resource_exhausted(client, observed):
+    huge = [[0.1] * 6] * 400_000  # ~20 MB, over the server's 16 MB limit
+    code, details = status_of(lambda: client.update_belief(observed, TRUE_PROXY, huge))
+    assert code == grpc.StatusCode.RESOURCE_EXHAUSTED and "larger than max" in details
+    assert client.healthy() and client.get_session(observed).version == 1
+
+
+def test_a_cancelled_proposal_is_cancelled_and_the_session_survives(client, observed):
+    stream = client.propose_environment_stream(observed, num_candidates=64)
+    next(iter(stream))  # the first progress event: the computation is under way
+    stream.cancel()
+    code, _ = status_of(lambda: [event for event in stream])
+    assert code == grpc.StatusCode.CANCELLED
+    assert client.healthy()
+    assert len(client.propose_environment(observed).proposals) == 1  # the session is usable
+
+
+def test_deadlines_are_honoured(client, observed):
+    code, _ = status_of(lambda: client.propose_environment(observed, num_candidates=256, timeout=0.5))
+    assert code == grpc.StatusCode.DEADLINE_EXCEEDED
+    assert client.healthy()
+
+
+def test_restart_after_sigkill_loses_nothing(tmp_path):
+    db = str(tmp_path / "ard.sqlite")
+    first = start_server(db)
+    try:
+        with ArdClient(first.address) as client:
+            session = client.create_session(**SMALL_SESSION).session_id
+            answers = [client.update_belief(session, TRUE_PROXY, [e], request_id=f"u{e}") for e in ("env-0", "env-1")]
+            expected = client.propose_environment(session, top_k=2)
+            stream = client.propose_environment_stream(session, num_candidates=64)
+            next(iter(stream))
+            first.kill()  # SIGKILL in the middle of a proposal stream
+            with pytest.raises(grpc.RpcError):
+                list(stream)
+    finally:
+        first.stop()
+    second = start_server(db)
+    try:
+        with ArdClient(second.address) as client:
+            restored = client.get_session(session)
+            assert restored.version == 2
+            assert [e.environment_id for e in restored.environments][:2] == ["env-0", "env-1"]
+            # A retry of an acknowledged update answers from storage.
+            again = client.update_belief(session, TRUE_PROXY, ["env-1"], request_id="uenv-1")
+            assert again.SerializeToString() == answers[1].SerializeToString()
+            proposal = client.propose_environment(session, top_k=2)
+            assert [list(p.environment.task) for p in proposal.proposals] == [
+                list(p.environment.task) for p in expected.proposals
+            ]
+            np.testing.assert_allclose(
+                [p.score for p in proposal.proposals], [p.score for p in expected.proposals], rtol=1e-5
+            )
+    finally:
+        second.stop()
