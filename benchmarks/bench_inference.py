@@ -14,7 +14,6 @@ with compile time separate, and ESS per second. The belief-update time of a new 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -22,6 +21,7 @@ import time
 
 import jax
 import numpy as np
+from common import emit
 
 from ard_pp import diagnostics
 from ard_pp.env.highway import INITIAL_TASKS, TRUE_WEIGHTS, HighwayWorld
@@ -224,16 +224,9 @@ def main() -> int:
         "versions": {"python": platform.python_version(), "jax": jax.__version__},
         "date": time.strftime("%Y-%m-%d"),
     }
-    text = json.dumps(report, indent=2, default=float)
-    if args.out:
-        with open(args.out, "w") as handle:
-            handle.write(text + "\n")
     if args.plot:
         plot(rows, checkpoints, args.plot)
-    if args.json:
-        print(text)
-    else:
-        print_table(rows, updates, ratios)
+    emit(report, args.out, args.json, lambda: print_table(rows, updates, ratios))
     return 0
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import platform
 import sys
@@ -20,6 +19,7 @@ import time
 
 import jax
 import numpy as np
+from common import emit
 
 from ard_pp.env.highway import CONTROL_GUESSES, TRUE_WEIGHTS, HighwayWorld
 from ard_pp.plan import DEFAULT, PRESETS, PlannerConfig, plan_trajectories
@@ -145,13 +145,8 @@ def main() -> int:
         "versions": {"python": platform.python_version(), "jax": jax.__version__, "numpy": np.__version__},
         "date": time.strftime("%Y-%m-%d"),
     }
-    text = json.dumps(report, indent=2)
-    if args.out:
-        with open(args.out, "w") as handle:
-            handle.write(text + "\n")
-    if args.json:
-        print(text)
-    else:
+
+    def table() -> None:
         print(
             f"{'preset':<14} {'traj/s @' + str(args.batch):>12} {'traj/s @1':>10} {'compile s':>10} "
             f"{'shortfall mean':>15} {'p95':>8}"
@@ -165,6 +160,8 @@ def main() -> int:
             f"paper (4 vCPU): {PAPER_FIGURES['traj_per_s_batch_500']} traj/s @500, "
             f"{PAPER_FIGURES['traj_per_s_single']} traj/s @1"
         )
+
+    emit(report, args.out, args.json, table)
     return 0
 
 

@@ -8,7 +8,6 @@ on T1 and T2 (K normalisers).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -16,6 +15,7 @@ import time
 
 import jax
 import numpy as np
+from common import emit
 
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
@@ -74,18 +74,16 @@ def main() -> int:
         "versions": {"python": platform.python_version(), "jax": jax.__version__},
         "date": time.strftime("%Y-%m-%d"),
     }
-    text = json.dumps(report, indent=2)
-    if args.out:
-        with open(args.out, "w") as handle:
-            handle.write(text + "\n")
-    if args.json:
-        print(text)
-    else:
-        print(
+    emit(
+        report,
+        args.out,
+        args.json,
+        lambda: print(
             f"one proposal step (N_p={args.particles}, N_cand={args.candidates}): {seconds:.2f} s steady state, "
             f"{report['compile_s']:.1f} s compile; paper: {PAPER_SECONDS:.0f} s on 4 vCPU "
             f"({report['speedup_vs_paper']:.0f}x)"
-        )
+        ),
+    )
     return 0
 
 

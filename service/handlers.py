@@ -122,7 +122,10 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServicer):
         def build(live, state, _new):
             return convert.update_response(live, state, state.history[-1].tasks, live.version + 1).SerializeToString()
 
+        self.manager.last_compute_seconds = 0.0
         data = await self.manager.update(owner, request.session_id, spec, request.request_id, expected, build)
+        # The library's compute time, so clients (and bench_service.py) can see the service's overhead.
+        context.set_trailing_metadata((("ard-compute-ms", f"{self.manager.last_compute_seconds * 1000:.3f}"),))
         return pb.UpdateBeliefResponse.FromString(data)
 
     async def ProposeEnvironment(self, request, context):

@@ -156,6 +156,7 @@ class SessionManager:
         self._live: dict[str, LiveSession] = {}
         self._references: dict[int, DeployReference] = {}
         self._references_lock = threading.Lock()
+        self.last_compute_seconds = 0.0  # of the latest update, reported in trailing metadata
 
     async def _run(self, fn: Callable, *args):
         return await asyncio.get_running_loop().run_in_executor(self.executor, fn, *args)
@@ -256,7 +257,9 @@ class SessionManager:
             if expected_version is not None and expected_version != live.version:
                 raise VersionConflict(f"expected version {expected_version}, but the session is at {live.version}")
             state = await self.materialise(live)
+            started = time.perf_counter()
             new_state = await self._run(self._apply, state, spec)
+            self.last_compute_seconds = time.perf_counter() - started
             environment_set = new_state.history[-1].tasks
             catalogue_before = list(live.environments)
             new_environments = live.register(environment_set)

@@ -3,14 +3,9 @@
 from __future__ import annotations
 
 import os
-import re
-import signal
-import subprocess
-import sys
-import time
-from dataclasses import dataclass
 
 from ard_pp.env.highway import FEATURES, INITIAL_TASKS, TRUE_WEIGHTS
+from service.launcher import RunningServer, start_server  # noqa: F401  (re-exported for the tests)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SMALL_SESSION = {
@@ -24,43 +19,3 @@ SMALL_SESSION = {
     "initial_environments": INITIAL_TASKS.tolist(),
 }
 TRUE_PROXY = dict(zip(FEATURES, TRUE_WEIGHTS.tolist()))
-
-
-@dataclass
-class RunningServer:
-    process: subprocess.Popen
-    address: str
-    db: str
-    args: list[str]
-
-    def kill(self) -> None:
-        self.process.send_signal(signal.SIGKILL)
-        self.process.wait(timeout=30)
-
-    def stop(self) -> None:
-        if self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                self.kill()
-
-
-def start_server(db: str, *extra: str, port: int = 0) -> RunningServer:
-    """Start `ard serve` and wait for its 'serving on' line (which names the bound port)."""
-    args = [sys.executable, "-m", "ard_pp.cli", "serve", "--port", str(port), "--db", db, *extra]
-    process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        line = process.stdout.readline()
-        if not line and process.poll() is not None:
-            raise RuntimeError(f"server exited with {process.returncode}")
-        match = re.search(r"serving on ([\d.]+):(\d+)", line)
-        if match:
-            # Keep draining the output so the server never blocks on a full pipe.
-            import threading
-
-            threading.Thread(target=lambda: [None for _ in process.stdout], daemon=True).start()
-            return RunningServer(process, f"127.0.0.1:{match.group(2)}", db, args)
-    process.kill()
-    raise RuntimeError("server did not start within 120 s")

@@ -1,0 +1,143 @@
+"""Service overhead and concurrency: UpdateBelief and GetSession latency (p50/p99) over the compute
+the library does for them, and throughput with 16 concurrent clients on different sessions.
+
+The server reports each update's library compute time in trailing metadata (ard-compute-ms); the
+overhead is the client-observed latency minus that: serialisation, validation, locking, the SQLite
+transaction and the network stack.
+
+    python benchmarks/bench_service.py --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import tempfile
+import threading
+import time
+
+import numpy as np
+from common import emit
+
+from ard_pp.env.highway import FEATURES, TRUE_WEIGHTS, HighwayWorld
+from service.client import ArdClient
+from service.launcher import start_server
+
+# Small sessions, so the timings are the service's and not the inference's.
+SMALL_SESSION = {
+    "num_normalisers": 60,
+    "num_particles": 400,
+    "rejuvenation_steps": 2,
+    "num_candidates": 4,
+    "num_proposal_particles": 8,
+    "seed": 7,
+}
+TRUE_PROXY = dict(zip(FEATURES, TRUE_WEIGHTS.tolist()))
+
+
+def percentiles(values) -> dict:
+    values = np.asarray(values) * 1000
+    return {"p50_ms": float(np.percentile(values, 50)), "p99_ms": float(np.percentile(values, 99)), "n": len(values)}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--updates", type=int, default=30, help="updates timed in the latency run")
+    parser.add_argument("--clients", type=int, default=16)
+    parser.add_argument("--updates-per-client", type=int, default=4)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+
+    tasks = HighwayWorld().deploy_tasks()[:: 91476 // (args.updates + 2)]
+    with tempfile.TemporaryDirectory() as folder:
+        server = start_server(os.path.join(folder, "ard.sqlite"), "--workers", "4")
+        try:
+            with ArdClient(server.address) as client:
+                session = client.create_session(**SMALL_SESSION).session_id
+                client.update_belief(session, TRUE_PROXY, [tasks[0]])  # warm: compiles the shapes
+                client.update_belief(session, TRUE_PROXY, [tasks[1]])
+                latencies, computes = [], []
+                for task in tasks[2 : 2 + args.updates]:
+                    started = time.perf_counter()
+                    _, call = client.stub.UpdateBelief.with_call(
+                        _request(session, task), metadata=client.metadata, timeout=120
+                    )
+                    latencies.append(time.perf_counter() - started)
+                    trailing = dict(call.trailing_metadata())
+                    computes.append(float(trailing["ard-compute-ms"]) / 1000)
+                overheads = np.array(latencies) - np.array(computes)
+                get_latencies = []
+                for _ in range(200):
+                    started = time.perf_counter()
+                    client.get_session(session)
+                    get_latencies.append(time.perf_counter() - started)
+
+            errors, done = [], []
+
+            def worker(index: int) -> None:
+                try:
+                    with ArdClient(server.address) as own:
+                        mine = own.create_session(**{**SMALL_SESSION, "seed": index}).session_id
+                        for k in range(args.updates_per_client):
+                            own.update_belief(mine, TRUE_PROXY, [tasks[(index + k) % len(tasks)]], timeout=600)
+                            own.get_session(mine)
+                            done.append(1)
+                except Exception as error:  # counted and reported, not raised
+                    errors.append(repr(error))
+
+            started = time.perf_counter()
+            threads = [threading.Thread(target=worker, args=(i,)) for i in range(args.clients)]
+            for thread in threads:
+                thread.start()
+            for thread in threads:
+                thread.join()
+            concurrent_s = time.perf_counter() - started
+        finally:
+            server.stop()
+
+    report = {
+        "benchmark": "service",
+        "update_belief_latency": percentiles(latencies),
+        "update_belief_compute": percentiles(computes),
+        "update_belief_overhead": percentiles(overheads),
+        "get_session_latency": percentiles(get_latencies),
+        "concurrent": {
+            "clients": args.clients,
+            "updates_per_client": args.updates_per_client,
+            "seconds": concurrent_s,
+            "updates_per_s": len(done) / concurrent_s,
+            "completed": len(done),
+            "errors": errors,
+        },
+        "session_sizes": SMALL_SESSION,
+        "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version()},
+        "date": time.strftime("%Y-%m-%d"),
+    }
+
+    def table() -> None:
+        o, g, c = report["update_belief_overhead"], report["get_session_latency"], report["concurrent"]
+        print(f"UpdateBelief overhead beyond compute: p50 {o['p50_ms']:.1f} ms, p99 {o['p99_ms']:.1f} ms")
+        print(f"GetSession latency: p50 {g['p50_ms']:.2f} ms, p99 {g['p99_ms']:.2f} ms")
+        errors = len(c["errors"])
+        print(f"{c['clients']} concurrent clients: {c['completed']} updates in {c['seconds']:.1f} s, {errors} errors")
+
+    emit(report, args.out, args.json, table)
+    return 0
+
+
+def _request(session: str, task) -> object:
+    import uuid
+
+    from service.ard.v1 import ard_pb2 as pb
+    from service.client import environment_ref
+
+    return pb.UpdateBeliefRequest(
+        session_id=session, proxy=TRUE_PROXY, environments=[environment_ref(task)], request_id=uuid.uuid4().hex
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())
