@@ -234,11 +234,11 @@ def chunk_plan(batch_size: int, chunk_sizes: tuple[int, ...], num_pieces: int = 
     return chunks
 
 
-def _padded(array: np.ndarray, start: int, stop: int, bucket: int) -> jax.Array:
+def _padded(array: np.ndarray, start: int, stop: int, bucket: int) -> np.ndarray:
     """Rows start:stop of `array`, padded to `bucket` rows by repeating the last real row."""
     rows = array[start:stop]
     pad = np.repeat(array[stop - 1 : stop], bucket - (stop - start), axis=0)
-    return jnp.asarray(np.concatenate([rows, pad]))
+    return np.concatenate([rows, pad])
 
 
 def plan_trajectories(
@@ -269,17 +269,22 @@ def plan_trajectories(
     tasks = check_tasks(world, tasks)
     batch_size = check_same_batch(weights=weights, tasks=tasks)
 
-    num_threads = config.num_threads or os.cpu_count() or 1
+    # Chunks go round-robin to the local devices (1 CPU, several host devices, or GPUs), and run
+    # concurrently from threads: compiled XLA code releases the GIL.
+    devices = jax.local_devices()
+    num_threads = max(config.num_threads or os.cpu_count() or 1, len(devices))
     chunks = chunk_plan(batch_size, config.chunk_sizes, num_threads)
 
-    def run(chunk: tuple[int, int, int]) -> list[np.ndarray]:
-        start, stop, bucket = chunk
-        out = _plan_chunk(world, config, _padded(weights, start, stop, bucket), _padded(tasks, start, stop, bucket))
+    def run(index: int) -> list[np.ndarray]:
+        start, stop, bucket = chunks[index]
+        placement = devices[index % len(devices)]
+        weights_chunk = jax.device_put(_padded(weights, start, stop, bucket), placement)
+        tasks_chunk = jax.device_put(_padded(tasks, start, stop, bucket), placement)
+        out = _plan_chunk(world, config, weights_chunk, tasks_chunk)
         return [np.asarray(x)[: stop - start] for x in out]
 
-    # Compiled XLA code releases the GIL, so threads give real parallelism over the CPU cores.
     with ThreadPoolExecutor(max_workers=min(num_threads, len(chunks))) as pool:
-        futures = [pool.submit(run, chunk) for chunk in chunks]
+        futures = [pool.submit(run, index) for index in range(len(chunks))]
         parts = []
         for future, (_, stop, _) in zip(futures, chunks):
             parts.append(future.result())

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ard_pp.env import base, highway
-from ard_pp.env.highway import INITIAL_TASKS, TRUE_WEIGHTS
+from ard_pp.env.highway import INITIAL_TASKS, TRUE_WEIGHTS, HighwayWorld
 from ard_pp.plan import PAPER, build_solve_fn, chunk_plan, compiled_chunk_count, plan_trajectories
 
 
@@ -195,3 +195,26 @@ def test_multistart_batched_equals_one_at_a_time(world):
 def test_unknown_control_guess_is_rejected():
     with pytest.raises(ValueError, match="unknown control guess"):
         plan_trajectories(TRUE_WEIGHTS, INITIAL_TASKS[0], dataclasses.replace(PAPER, initial_guesses=("teleport",)))
+
+
+def test_chunks_spread_over_several_devices_give_the_same_plans(tmp_path):
+    """With 4 host devices the chunks run on different devices; the plans must not change."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "devices.py"
+    script.write_text(
+        "import numpy as np, jax\n"
+        "from ard_pp.env.highway import HighwayWorld, TRUE_WEIGHTS\n"
+        "from ard_pp.plan import PAPER, plan_trajectories\n"
+        "assert jax.local_device_count() == 4, jax.local_devices()\n"
+        "tasks = HighwayWorld().deploy_tasks()[::9000][:10]\n"
+        "result = plan_trajectories(np.tile(TRUE_WEIGHTS, (len(tasks), 1)), tasks, PAPER)\n"
+        "np.save(__import__('sys').argv[1], result.controls)\n"
+    )
+    out = tmp_path / "controls.npy"
+    env = {**__import__("os").environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4"}
+    subprocess.run([sys.executable, str(script), str(out)], check=True, env=env)
+    tasks = HighwayWorld().deploy_tasks()[::9000][:10]
+    local = plan_trajectories(np.tile(TRUE_WEIGHTS, (len(tasks), 1)), tasks, PAPER)
+    np.testing.assert_allclose(np.load(out), local.controls, atol=2e-4)
