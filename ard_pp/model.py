@@ -87,8 +87,12 @@ def pad_observations(data: ObservationData, size: int) -> ObservationData:
 
 
 def observation_bucket(num_observations: int) -> int:
-    """The padded observation count for `num_observations`: the next power of two (at least 4)."""
-    return max(4, 1 << (max(num_observations, 1) - 1).bit_length())
+    """The padded observation count for `num_observations`: the next multiple of 4.
+
+    Padded rows cost as much as real ones in every likelihood evaluation, so the buckets stay
+    fine; each new bucket compiles the samplers once.
+    """
+    return 4 * max(1, -(-num_observations // 4))
 
 
 # --- the box prior and its unconstrained parameterisation ---------------------------------------

@@ -93,7 +93,7 @@ def test_padding_changes_nothing(data):
     padded = pad_observations(data, 8)
     assert padded.proxy_features.shape == (8, 2) and padded.num_observations == 3
     np.testing.assert_allclose(log_likelihood(theta, padded, 0.7), log_likelihood(theta, data, 0.7), rtol=1e-6)
-    assert [observation_bucket(n) for n in (1, 4, 5, 9, 17)] == [4, 4, 8, 16, 32]
+    assert [observation_bucket(n) for n in (1, 4, 5, 9, 17)] == [4, 4, 8, 12, 20]
 
 
 @pytest.mark.parametrize(
