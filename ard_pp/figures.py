@@ -9,6 +9,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from ard_pp.env.highway import TRUE_WEIGHTS  # noqa: E402
 from ard_pp.plan import PlannerConfig, plan_trajectories  # noqa: E402
@@ -42,6 +43,7 @@ def plot_regret(runs: dict[str, dict], modes: list[str], path: str, title: str =
                 ax.fill_between(steps, low, high, color=colour, alpha=0.15)
             ax.plot(steps, proxy.mean(axis=0), "--", color=colour, alpha=0.8, label=f"{acquisition} (proxy)")
         ax.set_title(f"{mode} mode")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("iteration (after the initial environments)")
         ax.set_ylabel("relative regret on the deploy sample")
         ax.grid(alpha=0.3)
@@ -68,6 +70,7 @@ def plot_edge_case_ratio(runs: dict[str, dict], modes: list[str], path: str) -> 
                 np.arange(length), values.mean(axis=0), "-o", ms=3, color=COLOURS.get(acquisition), label=acquisition
             )
         ax.axhline(1.0, color="k", lw=0.8, ls=":")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_yscale("log")
         ax.set_title(f"{mode} mode")
         ax.set_xlabel("iteration")
