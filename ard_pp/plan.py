@@ -83,7 +83,22 @@ PAPER = PlannerConfig(
     init_control=1e-5,
     name="paper",
 )
-PRESETS: dict[str, PlannerConfig] = {"paper": PAPER}
+# Candidates for closing the paper preset's optimality gap (issue 6), measured side by side by
+# benchmarks/bench_planner.py. Neither reaches the long solve's quality at the paper's cost yet,
+# so the paper preset stays the default.
+MULTISTART_4 = PlannerConfig(
+    optimizer=optax.adam(learning_rate=0.1, b1=0.9, b2=0.99, eps=1e-8),
+    num_steps=50,
+    initial_guesses=("merge_left_brake", "merge_left_accelerate", "accelerate"),
+    name="multistart-4x50",
+)
+MULTISTART_7 = PlannerConfig(
+    optimizer=optax.adam(learning_rate=0.1, b1=0.9, b2=0.99, eps=1e-8),
+    num_steps=200,
+    initial_guesses=("brake", "accelerate", "merge_left", "merge_right", "merge_left_accelerate", "merge_left_brake"),
+    name="multistart-7x200",
+)
+PRESETS: dict[str, PlannerConfig] = {c.name: c for c in (PAPER, MULTISTART_4, MULTISTART_7)}
 DEFAULT = PAPER
 
 
