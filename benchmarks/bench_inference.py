@@ -256,9 +256,11 @@ def print_table(rows, updates, ratios) -> None:
         )
     for n, r in ratios.items():
         if r.get("fastest_accurate"):
+            verdict = "reached" if r["rwm_original_accurate"] else "did not reach"
             print(
-                f"{n} observations: {r['fastest_accurate']} reaches 0.1 reference sd in {r['seconds']:.2f} s, "
-                f"{r['speedup_vs_rwm']:.1f}x faster than the original RWM ({r['rwm_original_seconds']:.2f} s)"
+                f"{n} observations: fastest SMC/NUTS within 0.1 reference sd: {r['fastest_accurate']} in "
+                f"{r['seconds']:.2f} s; the original RWM took {r['rwm_original_seconds']:.2f} s and {verdict} it "
+                f"(time ratio SMC-or-NUTS / RWM = {r['seconds'] / r['rwm_original_seconds']:.2f})"
             )
         else:
             print(f"{n} observations: no SMC/NUTS run reached 0.1 reference sd on every feature")
