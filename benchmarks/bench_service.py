@@ -23,17 +23,8 @@ from common import emit
 
 from ard_pp.env.highway import FEATURES, TRUE_WEIGHTS, HighwayWorld
 from service.client import ArdClient
-from service.launcher import start_server
+from service.launcher import SMALL_SESSION, start_server
 
-# Small sessions, so the timings are the service's and not the inference's.
-SMALL_SESSION = {
-    "num_normalisers": 60,
-    "num_particles": 400,
-    "rejuvenation_steps": 2,
-    "num_candidates": 4,
-    "num_proposal_particles": 8,
-    "seed": 7,
-}
 TRUE_PROXY = dict(zip(FEATURES, TRUE_WEIGHTS.tolist()))
 
 

@@ -10,6 +10,16 @@ import threading
 import time
 from dataclasses import dataclass
 
+# A session small enough that tests and service benchmarks measure the service, not the inference.
+SMALL_SESSION = {
+    "num_normalisers": 60,
+    "num_particles": 400,
+    "rejuvenation_steps": 2,
+    "num_candidates": 4,
+    "num_proposal_particles": 8,
+    "seed": 7,
+}
+
 
 @dataclass
 class RunningServer:
