@@ -170,7 +170,7 @@ def test_a_cancelled_proposal_is_cancelled_and_the_session_survives(client, obse
 
 
 def test_deadlines_are_honoured(client, observed):
-    code, _ = status_of(lambda: client.propose_environment(observed, num_candidates=256, timeout=0.5))
+    code, _ = status_of(lambda: client.propose_environment(observed, num_candidates=256, timeout=0.05))
     assert code == grpc.StatusCode.DEADLINE_EXCEEDED
     assert client.healthy()
 
