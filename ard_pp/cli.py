@@ -104,7 +104,12 @@ def _demo(args: argparse.Namespace) -> int:
         else:
             tqdm.write(message)
 
-    record = run_experiment(specs, preset, path, resume=not args.fresh, log=log)
+    try:
+        record = run_experiment(specs, preset, path, resume=not args.fresh, log=log)
+    except ValueError as error:  # a saved run with other sizes
+        bar.close()
+        print(f"error: {error} (or pass --fresh to start over)", file=sys.stderr)
+        return 2
     bar.close()
     print("\n" + header + "\n" + "-" * len(header))
     for spec in specs:

@@ -68,3 +68,9 @@ def test_demo_command_runs_end_to_end(tmp_path, capsys):
         assert (tmp_path / name).stat().st_size > 1000, name
     out = capsys.readouterr().out
     assert "joint/max_info/seed0" in out and "joint/random/seed0" in out
+
+
+def test_demo_refuses_a_saved_run_of_other_sizes_with_a_clear_message(tmp_path, capsys):
+    assert main(["demo", "--preset", "tiny", "--out", str(tmp_path), "--iterations", "1"]) == 0
+    assert main(["demo", "--preset", "tiny", "--out", str(tmp_path), "--iterations", "2"]) == 2
+    assert "--fresh" in capsys.readouterr().err
