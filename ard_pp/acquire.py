@@ -205,10 +205,16 @@ def propose(
 
     particles = posterior.resample(key_particles, settings.num_particles)  # equal weights
     num = len(particles)
+    # Resampling repeats particles: plan each distinct one once per candidate, then scatter back.
+    distinct, inverse = np.unique(particles, axis=0, return_inverse=True)
     plans = plan_trajectories(
-        np.tile(np.exp(particles), (len(candidates), 1)), np.repeat(candidates, num, axis=0), planner, world, progress
+        np.tile(np.exp(distinct), (len(candidates), 1)),
+        np.repeat(candidates, len(distinct), axis=0),
+        planner,
+        world,
+        progress,
     )
-    features = plans.features.reshape(len(candidates), num, -1)
+    features = plans.features.reshape(len(candidates), len(distinct), -1)[:, inverse.reshape(-1)]
     scores, errors = information_gain(
         jnp.asarray(particles),
         jnp.full(num, -np.log(num)),
