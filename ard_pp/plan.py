@@ -5,9 +5,8 @@ on the reward w·Φ(ξ) with an optax optimiser. One *trajectory* executes the f
 controls of a solve, re-plans from the true state reached, and so on until the horizon is filled
 (the paper preset: plan 10, execute 5, re-plan 10, execute 5).
 
-`build_trajectory_fn` gives the pure function for one (weights, task) pair; `plan_trajectories`
-vmaps it in one place and runs it over fixed-size chunks so any batch size reuses the same
-compiled code.
+`build_trajectory_fn` gives the pure batched function; `plan_trajectories` runs it over
+fixed-size chunks so any batch size reuses the same compiled code.
 """
 
 from __future__ import annotations
@@ -15,6 +14,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+import dataclasses
 from dataclasses import dataclass, field
 from functools import partial
 from typing import NamedTuple
@@ -44,6 +44,8 @@ class PlannerConfig:
         the one with the highest planned reward.
       warm_start: re-plans also start from the previous plan shifted by the executed steps.
       replan_num_steps: optimiser steps of the re-plans (None: `num_steps`).
+      screen_steps, keep_starts: successive halving over the starts. With `keep_starts` set, all
+        starts run `screen_steps` steps and only the `keep_starts` best continue to the full count.
       chunk_sizes: the batch buckets the planner is compiled for, ascending; a batch runs as
         chunks of the smallest bucket that holds it, or of the largest one repeated.
       num_threads: chunks planned concurrently (XLA runs one chunk on one core); None = all cores.
@@ -58,6 +60,8 @@ class PlannerConfig:
     initial_guesses: tuple[str, ...] = ()
     warm_start: bool = False
     replan_num_steps: int | None = None
+    screen_steps: int = 0
+    keep_starts: int | None = None
     chunk_sizes: tuple[int, ...] = (1, 16, 64, 256)
     num_threads: int | None = field(default=None, compare=False)
     name: str = "custom"
@@ -69,6 +73,10 @@ class PlannerConfig:
             raise ValueError(f"replan_num_steps must be >= 1 or None, got {self.replan_num_steps}")
         if self.replan_every < 1:
             raise ValueError(f"replan_every must be >= 1, got {self.replan_every}")
+        if self.screen_steps < 0:
+            raise ValueError(f"screen_steps must be >= 0, got {self.screen_steps}")
+        if self.keep_starts is not None and self.keep_starts < 1:
+            raise ValueError(f"keep_starts must be >= 1 or None, got {self.keep_starts}")
         if self.num_threads is not None and self.num_threads < 1:
             raise ValueError(f"num_threads must be >= 1 or None, got {self.num_threads}")
         if not self.chunk_sizes or list(self.chunk_sizes) != sorted(set(self.chunk_sizes)) or self.chunk_sizes[0] < 1:
@@ -83,9 +91,8 @@ PAPER = PlannerConfig(
     init_control=1e-5,
     name="paper",
 )
-# Candidates for closing the paper preset's optimality gap (issue 6), measured side by side by
-# benchmarks/bench_planner.py. Neither reaches the long solve's quality at the paper's cost yet,
-# so the paper preset stays the default.
+# Options for closing the paper preset's optimality gap (issue 6), measured side by side by
+# benchmarks/bench_planner.py against a 3000-step solve from every start.
 MULTISTART_4 = PlannerConfig(
     optimizer=optax.adam(learning_rate=0.1, b1=0.9, b2=0.99, eps=1e-8),
     num_steps=50,
@@ -98,8 +105,23 @@ MULTISTART_7 = PlannerConfig(
     initial_guesses=("brake", "accelerate", "merge_left", "merge_right", "merge_left_accelerate", "merge_left_brake"),
     name="multistart-7x200",
 )
-PRESETS: dict[str, PlannerConfig] = {c.name: c for c in (PAPER, MULTISTART_4, MULTISTART_7)}
-DEFAULT = PAPER
+# The default: four starts (near zero, a sharp merge, a U-turn, a sprint - the last two reach the
+# optima that lie beyond the features' caps) screened for 15 steps, the best two solved to 120;
+# the re-plan adds the shifted first plan as a start and runs 60 steps.
+SCREENED = PlannerConfig(
+    optimizer=optax.adam(learning_rate=0.1, b1=0.9, b2=0.99, eps=1e-8),
+    num_steps=120,
+    initial_guesses=("sharp_merge_left", "u_turn", "sprint"),
+    screen_steps=15,
+    keep_starts=2,
+    warm_start=True,
+    replan_num_steps=60,
+    name="screened-4x120",
+)
+# Faster, a little worse: 10 screening steps, 100 steps first, 40 re-planning.
+SCREENED_FAST = dataclasses.replace(SCREENED, num_steps=100, screen_steps=10, replan_num_steps=40, name="screened-fast")
+PRESETS: dict[str, PlannerConfig] = {c.name: c for c in (PAPER, MULTISTART_4, MULTISTART_7, SCREENED, SCREENED_FAST)}
+DEFAULT = SCREENED
 
 
 class PlanResult(NamedTuple):
@@ -151,18 +173,55 @@ def build_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = 
 
 
 def build_multistart_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = None) -> Callable:
-    """Solve from several starting sequences at once and keep the best by the planned reward.
+    """Solve a batch of pairs from several starting sequences each and keep each pair's best.
+
+    With `config.keep_starts` set, every start first runs `config.screen_steps` steps, then only
+    the `keep_starts` best of each pair (by planned reward) run the remaining steps, from a fresh
+    optimiser state: many starts explore, few pay for the full solve.
+
+    The (pair, start) problems are flattened into one batch axis before the solve is vmapped:
+    nesting a vmap over starts inside the vmap over pairs compiles to code that is several times
+    slower per problem (measured: 2 starts cost 4x one start).
 
     Returns:
-      solve(weights (F,), task, state, start_time, inits (K, H, control_dim))
-        -> (best controls (H, control_dim), planned rewards of all K solutions (K,)).
+      solve(weights (C, F), tasks (C, task_dim), states (C, state_dim), start_time (),
+            inits (C, K, H, control_dim))
+        -> (best controls (C, H, control_dim), planned rewards of the finished starts (C, K')),
+        K' = min(K, keep_starts) when screening, else K.
     """
-    solve = build_solve_fn(world, config, num_steps)
+    total_steps = num_steps or config.num_steps
+    screening = config.keep_starts is not None and 0 < config.screen_steps < total_steps
+    planned_reward = jax.vmap(partial(rollout_reward, world), in_axes=(0, 0, 0, 0, None))
 
-    def multistart(weights, task, state, start_time, inits):
-        plans = jax.vmap(solve, in_axes=(None, None, None, None, 0))(weights, task, state, start_time, inits)
-        rewards = jax.vmap(lambda plan: rollout_reward(world, weights, task, state, plan, start_time))(plans)
-        return plans[jnp.argmax(rewards)], rewards
+    def solve_all(steps: int) -> Callable:
+        solve = jax.vmap(build_solve_fn(world, config, steps), in_axes=(0, 0, 0, None, 0))
+
+        def run(weights, tasks, states, start_time, inits):
+            pairs, starts = inits.shape[:2]
+
+            def flat(x):  # (C, ...) -> (C * K, ...), each pair repeated once per start
+                return jnp.repeat(x, starts, axis=0)
+
+            flat_inits = inits.reshape((pairs * starts, *inits.shape[2:]))
+            plans = solve(flat(weights), flat(tasks), flat(states), start_time, flat_inits)
+            rewards = planned_reward(flat(weights), flat(tasks), flat(states), plans, start_time)
+            return plans.reshape(inits.shape), rewards.reshape(pairs, starts)
+
+        return run
+
+    if screening:
+        screen, finish = solve_all(config.screen_steps), solve_all(total_steps - config.screen_steps)
+    else:
+        finish = solve_all(total_steps)
+
+    def multistart(weights, tasks, states, start_time, inits):
+        if screening and config.keep_starts < inits.shape[1]:
+            screened, rewards = screen(weights, tasks, states, start_time, inits)
+            _, survivors = jax.lax.top_k(rewards, config.keep_starts)  # (C, keep_starts)
+            inits = jnp.take_along_axis(screened, survivors[:, :, None, None], axis=1)
+        plans, rewards = finish(weights, tasks, states, start_time, inits)
+        best = jnp.argmax(rewards, axis=1)
+        return plans[jnp.arange(plans.shape[0]), best], rewards
 
     return multistart
 
@@ -181,36 +240,40 @@ def starting_sequences(world: World, config: PlannerConfig, dtype=jnp.float32) -
 
 
 def build_trajectory_fn(world: World, config: PlannerConfig) -> Callable:
-    """The model-predictive trajectory for one (weights, task) pair.
+    """The model-predictive trajectories of a batch of (weights, task) pairs.
 
     Returns:
-      trajectory(weights (F,), task (task_dim,)) -> (controls (H, control_dim), states (H + 1, state_dim)).
+      trajectory(weights (C, F), tasks (C, task_dim))
+        -> (controls (C, H, control_dim), states (C, H + 1, state_dim)).
     """
     horizon, execute = world.horizon, config.replan_every
     if horizon % execute:
         raise ValueError(f"replan_every={execute} must divide the horizon {horizon}")
     first_solve = build_multistart_solve_fn(world, config)
     replan_solve = build_multistart_solve_fn(world, config, config.replan_num_steps)
+    initial_states = jax.vmap(world.initial_state)
+    rollouts = jax.vmap(partial(rollout, world))
 
-    def trajectory(weights, task):
-        state = world.initial_state(task)
-        dtype = state.dtype
-        starts = starting_sequences(world, config, dtype)
+    def trajectory(weights, tasks):
+        states = initial_states(tasks)
+        pairs, dtype = states.shape[0], states.dtype
+        guesses = starting_sequences(world, config, dtype)
+        starts = jnp.broadcast_to(guesses, (pairs, *guesses.shape))
         executed = []
-        plan = None
+        plans = None
         for start in range(0, horizon, execute):
             inits = starts
-            if config.warm_start and plan is not None:
+            if config.warm_start and plans is not None:
                 # The rest of the previous plan, its last control held for the new tail.
-                shifted = jnp.concatenate([plan[execute:], jnp.repeat(plan[-1:], execute, axis=0)])
-                inits = jnp.concatenate([starts, shifted[None]], axis=0)
+                shifted = jnp.concatenate([plans[:, execute:], jnp.repeat(plans[:, -1:], execute, axis=1)], axis=1)
+                inits = jnp.concatenate([starts, shifted[:, None]], axis=1)
             solve = first_solve if start == 0 else replan_solve
-            plan, _ = solve(weights, task, state, jnp.asarray(start, dtype=dtype), inits)
+            plans, _ = solve(weights, tasks, states, jnp.asarray(start, dtype=dtype), inits)
             # Re-plan from the true state reached by the executed part of this plan.
-            state = rollout(world, state, plan[:execute])[-1]
-            executed.append(plan[:execute])
-        controls = jnp.concatenate(executed, axis=0)
-        return controls, rollout(world, world.initial_state(task), controls)
+            states = rollouts(states, plans[:, :execute])[:, -1]
+            executed.append(plans[:, :execute])
+        controls = jnp.concatenate(executed, axis=1)
+        return controls, rollouts(initial_states(tasks), controls)
 
     return trajectory
 
@@ -218,14 +281,13 @@ def build_trajectory_fn(world: World, config: PlannerConfig) -> Callable:
 @partial(jax.jit, static_argnums=(0, 1))
 def _plan_chunk(world: World, config: PlannerConfig, weights: jax.Array, tasks: jax.Array):
     """Batched planning of one chunk: weights (C, F), tasks (C, task_dim), C a bucket size."""
-    trajectory = build_trajectory_fn(world, config)
+    controls, states = build_trajectory_fn(world, config)(weights, tasks)
 
-    def one(weights, task):
-        controls, states = trajectory(weights, task)
-        features = summed_features(world, task, states, controls)
-        return controls, states, features, violation_counts(world, task, states, controls)
+    def measured(task, states, controls):
+        return summed_features(world, task, states, controls), violation_counts(world, task, states, controls)
 
-    return jax.vmap(one)(weights, tasks)
+    features, violations = jax.vmap(measured)(tasks, states, controls)
+    return controls, states, features, violations
 
 
 def chunk_plan(batch_size: int, chunk_sizes: tuple[int, ...], num_pieces: int = 1) -> list[tuple[int, int, int]]:

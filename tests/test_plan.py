@@ -9,7 +9,16 @@ import pytest
 
 from ard_pp.env import base, highway
 from ard_pp.env.highway import INITIAL_TASKS, TRUE_WEIGHTS, HighwayWorld
-from ard_pp.plan import PAPER, build_solve_fn, chunk_plan, compiled_chunk_count, plan_trajectories
+from ard_pp.plan import (
+    PAPER,
+    build_multistart_solve_fn,
+    build_solve_fn,
+    chunk_plan,
+    compiled_chunk_count,
+    plan_trajectories,
+    starting_sequences,
+)
+from ard_pp.plan import SCREENED as SCREENED_PRESET
 
 
 @pytest.fixture(scope="session")
@@ -155,27 +164,58 @@ def test_planner_config_validation():
 MULTISTART = dataclasses.replace(
     PAPER, num_steps=40, initial_guesses=("merge_left", "accelerate", "brake"), warm_start=True, name="test-multistart"
 )
+# Successive halving with every kind of start, a warm re-plan with fewer steps: the default's shape.
+SCREENED = dataclasses.replace(
+    SCREENED_PRESET, num_steps=40, screen_steps=10, keep_starts=2, replan_num_steps=20, name="test-screened"
+)
+OPTIONS = [PAPER, MULTISTART, SCREENED]
+
+
+def _rewards_of_each_start(world, config, weights, task, inits, num_steps):
+    """Planned reward of solving from each start alone, one at a time."""
+    single = jax.jit(build_solve_fn(world, config, num_steps))
+    state = world.initial_state(task)
+    rewards = []
+    for init in inits:
+        plan = single(weights, task, state, 0.0, init)
+        rewards.append(float(base.rollout_reward(world, weights, task, state, plan)))
+    return np.array(rewards)
 
 
 def test_multistart_keeps_the_best_planned_candidate(world):
-    from ard_pp.plan import build_multistart_solve_fn, starting_sequences
-
     solve = jax.jit(build_multistart_solve_fn(world, MULTISTART))
-    task = jnp.asarray(INITIAL_TASKS[1])
+    task, weights = jnp.asarray(INITIAL_TASKS[1]), jnp.asarray(TRUE_WEIGHTS)
     inits = starting_sequences(world, MULTISTART)
     assert inits.shape == (4, 10, 2)
-    best, rewards = solve(jnp.asarray(TRUE_WEIGHTS), task, world.initial_state(task), 0.0, inits)
-    single = jax.jit(build_solve_fn(world, MULTISTART))
-    for k in range(len(inits)):
-        plan = single(jnp.asarray(TRUE_WEIGHTS), task, world.initial_state(task), 0.0, inits[k])
-        reward = base.rollout_reward(world, jnp.asarray(TRUE_WEIGHTS), task, world.initial_state(task), plan)
-        np.testing.assert_allclose(reward, rewards[k], rtol=1e-4, atol=1e-4)
-    assert float(base.rollout_reward(world, jnp.asarray(TRUE_WEIGHTS), task, world.initial_state(task), best)) == (
-        pytest.approx(float(rewards.max()), rel=1e-5)
+    best, rewards = solve(weights[None], task[None], world.initial_state(task)[None], 0.0, inits[None])
+    expected = _rewards_of_each_start(world, MULTISTART, weights, task, inits, MULTISTART.num_steps)
+    np.testing.assert_allclose(rewards[0], expected, rtol=1e-4, atol=1e-4)
+    chosen = base.rollout_reward(world, weights, task, world.initial_state(task), best[0])
+    assert float(chosen) == pytest.approx(float(rewards.max()), rel=1e-5)
+
+
+def test_screening_continues_the_best_screened_starts(world):
+    """Every start runs the screening steps; only the `keep_starts` best continue, and the best of
+    those is returned."""
+    solve = jax.jit(build_multistart_solve_fn(world, SCREENED))
+    task, weights = jnp.asarray(INITIAL_TASKS[0]), jnp.asarray(TRUE_WEIGHTS)
+    state = world.initial_state(task)
+    inits = starting_sequences(world, SCREENED)
+    assert inits.shape == (4, 10, 2)
+    best, rewards = solve(weights[None], task[None], state[None], 0.0, inits[None])
+    assert rewards.shape == (1, SCREENED.keep_starts)
+    screen = jax.jit(build_solve_fn(world, SCREENED, SCREENED.screen_steps))
+    screened = jnp.stack([screen(weights, task, state, 0.0, init) for init in inits])
+    screened_rewards = np.array([float(base.rollout_reward(world, weights, task, state, p)) for p in screened])
+    survivors = screened[np.argsort(-screened_rewards)[: SCREENED.keep_starts]]
+    expected = _rewards_of_each_start(
+        world, SCREENED, weights, task, survivors, SCREENED.num_steps - SCREENED.screen_steps
     )
+    np.testing.assert_allclose(np.sort(rewards[0]), np.sort(expected), rtol=1e-4, atol=1e-4)
+    assert float(base.rollout_reward(world, weights, task, state, best[0])) == pytest.approx(expected.max(), rel=1e-5)
 
 
-@pytest.mark.parametrize("config", [PAPER, MULTISTART], ids=lambda c: c.name)
+@pytest.mark.parametrize("config", OPTIONS, ids=lambda c: c.name)
 def test_every_option_improves_on_zero_control(config, world):
     tasks = np.concatenate([INITIAL_TASKS, world.deploy_tasks()[[11, 40000]]])
     result = plan_trajectories(np.tile(TRUE_WEIGHTS, (len(tasks), 1)), tasks, config)
@@ -183,12 +223,25 @@ def test_every_option_improves_on_zero_control(config, world):
     assert np.all(result.rewards(TRUE_WEIGHTS) >= zero - 1e-4)
 
 
-def test_multistart_batched_equals_one_at_a_time(world):
+def test_more_starts_never_plan_worse_than_the_constant_start_alone(world):
+    """The first solve keeps the best of its starts, so adding starts cannot lose planned reward."""
+    solve_many = jax.jit(build_multistart_solve_fn(world, MULTISTART))
+    tasks = jnp.asarray(np.concatenate([INITIAL_TASKS, world.deploy_tasks()[[11, 40000]]]))
+    weights = jnp.tile(jnp.asarray(TRUE_WEIGHTS), (len(tasks), 1))
+    states = jax.vmap(world.initial_state)(tasks)
+    inits = jnp.broadcast_to(starting_sequences(world, MULTISTART), (len(tasks), 4, 10, 2))
+    _, many = solve_many(weights, tasks, states, 0.0, inits)
+    _, one = solve_many(weights, tasks, states, 0.0, inits[:, :1])
+    assert np.all(np.asarray(many).max(axis=1) >= np.asarray(one)[:, 0] - 1e-5)
+
+
+@pytest.mark.parametrize("config", [MULTISTART, SCREENED], ids=lambda c: c.name)
+def test_multistart_batched_equals_one_at_a_time(config, world):
     tasks = np.concatenate([INITIAL_TASKS, world.deploy_tasks()[[11]]])
     weights = np.tile(TRUE_WEIGHTS, (3, 1))
-    batched = plan_trajectories(weights, tasks, MULTISTART)
+    batched = plan_trajectories(weights, tasks, config)
     for i in range(3):
-        single = plan_trajectories(weights[i], tasks[i], MULTISTART)
+        single = plan_trajectories(weights[i], tasks[i], config)
         np.testing.assert_allclose(single.rewards(TRUE_WEIGHTS), batched.rewards(TRUE_WEIGHTS)[i], rtol=5e-3)
 
 

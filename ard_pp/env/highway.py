@@ -190,16 +190,21 @@ FEATURE_FUNCTIONS: dict[str, FeatureFn] = {
 }
 
 
-def _guess(horizon: int, steer: tuple[float, ...] = (), accel: float = 0.0) -> np.ndarray:
-    """A control sequence (horizon, 2): the given steer profile (then 0) and a constant accel."""
+def _guess(horizon: int, steer: tuple[float, ...] = (), accel: float | tuple[float, ...] = 0.0) -> np.ndarray:
+    """A control sequence (horizon, 2): the given steer profile (then 0) and a constant accel or an
+    accel profile (then 0)."""
     controls = np.zeros((horizon, 2), dtype=np.float32)
     controls[: len(steer), 0] = steer[:horizon]
-    controls[:, 1] = accel
+    if isinstance(accel, tuple):
+        controls[: len(accel), 1] = accel[:horizon]
+    else:
+        controls[:, 1] = accel
     return controls
 
 
 # Steering +θ̇ turns the ego car left (towards -x, the goal lane) when heading +y.
 _MERGE = (0.4, 0.4, 0.4, -0.4, -0.4, -0.4)
+_SHARP_MERGE = (2.2, -0.4, -0.7, -0.5, -0.3, -0.2, -0.1)
 CONTROL_GUESSES: dict[str, Callable[[int], np.ndarray]] = {
     "brake": lambda h: _guess(h, accel=-0.4),
     "accelerate": lambda h: _guess(h, accel=0.5),
@@ -207,6 +212,12 @@ CONTROL_GUESSES: dict[str, Callable[[int], np.ndarray]] = {
     "merge_right": lambda h: _guess(h, tuple(-s for s in _MERGE)),
     "merge_left_accelerate": lambda h: _guess(h, _MERGE, accel=0.5),
     "merge_left_brake": lambda h: _guess(h, _MERGE, accel=-0.4),
+    # Beyond the caps the control and speed features stop penalising (they cap from above), so
+    # some weights are best served by controls far outside the comfort range; a solve started
+    # near zero rarely gets there in a few hundred Adam steps.
+    "sharp_merge_left": lambda h: _guess(h, _SHARP_MERGE, accel=0.3),
+    "u_turn": lambda h: _guess(h, (11.5, 5.5), accel=(0.5, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1)),
+    "sprint": lambda h: _guess(h, accel=(-0.5, 0.0, 15.0)),
 }
 
 
