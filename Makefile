@@ -1,5 +1,6 @@
 # Two commands for a fresh clone: `make demo` (the main job) and `make test`.
-# Both create the virtual environment in .venv and install the project into it when needed.
+# Both create the virtual environment in .venv and install the project into it when needed
+# (with the dev and ray extras: the tests start a local Ray cluster).
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
@@ -10,7 +11,7 @@ $(STAMP): pyproject.toml constraints.txt
 	@PY=$$(./scripts/find-python) || exit 1; \
 	  if [ ! -x $(BIN)/python ]; then echo "creating $(VENV) with $$PY"; "$$PY" -m venv $(VENV) || exit 1; fi
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev,ray]'
 	@touch $(STAMP)
 
 demo: $(STAMP)

@@ -135,6 +135,8 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from ard_pp.executors import add_executor_arguments, configure_from_args
+
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["serve"]:
         # The service is a separate package (ard_pp itself knows nothing of grpc).
@@ -155,12 +157,15 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--candidates", type=int, default=None, help="override N_cand (paper: 64)")
     demo.add_argument("--planner", default=None, help="planner preset name")
     demo.add_argument("--fresh", action="store_true", help="ignore a saved run in --out instead of resuming it")
+    add_executor_arguments(demo)
     demo.set_defaults(handler=_demo)
     initial = commands.add_parser("initial", help="plan and render the paper's two initial environments")
     initial.add_argument("--out", default="out/initial")
     initial.set_defaults(handler=_initial)
     commands.add_parser("serve", help="serve the ard.v1 gRPC API (ard serve --help)", add_help=False)
     args = parser.parse_args(argv)
+    if getattr(args, "executor", "local") != "local" or getattr(args, "workers", None):
+        configure_from_args(args)
     return args.handler(args)
 
 

@@ -11,10 +11,8 @@ fixed-size chunks so any batch size reuses the same compiled code.
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 from typing import NamedTuple
@@ -311,28 +309,24 @@ def chunk_plan(batch_size: int, chunk_sizes: tuple[int, ...], num_pieces: int = 
     return chunks
 
 
-def _padded(array: np.ndarray, start: int, stop: int, bucket: int) -> np.ndarray:
-    """Rows start:stop of `array`, padded to `bucket` rows by repeating the last real row."""
-    rows = array[start:stop]
-    pad = np.repeat(array[stop - 1 : stop], bucket - (stop - start), axis=0)
-    return np.concatenate([rows, pad])
-
-
 def plan_trajectories(
     weights,
     tasks,
     config: PlannerConfig | None = None,
     world: World | None = None,
     progress: Callable[[int, int], None] | None = None,
+    executor=None,
 ) -> PlanResult:
     """Plan one trajectory per (weights[i], tasks[i]) pair.
 
     Args:
       weights: reward weights (B, F) in the world's feature order (or (F,) for one pair).
       tasks: environments (B, task_dim) (or (task_dim,)).
-      config: planner settings; `PAPER` when omitted.
+      config: planner settings; `DEFAULT` when omitted.
       world: the world; the highway world with its six core features when omitted.
-      progress: optional callback(done, total) called after each chunk.
+      progress: optional callback(done, total) called as chunks finish.
+      executor: where the chunks run (`ard_pp.executors`); the process default when omitted
+        (threads over the local devices unless `set_default_executor` chose another).
 
     Returns:
       PlanResult with NumPy arrays of batch size B.
@@ -340,34 +334,27 @@ def plan_trajectories(
     Raises:
       ValueError: on wrong shapes, mismatched batch sizes or non-finite inputs.
     """
+    from ard_pp.executors import default_executor
+
     config = config or DEFAULT
     world = world or HighwayWorld()
+    executor = executor or default_executor()
     weights = check_weights(world, weights)
     tasks = check_tasks(world, tasks)
     batch_size = check_same_batch(weights=weights, tasks=tasks)
 
-    # Chunks go round-robin to the local devices (1 CPU, several host devices, or GPUs), and run
-    # concurrently from threads: compiled XLA code releases the GIL.
-    devices = jax.local_devices()
-    num_threads = max(config.num_threads or os.cpu_count() or 1, len(devices))
-    chunks = chunk_plan(batch_size, config.chunk_sizes, num_threads)
+    pieces = config.num_threads if executor.name == "local" and config.num_threads else executor.parallelism
+    chunks = chunk_plan(batch_size, config.chunk_sizes, pieces)
+    done_rows = 0
 
-    def run(index: int) -> list[np.ndarray]:
-        start, stop, bucket = chunks[index]
-        placement = devices[index % len(devices)]
-        weights_chunk = jax.device_put(_padded(weights, start, stop, bucket), placement)
-        tasks_chunk = jax.device_put(_padded(tasks, start, stop, bucket), placement)
-        out = _plan_chunk(world, config, weights_chunk, tasks_chunk)
-        return [np.asarray(x)[: stop - start] for x in out]
+    def on_chunk_done(index: int) -> None:
+        nonlocal done_rows
+        start, stop, _ = chunks[index]
+        done_rows += stop - start
+        if progress is not None:
+            progress(done_rows, batch_size)
 
-    with ThreadPoolExecutor(max_workers=min(num_threads, len(chunks))) as pool:
-        futures = [pool.submit(run, index) for index in range(len(chunks))]
-        parts = []
-        for future, (_, stop, _) in zip(futures, chunks):
-            parts.append(future.result())
-            if progress is not None:
-                progress(stop, batch_size)
-
+    parts = executor.map_chunks(world, config, weights, tasks, chunks, on_chunk_done)
     controls, states, features, counts = (np.concatenate(column) for column in zip(*parts))
     violations = {name: counts[:, i] for i, name in enumerate(world.violation_names)}
     return PlanResult(controls=controls, states=states, features=features, violations=violations)

@@ -41,6 +41,8 @@ class ServerSettings:
     max_message_bytes: int = 16 * 1024 * 1024
     workers: int = 2
     warmup: bool = True
+    planner_executor: str = "local"  # where planning runs: "local" or "ray" (ard_pp.executors)
+    ray_address: str | None = None
 
 
 async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, Storage]:
@@ -49,6 +51,10 @@ async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, 
         ("grpc.max_receive_message_length", settings.max_message_bytes),
         ("grpc.max_send_message_length", max(settings.max_message_bytes, 64 * 1024 * 1024)),
     ]
+    if settings.planner_executor != "local":
+        from ard_pp.executors import make_executor, set_default_executor
+
+        set_default_executor(make_executor(settings.planner_executor, settings.ray_address))
     server = grpc.aio.server(options=options)
     storage = Storage(settings.db)
     executor = ThreadPoolExecutor(max_workers=settings.workers, thread_name_prefix="ard-compute")
@@ -115,6 +121,10 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
     )
     parser.add_argument("--workers", type=int, default=int(env.get("ARD_WORKERS", "2")), help="compute threads")
     parser.add_argument("--no-warmup", action="store_true", help="do not pre-compile the planner at start")
+    parser.add_argument(
+        "--executor", default=env.get("ARD_EXECUTOR", "local"), choices=["local", "ray"], help="where planning runs"
+    )
+    parser.add_argument("--ray-address", default=env.get("ARD_RAY_ADDRESS"), help="Ray cluster (default: local)")
     args = parser.parse_args(argv)
     tokens = args.token if args.token is not None else [t for t in env.get("ARD_TOKEN", "").split(",") if t]
     if bool(args.tls_cert) != bool(args.tls_key):
@@ -129,6 +139,8 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         max_message_bytes=args.max_message_bytes,
         workers=args.workers,
         warmup=not args.no_warmup,
+        planner_executor=args.executor,
+        ray_address=args.ray_address,
     )
 
 

@@ -250,20 +250,28 @@ def test_unknown_control_guess_is_rejected():
         plan_trajectories(TRUE_WEIGHTS, INITIAL_TASKS[0], dataclasses.replace(PAPER, initial_guesses=("teleport",)))
 
 
-def test_chunks_spread_over_several_devices_give_the_same_plans(tmp_path):
-    """With 4 host devices the chunks run on different devices; the plans must not change."""
+def test_sharding_over_four_host_devices_gives_the_same_plans(tmp_path):
+    """With 4 host devices every chunk's batch axis is split over all 4; the plans must not change."""
     import subprocess
     import sys
 
     script = tmp_path / "devices.py"
     script.write_text(
-        "import numpy as np, jax\n"
+        "import sys, numpy as np, jax\n"
         "from ard_pp.env.highway import HighwayWorld, TRUE_WEIGHTS\n"
-        "from ard_pp.plan import PAPER, plan_trajectories\n"
+        "from ard_pp.executors import LocalExecutor, padded_rows\n"
+        "from ard_pp.plan import PAPER, _plan_chunk, plan_trajectories\n"
         "assert jax.local_device_count() == 4, jax.local_devices()\n"
         "tasks = HighwayWorld().deploy_tasks()[::9000][:10]\n"
-        "result = plan_trajectories(np.tile(TRUE_WEIGHTS, (len(tasks), 1)), tasks, PAPER)\n"
-        "np.save(__import__('sys').argv[1], result.controls)\n"
+        "weights = np.tile(TRUE_WEIGHTS, (len(tasks), 1))\n"
+        "executor = LocalExecutor()\n"
+        "assert executor.shard_bucket(1) == 4 and executor.shard_bucket(16) == 16\n"
+        "sharding = executor.sharding()\n"
+        "out = _plan_chunk(HighwayWorld(), PAPER, jax.device_put(padded_rows(weights, 0, 10, 16), sharding),\n"
+        "                  jax.device_put(padded_rows(tasks, 0, 10, 16), sharding))\n"
+        "assert len(out[0].sharding.device_set) == 4, out[0].sharding\n"
+        "result = plan_trajectories(weights, tasks, PAPER, executor=executor)\n"
+        "np.save(sys.argv[1], result.controls)\n"
     )
     out = tmp_path / "controls.npy"
     env = {**__import__("os").environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4"}
