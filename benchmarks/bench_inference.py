@@ -21,14 +21,13 @@ import time
 
 import jax
 import numpy as np
-from common import emit
+from common import add_planner_arguments, emit, planner_from_args
 
 from ard_pp import diagnostics
 from ard_pp.env.highway import INITIAL_TASKS, TRUE_WEIGHTS, HighwayWorld
 from ard_pp.evidence import environment_set, new_evidence, observe, plan_normalisers, simulated_proxy
 from ard_pp.infer import NUTSSettings, RWMSettings, SIRSettings, SMCSettings, infer
 from ard_pp.model import ModelConfig
-from ard_pp.plan import DEFAULT
 
 SEED = 2021
 
@@ -73,12 +72,12 @@ def timed_infer(backend, settings, data, model, features, key, previous=None):
     return posterior, max(first - steady, 0.0), steady
 
 
-def gather_evidence(world, model, num_observations: int, progress: bool):
+def gather_evidence(world, model, planner, num_observations: int, progress: bool):
     """Evidence snapshots after each simulated observation (independent mode: newest env only)."""
     devel = world.devel_tasks()
     rng = np.random.default_rng(SEED)
     tasks = np.concatenate([INITIAL_TASKS, devel[rng.choice(len(devel), num_observations, replace=False)]])
-    evidence = new_evidence(jax.random.key(SEED), world, model, DEFAULT)
+    evidence = new_evidence(jax.random.key(SEED), world, model, planner)
     snapshots = []
     for i in range(num_observations):
         environments = environment_set(evidence, tasks[i : i + 1])
@@ -117,7 +116,9 @@ def main() -> int:
     parser.add_argument("--plot", default=None, help="write the error plot here (PNG)")
     parser.add_argument("--normalisers", type=int, default=3000)
     parser.add_argument("--checkpoints", default="2,5,10")
+    add_planner_arguments(parser)
     args = parser.parse_args()
+    planner = planner_from_args(args)
     checkpoints = [int(c) for c in args.checkpoints.split(",")]
 
     world = HighwayWorld()
@@ -127,7 +128,7 @@ def main() -> int:
 
     log(f"gathering {max(checkpoints)} simulated observations (K = {args.normalisers}) ...")
     started = time.perf_counter()
-    snapshots, tasks = gather_evidence(world, model, max(checkpoints), progress=True)
+    snapshots, tasks = gather_evidence(world, model, planner, max(checkpoints), progress=True)
     gathering_s = time.perf_counter() - started
 
     rows = []
@@ -214,6 +215,7 @@ def main() -> int:
         "benchmark": "inference",
         "quick": args.quick,
         "num_normalisers": args.normalisers,
+        "planner": planner.name,
         "mode": model.mode,
         "beta": model.beta,
         "gathering_seconds": gathering_s,

@@ -19,7 +19,7 @@ import time
 
 import jax
 import numpy as np
-from common import emit
+from common import emit, with_chunk_sizes
 
 from ard_pp.env.highway import CONTROL_GUESSES, TRUE_WEIGHTS, HighwayWorld
 from ard_pp.plan import DEFAULT, PRESETS, PlannerConfig, plan_trajectories
@@ -97,6 +97,7 @@ def main() -> int:
     parser.add_argument("--single-count", type=int, default=20)
     parser.add_argument("--presets", default=",".join(PRESETS), help="comma-separated names from PRESETS")
     parser.add_argument("--out", default=None, help="also write the JSON to this file")
+    parser.add_argument("--chunk-sizes", default=None, help="comma-separated buckets for every preset (GPU: large)")
     args = parser.parse_args()
 
     world = HighwayWorld()
@@ -105,7 +106,7 @@ def main() -> int:
     tasks_quality = deploy[rng.choice(len(deploy), args.num_tasks, replace=False)]
     tasks_speed = deploy[rng.choice(len(deploy), args.batch, replace=False)]
 
-    reference = reference_config(args.reference_steps)
+    reference = with_chunk_sizes(reference_config(args.reference_steps), args.chunk_sizes)
     started = time.perf_counter()
     reference_rewards = plan_trajectories(
         np.tile(TRUE_WEIGHTS, (len(tasks_quality), 1)), tasks_quality, reference
@@ -117,7 +118,8 @@ def main() -> int:
         if name not in PRESETS:
             parser.error(f"unknown preset {name!r}; known: {sorted(PRESETS)}")
         print(f"measuring preset {name!r} ...", file=sys.stderr, flush=True)
-        rows.append(measure(PRESETS[name], args, tasks_speed, tasks_quality, reference_rewards))
+        config = with_chunk_sizes(PRESETS[name], args.chunk_sizes)
+        rows.append(measure(config, args, tasks_speed, tasks_quality, reference_rewards))
 
     default_row = next((row for row in rows if row["preset"] == DEFAULT.name), rows[0])
     report = {

@@ -15,13 +15,12 @@ import time
 
 import jax
 import numpy as np
-from common import emit
+from common import add_planner_arguments, emit, planner_from_args
 
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
 from ard_pp.env.highway import INITIAL_TASKS
 from ard_pp.model import ModelConfig
-from ard_pp.plan import DEFAULT
 
 PAPER_SECONDS = 240.0  # "4 minutes on 4 vCPU"
 
@@ -35,11 +34,13 @@ def main() -> int:
     parser.add_argument("--entropy", default="histogram", choices=["histogram", "weights"])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", default=None)
+    add_planner_arguments(parser)
     args = parser.parse_args()
+    planner = planner_from_args(args)
 
     config = design.DesignConfig(
         model=ModelConfig(num_normalisers=args.normalisers),
-        planner=DEFAULT,
+        planner=planner,
         acquisition=AcquisitionSettings(
             num_candidates=args.candidates, num_particles=args.particles, entropy=args.entropy
         ),
@@ -66,7 +67,8 @@ def main() -> int:
         "num_candidates": args.candidates,
         "num_plans": args.particles * args.candidates,
         "entropy": args.entropy,
-        "planner": DEFAULT.name,
+        "planner": planner.name,
+        "executor": args.executor,
         "paper_seconds": PAPER_SECONDS,
         "speedup_vs_paper": PAPER_SECONDS / seconds,
         "best_score": float(proposal.scores[0]),
