@@ -113,7 +113,7 @@ class Evidence:
         if not self.observations:
             raise ValueError("no observations yet")
         proxy = np.stack([o.proxy_features.mean(axis=0) for o in self.observations])
-        normalisers = np.stack([self.normaliser_features_on(o.tasks) for o in self.observations])
+        normalisers = np.stack([self.normaliser_features_on(o.tasks).T for o in self.observations])  # (N, F, K)
         return ObservationData(
             proxy_features=jax.numpy.asarray(proxy),
             normaliser_features=jax.numpy.asarray(normalisers),

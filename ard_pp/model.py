@@ -62,7 +62,8 @@ class ObservationData(NamedTuple):
 
     Attributes:
       proxy_features: φ̄(w̃_n) (N, F), the proxy's mean feature sums over its environment set.
-      normaliser_features: φ̄(ŵ_k) on observation n's environment set (N, K, F).
+      normaliser_features: φ̄(ŵ_k) on observation n's environment set, feature-major (N, F, K): the
+        likelihood streams over the K normalisers of one feature at a time.
       mask: (N,) 1.0 for a real observation, 0.0 for padding (fixed shapes avoid recompiles).
     """
 
@@ -132,16 +133,49 @@ def sample_prior(rng_key: jax.Array, num_samples: int, num_features: int, config
 # --- the likelihood ------------------------------------------------------------------------------
 
 
+@jax.custom_vjp
+def _log_normalised_rewards(scaled_weights: jax.Array, proxy_features: jax.Array, normaliser_features: jax.Array):
+    """β w·φ̄(w̃) − log Z(w) per observation (N,), from scaled weights βw (F,).
+
+    Written as F fused multiply-adds over contiguous K-vectors followed by the exponentials, so
+    XLA streams over each observation's normalisers once (a generic matrix-vector product with
+    F = 6 plus a separate logsumexp was 5-15x slower), with a hand-written gradient that makes
+    one more pass for Σ_k softmax_k φ̄(ŵ_k).
+    """
+    value, _ = _log_normalised_rewards_forward(scaled_weights, proxy_features, normaliser_features)
+    return value
+
+
+def _log_normalised_rewards_forward(scaled_weights, proxy_features, normaliser_features):
+    num_features, num_normalisers = normaliser_features.shape[1], normaliser_features.shape[2]
+    proxy_reward = proxy_features @ scaled_weights  # (N,)
+    rewards = sum(normaliser_features[:, f, :] * scaled_weights[f] for f in range(num_features))  # (N, K)
+    # The observed proxy's own term is part of Z (the paper's choice).
+    peak = jnp.maximum(jnp.max(rewards, axis=1), proxy_reward)
+    normaliser_terms = jnp.exp(rewards - peak[:, None])  # (N, K)
+    proxy_term = jnp.exp(proxy_reward - peak)
+    total = jnp.sum(normaliser_terms, axis=1) + proxy_term
+    value = proxy_reward - (peak + jnp.log(total) - jnp.log(num_normalisers + 1.0))
+    return value, (proxy_features, normaliser_features, normaliser_terms, proxy_term, total)
+
+
+def _log_normalised_rewards_backward(residuals, cotangent):
+    proxy_features, normaliser_features, normaliser_terms, proxy_term, total = residuals
+    # ∂/∂(βw) of the value: φ̄(w̃) − E_softmax[φ̄], the expectation over the K + 1 terms of Z
+    # (a batched matrix-vector product here measured 2-5x faster than F separate reductions).
+    expected = jnp.einsum("nk,nfk->nf", normaliser_terms, normaliser_features)  # (N, F)
+    expected = (expected + proxy_term[:, None] * proxy_features) / total[:, None]
+    gradient = jnp.sum(cotangent[:, None] * (proxy_features - expected), axis=0)
+    return gradient, None, None
+
+
+_log_normalised_rewards.defvjp(_log_normalised_rewards_forward, _log_normalised_rewards_backward)
+
+
 def observation_log_likelihoods(log_weights: jax.Array, data: ObservationData, beta: float) -> jax.Array:
     """Per-observation IRD log likelihoods (N,) of θ (F,); padded rows give 0."""
-    weights = jnp.exp(log_weights)
-    proxy_reward = beta * (data.proxy_features @ weights)  # (N,)
-    normaliser_rewards = beta * (data.normaliser_features @ weights)  # (N, K)
-    num_normalisers = data.normaliser_features.shape[1]
-    # The observed proxy's own term is part of Z (the paper's choice).
-    terms = jnp.concatenate([normaliser_rewards, proxy_reward[:, None]], axis=1)
-    log_z = jax.nn.logsumexp(terms, axis=1) - jnp.log(num_normalisers + 1.0)
-    return data.mask * (proxy_reward - log_z)
+    scaled_weights = beta * jnp.exp(log_weights)
+    return data.mask * _log_normalised_rewards(scaled_weights, data.proxy_features, data.normaliser_features)
 
 
 def log_likelihood(log_weights: jax.Array, data: ObservationData, beta: float) -> jax.Array:

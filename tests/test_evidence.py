@@ -48,7 +48,7 @@ def test_independent_mode_uses_only_the_new_environment(small_model, fast_planne
 
 def test_data_reduces_observations_to_mean_feature_sums(one_feature):
     data = one_feature.data()
-    assert data.proxy_features.shape == (2, 1) and data.normaliser_features.shape == (2, 8, 1)
+    assert data.proxy_features.shape == (2, 1) and data.normaliser_features.shape == (2, 1, 8)  # (N, F, K)
     second = one_feature.observations[1]
     np.testing.assert_allclose(data.proxy_features[1], second.proxy_features.mean(axis=0), rtol=1e-6)
 

@@ -34,7 +34,7 @@ def toy_data(mode: str, num_observations: int = 3) -> ObservationData:
         normalisers.append(normaliser_tables[envs].mean(axis=0))
     return ObservationData(
         jnp.asarray(np.array(proxy), jnp.float32),
-        jnp.asarray(np.array(normalisers), jnp.float32),
+        jnp.asarray(np.array(normalisers).transpose(0, 2, 1), jnp.float32),  # (N, F, K)
         jnp.ones(num_observations),
     )
 

@@ -32,7 +32,7 @@ def data():
     rng = np.random.default_rng(3)
     return ObservationData(
         proxy_features=jnp.asarray(rng.normal(size=(3, 2)), jnp.float32),
-        normaliser_features=jnp.asarray(rng.normal(size=(3, 4, 2)), jnp.float32),
+        normaliser_features=jnp.asarray(rng.normal(size=(3, 2, 4)), jnp.float32),  # (N, F, K)
         mask=jnp.ones(3),
     )
 
@@ -43,9 +43,34 @@ def test_likelihood_is_the_ird_formula_with_the_proxy_in_z(data):
     expected = 0.0
     for n in range(3):
         proxy = CONFIG.beta * np.asarray(data.proxy_features[n]) @ w
-        normalisers = CONFIG.beta * np.asarray(data.normaliser_features[n]) @ w
+        normalisers = CONFIG.beta * np.asarray(data.normaliser_features[n]).T @ w
         expected += proxy - (logsumexp(np.append(normalisers, proxy)) - np.log(5))
     np.testing.assert_allclose(log_likelihood(jnp.asarray(theta), data, CONFIG.beta), expected, rtol=1e-5)
+
+
+def _reference_log_likelihood(theta, data, beta):
+    """The IRD formula in plain jnp (autodiff through a matrix product and logsumexp)."""
+    w = jnp.exp(theta)
+    proxy = beta * data.proxy_features @ w
+    normalisers = beta * jnp.einsum("nfk,f->nk", data.normaliser_features, w)
+    terms = jnp.concatenate([normalisers, proxy[:, None]], axis=1)
+    log_z = jax.nn.logsumexp(terms, axis=1) - jnp.log(terms.shape[1])
+    return jnp.sum(data.mask * (proxy - log_z))
+
+
+def test_hand_written_gradient_equals_autodiff_of_the_formula(data):
+    padded = data._replace(mask=jnp.array([1.0, 1.0, 0.0]))  # a padded row contributes nothing
+    for theta in jax.random.uniform(jax.random.key(4), (5, 2), minval=-2.9, maxval=2.9):
+        for d in (data, padded):
+            value, gradient = jax.value_and_grad(log_likelihood)(theta, d, CONFIG.beta)
+            expected_value, expected_gradient = jax.value_and_grad(_reference_log_likelihood)(theta, d, CONFIG.beta)
+            np.testing.assert_allclose(value, expected_value, rtol=1e-5, atol=1e-5)
+            np.testing.assert_allclose(gradient, expected_gradient, rtol=1e-4, atol=1e-5)
+    # Under vmap (what the batched samplers do) too.
+    thetas = jax.random.uniform(jax.random.key(5), (7, 2), minval=-2.9, maxval=2.9)
+    batched = jax.vmap(jax.grad(log_likelihood), in_axes=(0, None, None))(thetas, data, CONFIG.beta)
+    expected = jax.vmap(jax.grad(_reference_log_likelihood), in_axes=(0, None, None))(thetas, data, CONFIG.beta)
+    np.testing.assert_allclose(batched, expected, rtol=1e-4, atol=1e-5)
 
 
 def test_likelihood_is_bounded_by_log_k_plus_one(data):
