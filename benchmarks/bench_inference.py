@@ -38,6 +38,7 @@ def backends(quick: bool) -> dict[str, tuple[str, object]]:
         "sir": ("sir", SIRSettings(num_particles=int(8000 * scale))),
         "sir+rejuvenation": ("sir", SIRSettings(num_particles=int(4000 * scale), rejuvenation_steps=20)),
         "smc-rmh": ("smc", SMCSettings(num_particles=int(4000 * scale), num_mcmc_steps=10)),
+        "smc-imh": ("smc", SMCSettings(num_particles=int(4000 * scale), kernel="imh", num_mcmc_steps=5)),
         "smc-hmc": ("smc", SMCSettings(num_particles=int(2000 * scale), kernel="hmc", num_mcmc_steps=5)),
         "nuts": ("mcmc", NUTSSettings(num_chains=4, num_warmup=400, num_draws=int(1000 * scale))),
         "rwm-original": ("rwm", RWMSettings()),

@@ -17,6 +17,7 @@ BACKENDS = {
     "sir-rejuvenated": SIRSettings(num_particles=4000, rejuvenation_steps=10),
     "smc": SMCSettings(num_particles=4000),
     "smc-hmc": SMCSettings(num_particles=4000, kernel="hmc"),
+    "smc-imh": SMCSettings(num_particles=4000, kernel="imh", num_mcmc_steps=5),
     "mcmc": NUTSSettings(num_chains=4, num_warmup=300, num_draws=1500),
     "rwm": RWMSettings(num_chains=2, num_draws=20_000),
 }

@@ -26,6 +26,8 @@ class NUTSSettings:
     num_draws: kept draws per chain.
     target_acceptance: the step-size adaptation's target.
     num_init_candidates: prior draws scored to pick each chain's start (the best one).
+    dense_mass: adapt a dense mass matrix instead of a diagonal one.
+    max_num_doublings: the bound on NUTS's tree depth (trajectories of at most 2^this - 1 steps).
     """
 
     num_chains: int = 4
@@ -33,6 +35,8 @@ class NUTSSettings:
     num_draws: int = 1000
     target_acceptance: float = 0.8
     num_init_candidates: int = 256
+    dense_mass: bool = False
+    max_num_doublings: int = 10
 
     def __post_init__(self) -> None:
         for name in ("num_chains", "num_warmup", "num_draws", "num_init_candidates"):
@@ -80,10 +84,14 @@ def _nuts(model: ModelConfig, settings: NUTSSettings, rng_key, data: Observation
     def chain(key, start):
         key_warmup, key_sample = jax.random.split(key)
         warmup = blackjax.window_adaptation(
-            blackjax.nuts, logdensity, target_acceptance_rate=settings.target_acceptance
+            blackjax.nuts,
+            logdensity,
+            is_mass_matrix_diagonal=not settings.dense_mass,
+            target_acceptance_rate=settings.target_acceptance,
+            max_num_doublings=settings.max_num_doublings,
         )
         (state, parameters), _ = warmup.run(key_warmup, start, num_steps=settings.num_warmup)
-        sampler = blackjax.nuts(logdensity, **parameters)
+        sampler = blackjax.nuts(logdensity, **parameters)  # parameters carry max_num_doublings
 
         def one(state, key):
             state, info = sampler.step(key, state)

@@ -24,12 +24,16 @@ from ard_pp.model import ModelConfig, ObservationData, log_likelihood, log_prior
 class SMCSettings:
     """Attributes:
     num_particles: particles.
-    kernel: "rmh" (random-walk Metropolis) or "hmc" inner moves.
+    kernel: the inner moves: "rmh" (random-walk Metropolis), "imh" (independent Metropolis-Hastings
+      with a multivariate Student-t fitted to the particles: a global move, well suited to this
+      broad posterior) or "hmc".
     num_mcmc_steps: inner moves per tempering step.
     target_ess: the fraction of particles' ESS each tempering step keeps.
     max_tempering_steps: a bound on the number of tempering steps.
     hmc_step_size: HMC step size in units of the particles' sd (diagonal mass matrix = their variance).
     hmc_integration_steps: leapfrog steps per HMC move.
+    imh_scale: the IMH proposal's scale relative to the particles' covariance.
+    imh_dof: the IMH proposal's degrees of freedom (heavier tails than the particles).
     """
 
     num_particles: int = 2000
@@ -39,12 +43,16 @@ class SMCSettings:
     max_tempering_steps: int = 200
     hmc_step_size: float = 0.3
     hmc_integration_steps: int = 8
+    imh_scale: float = 1.3
+    imh_dof: float = 5.0
 
     def __post_init__(self) -> None:
         check_positive("num_particles", self.num_particles)
         check_positive("num_mcmc_steps", self.num_mcmc_steps)
-        if self.kernel not in ("rmh", "hmc"):
-            raise ValueError(f"kernel must be 'rmh' or 'hmc', got {self.kernel!r}")
+        if self.kernel not in ("rmh", "imh", "hmc"):
+            raise ValueError(f"kernel must be 'rmh', 'imh' or 'hmc', got {self.kernel!r}")
+        check_positive("imh_scale", self.imh_scale)
+        check_positive("imh_dof", self.imh_dof)
         if not 0 < self.target_ess < 1:
             raise ValueError(f"target_ess must be in (0, 1), got {self.target_ess}")
 
@@ -59,6 +67,9 @@ def _inner_kernel(settings: SMCSettings):
 
         return step, blackjax.additive_step_random_walk.init, lambda z: {"sigma": rmh_scale(z)}
 
+    if settings.kernel == "imh":
+        return _student_t_imh(settings)
+
     hmc_kernel = blackjax.hmc.build_kernel()
 
     def step(rng_key, state, logdensity_fn, step_size, inverse_mass_matrix):
@@ -69,6 +80,36 @@ def _inner_kernel(settings: SMCSettings):
         return {"step_size": jnp.asarray(settings.hmc_step_size), "inverse_mass_matrix": variance}
 
     return step, blackjax.hmc.init, parameters
+
+
+def _student_t_imh(settings: SMCSettings):
+    """Independent MH moves from a multivariate Student-t with the particles' mean and covariance."""
+    imh_kernel = blackjax.irmh.build_kernel()
+    dof = settings.imh_dof
+
+    def log_density(z, mean, chol):
+        # Multivariate t up to a constant (the constant cancels in the MH ratio).
+        scaled = jax.scipy.linalg.solve_triangular(chol, z - mean, lower=True)
+        return -0.5 * (dof + z.shape[-1]) * jnp.log1p(jnp.sum(scaled**2) / dof)
+
+    def step(rng_key, state, logdensity_fn, mean, chol):
+        def propose(key):
+            key_normal, key_chi2 = jax.random.split(key)
+            normal = jax.random.normal(key_normal, mean.shape)
+            mixing = jax.random.gamma(key_chi2, dof / 2.0) / (dof / 2.0)
+            return mean + chol @ normal / jnp.sqrt(mixing)
+
+        def proposal_logdensity(from_state, to_state):
+            return log_density(to_state.position, mean, chol)
+
+        return imh_kernel(rng_key, state, logdensity_fn, propose, proposal_logdensity)
+
+    def parameters(z):
+        mean = jnp.mean(z, axis=0)
+        covariance = jnp.cov(z, rowvar=False) + 1e-6 * jnp.eye(z.shape[1])
+        return {"mean": mean, "chol": settings.imh_scale * jnp.linalg.cholesky(covariance)}
+
+    return step, blackjax.irmh.init, parameters
 
 
 @partial(jax.jit, static_argnums=(0, 1))
