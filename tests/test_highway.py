@@ -199,3 +199,16 @@ def test_world_is_a_hashable_world_protocol_instance():
     assert hash(HighwayWorld()) == hash(make_world("highway"))
     with pytest.raises(ValueError, match="unknown world"):
         make_world("racetrack")
+
+
+def test_control_guesses_cover_the_comfort_range_and_beyond_the_caps():
+    from ard_pp.env.highway import ACCEL_CAP, CONTROL_GUESSES, STEER_CAP
+
+    world = HighwayWorld()
+    guesses = world.control_guesses(tuple(CONTROL_GUESSES))
+    assert guesses.shape == (len(CONTROL_GUESSES), world.horizon, 2) and np.all(np.isfinite(guesses))
+    by_name = dict(zip(CONTROL_GUESSES, guesses))
+    # The far-out starts exist because the control feature stops penalising beyond its caps.
+    assert by_name["u_turn"][:, 0].max() > STEER_CAP and by_name["sharp_merge_left"][:, 0].max() > STEER_CAP
+    assert by_name["sprint"][:, 1].max() > ACCEL_CAP
+    assert np.abs(by_name["merge_left"]).max() < STEER_CAP

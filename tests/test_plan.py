@@ -11,6 +11,7 @@ from ard_pp.env import base, highway
 from ard_pp.env.highway import INITIAL_TASKS, TRUE_WEIGHTS, HighwayWorld
 from ard_pp.plan import (
     PAPER,
+    PRESETS,
     build_multistart_solve_fn,
     build_solve_fn,
     chunk_plan,
@@ -215,7 +216,7 @@ def test_screening_continues_the_best_screened_starts(world):
     assert float(base.rollout_reward(world, weights, task, state, best[0])) == pytest.approx(expected.max(), rel=1e-5)
 
 
-@pytest.mark.parametrize("config", OPTIONS, ids=lambda c: c.name)
+@pytest.mark.parametrize("config", OPTIONS + [c for c in PRESETS.values() if c != PAPER], ids=lambda c: c.name)
 def test_every_option_improves_on_zero_control(config, world):
     tasks = np.concatenate([INITIAL_TASKS, world.deploy_tasks()[[11, 40000]]])
     result = plan_trajectories(np.tile(TRUE_WEIGHTS, (len(tasks), 1)), tasks, config)
