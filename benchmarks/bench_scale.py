@@ -137,7 +137,8 @@ def main() -> int:
         import ray  # noqa: F401
 
         for count in (int(c) for c in args.ray_workers.split(",")):
-            rows.append(run_row(args, f"ray, {count} workers", ["--measure", "ray", "--count", str(count)], {}))
+            label = f"ray, {count} worker{'s' if count > 1 else ''}"
+            rows.append(run_row(args, label, ["--measure", "ray", "--count", str(count)], {}))
     except ImportError:
         rows.append({"label": "ray", "error": "not installed (pip install 'ard-pp[ray]')"})
 

@@ -34,6 +34,8 @@ class SMCSettings:
     hmc_integration_steps: leapfrog steps per HMC move.
     imh_scale: the IMH proposal's scale relative to the particles' covariance.
     imh_dof: the IMH proposal's degrees of freedom (heavier tails than the particles).
+    batch_size: particles moved per vectorised block (0: all at once). Blocks keep each
+        likelihood evaluation's (particles × observations × K) intermediates in cache.
     """
 
     num_particles: int = 2000
@@ -45,6 +47,7 @@ class SMCSettings:
     hmc_integration_steps: int = 8
     imh_scale: float = 1.3
     imh_dof: float = 5.0
+    batch_size: int = 0
 
     def __post_init__(self) -> None:
         check_positive("num_particles", self.num_particles)
@@ -123,6 +126,7 @@ def _smc(model: ModelConfig, settings: SMCSettings, rng_key, data: ObservationDa
         init_fn,
         systematic,
         settings.target_ess,
+        batch_size=settings.batch_size,
     )
     key_init, key_loop = jax.random.split(rng_key)
     state = adaptive_tempered.init(prior_draws_unconstrained(key_init, settings.num_particles, num_features))
