@@ -49,6 +49,9 @@ class SIRSettings:
             raise ValueError(f"rejuvenation_steps must be >= 0, got {self.rejuvenation_steps}")
 
 
+BLOCK = 128
+
+
 @partial(jax.jit, static_argnums=(0, 1))
 def _sir_update(model: ModelConfig, settings: SIRSettings, rng_key, z, log_p, data: ObservationData, new_mask):
     """Reweight particles z (N, F) with normalised log weights log_p (N,) by the observations in
@@ -59,7 +62,8 @@ def _sir_update(model: ModelConfig, settings: SIRSettings, rng_key, z, log_p, da
         per_observation = observation_log_likelihoods(to_log_weights(position, model), data, model.beta)
         return jnp.sum(new_mask * per_observation)
 
-    log_p_new = log_p + jax.vmap(incremental)(z)
+    # Particles in blocks of BLOCK: each block's likelihood intermediates stay in cache (see SMCSettings).
+    log_p_new = log_p + jax.lax.map(incremental, z, batch_size=BLOCK)
     log_evidence_increment = jax.nn.logsumexp(log_p_new) - jax.nn.logsumexp(log_p)
     log_p_new = log_p_new - jax.nn.logsumexp(log_p_new)
     weight_ess = 1.0 / jnp.sum(jnp.exp(2 * log_p_new))
@@ -86,7 +90,7 @@ def _sir_update(model: ModelConfig, settings: SIRSettings, rng_key, z, log_p, da
             state, rates = jax.lax.scan(one, state, jax.random.split(key, settings.rejuvenation_steps))
             return state.position, jnp.mean(rates)
 
-        z, rates = jax.vmap(move)(jax.random.split(key_move, num), z)
+        z, rates = jax.lax.map(lambda args: move(*args), (jax.random.split(key_move, num), z), batch_size=BLOCK)
         acceptance = jnp.mean(rates)
     return z, log_p_new, log_evidence_increment, weight_ess, do_resample, acceptance
 
