@@ -213,9 +213,9 @@ def build_multistart_solve_fn(world: World, config: PlannerConfig, num_steps: in
         finish = solve_all(total_steps)
 
     def multistart(weights, tasks, states, start_time, inits):
-        if screening and config.keep_starts < inits.shape[1]:
+        if screening:  # with keep_starts >= K every start survives and still gets all its steps
             screened, rewards = screen(weights, tasks, states, start_time, inits)
-            _, survivors = jax.lax.top_k(rewards, config.keep_starts)  # (C, keep_starts)
+            _, survivors = jax.lax.top_k(rewards, min(config.keep_starts, inits.shape[1]))  # (C, K')
             inits = jnp.take_along_axis(screened, survivors[:, :, None, None], axis=1)
         plans, rewards = finish(weights, tasks, states, start_time, inits)
         best = jnp.argmax(rewards, axis=1)

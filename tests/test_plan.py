@@ -216,6 +216,24 @@ def test_screening_continues_the_best_screened_starts(world):
     assert float(base.rollout_reward(world, weights, task, state, best[0])) == pytest.approx(expected.max(), rel=1e-5)
 
 
+def test_screening_that_keeps_every_start_still_runs_all_steps(world):
+    """keep_starts >= the number of starts: screening keeps them all, and each gets num_steps in all."""
+    keep_all = dataclasses.replace(SCREENED, keep_starts=10, name="test-keep-all")
+    task, weights = jnp.asarray(INITIAL_TASKS[0]), jnp.asarray(TRUE_WEIGHTS)
+    inits = starting_sequences(world, keep_all)
+    _, rewards = jax.jit(build_multistart_solve_fn(world, keep_all))(
+        weights[None], task[None], world.initial_state(task)[None], 0.0, inits[None]
+    )
+    assert rewards.shape == (1, len(inits))
+    state = world.initial_state(task)
+    screen = jax.jit(build_solve_fn(world, keep_all, keep_all.screen_steps))
+    screened = jnp.stack([screen(weights, task, state, 0.0, init) for init in inits])
+    expected = _rewards_of_each_start(
+        world, keep_all, weights, task, screened, keep_all.num_steps - keep_all.screen_steps
+    )
+    np.testing.assert_allclose(np.sort(rewards[0]), np.sort(expected), rtol=1e-4, atol=1e-4)
+
+
 @pytest.mark.parametrize("config", OPTIONS + [c for c in PRESETS.values() if c != PAPER], ids=lambda c: c.name)
 def test_every_option_improves_on_zero_control(config, world):
     tasks = np.concatenate([INITIAL_TASKS, world.deploy_tasks()[[11, 40000]]])
