@@ -63,7 +63,7 @@ def design_config(spec: SessionSpec) -> design.DesignConfig:
             num_particles=spec.num_particles or 4000, rejuvenation_steps=spec.rejuvenation_steps
         )
     elif spec.backend == "smc":
-        settings = SMCSettings(num_particles=spec.num_particles or 2000)
+        settings = SMCSettings(num_particles=spec.num_particles or SMCSettings().num_particles)
     elif spec.backend == "mcmc":
         settings = NUTSSettings(num_draws=spec.num_particles or 1000)
     else:

@@ -15,7 +15,9 @@ FEATURES = ("a", "b")
 BACKENDS = {
     "sir": SIRSettings(num_particles=20_000),
     "sir-rejuvenated": SIRSettings(num_particles=4000, rejuvenation_steps=10),
-    "smc": SMCSettings(num_particles=4000),
+    "smc": SMCSettings(),
+    "smc-rmh": SMCSettings(num_particles=4000, kernel="rmh", num_mcmc_steps=10, final_mcmc_steps=0),
+    "smc-waste-free": SMCSettings(num_particles=4000, waste_free_chain_length=8),
     "smc-hmc": SMCSettings(num_particles=4000, kernel="hmc"),
     "smc-imh": SMCSettings(num_particles=4000, kernel="imh", num_mcmc_steps=5),
     "mcmc": NUTSSettings(num_chains=4, num_warmup=300, num_draws=1500),

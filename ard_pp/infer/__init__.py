@@ -4,8 +4,9 @@
     posterior = infer("sir", rng_key, data, model, features, previous=posterior)
 
 Backends: "sir" (the paper's sequential importance resampling), "smc" (BlackJAX adaptive tempered
-SMC; `SMCSettings(kernel="hmc")` for HMC moves), "mcmc" (BlackJAX NUTS with window adaptation,
-several chains) and "rwm" (the original's random-walk Metropolis baseline).
+SMC; by default with independent-MH moves from per-feature histograms of the particles,
+`SMCSettings(kernel="rmh" | "imh" | "hmc")` for random-walk, Student-t or HMC moves), "mcmc"
+(BlackJAX NUTS with window adaptation, several chains) and "rwm" (the original's random-walk Metropolis baseline).
 """
 
 from __future__ import annotations

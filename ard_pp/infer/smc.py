@@ -1,92 +1,158 @@
-"""Adaptive tempered SMC from the prior to the posterior (BlackJAX), with a random-walk or an HMC
-inner kernel whose scale is set from the particles at every tempering step.
+"""Adaptive tempered SMC from the prior to the posterior (BlackJAX), with random-walk,
+independent-Metropolis or HMC inner kernels whose parameters are fitted to the particles at every
+tempering step.
+
+BlackJAX's tempered step resamples, moves the particles at the current temperature and then
+reweights them to the next one, so the run ends on weighted particles at λ = 1;
+`final_mcmc_steps` adds one resample-move step at λ = 1 that leaves them equally weighted and
+fresh.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import partial
+from typing import NamedTuple
 
 import blackjax
 import jax
 import jax.numpy as jnp
 import numpy as np
-from blackjax.smc import adaptive_tempered
+from blackjax.smc import adaptive_tempered, tempered
 from blackjax.smc.base import extend_params
 from blackjax.smc.resampling import systematic
+from blackjax.smc.waste_free import waste_free_smc
 
 from ard_pp.infer.common import check_positive, padded, prior_draws_unconstrained, rmh_scale
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import ModelConfig, ObservationData, log_likelihood, log_prior_unconstrained, to_log_weights
 
+KERNELS = ("rmh", "imh", "imh-histogram", "hmc")
+
 
 @dataclass(frozen=True)
 class SMCSettings:
-    """Attributes:
+    """The defaults (3000 particles, two histogram-IMH moves per tempering step, target ESS 0.3, two
+    final moves at λ = 1) were chosen on the highway world by benchmarks/bench_inference.py: they
+    reach 0.1 reference sd on every feature after 2, 5 and 10 observations in under the time of the
+    original's random-walk MH; the random-walk kernel needs ~10 moves per step for the same.
+
+    Attributes:
     num_particles: particles.
-    kernel: the inner moves: "rmh" (random-walk Metropolis), "imh" (independent Metropolis-Hastings
-      with a multivariate Student-t fitted to the particles: a global move, well suited to this
-      broad posterior) or "hmc".
+    kernel: the inner moves:
+      "rmh": random-walk Metropolis, step 2.38/√F times the particles' sd;
+      "imh": independent Metropolis-Hastings from a multivariate Student-t with the particles'
+        mean and covariance;
+      "imh-histogram": independent Metropolis-Hastings from a product over features of
+        histograms of the particles on the prior box (mixed with the uniform prior). A global
+        move that fits this posterior's shape – a plateau ending in a steep wall per feature,
+        with weak correlations between features – so most proposals are accepted;
+      "hmc": HMC with the particles' variance as the inverse mass matrix.
     num_mcmc_steps: inner moves per tempering step.
     target_ess: the fraction of particles' ESS each tempering step keeps.
     max_tempering_steps: a bound on the number of tempering steps.
+    final_mcmc_steps: moves of one extra resample-move step at λ = 1 (0: none, the run ends on
+      the last reweighted particles).
     hmc_step_size: HMC step size in units of the particles' sd (diagonal mass matrix = their variance).
     hmc_integration_steps: leapfrog steps per HMC move.
-    imh_scale: the IMH proposal's scale relative to the particles' covariance.
-    imh_dof: the IMH proposal's degrees of freedom (heavier tails than the particles).
+    imh_scale: the Student-t proposal's scale relative to the particles' covariance.
+    imh_dof: the Student-t proposal's degrees of freedom (heavier tails than the particles).
+    histogram_bins: bins per feature of the histogram proposal (equal widths on the prior box).
+    histogram_floor: the weight of the uniform prior in the histogram proposal (keeps every bin
+      reachable, so the moves stay ergodic).
     batch_size: particles moved per vectorised block (0: all at once). Blocks of 128 keep each
         likelihood evaluation's (particles × observations × K) intermediates in cache (measured
         2-3x faster than all at once with 2000 particles; the results are the same).
+    waste_free_chain_length: P > 1 runs waste-free SMC (Dau & Chopin 2022, BlackJAX's
+      `waste_free_smc`): num_particles / P resampled particles each start a chain of P − 1 moves
+      and every state is kept; num_mcmc_steps is then unused. 0: off.
     """
 
-    num_particles: int = 2000
-    kernel: str = "rmh"
-    num_mcmc_steps: int = 10
-    target_ess: float = 0.5
+    num_particles: int = 3000
+    kernel: str = "imh-histogram"
+    num_mcmc_steps: int = 2
+    target_ess: float = 0.3
     max_tempering_steps: int = 200
+    final_mcmc_steps: int = 2
     hmc_step_size: float = 0.3
     hmc_integration_steps: int = 8
     imh_scale: float = 1.3
     imh_dof: float = 5.0
+    histogram_bins: int = 30
+    histogram_floor: float = 0.05
     batch_size: int = 128
+    waste_free_chain_length: int = 0
 
     def __post_init__(self) -> None:
         check_positive("num_particles", self.num_particles)
         check_positive("num_mcmc_steps", self.num_mcmc_steps)
-        if self.kernel not in ("rmh", "imh", "hmc"):
-            raise ValueError(f"kernel must be 'rmh', 'imh' or 'hmc', got {self.kernel!r}")
+        if self.kernel not in KERNELS:
+            raise ValueError(f"kernel must be one of {', '.join(map(repr, KERNELS))}, got {self.kernel!r}")
         check_positive("imh_scale", self.imh_scale)
         check_positive("imh_dof", self.imh_dof)
+        check_positive("histogram_bins", self.histogram_bins)
+        if not 0 < self.histogram_floor <= 1:
+            raise ValueError(f"histogram_floor must be in (0, 1], got {self.histogram_floor}")
         if not 0 < self.target_ess < 1:
             raise ValueError(f"target_ess must be in (0, 1), got {self.target_ess}")
+        if self.final_mcmc_steps < 0:
+            raise ValueError(f"final_mcmc_steps must be >= 0, got {self.final_mcmc_steps}")
+        if self.waste_free_chain_length < 0 or self.waste_free_chain_length == 1:
+            raise ValueError(f"waste_free_chain_length must be 0 (off) or >= 2, got {self.waste_free_chain_length}")
+        if self.waste_free_chain_length and self.num_particles % self.waste_free_chain_length:
+            raise ValueError(
+                f"num_particles ({self.num_particles}) must be a multiple of waste_free_chain_length "
+                f"({self.waste_free_chain_length})"
+            )
 
 
-def _inner_kernel(settings: SMCSettings):
-    """(mcmc_step_fn, mcmc_init_fn, parameters_fn(particles) -> shared parameters)."""
+class Particle(NamedTuple):
+    """A particle that carries its log likelihood ℓ(z): tempering, the chains' initial states and
+    reweighting look it up, so only the proposals evaluate the likelihood (with two moves per
+    tempering step that is 2 evaluations per particle instead of 5). Proposals always compute ℓ
+    of the point they propose, so the cache is exact."""
+
+    z: jax.Array  # (F,)
+    log_likelihood: jax.Array  # ()
+
+
+def _inner_kernel(settings: SMCSettings, with_likelihood):
+    """(mcmc_step_fn, mcmc_init_fn, parameters_fn(z (N, F), weights (N,)) -> shared parameters).
+
+    Every kernel but HMC moves `Particle`s and builds its proposals with `with_likelihood(z)`; HMC
+    needs gradients, so it moves plain z and evaluates the likelihood itself.
+    """
     if settings.kernel == "rmh":
-        rw_kernel = blackjax.additive_step_random_walk.build_kernel()
+        rmh_kernel = blackjax.rmh.build_kernel()
 
         def step(rng_key, state, logdensity_fn, sigma):
-            return rw_kernel(rng_key, state, logdensity_fn, blackjax.mcmc.random_walk.normal(sigma))
+            def generate(key, particle):
+                return with_likelihood(particle.z + sigma * jax.random.normal(key, sigma.shape))
 
-        return step, blackjax.additive_step_random_walk.init, lambda z: {"sigma": rmh_scale(z)}
+            return rmh_kernel(rng_key, state, logdensity_fn, generate)  # symmetric proposal
+
+        return step, blackjax.rmh.init, lambda z, w: {"sigma": rmh_scale(z, w)}
 
     if settings.kernel == "imh":
-        return _student_t_imh(settings)
+        return _student_t_imh(settings, with_likelihood)
+
+    if settings.kernel == "imh-histogram":
+        return _histogram_imh(settings, with_likelihood)
 
     hmc_kernel = blackjax.hmc.build_kernel()
 
     def step(rng_key, state, logdensity_fn, step_size, inverse_mass_matrix):
         return hmc_kernel(rng_key, state, logdensity_fn, step_size, inverse_mass_matrix, settings.hmc_integration_steps)
 
-    def parameters(z):
-        variance = jnp.maximum(jnp.var(z, axis=0), 1e-6)
+    def parameters(z, weights):
+        mean = weights @ z
+        variance = jnp.maximum(weights @ (z - mean) ** 2, 1e-6)
         return {"step_size": jnp.asarray(settings.hmc_step_size), "inverse_mass_matrix": variance}
 
     return step, blackjax.hmc.init, parameters
 
 
-def _student_t_imh(settings: SMCSettings):
+def _student_t_imh(settings: SMCSettings, with_likelihood):
     """Independent MH moves from a multivariate Student-t with the particles' mean and covariance."""
     imh_kernel = blackjax.irmh.build_kernel()
     dof = settings.imh_dof
@@ -101,17 +167,72 @@ def _student_t_imh(settings: SMCSettings):
             key_normal, key_chi2 = jax.random.split(key)
             normal = jax.random.normal(key_normal, mean.shape)
             mixing = jax.random.gamma(key_chi2, dof / 2.0) / (dof / 2.0)
-            return mean + chol @ normal / jnp.sqrt(mixing)
+            return with_likelihood(mean + chol @ normal / jnp.sqrt(mixing))
 
         def proposal_logdensity(from_state, to_state):
-            return log_density(to_state.position, mean, chol)
+            return log_density(to_state.position.z, mean, chol)
 
         return imh_kernel(rng_key, state, logdensity_fn, propose, proposal_logdensity)
 
-    def parameters(z):
-        mean = jnp.mean(z, axis=0)
-        covariance = jnp.cov(z, rowvar=False) + 1e-6 * jnp.eye(z.shape[1])
+    def parameters(z, weights):
+        mean = weights @ z
+        centred = z - mean
+        covariance = (weights[:, None] * centred).T @ centred + 1e-6 * jnp.eye(z.shape[1])
         return {"mean": mean, "chol": settings.imh_scale * jnp.linalg.cholesky(covariance)}
+
+    return step, blackjax.irmh.init, parameters
+
+
+# --- the histogram proposal: bins equal in u = σ(z) = (θ − low)/(high − low), so within a bin θ is
+# uniform like the prior's, and the density of z is Σ-free: B·p_{f,b}·σ(z)σ(−z) per feature.
+
+_EDGE = 1e-6  # keep u off 0 and 1, where z would be infinite
+
+
+def _bin_of(z: jax.Array, num_bins: int) -> jax.Array:
+    return jnp.clip(jnp.floor(jax.nn.sigmoid(z) * num_bins).astype(jnp.int32), 0, num_bins - 1)
+
+
+def histogram_fit(z: jax.Array, weights: jax.Array, num_bins: int, floor: float) -> jax.Array:
+    """Log bin probabilities (F, B) of weighted particles z (N, F), mixed with the uniform prior."""
+    counts = jax.vmap(lambda bins: jnp.zeros(num_bins).at[bins].add(weights), in_axes=1)(_bin_of(z, num_bins))
+    probabilities = (1 - floor) * counts / jnp.sum(counts, axis=1, keepdims=True) + floor / num_bins
+    return jnp.log(probabilities)
+
+
+def histogram_sample(rng_key: jax.Array, log_bin_probabilities: jax.Array) -> jax.Array:
+    """One draw z (F,) from the product of the features' histograms."""
+    num_features, num_bins = log_bin_probabilities.shape
+    key_bin, key_within = jax.random.split(rng_key)
+    bins = jax.random.categorical(key_bin, log_bin_probabilities)  # (F,)
+    within = jax.random.uniform(key_within, (num_features,), minval=_EDGE, maxval=1 - _EDGE)
+    unit = (bins + within) / num_bins
+    return jnp.log(unit) - jnp.log1p(-unit)
+
+
+def histogram_log_density(z: jax.Array, log_bin_probabilities: jax.Array) -> jax.Array:
+    """Log density () of z (F,) under `histogram_sample`."""
+    num_bins = log_bin_probabilities.shape[1]
+    chosen = jnp.take_along_axis(log_bin_probabilities, _bin_of(z, num_bins)[:, None], axis=1)[:, 0]
+    return jnp.sum(np.log(num_bins) + chosen + jax.nn.log_sigmoid(z) + jax.nn.log_sigmoid(-z))
+
+
+def _histogram_imh(settings: SMCSettings, with_likelihood):
+    """Independent MH moves from Π_f h_f, h_f a histogram of feature f's particles on the prior box."""
+    imh_kernel = blackjax.irmh.build_kernel()
+
+    def step(rng_key, state, logdensity_fn, log_bin_probabilities):
+        def propose(key):
+            return with_likelihood(histogram_sample(key, log_bin_probabilities))
+
+        def proposal_logdensity(from_state, to_state):
+            return histogram_log_density(to_state.position.z, log_bin_probabilities)
+
+        return imh_kernel(rng_key, state, logdensity_fn, propose, proposal_logdensity)
+
+    def parameters(z, weights):
+        log_bin_probabilities = histogram_fit(z, weights, settings.histogram_bins, settings.histogram_floor)
+        return {"log_bin_probabilities": log_bin_probabilities}
 
     return step, blackjax.irmh.init, parameters
 
@@ -119,18 +240,33 @@ def _student_t_imh(settings: SMCSettings):
 @partial(jax.jit, static_argnums=(0, 1))
 def _smc(model: ModelConfig, settings: SMCSettings, rng_key, data: ObservationData):
     num_features = data.proxy_features.shape[-1]
-    step_fn, init_fn, parameters_fn = _inner_kernel(settings)
+    evaluate = lambda z: log_likelihood(to_log_weights(z, model), data, model.beta)  # noqa: E731
+    with_likelihood = lambda z: Particle(z, evaluate(z))  # noqa: E731
+    step_fn, init_fn, parameters_fn = _inner_kernel(settings, with_likelihood)
+    key_init, key_loop, key_final = jax.random.split(rng_key, 3)
+    prior_draws = prior_draws_unconstrained(key_init, settings.num_particles, num_features)
+    if settings.kernel == "hmc":
+        particles = prior_draws
+        log_prior_fn = lambda z: log_prior_unconstrained(z, model)  # noqa: E731
+        log_likelihood_fn = evaluate
+        positions_of = lambda particles: particles  # noqa: E731
+    else:
+        particles = jax.lax.map(with_likelihood, prior_draws, batch_size=settings.batch_size or None)
+        log_prior_fn = lambda particle: log_prior_unconstrained(particle.z, model)  # noqa: E731
+        log_likelihood_fn = lambda particle: particle.log_likelihood  # noqa: E731
+        positions_of = lambda particles: particles.z  # noqa: E731
+
+    chain_length = settings.waste_free_chain_length
+    strategy = {"update_strategy": waste_free_smc(settings.num_particles, chain_length)} if chain_length else {}
+    num_mcmc_steps = None if chain_length else settings.num_mcmc_steps
+    common = dict(batch_size=settings.batch_size, **strategy)
     kernel = adaptive_tempered.build_kernel(
-        lambda z: log_prior_unconstrained(z, model),
-        lambda z: log_likelihood(to_log_weights(z, model), data, model.beta),
-        step_fn,
-        init_fn,
-        systematic,
-        settings.target_ess,
-        batch_size=settings.batch_size,
+        log_prior_fn, log_likelihood_fn, step_fn, init_fn, systematic, settings.target_ess, **common
     )
-    key_init, key_loop = jax.random.split(rng_key)
-    state = adaptive_tempered.init(prior_draws_unconstrained(key_init, settings.num_particles, num_features))
+    state = adaptive_tempered.init(particles)
+
+    def parameters(state):
+        return extend_params(parameters_fn(positions_of(state.particles), state.weights))
 
     def cond(carry):
         state, _, step, _, _ = carry
@@ -139,16 +275,21 @@ def _smc(model: ModelConfig, settings: SMCSettings, rng_key, data: ObservationDa
     def body(carry):
         state, key, step, log_evidence, acceptance = carry
         key, key_step = jax.random.split(key)
-        parameters = extend_params(parameters_fn(state.particles))
-        state, info = kernel(key_step, state, settings.num_mcmc_steps, parameters)
+        state, info = kernel(key_step, state, num_mcmc_steps, parameters(state))
         rate = jnp.mean(info.update_info.acceptance_rate)
         return state, key, step + 1, log_evidence + info.log_likelihood_increment, acceptance + rate
 
     state, _, steps, log_evidence, acceptance = jax.lax.while_loop(
         cond, body, (state, key_loop, jnp.asarray(0), jnp.asarray(0.0), jnp.asarray(0.0))
     )
+    if settings.final_mcmc_steps:
+        # Resample and move at the temperature reached (λ = 1 unless the step bound hit first):
+        # the increment is zero, so the particles come out equally weighted.
+        final = tempered.build_kernel(log_prior_fn, log_likelihood_fn, step_fn, init_fn, systematic, **common)
+        final_steps = None if chain_length else settings.final_mcmc_steps
+        state, _ = final(key_final, state, final_steps, state.tempering_param, parameters(state))
     return (
-        state.particles,
+        positions_of(state.particles),
         state.weights,
         state.tempering_param,
         steps,
@@ -167,7 +308,7 @@ def run_smc(
 ) -> Posterior:
     """The posterior given every observation in `data`, tempered from the prior (`previous` unused)."""
     z, weights, reached, steps, log_evidence, acceptance = _smc(model, settings, rng_key, padded(data))
-    log_p = np.log(np.maximum(np.asarray(weights), 1e-300))
+    log_p = np.log(np.maximum(np.asarray(weights, np.float64), 1e-300))
     return Posterior(
         log_weights=np.asarray(to_log_weights(z, model))[None],
         log_particle_weights=(log_p - np.log(np.sum(np.exp(log_p))))[None],
