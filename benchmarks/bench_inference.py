@@ -1,11 +1,17 @@
 """SIR vs SMC vs MCMC on the highway world, against a long reference posterior.
 
 A simulated designer (SPEC §4) gives proxies on T1, T2 and then fixed random devel environments.
-After 2, 5 and 10 observations every backend is run and compared with a long, multi-chain NUTS
-reference (its R-hat is reported): error of the posterior mean and sd per feature in units of the
-reference sd, the energy distance between the two (standardised by the reference sd), wall time
-with compile time separate, and ESS per second. The belief-update time of a new observation
-(normaliser planning included) is measured for SIR and SMC.
+After 2, 5 and 10 observations every backend is run `--repeats` times (different seeds) and
+compared with a reference posterior: error of the posterior mean and sd per feature in units of
+the reference sd (the worst over the repeats), the energy distance between the two (standardised
+by the reference sd), wall time (median; compile time separate) and ESS per second. The
+belief-update time of a new observation (normaliser planning included) is measured for SIR and SMC.
+
+The reference is importance sampling from the prior with 2^22 draws (2^21 with --quick; weight
+ESS 10^4-6·10^4 here, Pareto k̂ reported), cross-checked against a long multi-chain NUTS run
+whose R-hat and distance to the importance sample are reported. (An 8-chain, 1500-draw NUTS run
+alone was measured 0.08 sd off after 10 observations – as far off as the accuracy asked of the
+backends – while a 16-chain, 4000-draw one agreed with the importance sample to 0.03 sd.)
 
     python benchmarks/bench_inference.py --quick          # a few minutes
     python benchmarks/bench_inference.py --json --out benchmarks/results/bench_inference.json
@@ -37,16 +43,19 @@ def backends(quick: bool) -> dict[str, tuple[str, object]]:
     return {
         "sir": ("sir", SIRSettings(num_particles=int(8000 * scale))),
         "sir+rejuvenation": ("sir", SIRSettings(num_particles=int(4000 * scale), rejuvenation_steps=20)),
-        "smc-rmh": ("smc", SMCSettings(num_particles=int(4000 * scale), num_mcmc_steps=10)),
-        "smc-imh": ("smc", SMCSettings(num_particles=int(4000 * scale), kernel="imh", num_mcmc_steps=5)),
-        "smc-hmc": ("smc", SMCSettings(num_particles=int(2000 * scale), kernel="hmc", num_mcmc_steps=5)),
+        "smc (default)": ("smc", SMCSettings()),
+        "smc-rmh": ("smc", SMCSettings(kernel="rmh", num_particles=int(4000 * scale), num_mcmc_steps=10)),
+        "smc-imh": ("smc", SMCSettings(kernel="imh", num_particles=int(4000 * scale), num_mcmc_steps=5)),
+        "smc-hmc": ("smc", SMCSettings(kernel="hmc", num_particles=int(2000 * scale), num_mcmc_steps=5)),
         "nuts": ("mcmc", NUTSSettings(num_chains=4, num_warmup=400, num_draws=int(1000 * scale))),
         "rwm-original": ("rwm", RWMSettings()),
     }
 
 
-def reference_settings(quick: bool) -> NUTSSettings:
-    return NUTSSettings(num_chains=8, num_warmup=600, num_draws=1500 if quick else 4000)
+def reference_settings(quick: bool) -> tuple[SIRSettings, NUTSSettings]:
+    """(importance sampling from the prior, the NUTS cross-check)."""
+    importance = SIRSettings(num_particles=2**21 if quick else 2**22, resample_threshold=0.0)
+    return importance, NUTSSettings(num_chains=8, num_warmup=600, num_draws=1500 if quick else 4000)
 
 
 def equal_weight_draws(posterior, num: int, seed: int) -> np.ndarray:
@@ -62,15 +71,53 @@ def energy_distance(x: np.ndarray, y: np.ndarray) -> float:
     return 2 * mean_distance(x, y) - mean_distance(x, x) - mean_distance(y, y)
 
 
-def timed_infer(backend, settings, data, model, features, key, previous=None):
-    """(posterior, first-call seconds, steady seconds): the first call compiles."""
+def timed_infer(backend, settings, data, model, features, key, previous=None, repeats: int = 1):
+    """(posteriors, compile seconds, steady seconds of each repeat): a first call compiles, then
+    `repeats` calls with keys folded from `key`."""
     started = time.perf_counter()
     infer(backend, key, data, model, features, settings, previous)
     first = time.perf_counter() - started
-    started = time.perf_counter()
-    posterior = infer(backend, key, data, model, features, settings, previous)
-    steady = time.perf_counter() - started
-    return posterior, max(first - steady, 0.0), steady
+    posteriors, seconds = [], []
+    for repeat in range(repeats):
+        started = time.perf_counter()
+        posteriors.append(infer(backend, jax.random.fold_in(key, repeat), data, model, features, settings, previous))
+        seconds.append(time.perf_counter() - started)
+    return posteriors, max(first - min(seconds), 0.0), seconds
+
+
+def score(name, n, posteriors, seconds, compile_s, ref_mean, ref_sd, ref_draws) -> dict:
+    """A result row: the worst errors over the repeats, the median time, the mean ESS."""
+    mean_errors = np.array([np.abs(p.mean() - ref_mean) / ref_sd for p in posteriors])  # (repeats, F)
+    sd_errors = np.array([np.abs(p.sd() - ref_sd) / ref_sd for p in posteriors])
+    ess = float(np.mean([effective_size(p) for p in posteriors]))
+    worst = int(np.argmax(mean_errors.max(axis=1)))
+    draws = equal_weight_draws(posteriors[worst], 1500, 1)
+    steady = float(np.median(seconds))
+    return {
+        "observations": n,
+        "backend": name,
+        "repeats": len(posteriors),
+        "mean_error_sd": mean_errors[worst].tolist(),
+        "max_mean_error_sd": float(mean_errors.max()),
+        "max_mean_error_sd_each_repeat": mean_errors.max(axis=1).tolist(),
+        "sd_error_rel": sd_errors[worst].tolist(),
+        "max_sd_error_rel": float(sd_errors.max()),
+        "energy_distance": energy_distance(draws / ref_sd, ref_draws / ref_sd),
+        "compile_s": compile_s,
+        "seconds": steady,
+        "seconds_each_repeat": list(seconds),
+        "ess": ess,
+        "ess_per_s": ess / steady,
+        "reaches_reference_accuracy": bool(mean_errors.max() <= 0.1),
+        "info": {k: float(np.mean(v)) for k, v in posteriors[0].info.items() if np.size(v) and np.ndim(v) <= 1},
+        "warnings": diagnostics.warnings(posteriors[worst]),
+    }
+
+
+def effective_size(posterior) -> float:
+    if diagnostics.is_particle_set(posterior):
+        return diagnostics.particle_ess(posterior)
+    return float(np.min(diagnostics.ess_bulk(posterior)))
 
 
 def gather_evidence(world, model, planner, num_observations: int, progress: bool):
@@ -117,6 +164,7 @@ def main() -> int:
     parser.add_argument("--plot", default=None, help="write the error plot here (PNG)")
     parser.add_argument("--normalisers", type=int, default=3000)
     parser.add_argument("--checkpoints", default="2,5,10")
+    parser.add_argument("--repeats", type=int, default=0, help="runs per backend and checkpoint (default 3, quick 2)")
     add_planner_arguments(parser)
     args = parser.parse_args()
     planner = planner_from_args(args)
@@ -127,63 +175,55 @@ def main() -> int:
     features = world.features
     log = lambda message: print(message, file=sys.stderr, flush=True)  # noqa: E731
 
-    log(f"gathering {max(checkpoints)} simulated observations (K = {args.normalisers}) ...")
+    # The update-time measurement needs at least 4 observations (see update_time).
+    num_gathered = max(checkpoints + [4])
+    log(f"gathering {num_gathered} simulated observations (K = {args.normalisers}) ...")
     started = time.perf_counter()
-    snapshots, tasks = gather_evidence(world, model, planner, max(checkpoints), progress=True)
+    snapshots, tasks = gather_evidence(world, model, planner, num_gathered, progress=True)
     gathering_s = time.perf_counter() - started
 
+    repeats = args.repeats or (2 if args.quick else 3)
+    importance_settings, nuts_settings = reference_settings(args.quick)
     rows = []
     for n in checkpoints:
         data = snapshots[n - 1].data()
-        log(f"[{n} observations] reference ...")
-        reference, _, reference_s = timed_infer(
-            "mcmc", reference_settings(args.quick), data, model, features, jax.random.key(7)
-        )
+        log(f"[{n} observations] reference: importance sampling, {importance_settings.num_particles} prior draws ...")
+        started = time.perf_counter()
+        reference = infer("sir", jax.random.key(7), data, model, features, importance_settings)
+        reference_s = time.perf_counter() - started
         ref_mean, ref_sd = reference.mean(), reference.sd()
-        ref_rhat = diagnostics.rhat(reference)
         ref_draws = equal_weight_draws(reference, 1500, 0)
+        log(f"[{n} observations] NUTS cross-check ...")
+        (nuts_reference,), _, (nuts_s,) = timed_infer("mcmc", nuts_settings, data, model, features, jax.random.key(8))
         for name, (backend, settings) in backends(args.quick).items():
             log(f"[{n} observations] {name} ...")
             try:
-                posterior, compile_s, steady_s = timed_infer(
-                    backend, settings, data, model, features, jax.random.key(n)
+                posteriors, compile_s, seconds = timed_infer(
+                    backend, settings, data, model, features, jax.random.key(n), repeats=repeats
                 )
             except Exception as error:  # report honestly, keep going
                 rows.append({"observations": n, "backend": name, "error": repr(error)})
                 continue
-            ess = (
-                diagnostics.particle_ess(posterior)
-                if diagnostics.is_particle_set(posterior)
-                else float(np.min(diagnostics.ess_bulk(posterior)))
-            )
-            mean_error = np.abs(posterior.mean() - ref_mean) / ref_sd
-            sd_error = np.abs(posterior.sd() - ref_sd) / ref_sd
-            draws = equal_weight_draws(posterior, 1500, 1)
-            rows.append(
-                {
-                    "observations": n,
-                    "backend": name,
-                    "mean_error_sd": mean_error.tolist(),
-                    "max_mean_error_sd": float(mean_error.max()),
-                    "sd_error_rel": sd_error.tolist(),
-                    "max_sd_error_rel": float(sd_error.max()),
-                    "energy_distance": energy_distance(draws / ref_sd, ref_draws / ref_sd),
-                    "compile_s": compile_s,
-                    "seconds": steady_s,
-                    "ess": ess,
-                    "ess_per_s": ess / steady_s,
-                    "reaches_reference_accuracy": bool(mean_error.max() <= 0.1),
-                    "warnings": diagnostics.warnings(posterior),
-                }
-            )
+            rows.append(score(name, n, posteriors, seconds, compile_s, ref_mean, ref_sd, ref_draws))
+        nuts_error = np.abs(nuts_reference.mean() - ref_mean) / ref_sd
         rows.append(
             {
                 "observations": n,
-                "backend": "reference-nuts",
+                "backend": "reference",
+                "method": f"importance sampling from the prior, {importance_settings.num_particles} draws",
                 "seconds": reference_s,
-                "max_rhat": float(np.nanmax(ref_rhat)),
+                "weight_ess": diagnostics.particle_ess(reference),
+                "pareto_khat": diagnostics.pareto_khat(reference),
                 "reference_sd": ref_sd.tolist(),
                 "reference_mean": ref_mean.tolist(),
+                "nuts_cross_check": {
+                    "chains": nuts_settings.num_chains,
+                    "draws_per_chain": nuts_settings.num_draws,
+                    "seconds": nuts_s,
+                    "max_rhat": float(np.nanmax(diagnostics.rhat(nuts_reference))),
+                    "max_mean_difference_sd": float(nuts_error.max()),
+                    "max_sd_difference_rel": float(np.max(np.abs(nuts_reference.sd() - ref_sd) / ref_sd)),
+                },
             }
         )
 
@@ -197,7 +237,7 @@ def main() -> int:
     # The headline comparison: fastest accurate SMC/NUTS run vs the original's random-walk MH.
     ratios = {}
     for n in checkpoints:
-        at_n = [r for r in rows if r["observations"] == n and "error" not in r and r["backend"] != "reference-nuts"]
+        at_n = [r for r in rows if r["observations"] == n and "error" not in r and r["backend"] != "reference"]
         original = next((r for r in at_n if r["backend"] == "rwm-original"), None)
         accurate = [r for r in at_n if r["backend"].startswith(("smc", "nuts")) and r["reaches_reference_accuracy"]]
         if original and accurate:
@@ -220,6 +260,7 @@ def main() -> int:
         "mode": model.mode,
         "beta": model.beta,
         "gathering_seconds": gathering_s,
+        "repeats": repeats,
         "rows": rows,
         "update_seconds": updates,
         "accurate_vs_rwm": ratios,
@@ -241,10 +282,13 @@ def print_table(rows, updates, ratios) -> None:
     for r in rows:
         if "error" in r:
             print(f"{r['observations']:>3} {r['backend']:<18} FAILED: {r['error'][:60]}")
-        elif r["backend"] == "reference-nuts":
+        elif r["backend"] == "reference":
+            nuts = r["nuts_cross_check"]
             print(
-                f"{r['observations']:>3} {'reference (NUTS)':<18} {'':>15} {'':>13} {'':>8} {r['seconds']:>8.1f}"
-                f"   max R-hat {r['max_rhat']:.3f}"
+                f"{r['observations']:>3} {'reference (IS)':<18} weight ESS {r['weight_ess']:.0f}, Pareto k "
+                f"{r['pareto_khat']:.2f}, {r['seconds']:.1f} s; NUTS {nuts['chains']}x{nuts['draws_per_chain']}: "
+                f"R-hat {nuts['max_rhat']:.3f}, max |Δmean|/sd {nuts['max_mean_difference_sd']:.3f}, "
+                f"{nuts['seconds']:.1f} s"
             )
         else:
             print(
@@ -261,8 +305,8 @@ def print_table(rows, updates, ratios) -> None:
         if r.get("fastest_accurate"):
             verdict = "reached" if r["rwm_original_accurate"] else "did not reach"
             print(
-                f"{n} observations: fastest SMC/NUTS within 0.1 reference sd: {r['fastest_accurate']} in "
-                f"{r['seconds']:.2f} s; the original RWM took {r['rwm_original_seconds']:.2f} s and {verdict} it "
+                f"{n} observations: fastest SMC/NUTS within 0.1 reference sd (every repeat): {r['fastest_accurate']} "
+                f"in {r['seconds']:.2f} s; the original RWM took {r['rwm_original_seconds']:.2f} s and {verdict} it "
                 f"(time ratio SMC-or-NUTS / RWM = {r['seconds'] / r['rwm_original_seconds']:.2f})"
             )
         else:

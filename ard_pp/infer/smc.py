@@ -32,10 +32,11 @@ KERNELS = ("rmh", "imh", "imh-histogram", "hmc")
 
 @dataclass(frozen=True)
 class SMCSettings:
-    """The defaults (3000 particles, two histogram-IMH moves per tempering step, target ESS 0.3, two
-    final moves at λ = 1) were chosen on the highway world by benchmarks/bench_inference.py: they
-    reach 0.1 reference sd on every feature after 2, 5 and 10 observations in under the time of the
-    original's random-walk MH; the random-walk kernel needs ~10 moves per step for the same.
+    """The defaults (3000 particles, one histogram-IMH move per tempering step, target ESS 0.5, two
+    final moves at λ = 1) were chosen on the highway world with benchmarks/bench_inference.py:
+    after 2, 5 and 10 observations they reach 0.1 reference sd on every feature (8 of 8 seeds; worst
+    0.08) in about half the time of the original's random-walk MH. The other kernels need more
+    moves per step: ~10 for "rmh", ~5 for "imh" and "hmc".
 
     Attributes:
     num_particles: particles.
@@ -70,8 +71,8 @@ class SMCSettings:
 
     num_particles: int = 3000
     kernel: str = "imh-histogram"
-    num_mcmc_steps: int = 2
-    target_ess: float = 0.3
+    num_mcmc_steps: int = 1
+    target_ess: float = 0.5
     max_tempering_steps: int = 200
     final_mcmc_steps: int = 2
     hmc_step_size: float = 0.3
