@@ -42,7 +42,17 @@ def backends(quick: bool) -> dict[str, tuple[str, object]]:
     scale = 1 if not quick else 0.5
     return {
         "sir": ("sir", SIRSettings(num_particles=int(8000 * scale))),
-        "sir+rejuvenation": ("sir", SIRSettings(num_particles=int(4000 * scale), rejuvenation_steps=20)),
+        "sir+rejuvenation": ("sir", SIRSettings(num_particles=int(4000 * scale), rejuvenation_steps=5)),
+        "sir+rmh-rejuvenation": (
+            "sir",
+            SIRSettings(num_particles=int(4000 * scale), rejuvenation_steps=20, rejuvenation_kernel="rmh"),
+        ),
+        # SIR as the design loop uses it: one update per observation, each from the last posterior.
+        "sir sequential": ("sir-sequential", SIRSettings(num_particles=int(8000 * scale))),
+        "sir+rejuvenation sequential": (
+            "sir-sequential",
+            SIRSettings(num_particles=int(4000 * scale), rejuvenation_steps=5),
+        ),
         "smc (default)": ("smc", SMCSettings()),
         "smc-rmh": ("smc", SMCSettings(kernel="rmh", num_particles=int(4000 * scale), num_mcmc_steps=10)),
         "smc-imh": ("smc", SMCSettings(kernel="imh", num_particles=int(4000 * scale), num_mcmc_steps=5)),
@@ -73,16 +83,29 @@ def energy_distance(x: np.ndarray, y: np.ndarray) -> float:
 
 def timed_infer(backend, settings, data, model, features, key, previous=None, repeats: int = 1):
     """(posteriors, compile seconds, steady seconds of each repeat): a first call compiles, then
-    `repeats` calls with keys folded from `key`."""
+    `repeats` calls with keys folded from `key`. Backend "sir-sequential" conditions SIR on the
+    observations one at a time (`repeats` full sequences, timed in all)."""
+    run = lambda key: infer(backend, key, data, model, features, settings, previous)  # noqa: E731
+    if backend == "sir-sequential":
+        run = lambda key: sequential_sir(key, data, model, features, settings)  # noqa: E731
     started = time.perf_counter()
-    infer(backend, key, data, model, features, settings, previous)
+    run(key)
     first = time.perf_counter() - started
     posteriors, seconds = [], []
     for repeat in range(repeats):
         started = time.perf_counter()
-        posteriors.append(infer(backend, jax.random.fold_in(key, repeat), data, model, features, settings, previous))
+        posteriors.append(run(jax.random.fold_in(key, repeat)))
         seconds.append(time.perf_counter() - started)
     return posteriors, max(first - min(seconds), 0.0), seconds
+
+
+def sequential_sir(key, data, model, features, settings):
+    """SIR updated with observations 1, 2, ..., N in turn, each update from the last posterior."""
+    posterior = None
+    for n in range(1, data.proxy_features.shape[0] + 1):
+        seen = type(data)(*(field[:n] for field in data))
+        posterior = infer("sir", jax.random.fold_in(key, n), seen, model, features, settings, posterior)
+    return posterior
 
 
 def score(name, n, posteriors, seconds, compile_s, ref_mean, ref_sd, ref_draws) -> dict:
@@ -231,7 +254,7 @@ def main() -> int:
     updates = {
         name: update_time(snapshots, tasks, backend, settings, model, features)
         for name, (backend, settings) in backends(args.quick).items()
-        if backend in ("sir", "smc")
+        if backend in ("sir", "smc")  # the sequential rows are SIR updates too
     }
 
     # The headline comparison: fastest accurate SMC/NUTS run vs the original's random-walk MH.
@@ -276,23 +299,23 @@ def main() -> int:
 
 def print_table(rows, updates, ratios) -> None:
     print(
-        f"{'obs':>3} {'backend':<18} {'max |Δmean|/sd':>15} {'max |Δsd|/sd':>13} {'energy':>8} "
+        f"{'obs':>3} {'backend':<28} {'max |Δmean|/sd':>15} {'max |Δsd|/sd':>13} {'energy':>8} "
         f"{'seconds':>8} {'compile':>8} {'ESS/s':>9}"
     )
     for r in rows:
         if "error" in r:
-            print(f"{r['observations']:>3} {r['backend']:<18} FAILED: {r['error'][:60]}")
+            print(f"{r['observations']:>3} {r['backend']:<28} FAILED: {r['error'][:60]}")
         elif r["backend"] == "reference":
             nuts = r["nuts_cross_check"]
             print(
-                f"{r['observations']:>3} {'reference (IS)':<18} weight ESS {r['weight_ess']:.0f}, Pareto k "
+                f"{r['observations']:>3} {'reference (IS)':<28} weight ESS {r['weight_ess']:.0f}, Pareto k "
                 f"{r['pareto_khat']:.2f}, {r['seconds']:.1f} s; NUTS {nuts['chains']}x{nuts['draws_per_chain']}: "
                 f"R-hat {nuts['max_rhat']:.3f}, max |Δmean|/sd {nuts['max_mean_difference_sd']:.3f}, "
                 f"{nuts['seconds']:.1f} s"
             )
         else:
             print(
-                f"{r['observations']:>3} {r['backend']:<18} {r['max_mean_error_sd']:>15.3f} "
+                f"{r['observations']:>3} {r['backend']:<28} {r['max_mean_error_sd']:>15.3f} "
                 f"{r['max_sd_error_rel']:>13.3f} "
                 f"{r['energy_distance']:>8.3f} {r['seconds']:>8.2f} {r['compile_s']:>8.1f} {r['ess_per_s']:>9.0f}"
             )

@@ -15,6 +15,7 @@ FEATURES = ("a", "b")
 BACKENDS = {
     "sir": SIRSettings(num_particles=20_000),
     "sir-rejuvenated": SIRSettings(num_particles=4000, rejuvenation_steps=10),
+    "sir-rejuvenated-rmh": SIRSettings(num_particles=4000, rejuvenation_steps=10, rejuvenation_kernel="rmh"),
     "smc": SMCSettings(),
     "smc-rmh": SMCSettings(num_particles=4000, kernel="rmh", num_mcmc_steps=10, final_mcmc_steps=0),
     "smc-waste-free": SMCSettings(num_particles=4000, waste_free_chain_length=8),
@@ -108,5 +109,7 @@ def test_infer_rejects_bad_requests():
         infer("smc", jax.random.key(0), data, CONFIG, ("a", "b", "c"))
     with pytest.raises(ValueError, match="kernel must be"):
         SMCSettings(kernel="mala")
+    with pytest.raises(ValueError, match="rejuvenation_kernel must be"):
+        SIRSettings(rejuvenation_kernel="hmc")
     with pytest.raises(ValueError, match="num_chains must be positive"):
         NUTSSettings(num_chains=0)

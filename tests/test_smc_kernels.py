@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from ard_pp.infer import SMCSettings, infer
-from ard_pp.infer.smc import Particle, _inner_kernel, histogram_fit, histogram_log_density, histogram_sample
+from ard_pp.infer.moves import Particle, histogram_fit, histogram_log_density, histogram_sample
+from ard_pp.infer.smc import _inner_kernel
 from ard_pp.model import ModelConfig, ObservationData, log_likelihood, to_log_weights
 
 CONFIG = ModelConfig(beta=1.0, prior_low=-3.0, prior_high=3.0, num_normalisers=5)

@@ -1,8 +1,9 @@
 """Sequential importance resampling, the paper's stated method (SPEC §4).
 
 Particles start at the prior; each new observation reweights them by its likelihood, then they
-are resampled (BlackJAX systematic resampling) and optionally rejuvenated with random-walk
-Metropolis moves on the full posterior so far.
+are resampled (BlackJAX systematic resampling) and optionally rejuvenated with MCMC moves on the
+full posterior so far: independent MH from per-feature histograms of the particles (as SMC's
+default kernel) or random-walk Metropolis.
 """
 
 from __future__ import annotations
@@ -17,11 +18,14 @@ import numpy as np
 from blackjax.smc.resampling import systematic
 
 from ard_pp.infer.common import check_positive, padded, prior_draws_unconstrained, rmh_scale
+from ard_pp.infer.moves import Particle, histogram_imh
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import (
     ModelConfig,
     ObservationData,
+    log_likelihood,
     log_posterior_unconstrained,
+    log_prior_unconstrained,
     observation_log_likelihoods,
     to_log_weights,
     to_unconstrained,
@@ -34,12 +38,19 @@ class SIRSettings:
     num_particles: particles kept.
     resample_threshold: resample when the weight ESS falls below this fraction of the particles
       (1.0: after every observation, as the paper).
-    rejuvenation_steps: random-walk Metropolis moves per particle after resampling (0: none).
+    rejuvenation_steps: MCMC moves per particle after resampling (0: none, as the paper).
+    rejuvenation_kernel: "imh-histogram" (independent MH from per-feature histograms of the
+      resampled particles; see SMCSettings) or "rmh" (random-walk Metropolis, step 2.38/√F times
+      the particles' sd).
+    histogram_bins, histogram_floor: the histogram proposal's bins per feature and prior weight.
     """
 
     num_particles: int = 4000
     resample_threshold: float = 1.0
     rejuvenation_steps: int = 0
+    rejuvenation_kernel: str = "imh-histogram"
+    histogram_bins: int = 30
+    histogram_floor: float = 0.05
 
     def __post_init__(self) -> None:
         check_positive("num_particles", self.num_particles)
@@ -47,6 +58,11 @@ class SIRSettings:
             raise ValueError(f"resample_threshold must be in [0, 1], got {self.resample_threshold}")
         if self.rejuvenation_steps < 0:
             raise ValueError(f"rejuvenation_steps must be >= 0, got {self.rejuvenation_steps}")
+        if self.rejuvenation_kernel not in ("imh-histogram", "rmh"):
+            raise ValueError(f"rejuvenation_kernel must be 'imh-histogram' or 'rmh', got {self.rejuvenation_kernel!r}")
+        check_positive("histogram_bins", self.histogram_bins)
+        if not 0 < self.histogram_floor <= 1:
+            raise ValueError(f"histogram_floor must be in (0, 1], got {self.histogram_floor}")
 
 
 BLOCK = 128
@@ -76,23 +92,48 @@ def _sir_update(model: ModelConfig, settings: SIRSettings, rng_key, z, log_p, da
 
     acceptance = jnp.zeros(())
     if settings.rejuvenation_steps:
-        logdensity = lambda position: log_posterior_unconstrained(position, data, model)  # noqa: E731
-        random_step = blackjax.mcmc.random_walk.normal(rmh_scale(z, jnp.exp(log_p_new)))
-        kernel = blackjax.additive_step_random_walk.build_kernel()
-
-        def move(key, position):
-            state = blackjax.additive_step_random_walk.init(position, logdensity)
-
-            def one(state, key):
-                state, info = kernel(key, state, logdensity, random_step)
-                return state, info.acceptance_rate
-
-            state, rates = jax.lax.scan(one, state, jax.random.split(key, settings.rejuvenation_steps))
-            return state.position, jnp.mean(rates)
-
-        z, rates = jax.lax.map(lambda args: move(*args), (jax.random.split(key_move, num), z), batch_size=BLOCK)
-        acceptance = jnp.mean(rates)
+        # Only a resampled (equally weighted) set may be moved: the weights of a weighted set
+        # correct for where its particles are, which the moves would change.
+        z, acceptance = jax.lax.cond(
+            do_resample,
+            lambda z: _rejuvenate(model, settings, key_move, z, jnp.exp(log_p_new), data),
+            lambda z: (z, jnp.zeros(())),
+            z,
+        )
     return z, log_p_new, log_evidence_increment, weight_ess, do_resample, acceptance
+
+
+def _rejuvenate(model: ModelConfig, settings: SIRSettings, rng_key, z, probabilities, data: ObservationData):
+    """`settings.rejuvenation_steps` moves of every particle z (N, F) on the full posterior; returns
+    (moved z, mean acceptance rate)."""
+    if settings.rejuvenation_kernel == "rmh":
+        logdensity = lambda position: log_posterior_unconstrained(position, data, model)  # noqa: E731
+        random_step = blackjax.mcmc.random_walk.normal(rmh_scale(z, probabilities))
+        kernel = blackjax.additive_step_random_walk.build_kernel()
+        init = blackjax.additive_step_random_walk.init
+        step = lambda key, state: kernel(key, state, logdensity, random_step)  # noqa: E731
+        start, position_of = (lambda position: position), (lambda position: position)
+    else:
+        evaluate = lambda position: log_likelihood(to_log_weights(position, model), data, model.beta)  # noqa: E731
+        with_likelihood = lambda position: Particle(position, evaluate(position))  # noqa: E731
+        imh_step, init, fit = histogram_imh(settings.histogram_bins, settings.histogram_floor, with_likelihood)
+        bins = fit(z, probabilities)["log_bin_probabilities"]
+        logdensity = lambda particle: log_prior_unconstrained(particle.z, model) + particle.log_likelihood  # noqa: E731
+        step = lambda key, state: imh_step(key, state, logdensity, bins)  # noqa: E731
+        start, position_of = with_likelihood, (lambda particle: particle.z)
+
+    def move(key, position):
+        def one(state, key):
+            state, info = step(key, state)
+            return state, info.acceptance_rate
+
+        keys = jax.random.split(key, settings.rejuvenation_steps)
+        state, rates = jax.lax.scan(one, init(start(position), logdensity), keys)
+        return position_of(state.position), jnp.mean(rates)
+
+    num = z.shape[0]
+    z, rates = jax.lax.map(lambda args: move(*args), (jax.random.split(rng_key, num), z), batch_size=BLOCK)
+    return z, jnp.mean(rates)
 
 
 def run_sir(

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import partial
-from typing import NamedTuple
 
 import blackjax
 import jax
@@ -24,6 +23,7 @@ from blackjax.smc.resampling import systematic
 from blackjax.smc.waste_free import waste_free_smc
 
 from ard_pp.infer.common import check_positive, padded, prior_draws_unconstrained, rmh_scale
+from ard_pp.infer.moves import Particle, histogram_imh
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import ModelConfig, ObservationData, log_likelihood, log_prior_unconstrained, to_log_weights
 
@@ -107,16 +107,6 @@ class SMCSettings:
             )
 
 
-class Particle(NamedTuple):
-    """A particle that carries its log likelihood ℓ(z): tempering, the chains' initial states and
-    reweighting look it up, so only the proposals evaluate the likelihood (with two moves per
-    tempering step that is 2 evaluations per particle instead of 5). Proposals always compute ℓ
-    of the point they propose, so the cache is exact."""
-
-    z: jax.Array  # (F,)
-    log_likelihood: jax.Array  # ()
-
-
 def _inner_kernel(settings: SMCSettings, with_likelihood):
     """(mcmc_step_fn, mcmc_init_fn, parameters_fn(z (N, F), weights (N,)) -> shared parameters).
 
@@ -138,7 +128,7 @@ def _inner_kernel(settings: SMCSettings, with_likelihood):
         return _student_t_imh(settings, with_likelihood)
 
     if settings.kernel == "imh-histogram":
-        return _histogram_imh(settings, with_likelihood)
+        return histogram_imh(settings.histogram_bins, settings.histogram_floor, with_likelihood)
 
     hmc_kernel = blackjax.hmc.build_kernel()
 
@@ -180,60 +170,6 @@ def _student_t_imh(settings: SMCSettings, with_likelihood):
         centred = z - mean
         covariance = (weights[:, None] * centred).T @ centred + 1e-6 * jnp.eye(z.shape[1])
         return {"mean": mean, "chol": settings.imh_scale * jnp.linalg.cholesky(covariance)}
-
-    return step, blackjax.irmh.init, parameters
-
-
-# --- the histogram proposal: bins equal in u = σ(z) = (θ − low)/(high − low), so within a bin θ is
-# uniform like the prior's, and the density of z is Σ-free: B·p_{f,b}·σ(z)σ(−z) per feature.
-
-_EDGE = 1e-6  # keep u off 0 and 1, where z would be infinite
-
-
-def _bin_of(z: jax.Array, num_bins: int) -> jax.Array:
-    return jnp.clip(jnp.floor(jax.nn.sigmoid(z) * num_bins).astype(jnp.int32), 0, num_bins - 1)
-
-
-def histogram_fit(z: jax.Array, weights: jax.Array, num_bins: int, floor: float) -> jax.Array:
-    """Log bin probabilities (F, B) of weighted particles z (N, F), mixed with the uniform prior."""
-    counts = jax.vmap(lambda bins: jnp.zeros(num_bins).at[bins].add(weights), in_axes=1)(_bin_of(z, num_bins))
-    probabilities = (1 - floor) * counts / jnp.sum(counts, axis=1, keepdims=True) + floor / num_bins
-    return jnp.log(probabilities)
-
-
-def histogram_sample(rng_key: jax.Array, log_bin_probabilities: jax.Array) -> jax.Array:
-    """One draw z (F,) from the product of the features' histograms."""
-    num_features, num_bins = log_bin_probabilities.shape
-    key_bin, key_within = jax.random.split(rng_key)
-    bins = jax.random.categorical(key_bin, log_bin_probabilities)  # (F,)
-    within = jax.random.uniform(key_within, (num_features,), minval=_EDGE, maxval=1 - _EDGE)
-    unit = (bins + within) / num_bins
-    return jnp.log(unit) - jnp.log1p(-unit)
-
-
-def histogram_log_density(z: jax.Array, log_bin_probabilities: jax.Array) -> jax.Array:
-    """Log density () of z (F,) under `histogram_sample`."""
-    num_bins = log_bin_probabilities.shape[1]
-    chosen = jnp.take_along_axis(log_bin_probabilities, _bin_of(z, num_bins)[:, None], axis=1)[:, 0]
-    return jnp.sum(np.log(num_bins) + chosen + jax.nn.log_sigmoid(z) + jax.nn.log_sigmoid(-z))
-
-
-def _histogram_imh(settings: SMCSettings, with_likelihood):
-    """Independent MH moves from Π_f h_f, h_f a histogram of feature f's particles on the prior box."""
-    imh_kernel = blackjax.irmh.build_kernel()
-
-    def step(rng_key, state, logdensity_fn, log_bin_probabilities):
-        def propose(key):
-            return with_likelihood(histogram_sample(key, log_bin_probabilities))
-
-        def proposal_logdensity(from_state, to_state):
-            return histogram_log_density(to_state.position.z, log_bin_probabilities)
-
-        return imh_kernel(rng_key, state, logdensity_fn, propose, proposal_logdensity)
-
-    def parameters(z, weights):
-        log_bin_probabilities = histogram_fit(z, weights, settings.histogram_bins, settings.histogram_floor)
-        return {"log_bin_probabilities": log_bin_probabilities}
 
     return step, blackjax.irmh.init, parameters
 
