@@ -29,6 +29,14 @@ class Particle(NamedTuple):
 _EDGE = 1e-6  # keep u off 0 and 1, where z would be infinite
 
 
+def check_histogram_settings(num_bins: int, floor: float) -> None:
+    """Clear errors for the histogram proposal's settings (shared by SMC and SIR)."""
+    if not num_bins > 0:
+        raise ValueError(f"histogram_bins must be positive, got {num_bins}")
+    if not 0 < floor <= 1:
+        raise ValueError(f"histogram_floor must be in (0, 1], got {floor}")
+
+
 def _bin_of(z: jax.Array, num_bins: int) -> jax.Array:
     return jnp.clip(jnp.floor(jax.nn.sigmoid(z) * num_bins).astype(jnp.int32), 0, num_bins - 1)
 

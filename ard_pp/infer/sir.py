@@ -18,7 +18,7 @@ import numpy as np
 from blackjax.smc.resampling import systematic
 
 from ard_pp.infer.common import check_positive, padded, prior_draws_unconstrained, rmh_scale
-from ard_pp.infer.moves import Particle, histogram_imh
+from ard_pp.infer.moves import Particle, check_histogram_settings, histogram_imh
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import (
     ModelConfig,
@@ -60,9 +60,7 @@ class SIRSettings:
             raise ValueError(f"rejuvenation_steps must be >= 0, got {self.rejuvenation_steps}")
         if self.rejuvenation_kernel not in ("imh-histogram", "rmh"):
             raise ValueError(f"rejuvenation_kernel must be 'imh-histogram' or 'rmh', got {self.rejuvenation_kernel!r}")
-        check_positive("histogram_bins", self.histogram_bins)
-        if not 0 < self.histogram_floor <= 1:
-            raise ValueError(f"histogram_floor must be in (0, 1], got {self.histogram_floor}")
+        check_histogram_settings(self.histogram_bins, self.histogram_floor)
 
 
 BLOCK = 128

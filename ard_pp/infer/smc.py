@@ -23,7 +23,7 @@ from blackjax.smc.resampling import systematic
 from blackjax.smc.waste_free import waste_free_smc
 
 from ard_pp.infer.common import check_positive, padded, prior_draws_unconstrained, rmh_scale
-from ard_pp.infer.moves import Particle, histogram_imh
+from ard_pp.infer.moves import Particle, check_histogram_settings, histogram_imh
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import ModelConfig, ObservationData, log_likelihood, log_prior_unconstrained, to_log_weights
 
@@ -91,9 +91,7 @@ class SMCSettings:
             raise ValueError(f"kernel must be one of {', '.join(map(repr, KERNELS))}, got {self.kernel!r}")
         check_positive("imh_scale", self.imh_scale)
         check_positive("imh_dof", self.imh_dof)
-        check_positive("histogram_bins", self.histogram_bins)
-        if not 0 < self.histogram_floor <= 1:
-            raise ValueError(f"histogram_floor must be in (0, 1], got {self.histogram_floor}")
+        check_histogram_settings(self.histogram_bins, self.histogram_floor)
         if not 0 < self.target_ess < 1:
             raise ValueError(f"target_ess must be in (0, 1), got {self.target_ess}")
         if self.final_mcmc_steps < 0:
