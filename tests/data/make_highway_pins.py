@@ -1,0 +1,70 @@
+"""Writes highway_pins.json: plan, posterior and proposal values of the highway world at fixed seeds.
+
+The pins were taken from the code before the world contract (commit a9743c2) so that
+tests/test_highway_pinned.py can prove the highway behaves exactly as before. Re-running this
+script on later code overwrites the pins: do so only when a change of the highway is intended.
+
+    .venv/bin/python tests/data/make_highway_pins.py
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+
+import numpy as np
+
+from ard_pp import design
+from ard_pp.acquire import AcquisitionSettings
+from ard_pp.env.highway import INITIAL_TASKS, TRUE_WEIGHTS, HighwayWorld
+from ard_pp.infer import SIRSettings
+from ard_pp.model import ModelConfig
+from ard_pp.plan import DEFAULT, PAPER, plan_trajectories
+
+FAST = dataclasses.replace(PAPER, num_steps=20, chunk_sizes=(1, 16, 64), name="test-fast")
+
+
+def pins() -> dict:
+    world = HighwayWorld()
+    tasks = np.concatenate([INITIAL_TASKS, world.deploy_tasks()[[11, 40000]]])
+    weights = np.stack([TRUE_WEIGHTS, TRUE_WEIGHTS * np.array([1, 2, 1, 0.1, 1, 3], np.float32)] * 2)
+    out = {}
+    for name, planner in (("paper", PAPER), ("default", DEFAULT)):
+        plans = plan_trajectories(weights, tasks, planner, world)
+        out[f"plan_{name}"] = {
+            "weights": weights.tolist(),
+            "tasks": tasks.tolist(),
+            "features": plans.features.tolist(),
+            "controls": plans.controls.tolist(),
+            "violations": {k: v.tolist() for k, v in plans.violations.items()},
+        }
+    for backend, settings in (("sir", SIRSettings(num_particles=500, rejuvenation_steps=2)), ("smc", None)):
+        config = design.DesignConfig(
+            world=world,
+            model=ModelConfig(num_normalisers=200, mode="joint"),
+            planner=FAST,
+            backend=backend,
+            backend_settings=settings,
+            acquisition=AcquisitionSettings(num_candidates=8, num_particles=32),
+        )
+        session = design.start_session(config, seed=5)
+        for task in INITIAL_TASKS:
+            session = design.simulated_update(session, task[None])
+        proposal = design.propose(session, "max_info", top_k=3)
+        out[f"session_{backend}"] = {
+            "proxies": [record.proxy.tolist() for record in session.history],
+            "posterior_mean": session.posterior.mean().tolist(),
+            "posterior_sd": session.posterior.sd().tolist(),
+            "proposal_tasks": proposal.tasks.tolist(),
+            "proposal_scores": proposal.scores.tolist(),
+            "proposal_standard_errors": proposal.standard_errors.tolist(),
+        }
+    return out
+
+
+if __name__ == "__main__":
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "highway_pins.json")
+    with open(path, "w") as handle:
+        json.dump(pins(), handle)
+    print(f"wrote {path}")
