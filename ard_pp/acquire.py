@@ -8,7 +8,8 @@ over the hypotheses j. Two entropy estimators: the original's sum over features 
 entropies of log w, and the discrete entropy of the particle weights.
 
 Baselines: random (uniform over the candidate pool), difficult (uniform among the most difficult
-pool tasks) and violations (most violations by the posterior mean's plan).
+pool tasks, by the world's difficulty score; refused on a world without one) and violations (most
+violations by the posterior mean's plan). Everything here works on any world.
 """
 
 from __future__ import annotations
@@ -16,17 +17,16 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ard_pp.env.base import World
-from ard_pp.env.highway import difficulty
+from ard_pp.env.base import World, difficulty_of
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import ModelConfig
-from ard_pp.plan import PlannerConfig, plan_trajectories
+from ard_pp.plan import plan_trajectories
 
 ACQUISITIONS = ("max_info", "random", "difficult", "violations")
 ENTROPIES = ("histogram", "weights")
@@ -161,7 +161,7 @@ def propose(
     acquisition: str,
     posterior: Posterior | None,
     world: World,
-    planner: PlannerConfig,
+    planner: Any,
     model: ModelConfig,
     pool: np.ndarray,
     settings: AcquisitionSettings | None = None,
@@ -171,20 +171,22 @@ def propose(
     """Score candidates drawn from `pool` (N, task_dim) and return the top-k.
 
     Raises:
-      ValueError: unknown acquisition, N_cand or top_k out of range, or no posterior yet (every
-        acquisition but random and difficult needs one).
+      ValueError: unknown acquisition, N_cand or top_k out of range, no posterior yet (every
+        acquisition but random and difficult needs one), or `difficult` on a world without a
+        difficulty score.
     """
     settings = settings or AcquisitionSettings()
     check_request(acquisition, settings.num_candidates, top_k, len(pool))
     key_candidates, key_particles = jax.random.split(rng_key)
 
     if acquisition == "difficult":
-        hardest = np.argsort(-difficulty(pool), kind="stable")[: settings.num_difficult]
+        pool_difficulty = difficulty_of(world, pool)
+        hardest = np.argsort(-pool_difficulty, kind="stable")[: settings.num_difficult]
         chosen = np.asarray(
             jax.random.choice(key_candidates, hardest, (min(settings.num_candidates, len(hardest)),), replace=False)
         )
         candidates = pool[chosen]
-        return _top(acquisition, candidates, difficulty(candidates), np.zeros(len(candidates)), top_k)
+        return _top(acquisition, candidates, pool_difficulty[chosen], np.zeros(len(candidates)), top_k)
 
     index = np.asarray(jax.random.choice(key_candidates, len(pool), (settings.num_candidates,), replace=False))
     candidates = np.asarray(pool[index], dtype=np.float32)

@@ -1,7 +1,9 @@
 """The `ard` command line.
 
 ard demo      an assisted design session (simulated designer), max-info against random
-ard initial   plan and render the paper's two initial environments
+ard initial   plan and render a world's initial environments
+ard worlds    the installed worlds, with their features and environment size
+ard serve     the gRPC service
 """
 
 from __future__ import annotations
@@ -14,46 +16,52 @@ import time
 
 
 def _initial(args: argparse.Namespace) -> int:
-    """Plan and render the paper's two initial environments with w* and a cone-blind proxy."""
+    """Plan and render the world's initial environments with w* and a proxy blind to one feature."""
     import numpy as np
 
-    from ard_pp.env import highway
-    from ard_pp.plan import DEFAULT, plan_trajectories
+    from ard_pp.env import can_draw, make_world, true_weight_vector
+    from ard_pp.plan import plan_trajectories
     from ard_pp.render import render_environment_png
 
     os.makedirs(args.out, exist_ok=True)
-    world = highway.HighwayWorld()
-    # Two reward designs: the true reward, and a proxy that forgot to care about cones, the kind of
-    # mistake assisted reward design is meant to surface.
-    designs = {
-        "true reward w*": highway.TRUE_WEIGHTS,
-        "proxy ignoring cones": highway.TRUE_WEIGHTS * np.array([1, 1, 1, 0.01, 1, 1], dtype=np.float32),
-    }
-    tasks = highway.INITIAL_TASKS
+    world = make_world(args.world)
+    true_weights = true_weight_vector(world)
+    # Two reward designs: the true reward, and a proxy that forgot the feature w* weighs most (the
+    # highway's fences, Lavaland's lava): the kind of mistake assisted reward design should surface.
+    forgotten = int(np.argmax(true_weights))
+    blind = true_weights.copy()
+    blind[forgotten] *= 0.01
+    designs = {"true reward w*": true_weights, f"proxy ignoring {world.features[forgotten]}": blind}
+    tasks = world.initial_tasks()
     weights = np.concatenate([np.tile(w, (len(tasks), 1)) for w in designs.values()])
     all_tasks = np.concatenate([tasks] * len(designs))
 
-    print(f"planning {len(weights)} trajectories ({DEFAULT.name} planner preset; first call compiles)...", flush=True)
+    planner = world.default_planner
+    print(
+        f"planning {len(weights)} trajectories on {world.name!r} ({getattr(planner, 'name', 'default')} planner; "
+        "the first call compiles)...",
+        flush=True,
+    )
     started = time.perf_counter()
-    result = plan_trajectories(weights, all_tasks, DEFAULT, world)
+    result = plan_trajectories(weights, all_tasks, planner, world)
     print(f"  done in {time.perf_counter() - started:.1f} s")
 
-    true_rewards = result.rewards(highway.TRUE_WEIGHTS)
-    header = f"{'task':<5} {'design':<22} {'true reward':>12}  violations"
+    true_rewards = result.rewards(true_weights)
+    header = f"{'task':<5} {'design':<26} {'true reward':>12}  violations"
     print("\n" + header + "\n" + "-" * len(header))
     summary = []
     for d, name in enumerate(designs):
         for t in range(len(tasks)):
             i = d * len(tasks) + t
             flagged = {k: int(v[i]) for k, v in result.violations.items() if v[i]}
-            print(f"T{t + 1:<4} {name:<22} {true_rewards[i]:>12.3f}  {flagged or 'none'}")
+            print(f"T{t + 1:<4} {name:<26} {true_rewards[i]:>12.3f}  {flagged or 'none'}")
             row = {"task": f"T{t + 1}", "design": name, "true_reward": float(true_rewards[i]), "violations": flagged}
             summary.append(row)
 
-    for t in range(len(tasks)):
+    for t in range(len(tasks) if can_draw(world) else 0):
         trajectories = {name: result.states[d * len(tasks) + t] for d, name in enumerate(designs)}
         path = os.path.join(args.out, f"initial_task_T{t + 1}.png")
-        render_environment_png(tasks[t], trajectories, title=f"initial environment T{t + 1}", path=path)
+        render_environment_png(tasks[t], trajectories, title=f"initial environment T{t + 1}", path=path, world=world)
         print(f"wrote {path}")
     with open(os.path.join(args.out, "summary.json"), "w") as handle:
         json.dump(summary, handle, indent=2)
@@ -81,16 +89,19 @@ def _demo(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ard_pp import figures
+    from ard_pp.env import can_draw, make_world
     from ard_pp.experiment import RunSpec, run_experiment
 
-    _initial(args)
+    world = make_world(args.world)
     preset = _preset(args)
+    preset.planner_config(world)  # an unknown planner fails here, before any planning
+    _initial(args)
     specs = [RunSpec(seed=args.seed, acquisition=a, mode=args.mode) for a in args.acquisitions.split(",")]
     path = os.path.join(args.out, "demo_runs.json")
     print(
-        f"\nassisted design ({args.mode} mode, seed {args.seed}, preset {preset.name!r}: K={preset.num_normalisers}, "
-        f"N_p={preset.num_particles}, N_cand={preset.num_candidates}, {preset.num_iterations} iterations, "
-        f"planner {preset.planner!r}); progress is saved to {path}"
+        f"\nassisted design on {world.name!r} ({args.mode} mode, seed {args.seed}, preset {preset.name!r}: "
+        f"K={preset.num_normalisers}, N_p={preset.num_particles}, N_cand={preset.num_candidates}, "
+        f"{preset.num_iterations} iterations, planner {preset.planner or 'default'!r}); progress is saved to {path}"
     )
     bar = tqdm(total=len(specs) * preset.num_iterations, desc="design iterations", unit="it", leave=False)
     header = (
@@ -105,7 +116,7 @@ def _demo(args: argparse.Namespace) -> int:
             tqdm.write(message)
 
     try:
-        record = run_experiment(specs, preset, path, resume=not args.fresh, log=log)
+        record = run_experiment(specs, preset, path, resume=not args.fresh, log=log, world=world)
     except ValueError as error:  # a saved run with other sizes
         bar.close()
         print(f"error: {error} (or pass --fresh to start over)", file=sys.stderr)
@@ -125,16 +136,54 @@ def _demo(args: argparse.Namespace) -> int:
         final = run["final"]
         print(f"{spec.key:<30} {'end':>2} {final['regret_posterior']:>12.3f} {final['regret_proxy']:>12.3f}")
 
-    figures.plot_regret(record.runs, [args.mode], os.path.join(args.out, "regret.png"), title="assisted design demo")
+    title = f"assisted design demo on {world.name}"
+    figures.plot_regret(record.runs, [args.mode], os.path.join(args.out, "regret.png"), title=title)
     figures.plot_edge_case_ratio(record.runs, [args.mode], os.path.join(args.out, "edge_case_ratio.png"))
-    for spec in specs:
-        picture = os.path.join(args.out, f"proposals_{spec.acquisition}.png")
-        figures.plot_proposals(record.runs[spec.key], preset.planner_config(), picture)
+    if can_draw(world):
+        for spec in specs:
+            picture = os.path.join(args.out, f"proposals_{spec.acquisition}.png")
+            figures.plot_proposals(record.runs[spec.key], preset.planner_config(world), picture, world=world)
     print(f"\nwrote {args.out}/regret.png, edge_case_ratio.png and proposals_*.png")
     return 0
 
 
+def _worlds(args: argparse.Namespace) -> int:
+    """List the installed worlds (entry points `ard_pp.worlds`) with what the stack knows of them."""
+    from ard_pp.env import describe, installed_worlds, make_world
+
+    rows = []
+    for name, point in installed_worlds().items():
+        try:
+            world = make_world(name)
+        except ValueError as error:
+            rows.append({"name": name, "entry_point": point.value, "error": str(error)})
+            continue
+        row = {"entry_point": point.value, **describe(world)}
+        row["num_devel"], row["num_deploy"] = len(world.devel_tasks()), len(world.deploy_tasks())
+        rows.append(row)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    for row in rows:
+        if "error" in row:
+            print(f"{row['name']}  ({row['entry_point']})\n  cannot load: {row['error']}\n")
+            continue
+        optional = [k for k in ("difficulty", "can_draw") if row[k]] + (["true weights"] if row["true_weights"] else [])
+        print(
+            f"{row['name']}  ({row['entry_point']})\n"
+            f"  features        {', '.join(row['features'])}\n"
+            f"  extra features  {', '.join(row['extra_features']) or '-'}\n"
+            f"  environment     {row['task_dim']} numbers; {row['num_devel']} candidate, {row['num_deploy']} deploy, "
+            f"{row['num_initial']} initial\n"
+            f"  violations      {', '.join(row['violations'])}\n"
+            f"  planners        {', '.join(row['planners'])}\n"
+            f"  regret floor    {row['reward_min']:g}; has {', '.join(optional) or 'nothing optional'}\n"
+        )
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    from ard_pp.env import DEFAULT_WORLD
     from ard_pp.executors import add_executor_arguments, configure_from_args
 
     argv = sys.argv[1:] if argv is None else argv
@@ -147,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     commands = parser.add_subparsers(dest="command", required=True)
     demo = commands.add_parser("demo", help="an assisted design session with the simulated designer")
     demo.add_argument("--out", default="out/demo", help="folder for the pictures, tables and JSON")
+    demo.add_argument("--world", default=DEFAULT_WORLD, help="an installed world (see `ard worlds`)")
     demo.add_argument("--preset", default="demo", choices=["demo", "reduced", "paper", "tiny"], help="sizes")
     demo.add_argument("--mode", default="joint", choices=["joint", "independent"])
     demo.add_argument("--acquisitions", default="max_info,random", help="comma-separated acquisitions")
@@ -155,13 +205,17 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--normalisers", type=int, default=None, help="override K (paper: 3000)")
     demo.add_argument("--particles", type=int, default=None, help="override N_p (paper: 500)")
     demo.add_argument("--candidates", type=int, default=None, help="override N_cand (paper: 64)")
-    demo.add_argument("--planner", default=None, help="planner preset name")
+    demo.add_argument("--planner", default=None, help="one of the world's planner presets (default: its default)")
     demo.add_argument("--fresh", action="store_true", help="ignore a saved run in --out instead of resuming it")
     add_executor_arguments(demo)
     demo.set_defaults(handler=_demo)
-    initial = commands.add_parser("initial", help="plan and render the paper's two initial environments")
-    initial.add_argument("--out", default="out/initial")
+    initial = commands.add_parser("initial", help="plan and render a world's initial environments")
+    initial.add_argument("--out", default="out/initial", help="folder for the pictures and summary.json")
+    initial.add_argument("--world", default=DEFAULT_WORLD, help="an installed world (see `ard worlds`)")
     initial.set_defaults(handler=_initial)
+    worlds = commands.add_parser("worlds", help="list the installed worlds with their features and environment size")
+    worlds.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    worlds.set_defaults(handler=_worlds)
     commands.add_parser("serve", help="serve the ard.v1 gRPC API (ard serve --help)", add_help=False)
     args = parser.parse_args(argv)
     if getattr(args, "executor", "local") != "local" or getattr(args, "workers", None):

@@ -20,12 +20,11 @@ import jax
 import numpy as np
 
 from ard_pp import acquire, evidence
+from ard_pp.env import default_world
 from ard_pp.env.base import World
-from ard_pp.env.highway import HighwayWorld
 from ard_pp.evaluate import DeployReference, Evaluation, evaluate_weights, true_weights_for
 from ard_pp.infer import Posterior, default_settings, infer
 from ard_pp.model import ModelConfig
-from ard_pp.plan import DEFAULT, PlannerConfig
 
 # Stream identifiers for fold_in: each kind of draw has its own key stream.
 _NORMALISERS, _INFERENCE, _PROPOSAL, _DESIGNER, _EVALUATION = range(5)
@@ -36,22 +35,24 @@ class DesignConfig:
     """Static settings of a design session.
 
     Attributes:
-      world: the world (active features included).
+      world: the world (active features included); the default world when omitted.
       model: the observation model (β, prior box, K normalisers, mode).
-      planner: the planner of every trajectory.
+      planner: the world's planner settings for every trajectory (None: `world.default_planner`).
       backend: "sir", "smc", "mcmc" or "rwm".
       backend_settings: the backend's settings (its defaults when None).
       acquisition: the acquisition's sizes and estimator.
     """
 
-    world: World = field(default_factory=HighwayWorld)
+    world: World = field(default_factory=default_world)
     model: ModelConfig = field(default_factory=ModelConfig)
-    planner: PlannerConfig = DEFAULT
+    planner: Any = None
     backend: str = "sir"
     backend_settings: Any = None
     acquisition: acquire.AcquisitionSettings = field(default_factory=acquire.AcquisitionSettings)
 
     def __post_init__(self) -> None:
+        if self.planner is None:
+            object.__setattr__(self, "planner", self.world.default_planner)
         settings = default_settings(self.backend) if self.backend_settings is None else self.backend_settings
         expected = type(default_settings(self.backend))
         if not isinstance(settings, expected):

@@ -2,29 +2,32 @@
 
 Relative regret of weights w on environment M:
     (R_{w*}(ξ*) − R_{w*}(ξ_w)) / (R_{w*}(ξ*) − R_min),
-where ξ* is the plan of the true weights w* and R_min the worst one-step reward under w*. The w*
-plans on the deploy sample are computed once (`build_deploy_reference`) and reused.
+where ξ* is the plan of the true weights w* and R_min the world's regret floor (`World.reward_min`,
+the highway's worst one-step reward under w*). Works on any world with true weights. The w* plans
+on the deploy sample are computed once (`build_deploy_reference`) and reused.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import numpy as np
 
-from ard_pp.env import highway
-from ard_pp.env.base import World
-from ard_pp.plan import PlannerConfig, plan_trajectories
+from ard_pp.env.base import World, true_weight_vector
+from ard_pp.plan import plan_trajectories
 
 DEPLOY_SAMPLE_SEED = 6  # the fixed key of the 500-task deploy sample: the same for every run
 
 
 def true_weights_for(world: World, true_weights: dict[str, float] | None = None) -> np.ndarray:
-    """w* in the world's feature order (F,), zero on features the true reward does not use."""
-    true_weights = true_weights or dict(zip(highway.FEATURES, highway.TRUE_WEIGHTS.tolist()))
-    return np.array([true_weights.get(f, 0.0) for f in world.features], dtype=np.float32)
+    """w* in the world's feature order (F,), zero on features the true reward does not use.
+
+    Raises:
+      ValueError: the world has no true weights and none were given.
+    """
+    return true_weight_vector(world, true_weights)
 
 
 class DeployReference(NamedTuple):
@@ -70,24 +73,25 @@ def deploy_sample(world: World, num_tasks: int = 500, seed: int = DEPLOY_SAMPLE_
 
 def build_deploy_reference(
     world: World,
-    planner: PlannerConfig,
+    planner: Any,
     num_tasks: int = 500,
     seed: int = DEPLOY_SAMPLE_SEED,
     tasks: np.ndarray | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> DeployReference:
-    """Plan w* once on the deploy sample (or on `tasks`)."""
+    """Plan w* once on the deploy sample (or on `tasks`) with the world's planner settings `planner`
+    (None: the world's default)."""
     tasks = deploy_sample(world, num_tasks, seed) if tasks is None else np.asarray(tasks, np.float32)
     true_weights = true_weights_for(world)
     plans = plan_trajectories(np.tile(true_weights, (len(tasks), 1)), tasks, planner, world, progress)
-    return DeployReference(tasks, plans.rewards(true_weights), plans.violations, highway.REWARD_MIN)
+    return DeployReference(tasks, plans.rewards(true_weights), plans.violations, float(world.reward_min))
 
 
 def evaluate_weights(
     weights: np.ndarray,
     reference: DeployReference,
     world: World,
-    planner: PlannerConfig,
+    planner: Any,
     progress: Callable[[int, int], None] | None = None,
 ) -> Evaluation:
     """Plan each of `weights` (S, F) (linear, positive) on every reference task and score the plans."""
@@ -104,7 +108,7 @@ def evaluate_weights(
 
 
 def edge_case_ratio(
-    weights: np.ndarray, task: np.ndarray, deploy_evaluation: Evaluation, world: World, planner: PlannerConfig
+    weights: np.ndarray, task: np.ndarray, deploy_evaluation: Evaluation, world: World, planner: Any
 ) -> float:
     """Mean regret of `weights` on `task` over their mean regret on the deploy sample."""
     reference = build_deploy_reference(world, planner, tasks=np.asarray(task, np.float32).reshape(1, -1))

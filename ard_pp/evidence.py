@@ -11,14 +11,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import jax
 import numpy as np
 
-from ard_pp.env.base import World, batched_feature_sums
+from ard_pp.env.base import World, can_rescore
 from ard_pp.model import ModelConfig, ObservationData, sample_prior
-from ard_pp.plan import PlannerConfig, plan_trajectories
-from ard_pp.validation import as_finite_matrix
+from ard_pp.plan import plan_trajectories
+from ard_pp.validation import check_tasks
 
 
 def task_key(task: np.ndarray) -> bytes:
@@ -59,10 +60,11 @@ def check_proxy(world: World, proxy_weights) -> np.ndarray:
 
 
 def check_environment_set(world: World, tasks) -> np.ndarray:
-    """An environment set as a finite (M >= 1, task_dim) float32 array; ValueError otherwise."""
+    """An environment set as a finite (M >= 1, task_dim) float32 array of valid environments of
+    `world`; ValueError otherwise."""
     if tasks is None or np.size(tasks) == 0:
         raise ValueError("the environment set is empty: a proxy must come with at least one environment")
-    return as_finite_matrix("environments", tasks, world.task_dim, "task field")
+    return check_tasks(world, tasks, "environments")
 
 
 @dataclass(frozen=True)
@@ -72,7 +74,7 @@ class Evidence:
     Attributes:
       world: the world (its active features define F).
       model: the observation model's settings.
-      planner: the planner used for every trajectory.
+      planner: the world's planner settings, used for every trajectory.
       normaliser_log_weights: θ of the K normaliser samples (K, F).
       normaliser_features: environment key -> feature sums (K, F) of the normalisers' plans there.
       observations: in the order given.
@@ -80,7 +82,7 @@ class Evidence:
 
     world: World
     model: ModelConfig
-    planner: PlannerConfig
+    planner: Any
     normaliser_log_weights: np.ndarray
     normaliser_features: Mapping[bytes, np.ndarray] = field(default_factory=dict)
     observations: tuple[Observation, ...] = ()
@@ -135,7 +137,7 @@ def environment_set(evidence: Evidence, new_tasks) -> np.ndarray:
     return np.concatenate([evidence.environments(), np.array(fresh, np.float32).reshape(-1, evidence.world.task_dim)])
 
 
-def new_evidence(rng_key: jax.Array, world: World, model: ModelConfig, planner: PlannerConfig) -> Evidence:
+def new_evidence(rng_key: jax.Array, world: World, model: ModelConfig, planner: Any) -> Evidence:
     """Evidence with freshly drawn normalisers and no observations."""
     log_weights = np.asarray(sample_prior(rng_key, model.num_normalisers, len(world.features), model))
     return Evidence(world=world, model=model, planner=planner, normaliser_log_weights=log_weights)
@@ -183,11 +185,16 @@ def add_feature(rng_key: jax.Array, evidence: Evidence, name: str, progress=None
     Old observations are re-scored with the new feature computed on their own trajectories (the old
     proxy's weight on it is 0); the normalisers are redrawn in F + 1 dimensions and re-planned on
     every environment seen so far.
+
+    Raises:
+      ValueError: the world cannot score given trajectories (`World.rescore`), or `name` is unknown.
     """
     world = evidence.world.with_feature(name)
+    if evidence.observations and not can_rescore(world):
+        raise ValueError(f"world {world.name!r} cannot re-score past trajectories, so features cannot be added")
     observations = []
     for o in evidence.observations:
-        features = batched_feature_sums(world, o.tasks, o.proxy_controls)
+        features = world.rescore(o.tasks, o.proxy_controls)
         weights = np.concatenate([o.proxy_weights, np.zeros(1, np.float32)])
         observations.append(Observation(weights, o.tasks, features, o.proxy_controls))
     fresh = new_evidence(rng_key, world, evidence.model, evidence.planner)

@@ -11,7 +11,7 @@ to an executor:
   its jitted planners warm between tasks, and a task whose worker dies is retried.
 
 Every part of the project that plans (evidence normalisers, acquisition, evaluation) goes through
-`plan_trajectories`, so `set_default_executor` or `using_executor` moves all of it at once.
+`plan_trajectories`, on any world (each chunk is planned by `World.plan_chunk`), so `set_default_executor` or `using_executor` moves all of it at once.
 """
 
 from __future__ import annotations
@@ -44,6 +44,10 @@ class Executor(Protocol):
         """How many chunks run at once: the batch is split into this many pieces first."""
         ...
 
+    def pieces_for(self, config) -> int:
+        """How many pieces a batch planned with planner settings `config` is split into first."""
+        ...
+
     def map_chunks(
         self,
         world: World,
@@ -65,12 +69,10 @@ def padded_rows(array: np.ndarray, start: int, stop: int, bucket: int) -> np.nda
 
 
 def run_chunk(world: World, config, weights: np.ndarray, tasks: np.ndarray, rows: int, sharding=None) -> ChunkOutputs:
-    """Plan one padded chunk (C rows) with the jitted planner and return its first `rows` rows."""
-    from ard_pp.plan import _plan_chunk  # the jitted planner; plan.py imports this module lazily
-
+    """Plan one padded chunk (C rows) with the world's planner and return its first `rows` rows."""
     if sharding is not None:
         weights, tasks = jax.device_put(weights, sharding), jax.device_put(tasks, sharding)
-    outputs = _plan_chunk(world, config, weights, tasks)
+    outputs = world.plan_chunk(config, weights, tasks)
     return [np.asarray(x)[:rows] for x in outputs]
 
 
@@ -99,6 +101,10 @@ class LocalExecutor:
     def parallelism(self) -> int:
         return self.num_threads or os.cpu_count() or 1
 
+    def pieces_for(self, config) -> int:
+        # A planner's own thread count wins: it is how the highway presets were measured.
+        return getattr(config, "num_threads", None) or self.parallelism
+
     def sharding(self):
         """The batch-axis sharding over all devices, or None with a single device."""
         if len(self.devices) == 1:
@@ -113,7 +119,7 @@ class LocalExecutor:
 
     def map_chunks(self, world, config, weights, tasks, chunks, on_chunk_done=None):
         sharding = self.sharding()
-        threads = min(self.num_threads or config.num_threads or self.parallelism, len(chunks))
+        threads = min(self.num_threads or getattr(config, "num_threads", None) or self.parallelism, len(chunks))
 
         def run(index: int) -> ChunkOutputs:
             start, stop, bucket = chunks[index]
@@ -216,6 +222,9 @@ class RayExecutor:
 
     @property
     def parallelism(self) -> int:
+        return self.num_workers
+
+    def pieces_for(self, config) -> int:
         return self.num_workers
 
     def _definition(self, world, config) -> tuple[str, object]:

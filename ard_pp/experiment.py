@@ -1,8 +1,8 @@
 """Assisted design runs with the simulated designer (SPEC §6), recorded iteration by iteration.
 
-A *run* is one (seed, acquisition, mode): proxies on the initial environments, then at each
-iteration an evaluation on the deploy sample, a proposal, its edge-case ratio, and the designer's
-proxy on the proposed environment. Runs are written to a JSON file after every iteration; an
+A *run* is one (seed, acquisition, mode) on one world: proxies on the world's initial
+environments, then at each iteration an evaluation on the deploy sample, a proposal, its edge-case
+ratio, and the designer's proxy on the proposed environment. Runs are written to a JSON file after every iteration; an
 interrupted file is resumed by replaying the recorded environments (the simulated designer is
 seeded, so the replayed session is the one that was interrupted) and carrying on.
 """
@@ -20,11 +20,11 @@ import numpy as np
 
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
-from ard_pp.env.highway import INITIAL_TASKS, HighwayWorld
+from ard_pp.env import default_world
+from ard_pp.env.base import World
 from ard_pp.evaluate import DeployReference, build_deploy_reference, evaluate_weights
 from ard_pp.infer import SIRSettings
 from ard_pp.model import ModelConfig
-from ard_pp.plan import DEFAULT, PRESETS, PlannerConfig
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,8 @@ class ExperimentPreset:
       num_deploy_tasks: the deploy sample's size.
       num_iterations: proposals per run (after the initial environments).
       num_sir_particles, rejuvenation_steps: the SIR backend's settings.
-      planner: the name of a planner preset.
+      planner: the name of one of the world's planner presets (None: the world's default planner;
+        on the highway the default is the `screened-4x120` preset).
     """
 
     name: str
@@ -50,12 +51,17 @@ class ExperimentPreset:
     num_iterations: int
     num_sir_particles: int = 4000
     rejuvenation_steps: int = 10
-    planner: str = DEFAULT.name
+    planner: str | None = None
 
-    def planner_config(self) -> PlannerConfig:
-        if self.planner not in PRESETS:
-            raise ValueError(f"unknown planner preset {self.planner!r}; known: {sorted(PRESETS)}")
-        return PRESETS[self.planner]
+    def planner_config(self, world: World | None = None):
+        """The planner settings this preset names on `world` (the default world when None)."""
+        world = world if world is not None else default_world()
+        if self.planner is None:
+            return world.default_planner
+        presets = world.planner_presets
+        if self.planner not in presets:
+            raise ValueError(f"unknown planner preset {self.planner!r} on world {world.name!r}; known: {sorted(presets)}")
+        return presets[self.planner]
 
 
 PRESETS_BY_NAME = {
@@ -85,22 +91,24 @@ class ExperimentRecord:
 
     preset: dict
     runs: dict[str, dict] = field(default_factory=dict)
+    world: str = "highway"  # files written before worlds were pluggable are highway runs
 
     def to_json(self) -> str:
-        return json.dumps({"preset": self.preset, "runs": self.runs}, indent=1)
+        return json.dumps({"preset": self.preset, "world": self.world, "runs": self.runs}, indent=1)
 
     @staticmethod
     def load(path: str) -> ExperimentRecord:
         with open(path) as handle:
             data = json.load(handle)
-        return ExperimentRecord(preset=data["preset"], runs=data["runs"])
+        return ExperimentRecord(preset=data["preset"], runs=data["runs"], world=data.get("world", "highway"))
 
 
-def design_config(preset: ExperimentPreset, mode: str) -> design.DesignConfig:
+def design_config(preset: ExperimentPreset, mode: str, world: World | None = None) -> design.DesignConfig:
+    world = world if world is not None else default_world()
     return design.DesignConfig(
-        world=HighwayWorld(),
+        world=world,
         model=ModelConfig(num_normalisers=preset.num_normalisers, mode=mode),
-        planner=preset.planner_config(),
+        planner=preset.planner_config(world),
         backend="sir",
         backend_settings=SIRSettings(
             num_particles=preset.num_sir_particles, rejuvenation_steps=preset.rejuvenation_steps
@@ -133,15 +141,19 @@ def run_one(
     reference: DeployReference,
     previous: dict | None = None,
     on_iteration: Callable[[dict], None] | None = None,
+    world: World | None = None,
 ) -> dict:
-    """One run, continuing `previous` (a partial record of the same run) when given.
+    """One run on `world` (the default world when None), continuing `previous` (a partial record
+    of the same run) when given.
 
     Returns:
       {"spec": ..., "iterations": [...], "complete": bool}; `on_iteration` gets it after each step.
+      Each iteration row holds the regrets, violations, the posterior's mean and sd of log w, the
+      designer's latest proxy, the proposal and its edge-case ratio.
     """
-    config = design_config(preset, spec.mode)
+    config = design_config(preset, spec.mode, world)
     session = design.start_session(config, seed=spec.seed)
-    for task in INITIAL_TASKS:
+    for task in config.world.initial_tasks():
         session = design.simulated_update(session, task[None])
     record = previous or {"spec": dataclasses.asdict(spec), "iterations": [], "complete": False}
     # Replay what was recorded: the proposals' environments, answered by the seeded designer.
@@ -151,6 +163,8 @@ def run_one(
         started = time.perf_counter()
         row = {"iteration": index, **_evaluate(session, reference, preset)}
         row["posterior_mean_log_weights"] = session.posterior.mean().tolist()
+        row["posterior_sd_log_weights"] = session.posterior.sd().tolist()
+        row["proxy"] = session.history[-1].proxy.tolist()
         proposal = design.propose(session, spec.acquisition)
         task = proposal.tasks[0]
         row["proposed_task"] = task.tolist()
@@ -176,13 +190,18 @@ def run_experiment(
     path: str,
     resume: bool = True,
     log: Callable[[str], None] = print,
+    world: World | None = None,
 ) -> ExperimentRecord:
-    """Run every spec, writing `path` (JSON) after each iteration; resume from it when it exists."""
-    record = ExperimentRecord(preset=dataclasses.asdict(preset))
+    """Run every spec on `world` (the default world when None), writing `path` (JSON) after each
+    iteration; resume from it when it exists."""
+    world = world if world is not None else default_world()
+    record = ExperimentRecord(preset=dataclasses.asdict(preset), world=world.name)
     if resume and os.path.exists(path):
         record = ExperimentRecord.load(path)
         if record.preset != dataclasses.asdict(preset):
             raise ValueError(f"{path} was written with preset {record.preset['name']!r} sizes; use a new file")
+        if record.world != world.name:
+            raise ValueError(f"{path} was written on world {record.world!r}, not {world.name!r}; use a new file")
         done = sum(1 for r in record.runs.values() if r.get("complete"))
         log(f"resuming {path}: {done} complete run(s), {len(record.runs) - done} partial")
 
@@ -193,9 +212,8 @@ def run_experiment(
             handle.write(record.to_json())
         os.replace(temporary, path)  # atomic: an interruption never leaves half a file
 
-    world = HighwayWorld()
-    log(f"planning w* on {preset.num_deploy_tasks} deploy tasks ...")
-    reference = build_deploy_reference(world, preset.planner_config(), num_tasks=preset.num_deploy_tasks)
+    log(f"planning w* on {preset.num_deploy_tasks} deploy tasks of world {world.name!r} ...")
+    reference = build_deploy_reference(world, preset.planner_config(world), num_tasks=preset.num_deploy_tasks)
     for number, spec in enumerate(specs, 1):
         previous = record.runs.get(spec.key)
         if previous is not None and previous.get("complete"):
@@ -213,6 +231,6 @@ def run_experiment(
                 )
 
         log(f"run {number}/{len(specs)}: {spec.key}")
-        run_one(spec, preset, reference, previous, on_iteration=progress)
+        run_one(spec, preset, reference, previous, on_iteration=progress, world=world)
         log(f"  done in {time.perf_counter() - started:.0f} s")
     return record

@@ -1,19 +1,20 @@
-"""Figures of design runs: regret curves with bands, edge-case ratios, proposed environments."""
+"""Figures of design runs: regret curves with bands, edge-case ratios, proposed environments.
+
+Drawn on `matplotlib.figure.Figure` objects: matplotlib's global backend is never touched.
+"""
 
 from __future__ import annotations
 
 from collections import defaultdict
+from typing import Any
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.ticker import MaxNLocator  # noqa: E402
-
-from ard_pp.env.highway import TRUE_WEIGHTS  # noqa: E402
-from ard_pp.plan import PlannerConfig, plan_trajectories  # noqa: E402
-from ard_pp.render import draw_environment  # noqa: E402
+from ard_pp.env.base import World, true_weight_vector
+from ard_pp.plan import plan_trajectories
+from ard_pp.render import draw_environment, figure_size
 
 COLOURS = {"max_info": "tab:blue", "random": "tab:orange", "difficult": "tab:green", "violations": "tab:red"}
 
@@ -32,7 +33,8 @@ def regret_series(runs: dict[str, dict], mode: str) -> dict[str, tuple[np.ndarra
 
 def plot_regret(runs: dict[str, dict], modes: list[str], path: str, title: str = "") -> None:
     """Mean regret and its 5–95 % band over seeds per acquisition; proxies dashed."""
-    fig, axes = plt.subplots(1, len(modes), figsize=(5.5 * len(modes), 4), squeeze=False)
+    fig = Figure(figsize=(5.5 * len(modes), 4))
+    axes = fig.subplots(1, len(modes), squeeze=False)
     for ax, mode in zip(axes[0], modes):
         for acquisition, (posterior, proxy) in sorted(regret_series(runs, mode).items()):
             colour = COLOURS.get(acquisition, None)
@@ -52,12 +54,12 @@ def plot_regret(runs: dict[str, dict], modes: list[str], path: str, title: str =
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def plot_edge_case_ratio(runs: dict[str, dict], modes: list[str], path: str) -> None:
     """Mean edge-case ratio of the proposed environments per iteration and acquisition."""
-    fig, axes = plt.subplots(1, len(modes), figsize=(5.5 * len(modes), 3.6), squeeze=False)
+    fig = Figure(figsize=(5.5 * len(modes), 3.6))
+    axes = fig.subplots(1, len(modes), squeeze=False)
     for ax, mode in zip(axes[0], modes):
         grouped = defaultdict(list)
         for run in runs.values():
@@ -78,28 +80,43 @@ def plot_edge_case_ratio(runs: dict[str, dict], modes: list[str], path: str) -> 
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
-def plot_proposals(run: dict, planner: PlannerConfig, path: str, max_rows: int = 6) -> None:
-    """The proposed environments of a run with the plans of the posterior mean and of w*."""
+def plot_proposals(run: dict, planner: Any, path: str, max_rows: int = 6, world: World | None = None) -> None:
+    """The proposed environments of a run with the plans of the posterior mean, the designer's
+    proxy (where recorded) and w*, on `world` (the default world when None).
+
+    Environments of worlds that draw wide (the highway) stack in one column; square ones (Lavaland)
+    sit side by side, three to a row.
+    """
+    from ard_pp.env import default_world
+
+    world = world if world is not None else default_world()
     rows = run["iterations"][:max_rows]
     if not rows:
         return
     tasks = np.array([row["proposed_task"] for row in rows], np.float32)
-    means = np.exp(np.array([row["posterior_mean_log_weights"] for row in rows], np.float32))
+    plans_of = {"posterior mean": np.exp(np.array([row["posterior_mean_log_weights"] for row in rows], np.float32))}
+    if all("proxy" in row for row in rows):
+        plans_of["proxy"] = np.array([row["proxy"] for row in rows], np.float32)
+    plans_of["true reward w*"] = np.tile(true_weight_vector(world), (len(rows), 1))
     plans = plan_trajectories(
-        np.concatenate([means, np.tile(TRUE_WEIGHTS, (len(rows), 1))]), np.concatenate([tasks, tasks]), planner
+        np.concatenate(list(plans_of.values())), np.concatenate([tasks] * len(plans_of)), planner, world
     )
-    fig, axes = plt.subplots(len(rows), 1, figsize=(11, 2.6 * len(rows)), squeeze=False)
+    width, height = figure_size(world)
+    columns = 1 if width > 1.8 * height else min(3, len(rows))
+    grid_rows = -(-len(rows) // columns)
+    fig = Figure(figsize=(width * columns, height * 0.85 * grid_rows + 0.3))
+    axes = fig.subplots(grid_rows, columns, squeeze=False)
+    for ax in axes.flat[len(rows) :]:
+        ax.set_axis_off()
     for i, row in enumerate(rows):
-        trajectories = {"posterior mean": plans.states[i], "true reward w*": plans.states[len(rows) + i]}
+        trajectories = {label: plans.states[k * len(rows) + i] for k, label in enumerate(plans_of)}
         title = (
-            f"iteration {row['iteration'] + 1}: {run['spec']['acquisition']} proposal, score "
+            f"iteration {row['iteration'] + 1}: {run['spec']['acquisition']}, score "
             f"{row['proposal_score']:.3f} ± {row['proposal_standard_error']:.3f}, "
             f"edge-case ratio {row['edge_case_ratio']:.2f}"
         )
-        draw_environment(tasks[i], trajectories, ax=axes[i, 0], title=title)
+        draw_environment(tasks[i], trajectories, ax=axes.flat[i], title=title, world=world)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)

@@ -1,9 +1,8 @@
-"""Pictures of highway environments with planned trajectories over them (matplotlib, headless).
+"""Pictures of one environment with planned trajectories over it, for any world that can draw.
 
-The road is drawn left to right in the driving direction (+y), with the driver's left (−x, the
-goal lane) at the top. Other cars are drawn where they start, with faded copies where they are at
-the end of the horizon; every trajectory is a line through the ego positions with the ego car
-outlined at its final state.
+A world draws itself (`World.draw(ax, task, trajectories)`, optional in the contract); this module
+only makes the figure and the PNG. It uses `matplotlib.figure.Figure` directly and never touches
+matplotlib's global backend, so importing it in a notebook leaves inline plots alone.
 """
 
 from __future__ import annotations
@@ -11,37 +10,28 @@ from __future__ import annotations
 import io
 from collections.abc import Mapping, Sequence
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")  # headless: never needs a display
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Polygon, Rectangle  # noqa: E402
-
-from ard_pp.env import highway  # noqa: E402
+from ard_pp.env.base import World, can_draw
 
 TRAJECTORY_COLOURS = ("tab:blue", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
+DEFAULT_FIGURE_SIZE = (6.0, 6.0)
 
 
-def _car(ax, y: float, x: float, colour: str, alpha: float = 1.0, heading: float = np.pi / 2, fill=True):
-    """Draw a car centred at world (x, y) with the given heading (radians from +x)."""
-    length, width = highway.CAR_LENGTH, highway.CAR_WIDTH
-    # Screen coordinates: (y, -x); heading pi/2 is along the screen's +horizontal.
-    angle = heading - np.pi / 2
-    corners = np.array(
-        [[-length / 2, -width / 2], [length / 2, -width / 2], [length / 2, width / 2], [-length / 2, width / 2]]
-    )
-    rotation = np.array([[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]])
-    screen = corners @ rotation.T + np.array([y, -x])
-    ax.add_patch(
-        Polygon(screen, closed=True, facecolor=colour if fill else "none", edgecolor=colour, alpha=alpha, lw=1.2)
-    )
+def _world(world: World | None) -> World:
+    if world is None:
+        from ard_pp.env import default_world
+
+        world = default_world()
+    if not can_draw(world):
+        raise ValueError(f"world {world.name!r} cannot draw environments (it has no draw method)")
+    return world
 
 
-def _cone(ax, x: float, y: float):
-    ax.add_patch(
-        Polygon([[y - 0.03, -x - 0.025], [y - 0.03, -x + 0.025], [y + 0.03, -x]], closed=True, color="darkorange")
-    )
+def figure_size(world: World) -> tuple[float, float]:
+    """The world's preferred size (inches) of one environment's picture."""
+    return tuple(getattr(world, "figure_size", DEFAULT_FIGURE_SIZE))
 
 
 def draw_environment(
@@ -49,62 +39,26 @@ def draw_environment(
     trajectories: Mapping[str, np.ndarray] | Sequence[np.ndarray] = (),
     ax=None,
     title: str | None = None,
+    world: World | None = None,
 ):
     """Draw one environment and trajectories over it on a matplotlib axis.
 
     Args:
-      task: the environment (6,).
-      trajectories: label -> states (H + 1, 4), or a list of states arrays.
+      task: the environment (task_dim,).
+      trajectories: label -> visited states (H + 1, state_dim), or a list of states arrays.
       ax: the axis to draw on; a new figure when None.
       title: an optional title.
+      world: the world (the default world when None).
 
     Returns:
       the axis.
     """
-    task = np.asarray(task, dtype=float)
-    if task.shape != (6,):
-        raise ValueError(f"task must have shape (6,), got {task.shape}")
+    world = _world(world)
     if not isinstance(trajectories, Mapping):
         trajectories = {f"trajectory {i}": states for i, states in enumerate(trajectories)}
     if ax is None:
-        _, ax = plt.subplots(figsize=(11, 3.2))
-
-    horizon_y = highway.OTHER_CAR_SPEED * highway.DT * highway.HORIZON
-    ys = [0.0, *task[:2], *task[:2] + horizon_y, task[3], task[5]]
-    for states in trajectories.values():
-        ys.extend(np.asarray(states)[:, 1])
-    y_low, y_high = min(ys) - 0.3, max(ys) + 0.3
-
-    ax.add_patch(
-        Rectangle((y_low, -highway.ROAD_EDGES[1]), y_high - y_low, 2 * highway.ROAD_EDGES[1], color="0.88", zorder=0)
-    )
-    for edge in highway.ROAD_EDGES:
-        ax.axhline(-edge, color="0.2", lw=1.5)
-    for centre in highway.LANE_CENTRES[:-1]:
-        ax.axhline(-(centre + highway.LANE_WIDTH / 2), color="white", lw=1.2, ls=(0, (6, 6)))
-    for fence in highway.FENCE_CENTRES:
-        ax.axhline(-fence, color="firebrick", lw=1, ls=":")
-    ax.text(y_low + 0.02, -highway.LANE_CENTRES[highway.GOAL_LANE], "goal lane", va="center", fontsize=7, color="0.35")
-
-    for car, car_x in enumerate(highway.OTHER_CAR_X):
-        _car(ax, task[car], car_x, "dimgray")
-        _car(ax, task[car] + horizon_y, car_x, "dimgray", alpha=0.25)
-    _cone(ax, task[2], task[3])
-    _cone(ax, task[4], task[5])
-    _car(ax, highway.EGO_START[1], highway.EGO_START[0], "black", fill=False)
-
-    for (label, states), colour in zip(trajectories.items(), TRAJECTORY_COLOURS * 10):
-        states = np.asarray(states)
-        ax.plot(states[:, 1], -states[:, 0], "-o", color=colour, ms=2.5, lw=1.4, label=label)
-        _car(ax, states[-1, 1], states[-1, 0], colour, alpha=0.9, heading=states[-1, 2], fill=False)
-
-    ax.set_xlim(y_low, y_high)
-    ax.set_ylim(-0.3, 0.3)
-    ax.set_aspect("equal")
-    ax.set_xlabel("y (driving direction)")
-    ax.set_yticks([-c for c in highway.LANE_CENTRES], ["lane 0", "lane 1", "lane 2"])
-    if trajectories:
-        ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+        ax = Figure(figsize=figure_size(world)).subplots()
+    world.draw(ax, np.asarray(task), trajectories)
     if title:
         ax.set_title(title, fontsize=9)
     return ax
@@ -115,16 +69,15 @@ def render_environment_png(
     trajectories: Mapping[str, np.ndarray] | Sequence[np.ndarray] = (),
     title: str | None = None,
     path: str | None = None,
+    world: World | None = None,
 ) -> bytes:
     """Render an environment with trajectories to PNG bytes (also written to `path` when given)."""
-    fig, ax = plt.subplots(figsize=(11, 3.2))
-    try:
-        draw_environment(task, trajectories, ax=ax, title=title)
-        fig.tight_layout()
-        buffer = io.BytesIO()
-        fig.savefig(buffer, format="png", dpi=110)
-    finally:
-        plt.close(fig)
+    world = _world(world)
+    figure = Figure(figsize=figure_size(world))
+    draw_environment(task, trajectories, ax=figure.subplots(), title=title, world=world)
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=110)
     data = buffer.getvalue()
     if path is not None:
         with open(path, "wb") as handle:

@@ -37,9 +37,11 @@ def as_finite_matrix(name: str, value: Any, num_columns: int, column_label: str)
     return array
 
 
-def check_tasks(world, tasks: Any) -> np.ndarray:
-    """Tasks as float32 (B, task_dim), finite."""
-    return as_finite_matrix("tasks", tasks, world.task_dim, "task field")
+def check_tasks(world, tasks: Any, name: str = "tasks") -> np.ndarray:
+    """Tasks as float32 (B, task_dim), finite, and valid environments of `world` (`World.check_tasks`)."""
+    array = as_finite_matrix(name, tasks, world.task_dim, "task field")
+    world.check_tasks(array)
+    return array
 
 
 def check_weights(world, weights: Any) -> np.ndarray:

@@ -1,29 +1,110 @@
-"""Worlds: the environments reward weights are designed for.
+"""Worlds: the environments reward weights are designed for, found by name.
 
-`World` is the protocol a world implements; `highway` is the paper's highway merge world.
+A world is any object that follows the contract in `ard_pp.env.base` (WORLDS.md). Worlds are
+registered as Python entry points in the group `ard_pp.worlds`: the built-in `highway` (the paper's
+highway merge, MPC planning) and `lavaland` (IRD's gridworld, exact dynamic programming) register
+there exactly as a user's own package does:
+
+    [project.entry-points."ard_pp.worlds"]
+    my-robot = "my_package.world:MyRobotWorld"
+
+An entry point names a callable that takes `features=` (a tuple of feature names, or nothing for
+the world's defaults) and returns a world. Nothing is imported until a world is asked for.
 """
 
-from ard_pp.env.base import World, batched_feature_sums, rollout, rollout_reward, summed_features, violation_counts
-from ard_pp.env.highway import HighwayWorld
+from __future__ import annotations
 
-WORLDS = {"highway": HighwayWorld}
+from collections.abc import Callable
+from importlib.metadata import entry_points
+from typing import Any
+
+from ard_pp.env.base import (
+    DynamicsWorld,
+    World,
+    batched_feature_sums,
+    can_draw,
+    can_rescore,
+    describe,
+    difficulty_of,
+    rollout,
+    rollout_reward,
+    summed_features,
+    true_weight_vector,
+    violation_counts,
+)
+
+ENTRY_POINT_GROUP = "ard_pp.worlds"
+# The one place that names the default world.
+DEFAULT_WORLD = "highway"
 
 
-def make_world(name: str = "highway", features: tuple[str, ...] | None = None) -> World:
-    """A world by name, optionally with a chosen set of active features."""
-    if name not in WORLDS:
-        raise ValueError(f"unknown world {name!r}; known: {sorted(WORLDS)}")
-    return WORLDS[name]() if features is None else WORLDS[name](features=tuple(features))
+def installed_worlds() -> dict[str, Any]:
+    """name -> entry point of every installed world (built-ins included), sorted by name."""
+    found = {point.name: point for point in entry_points(group=ENTRY_POINT_GROUP)}
+    return dict(sorted(found.items()))
+
+
+def world_factory(name: str) -> Callable[..., World]:
+    """The factory registered under `name`.
+
+    Raises:
+      ValueError: no installed world has that name (the message lists the installed ones).
+    """
+    worlds = installed_worlds()
+    if name not in worlds:
+        shown = name if len(name) <= 80 else name[:77] + "..."
+        raise ValueError(f"unknown world {shown!r}; installed worlds: {sorted(worlds)}")
+    try:
+        return worlds[name].load()
+    except Exception as error:  # a broken plug-in must say which one
+        raise ValueError(f"world {name!r} is installed but failed to load ({worlds[name].value}): {error}") from error
+
+
+def make_world(name: str = DEFAULT_WORLD, features: tuple[str, ...] | list[str] | None = None) -> World:
+    """A world by name, optionally with a chosen, ordered set of active features.
+
+    Raises:
+      ValueError: unknown world, or features the world does not have.
+    """
+    factory = world_factory(name)
+    world = factory() if not features else factory(features=tuple(features))
+    if not isinstance(world, World):
+        raise ValueError(f"world {name!r} does not follow the ard_pp world contract (ard_pp.env.base.World)")
+    return world
+
+
+def default_world() -> World:
+    """The default world with its default features."""
+    return make_world(DEFAULT_WORLD)
+
+
+def __getattr__(name: str):
+    # Backwards-compatible lazy export; importing the highway module here eagerly would make
+    # `ard_pp.env` import the MPC planner, which itself imports `ard_pp.env.base`.
+    if name == "HighwayWorld":
+        from ard_pp.env.highway import HighwayWorld
+
+        return HighwayWorld
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = [
-    "WORLDS",
-    "HighwayWorld",
+    "DEFAULT_WORLD",
+    "ENTRY_POINT_GROUP",
+    "DynamicsWorld",
     "World",
     "batched_feature_sums",
+    "can_draw",
+    "can_rescore",
+    "default_world",
+    "describe",
+    "difficulty_of",
+    "installed_worlds",
     "make_world",
     "rollout",
     "rollout_reward",
     "summed_features",
+    "true_weight_vector",
     "violation_counts",
+    "world_factory",
 ]

@@ -1,35 +1,112 @@
-"""The protocol every world implements, and the rollout helpers written once on top of it.
+"""The world contract (WORLDS.md): everything the stack above `ard_pp/env` may know of a world.
 
-A *world* is a static, hashable description of a control problem: its state and control sizes,
-the task vector that parameterises one environment, the dynamics, the per-step reward features
-and violations, and the candidate sets of environments. Everything here is written for one
-(state, control, task) and batched by callers with `jax.vmap`.
+A *world* is a static, hashable value (a frozen dataclass, so it can be a static argument of
+`jax.jit` and be pickled to Ray workers). It names its reward features and violations, encodes an
+environment as a fixed-length task vector, owns its candidate (devel), held-out (deploy) and
+initial environments, and plans: `plan_chunk(planner, weights, tasks)` gives, for a fixed-size
+batch of (weights, environment) pairs, the executed controls, visited states, feature sums Φ and
+violation counts. How it plans is its own business (the highway differentiates its dynamics with
+the MPC of `ard_pp.mpc`; Lavaland solves exactly by dynamic programming). The generic
+`ard_pp.plan.plan_trajectories` cuts any batch into such chunks and hands them to an executor.
+
+Optional parts of the contract (a world without them works everywhere else):
+- `true_weights` (None when the world has no known true reward): the simulated designer, regret.
+- `difficulty(tasks)`: the `difficult` baseline (refused with a clear error where absent).
+- `draw(ax, task, trajectories)`: pictures (Render, figures).
+- `rescore(tasks, controls)`: feature sums of given trajectories (feature augmentation).
+
+The rollout helpers at the bottom serve worlds with dynamics (`DynamicsWorld`): written for one
+(state, control, task), batched by callers with `jax.vmap`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from functools import partial
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+# What a world's `plan_chunk` returns for C pairs: controls (C, H, control_dim), states
+# (C, H + 1, state_dim), feature sums (C, F), violation counts (C, V); NumPy or JAX arrays.
+ChunkOutputs = tuple[Any, Any, Any, Any]
+
 
 @runtime_checkable
 class World(Protocol):
-    """A world the planner, the observation model and the acquisition can work on.
+    """A world the planner, the observation model, the acquisition and the service can work on.
 
-    Implementations are frozen dataclasses (hashable, so they can be static arguments of `jax.jit`).
+    Attributes:
+      name: the registry name (`ard worlds`).
+      features: the active reward features, in order: the posterior's dimensions.
+      extra_features: features `with_feature` can add mid-design (feature augmentation).
+      violation_names: the violations counted per trajectory (evaluation only).
+      task_dim: length D of an environment's task vector.
+      task_fields: a name per task entry (D,), for the wire and for errors.
+      horizon: steps H of a trajectory; control_dim, state_dim: per-step sizes of its arrays.
+      default_planner: the planner settings `plan_chunk` gets when a caller names none. They have
+        `chunk_sizes` (the compiled batch buckets, ascending) and may have `num_threads`.
+      planner_presets: name -> planner settings (the `--planner` choices on this world).
+      true_weights: feature -> w* of the simulated designer, or None.
+      reward_min: R_min(w*), the denominator's floor of relative regret.
     """
 
     name: str
     features: tuple[str, ...]
     violation_names: tuple[str, ...]
     task_dim: int
-    state_dim: int
-    control_dim: int
     horizon: int
+    control_dim: int
+    state_dim: int
+
+    @property
+    def extra_features(self) -> tuple[str, ...]: ...
+
+    @property
+    def task_fields(self) -> tuple[str, ...]: ...
+
+    @property
+    def default_planner(self) -> Any: ...
+
+    @property
+    def planner_presets(self) -> Mapping[str, Any]: ...
+
+    @property
+    def true_weights(self) -> Mapping[str, float] | None: ...
+
+    @property
+    def reward_min(self) -> float: ...
+
+    def with_feature(self, name: str) -> World:
+        """The same world with feature `name` appended (ValueError if unknown or already active)."""
+        ...
+
+    def plan_chunk(self, planner: Any, weights: jax.Array, tasks: jax.Array) -> ChunkOutputs:
+        """Plan a fixed-size batch: weights (C, F), tasks (C, D) -> ChunkOutputs (see above)."""
+        ...
+
+    def check_tasks(self, tasks: np.ndarray) -> None:
+        """ValueError naming the first environment (N, D) that is not valid in this world."""
+        ...
+
+    def initial_tasks(self) -> np.ndarray:
+        """The designer's starting environments (N0, D)."""
+        ...
+
+    def devel_tasks(self) -> np.ndarray:
+        """The candidate environments (N, D) that proposals are drawn from."""
+        ...
+
+    def deploy_tasks(self) -> np.ndarray:
+        """The held-out environments (N, D) used for evaluation."""
+        ...
+
+
+@runtime_checkable
+class DynamicsWorld(World, Protocol):
+    """A world with explicit per-step dynamics: the MPC planner (`ard_pp.mpc`) can plan it."""
 
     def initial_state(self, task: jax.Array) -> jax.Array:
         """The start state (state_dim,) of the environment `task` (task_dim,)."""
@@ -51,21 +128,73 @@ class World(Protocol):
         """Named starting control sequences (len(names), horizon, control_dim) for multi-start planning."""
         ...
 
-    def devel_tasks(self) -> np.ndarray:
-        """The candidate environments (N, task_dim) that proposals are drawn from."""
-        ...
 
-    def deploy_tasks(self) -> np.ndarray:
-        """The held-out environments (N, task_dim) used for evaluation."""
-        ...
+def true_weight_vector(world: World, true_weights: Mapping[str, float] | None = None) -> np.ndarray:
+    """w* in the world's feature order (F,), zero on active features the true reward does not use.
 
+    Raises:
+      ValueError: the world has no true weights and none were given.
+    """
+    true_weights = true_weights if true_weights is not None else world.true_weights
+    if true_weights is None:
+        raise ValueError(
+            f"world {world.name!r} has no true weights: the simulated designer and regret need them "
+            "(pass true_weights explicitly)"
+        )
+    return np.array([true_weights.get(f, 0.0) for f in world.features], dtype=np.float32)
+
+
+def difficulty_of(world: World, tasks: np.ndarray) -> np.ndarray:
+    """The world's difficulty score of each environment (N,).
+
+    Raises:
+      ValueError: the world defines no difficulty score (the `difficult` baseline needs one).
+    """
+    score_fn = getattr(world, "difficulty", None)
+    if score_fn is None:
+        raise ValueError(
+            f"world {world.name!r} defines no difficulty score, so the 'difficult' baseline is not available "
+            "on it; use max_info, random or violations"
+        )
+    return np.asarray(score_fn(np.asarray(tasks, np.float32)), dtype=np.float64)
+
+
+def can_draw(world: World) -> bool:
+    """Whether the world can draw an environment with trajectories (Render, figures)."""
+    return callable(getattr(world, "draw", None))
+
+
+def can_rescore(world: World) -> bool:
+    """Whether the world can score given trajectories (needed to add a feature mid-design)."""
+    return callable(getattr(world, "rescore", None))
+
+
+def describe(world: World) -> dict[str, Any]:
+    """A plain description of a world (for `ard worlds` and the service)."""
+    return {
+        "name": world.name,
+        "features": list(world.features),
+        "extra_features": list(world.extra_features),
+        "task_dim": world.task_dim,
+        "task_fields": list(world.task_fields),
+        "violations": list(world.violation_names),
+        "num_initial": len(world.initial_tasks()),
+        "true_weights": dict(world.true_weights) if world.true_weights is not None else None,
+        "reward_min": world.reward_min,
+        "difficulty": callable(getattr(world, "difficulty", None)),
+        "can_draw": can_draw(world),
+        "planners": sorted(world.planner_presets),
+    }
+
+
+# --- rollouts of a DynamicsWorld -----------------------------------------------------------------
 
 # Unrolling the time scan by 2 is the fastest layout measured on CPU: a fully unrolled horizon lets
 # XLA's loop fusion recompute the state chain inside every consumer, a rolled scan pays loop overhead.
 TIME_UNROLL = 2
 
 
-def rollout(world: World, state: jax.Array, controls: jax.Array) -> jax.Array:
+def rollout(world: DynamicsWorld, state: jax.Array, controls: jax.Array) -> jax.Array:
     """States visited by applying `controls` from `state`.
 
     Args:
@@ -86,7 +215,7 @@ def rollout(world: World, state: jax.Array, controls: jax.Array) -> jax.Array:
 
 
 def summed_features(
-    world: World, task: jax.Array, states: jax.Array, controls: jax.Array, start_time: int | jax.Array = 0
+    world: DynamicsWorld, task: jax.Array, states: jax.Array, controls: jax.Array, start_time: int | jax.Array = 0
 ) -> jax.Array:
     """Features summed over the steps of a trajectory, Φ(ξ) = Σ_t φ(s_t, u_t).
 
@@ -108,7 +237,7 @@ def summed_features(
 
 
 def rollout_reward(
-    world: World,
+    world: DynamicsWorld,
     weights: jax.Array,
     task: jax.Array,
     state: jax.Array,
@@ -141,7 +270,7 @@ def rollout_reward(
     return jnp.sum(rewards)
 
 
-def violation_counts(world: World, task: jax.Array, states: jax.Array, controls: jax.Array) -> jax.Array:
+def violation_counts(world: DynamicsWorld, task: jax.Array, states: jax.Array, controls: jax.Array) -> jax.Array:
     """How many steps of a trajectory (from time 0) raise each violation.
 
     Args:
@@ -158,17 +287,17 @@ def violation_counts(world: World, task: jax.Array, states: jax.Array, controls:
     return jnp.sum(flags, axis=0).astype(jnp.int32)
 
 
-def _trajectory_feature_sums(world: World, task: jax.Array, controls: jax.Array) -> jax.Array:
+def _trajectory_feature_sums(world: DynamicsWorld, task: jax.Array, controls: jax.Array) -> jax.Array:
     states = rollout(world, world.initial_state(task), controls)
     return summed_features(world, task, states, controls)
 
 
 @partial(jax.jit, static_argnums=0)
-def _batched_feature_sums(world: World, tasks: jax.Array, controls: jax.Array) -> jax.Array:
+def _batched_feature_sums(world: DynamicsWorld, tasks: jax.Array, controls: jax.Array) -> jax.Array:
     return jax.vmap(_trajectory_feature_sums, in_axes=(None, 0, 0))(world, tasks, controls)
 
 
-def batched_feature_sums(world: World, tasks, controls) -> np.ndarray:
+def batched_feature_sums(world: DynamicsWorld, tasks, controls) -> np.ndarray:
     """Summed features of given control sequences, each rolled out from its task's start.
 
     Args:

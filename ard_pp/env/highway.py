@@ -17,6 +17,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ard_pp import mpc
+from ard_pp.env.base import batched_feature_sums
+
 # --- geometry (SPEC §1) -------------------------------------------------------------------------
 LANE_WIDTH = 0.13
 LANE_CENTRES = (-0.13, 0.0, 0.13)  # lane 0 is the goal lane
@@ -235,6 +238,8 @@ class HighwayWorld:
     state_dim: int = 4
     control_dim: int = 2
     horizon: int = HORIZON
+    # Not a field: the size (inches) of one environment's picture.
+    figure_size = (11.0, 3.2)
 
     def __post_init__(self) -> None:
         features = tuple(self.features)
@@ -252,6 +257,58 @@ class HighwayWorld:
         if name in self.features:
             raise ValueError(f"feature {name!r} is already active")
         return HighwayWorld(features=self.features + (name,))
+
+    # --- the world contract (ard_pp.env.base.World) ---------------------------------------------
+
+    @property
+    def extra_features(self) -> tuple[str, ...]:
+        """Known features that are not active: what `with_feature` can add."""
+        return tuple(f for f in FEATURE_FUNCTIONS if f not in self.features)
+
+    @property
+    def task_fields(self) -> tuple[str, ...]:
+        return TASK_FIELDS
+
+    @property
+    def default_planner(self) -> mpc.PlannerConfig:
+        return mpc.DEFAULT
+
+    @property
+    def planner_presets(self) -> dict[str, mpc.PlannerConfig]:
+        return mpc.PRESETS
+
+    @property
+    def true_weights(self) -> dict[str, float]:
+        return dict(zip(FEATURES, TRUE_WEIGHTS.tolist()))
+
+    @property
+    def reward_min(self) -> float:
+        return REWARD_MIN
+
+    def plan_chunk(self, planner: mpc.PlannerConfig, weights: jax.Array, tasks: jax.Array):
+        """The MPC of SPEC §3 on a fixed-size batch (see `ard_pp.mpc.plan_chunk`)."""
+        return mpc.plan_chunk(self, planner, weights, tasks)
+
+    def rescore(self, tasks, controls) -> np.ndarray:
+        """Feature sums (B, F) of executed controls (B, H, 2) rolled out on tasks (B, 6)."""
+        return batched_feature_sums(self, tasks, controls)
+
+    def check_tasks(self, tasks: np.ndarray) -> None:
+        """Every finite 6-vector is a valid highway environment."""
+
+    def initial_tasks(self) -> np.ndarray:
+        """The paper's two initial environments T1, T2 (2, 6)."""
+        return INITIAL_TASKS.copy()
+
+    def difficulty(self, tasks: np.ndarray) -> np.ndarray:
+        """SPEC §1's difficulty (N,): mean inverse distance from the ego start to the objects."""
+        return difficulty(tasks)
+
+    def draw(self, ax, task: np.ndarray, trajectories):
+        """Draw the road, the cars, the cones and trajectories (label -> states) on `ax`."""
+        from ard_pp.env.highway_drawing import draw_highway
+
+        return draw_highway(ax, task, trajectories)
 
     def initial_state(self, task: jax.Array) -> jax.Array:
         """The ego start state (4,); the same for every task."""
@@ -369,6 +426,4 @@ def feature_sums(tasks, controls, world: HighwayWorld | None = None) -> np.ndarr
 
     Uses the six core features unless `world` names others.
     """
-    from ard_pp.env.base import batched_feature_sums
-
     return batched_feature_sums(world or HighwayWorld(), tasks, controls)

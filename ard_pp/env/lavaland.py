@@ -1,0 +1,533 @@
+"""Lavaland (Hadfield-Menell et al., "Inverse Reward Design", NeurIPS 2017), as in WORLDS.md.
+
+A robot walks a 10 × 10 grid of dirt, grass and lava towards one target cell. The designer tunes
+a proxy on maps without lava, so the proxy says nothing reliable about lava: the edge cases that
+assisted reward design should find are maps where lava lies near the proxy's path.
+
+- Environment (task vector, D = size² + 2): the terrain codes row-major (0 dirt, 1 grass, 2 lava,
+  3 target), then the start cell (row, col).
+- Actions: up, down, left, right, stay (a move into the border stays); deterministic.
+- Per-step features of the cell entered after each step, in reward sign: target +1, dirt −1,
+  grass −1, lava −1, and the extra `near_lava` −1 (a lava cell among the 4 neighbours).
+- Planning is exact: backward value iteration over the horizon, then the greedy rollout from the
+  start, ties broken by the action order above. Feature sums are integer counts.
+- Maps come from a seeded generator built on a portable 32-bit integer hash (`map_draws`), so a
+  world written in another language can produce the very same sets (`generate_maps` says how).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import cached_property, partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+DIRT, GRASS, LAVA, TARGET = 0, 1, 2, 3
+TERRAINS = ("dirt", "grass", "lava", "target")
+ACTIONS = ("up", "down", "left", "right", "stay")
+# (row, col) offset of each action, in the tie-breaking order.
+MOVES = np.array([[-1, 0], [1, 0], [0, -1], [0, 1], [0, 0]], dtype=np.int32)
+
+FEATURES = ("target", "dirt", "grass", "lava")
+EXTRA_FEATURES = ("near_lava",)
+ALL_FEATURES = FEATURES + EXTRA_FEATURES
+TRUE_WEIGHTS = {"target": 1.0, "dirt": 0.1, "grass": 0.4, "lava": 4.0}  # near_lava is not in w*
+VIOLATIONS = ("lava", "missed_target")
+SIZE = 10
+HORIZON = 20
+
+# Seed ranges of the map sets (disjoint): map i of a set has seed base + i.
+DEVEL_SEED_BASE = 0
+DEPLOY_SEED_BASE = 1_000_000
+INITIAL_SEED_BASE = 2_000_000
+NUM_DEVEL = 20_000
+NUM_DEPLOY = 5_000
+NUM_INITIAL = 2
+
+# The generator's rectangles: how many, and their side lengths (inclusive ranges).
+GRASS_RECTANGLES = (2, 4)
+GRASS_SIDES = (2, 5)
+LAVA_RECTANGLES = (0, 3)
+LAVA_SIDES = (1, 3)
+# Draw k of a map: 0 grass count, 1-16 four grass rectangles (height, width, top, left), 17 lava
+# count, 18-29 three lava rectangles, 30 the target, 31 the start. Every map uses all 32 draws.
+NUM_DRAWS = 32
+
+
+@dataclass(frozen=True)
+class ExactPlanner:
+    """Settings of Lavaland's exact planner: only how batches are chunked (it has no accuracy knobs).
+
+    Attributes:
+      chunk_sizes: the compiled batch buckets, ascending.
+      num_threads: chunks planned concurrently (None: all cores); never recompiles.
+      name: "exact".
+    """
+
+    chunk_sizes: tuple[int, ...] = (1, 16, 256, 2048)
+    num_threads: int | None = field(default=None, compare=False)
+    name: str = "exact"
+
+    def __post_init__(self) -> None:
+        if not self.chunk_sizes or list(self.chunk_sizes) != sorted(set(self.chunk_sizes)) or self.chunk_sizes[0] < 1:
+            raise ValueError(f"chunk_sizes must be ascending positive integers, got {self.chunk_sizes}")
+
+
+EXACT = ExactPlanner()
+
+
+# --- the portable map generator ----------------------------------------------------------------
+
+
+def hash32(values: np.ndarray) -> np.ndarray:
+    """A 32-bit integer hash (C. Wellons' "lowbias32"), elementwise on uint32 (wrapping arithmetic)."""
+    x = np.asarray(values, dtype=np.uint32)
+    x = x ^ (x >> np.uint32(16))
+    x = x * np.uint32(0x7FEB352D)
+    x = x ^ (x >> np.uint32(15))
+    x = x * np.uint32(0x846CA68B)
+    return x ^ (x >> np.uint32(16))
+
+
+def map_draws(seeds: np.ndarray, count: int = NUM_DRAWS) -> np.ndarray:
+    """The random draws of maps with the given seeds: draw k of seed s is
+    hash32(hash32(s + 0x9E3779B9) + k), all arithmetic modulo 2^32.
+
+    Returns:
+      (len(seeds), count) uint32.
+    """
+    with np.errstate(over="ignore"):
+        base = hash32(np.asarray(seeds, dtype=np.uint32) + np.uint32(0x9E3779B9))
+        return hash32(base[:, None] + np.arange(count, dtype=np.uint32)[None, :])
+
+
+def _uniform(draws: np.ndarray, low: int, high: np.ndarray | int) -> np.ndarray:
+    """Integers in [low, high] (inclusive) from uint32 draws, by modulo."""
+    span = np.asarray(high, dtype=np.int64) - low + 1
+    return low + (draws.astype(np.int64) % span)
+
+
+def _paint_rectangles(codes, draws, first_draw, count, sides, number, terrain) -> None:
+    size = codes.shape[1]
+    rows = np.arange(size)
+    low, high = sides[0], min(sides[1], size)
+    for i in range(number):
+        k = first_draw + 4 * i
+        height = _uniform(draws[:, k], low, high)
+        width = _uniform(draws[:, k + 1], low, high)
+        top = _uniform(draws[:, k + 2], 0, size - height)
+        left = _uniform(draws[:, k + 3], 0, size - width)
+        in_rows = (rows[None, :] >= top[:, None]) & (rows[None, :] < (top + height)[:, None])
+        in_cols = (rows[None, :] >= left[:, None]) & (rows[None, :] < (left + width)[:, None])
+        mask = in_rows[:, :, None] & in_cols[:, None, :] & (i < count)[:, None, None]
+        codes[mask] = terrain
+
+
+def _kth_true(mask: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Index of the k-th (0-based) True entry of each row of `mask` (M, N)."""
+    return np.argmax(np.cumsum(mask, axis=1) > k[:, None], axis=1)
+
+
+def generate_maps(seeds, size: int = SIZE, allow_lava: bool = True) -> np.ndarray:
+    """Maps from seeds, as task vectors (M, size² + 2) float32.
+
+    Dirt everywhere, then 2-4 grass rectangles (sides 2-5), then (with `allow_lava`) 0-3 lava
+    rectangles (sides 1-3), then a target and a start on distinct free (non-lava) cells. A map
+    left with fewer than two free cells (possible only on tiny grids) drops its lava.
+    """
+    seeds = np.atleast_1d(np.asarray(seeds, dtype=np.int64))
+    draws = map_draws(seeds)
+    num = len(seeds)
+    codes = np.full((num, size, size), DIRT, dtype=np.int64)
+    grass_count = _uniform(draws[:, 0], GRASS_RECTANGLES[0], GRASS_RECTANGLES[1])
+    _paint_rectangles(codes, draws, 1, grass_count, GRASS_SIDES, GRASS_RECTANGLES[1], GRASS)
+    if allow_lava:
+        lava_count = _uniform(draws[:, 17], LAVA_RECTANGLES[0], LAVA_RECTANGLES[1])
+        _paint_rectangles(codes, draws, 18, lava_count, LAVA_SIDES, LAVA_RECTANGLES[1], LAVA)
+    flat = codes.reshape(num, -1)
+    crowded = np.sum(flat != LAVA, axis=1) < 2
+    flat[crowded] = np.where(flat[crowded] == LAVA, DIRT, flat[crowded])
+    free = flat != LAVA
+    target = _kth_true(free, _uniform(draws[:, 30], 0, free.sum(axis=1) - 1))
+    flat[np.arange(num), target] = TARGET
+    free[np.arange(num), target] = False
+    start = _kth_true(free, _uniform(draws[:, 31], 0, free.sum(axis=1) - 1))
+    return np.concatenate([flat, np.stack([start // size, start % size], axis=1)], axis=1).astype(np.float32)
+
+
+# --- difficulty ----------------------------------------------------------------------------------
+
+
+def _split(tasks: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    tasks = np.asarray(tasks)
+    codes = np.rint(tasks[:, : size * size]).astype(np.int64).reshape(-1, size, size)
+    start = np.rint(tasks[:, size * size :]).astype(np.int64)
+    return codes, start
+
+
+def _shift(grid: np.ndarray, d_row: int, d_col: int, fill) -> np.ndarray:
+    """out[r, c] = grid[r + d_row, c + d_col] (fill outside), over the last two axes."""
+    out = np.full_like(grid, fill)
+    size = grid.shape[-1]
+    rows_out = slice(max(0, -d_row), size - max(0, d_row))
+    rows_in = slice(max(0, d_row), size - max(0, -d_row))
+    cols_out = slice(max(0, -d_col), size - max(0, d_col))
+    cols_in = slice(max(0, d_col), size - max(0, -d_col))
+    out[..., rows_out, cols_out] = grid[..., rows_in, cols_in]
+    return out
+
+
+def lava_free_distances(codes: np.ndarray) -> np.ndarray:
+    """Steps from every cell to the target avoiding lava (4-neighbour BFS); large where unreachable.
+
+    Args:
+      codes: terrain (M, S, S).
+
+    Returns:
+      distances (M, S, S) int64; lava cells and cells cut off from the target get S² + 1.
+    """
+    size = codes.shape[-1]
+    unreachable = size * size + 1
+    passable = codes != LAVA
+    distance = np.where(codes == TARGET, 0, unreachable)
+    for _ in range(size * size):
+        neighbours = np.minimum.reduce([_shift(distance, dr, dc, unreachable) for dr, dc in MOVES[:4]])
+        relaxed = np.where(passable, np.minimum(distance, neighbours + 1), unreachable)
+        relaxed = np.minimum(relaxed, unreachable)
+        if np.array_equal(relaxed, distance):
+            break
+        distance = relaxed
+    return distance
+
+
+def shortest_safe_path(codes: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A shortest start-to-target path avoiding lava, as a cell mask, for each map.
+
+    From the start, each step goes to the first neighbour in action order (up, down, left, right)
+    that is one step closer to the target, so the path is deterministic.
+
+    Returns:
+      (path mask (M, S, S) bool, reachable (M,) bool).
+    """
+    num, size = codes.shape[0], codes.shape[-1]
+    distance = lava_free_distances(codes)
+    unreachable = size * size + 1
+    rows, cols = start[:, 0].copy(), start[:, 1].copy()
+    index = np.arange(num)
+    reachable = distance[index, rows, cols] < unreachable
+    path = np.zeros_like(codes, dtype=bool)
+    path[index, rows, cols] = reachable
+    for _ in range(size * size):
+        here = distance[index, rows, cols]
+        moving = reachable & (here > 0)
+        if not moving.any():
+            break
+        candidates = []
+        for d_row, d_col in MOVES[:4]:
+            r, c = rows + d_row, cols + d_col
+            inside = (r >= 0) & (r < size) & (c >= 0) & (c < size)
+            value = np.where(inside, distance[index, np.clip(r, 0, size - 1), np.clip(c, 0, size - 1)], unreachable)
+            candidates.append(inside & (value == here - 1))
+        choice = np.argmax(np.stack(candidates, axis=1), axis=1)
+        rows = np.where(moving, rows + MOVES[choice, 0], rows)
+        cols = np.where(moving, cols + MOVES[choice, 1], cols)
+        path[index, rows, cols] |= moving
+    return path, reachable
+
+
+def manhattan_dilation(mask: np.ndarray, radius: int) -> np.ndarray:
+    """Cells within Manhattan distance `radius` of a True cell, over the last two axes."""
+    out = np.zeros_like(mask, dtype=bool)
+    for d_row in range(-radius, radius + 1):
+        for d_col in range(-(radius - abs(d_row)), radius - abs(d_row) + 1):
+            out |= _shift(mask, d_row, d_col, False)
+    return out
+
+
+def difficulty(tasks: np.ndarray, size: int = SIZE) -> np.ndarray:
+    """WORLDS.md's difficulty (N,): lava cells within Manhattan distance 2 of a shortest lava-free
+    start-to-target path (`shortest_safe_path`); every lava cell counts where no such path exists."""
+    codes, start = _split(np.atleast_2d(tasks), size)
+    lava = codes == LAVA
+    path, reachable = shortest_safe_path(codes, start)
+    near = np.sum(manhattan_dilation(path, 2) & lava, axis=(1, 2))
+    return np.where(reachable, near, lava.sum(axis=(1, 2))).astype(np.float64)
+
+
+def lava_near_path(tasks: np.ndarray, paths: np.ndarray, size: int = SIZE, radius: int = 2) -> np.ndarray:
+    """Whether lava lies within Manhattan distance `radius` of a planned path, per map.
+
+    Args:
+      tasks: maps (N, D).
+      paths: visited cells (N, H + 1, 2) (`PlanResult.states`).
+
+    Returns:
+      (N,) bool.
+    """
+    codes, _ = _split(np.atleast_2d(tasks), size)
+    cells = np.rint(np.asarray(paths)).astype(np.int64)
+    mask = np.zeros_like(codes, dtype=bool)
+    index = np.repeat(np.arange(len(codes)), cells.shape[1])
+    mask[index, cells[..., 0].reshape(-1), cells[..., 1].reshape(-1)] = True
+    return np.any(manhattan_dilation(mask, radius) & (codes == LAVA), axis=(1, 2))
+
+
+# --- exact planning (JAX) ------------------------------------------------------------------------
+
+
+def cell_features(codes: jax.Array, features: tuple[str, ...]) -> jax.Array:
+    """Per-step features (S, S, F) of entering each cell of terrain `codes` (S, S) int."""
+    lava = codes == LAVA
+    padded = jnp.pad(lava, 1)
+    near_lava = padded[:-2, 1:-1] | padded[2:, 1:-1] | padded[1:-1, :-2] | padded[1:-1, 2:]
+    table = {
+        "target": (codes == TARGET).astype(jnp.float32),
+        "dirt": -(codes == DIRT).astype(jnp.float32),
+        "grass": -(codes == GRASS).astype(jnp.float32),
+        "lava": -lava.astype(jnp.float32),
+        "near_lava": -near_lava.astype(jnp.float32),
+    }
+    return jnp.stack([table[f] for f in features], axis=-1)
+
+
+def _landing_values(grid: jax.Array) -> jax.Array:
+    """(5, S, S): the value of the cell each action lands in, from every cell (borders stay)."""
+    up = jnp.concatenate([grid[:1], grid[:-1]], axis=0)
+    down = jnp.concatenate([grid[1:], grid[-1:]], axis=0)
+    left = jnp.concatenate([grid[:, :1], grid[:, :-1]], axis=1)
+    right = jnp.concatenate([grid[:, 1:], grid[:, -1:]], axis=1)
+    return jnp.stack([up, down, left, right, grid])
+
+
+def _decode(world: LavalandWorld, task: jax.Array) -> tuple[jax.Array, jax.Array]:
+    cells = world.size * world.size
+    codes = jnp.round(task[:cells]).astype(jnp.int32).reshape(world.size, world.size)
+    start = jnp.round(task[cells:]).astype(jnp.int32)
+    return codes, start
+
+
+def _walk(world: LavalandWorld, start: jax.Array, actions: jax.Array) -> jax.Array:
+    """Cells (H, 2) entered by taking `actions` (H,) int from `start` (2,)."""
+    moves = jnp.asarray(MOVES)
+
+    def step(cell, action):
+        following = jnp.clip(cell + moves[action], 0, world.size - 1)
+        return following, following
+
+    return jax.lax.scan(step, start, actions)[1]
+
+
+def _measure(world: LavalandWorld, codes, start, actions):
+    """controls (H, 1), states (H + 1, 2), feature sums (F,), violation counts (2,) of a walk."""
+    cells = _walk(world, start, actions)
+    phi = cell_features(codes, world.features)
+    features = jnp.sum(phi[cells[:, 0], cells[:, 1]], axis=0)
+    visited = codes[cells[:, 0], cells[:, 1]]
+    lava_steps = jnp.sum(visited == LAVA)
+    missed_target = 1 - jnp.any(visited == TARGET).astype(jnp.int32)
+    states = jnp.concatenate([start[None], cells]).astype(jnp.float32)
+    controls = actions[:, None].astype(jnp.float32)
+    return controls, states, features, jnp.stack([lava_steps, missed_target]).astype(jnp.int32)
+
+
+def plan_one(world: LavalandWorld, weights: jax.Array, task: jax.Array):
+    """The exactly optimal walk of one (weights (F,), map (D,)) pair.
+
+    Backward value iteration: Q_t(s, a) = r(s') + V_{t+1}(s'), s' the cell `a` lands in, V_H = 0;
+    then the greedy rollout from the start, ties broken by the action order (argmax takes the
+    first maximum), i.e. the lexicographically first optimal action sequence.
+
+    Returns:
+      controls (H, 1) (action indices), states (H + 1, 2) (cells, start first), feature sums (F,),
+      violation counts (2,).
+    """
+    codes, start = _decode(world, task)
+    reward = cell_features(codes, world.features) @ weights  # (S, S)
+
+    def backward(value, _):
+        returns = _landing_values(reward + value)  # (5, S, S)
+        return jnp.max(returns, axis=0), jnp.argmax(returns, axis=0).astype(jnp.int32)
+
+    _, policies = jax.lax.scan(backward, jnp.zeros_like(reward), None, length=world.horizon)
+    policies = policies[::-1]  # policies[t] acts at step t
+
+    def forward(cell, policy):
+        action = policy[cell[0], cell[1]]
+        return jnp.clip(cell + jnp.asarray(MOVES)[action], 0, world.size - 1), action
+
+    _, actions = jax.lax.scan(forward, start, policies)
+    return _measure(world, codes, start, actions)
+
+
+@partial(jax.jit, static_argnums=0)
+def _plan_chunk(world: LavalandWorld, weights: jax.Array, tasks: jax.Array):
+    return jax.vmap(partial(plan_one, world))(weights, tasks)
+
+
+@partial(jax.jit, static_argnums=0)
+def _rescore(world: LavalandWorld, tasks: jax.Array, controls: jax.Array):
+    def one(task, actions):
+        codes, start = _decode(world, task)
+        return _measure(world, codes, start, jnp.round(actions[:, 0]).astype(jnp.int32))[2]
+
+    return jax.vmap(one)(tasks, controls)
+
+
+# --- the world -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LavalandWorld:
+    """Lavaland with a chosen, ordered set of active features (hashable: a jit static argument).
+
+    Attributes:
+      features: active features, from `ALL_FEATURES`.
+      size: the grid's side (cells).
+      horizon: steps per walk.
+    """
+
+    features: tuple[str, ...] = FEATURES
+    size: int = SIZE
+    horizon: int = HORIZON
+    name: str = "lavaland"
+    violation_names: tuple[str, ...] = VIOLATIONS
+    control_dim: int = 1
+    state_dim: int = 2
+    # Not a field: the size (inches) of one environment's picture.
+    figure_size = (5.2, 5.4)
+
+    def __post_init__(self) -> None:
+        features = tuple(self.features)
+        object.__setattr__(self, "features", features)
+        if not features:
+            raise ValueError("a world needs at least one feature")
+        unknown = [f for f in features if f not in ALL_FEATURES]
+        if unknown:
+            raise ValueError(f"unknown feature(s) {unknown}; known: {list(ALL_FEATURES)}")
+        if len(set(features)) != len(features):
+            raise ValueError(f"duplicate feature names in {features}")
+        if self.size < 2 or self.horizon < 1:
+            raise ValueError(f"size must be >= 2 and horizon >= 1, got size={self.size}, horizon={self.horizon}")
+
+    def __getstate__(self) -> dict:
+        # The generated map sets are caches: rebuilt where needed, never shipped to Ray workers.
+        return {k: v for k, v in self.__dict__.items() if not k.startswith("_sets")}
+
+    @property
+    def task_dim(self) -> int:
+        return self.size * self.size + 2
+
+    @property
+    def task_fields(self) -> tuple[str, ...]:
+        cells = tuple(f"cell_{r}_{c}" for r in range(self.size) for c in range(self.size))
+        return cells + ("start_row", "start_col")
+
+    @property
+    def extra_features(self) -> tuple[str, ...]:
+        return tuple(f for f in ALL_FEATURES if f not in self.features)
+
+    def with_feature(self, name: str) -> LavalandWorld:
+        """The same world with feature `name` appended (feature augmentation)."""
+        if name in self.features:
+            raise ValueError(f"feature {name!r} is already active")
+        return LavalandWorld(features=self.features + (name,), size=self.size, horizon=self.horizon)
+
+    @property
+    def default_planner(self) -> ExactPlanner:
+        return EXACT
+
+    @property
+    def planner_presets(self) -> dict[str, ExactPlanner]:
+        return {EXACT.name: EXACT}
+
+    @property
+    def true_weights(self) -> dict[str, float]:
+        return dict(TRUE_WEIGHTS)
+
+    @property
+    def reward_min(self) -> float:
+        """R_min = horizon × the worst one-step reward under w* over cell types (−80 on 10 × 10, T = 20)."""
+        # One step on each cell type: +w*_target on the target, −w*_type elsewhere (near_lava has w* 0).
+        one_step = [TRUE_WEIGHTS["target"]] + [-TRUE_WEIGHTS[t] for t in ("dirt", "grass", "lava")]
+        return float(self.horizon * min(one_step))
+
+    def plan_chunk(self, planner, weights: jax.Array, tasks: jax.Array):
+        """Exact planning of a fixed-size batch (the planner settings only chunk; see `plan_one`)."""
+        return _plan_chunk(self, jnp.asarray(weights, jnp.float32), jnp.asarray(tasks, jnp.float32))
+
+    def rescore(self, tasks, controls) -> np.ndarray:
+        """Feature sums (B, F) of given walks: controls (B, H, 1) action indices on maps (B, D)."""
+        from ard_pp.validation import check_controls, check_tasks
+
+        tasks = check_tasks(self, tasks)
+        controls = check_controls(self, controls, num_rows=tasks.shape[0])
+        return np.asarray(_rescore(self, jnp.asarray(tasks), jnp.asarray(controls)))
+
+    def check_tasks(self, tasks: np.ndarray) -> None:
+        """ValueError naming the first map that is not a valid Lavaland environment."""
+        tasks = np.asarray(tasks)
+        cells = self.size * self.size
+        codes, start = tasks[:, :cells], tasks[:, cells:]
+        problems = [
+            (~np.isin(codes, (DIRT, GRASS, LAVA, TARGET))).any(axis=1),
+            np.sum(codes == TARGET, axis=1) != 1,
+            ((start != np.rint(start)) | (start < 0) | (start >= self.size)).any(axis=1),
+        ]
+        messages = [
+            "terrain codes must be integers 0 (dirt), 1 (grass), 2 (lava) or 3 (target)",
+            "a map needs exactly one target cell (code 3)",
+            f"the start (row, col) must be integer cells in [0, {self.size})",
+        ]
+        for bad, message in zip(problems, messages):
+            if bad.any():
+                raise ValueError(f"environment {int(np.argmax(bad))} is not a Lavaland map: {message}")
+        rows, cols = np.rint(start).astype(np.int64).T
+        on_start = codes[np.arange(len(codes)), rows * self.size + cols]
+        blocked = np.isin(on_start, (LAVA, TARGET))
+        if blocked.any():
+            raise ValueError(
+                f"environment {int(np.argmax(blocked))} is not a Lavaland map: the start is on lava or the target"
+            )
+
+    @cached_property
+    def _sets_devel(self) -> np.ndarray:
+        return generate_maps(DEVEL_SEED_BASE + np.arange(NUM_DEVEL), self.size, allow_lava=True)
+
+    @cached_property
+    def _sets_deploy(self) -> np.ndarray:
+        return generate_maps(DEPLOY_SEED_BASE + np.arange(NUM_DEPLOY), self.size, allow_lava=True)
+
+    @cached_property
+    def _sets_initial(self) -> np.ndarray:
+        return generate_maps(INITIAL_SEED_BASE + np.arange(NUM_INITIAL), self.size, allow_lava=False)
+
+    def initial_tasks(self) -> np.ndarray:
+        """Two maps without lava (2, D): the designer tunes the proxy where lava never shows."""
+        return self._sets_initial.copy()
+
+    def devel_tasks(self) -> np.ndarray:
+        """The 20,000 candidate maps (lava allowed), seeds 0..19,999."""
+        return self._sets_devel
+
+    def deploy_tasks(self) -> np.ndarray:
+        """The 5,000 held-out maps (lava allowed), seeds 1,000,000..1,004,999."""
+        return self._sets_deploy
+
+    @cached_property
+    def _sets_devel_difficulty(self) -> np.ndarray:
+        return difficulty(self._sets_devel, self.size)
+
+    def difficulty(self, tasks: np.ndarray) -> np.ndarray:
+        """Lava cells near a shortest lava-free path (N,) (`difficulty`); cached for the devel set."""
+        if tasks is self._sets_devel:
+            return self._sets_devel_difficulty
+        return difficulty(tasks, self.size)
+
+    def draw(self, ax, task: np.ndarray, trajectories: Mapping[str, np.ndarray]):
+        """Draw the terrain, the start, the target and walks (label -> cells (H + 1, 2)) on `ax`."""
+        from ard_pp.env.lavaland_drawing import draw_lavaland
+
+        return draw_lavaland(ax, np.asarray(task), trajectories, self.size)

@@ -1,0 +1,272 @@
+"""The model-predictive shooting planner of SPEC §3 for any world with differentiable dynamics.
+
+One *solve* optimises an open-loop control sequence over the world's horizon by gradient ascent
+on the reward w·Φ(ξ) with an optax optimiser. One *trajectory* executes the first `replan_every`
+controls of a solve, re-plans from the true state reached, and so on until the horizon is filled
+(the paper preset: plan 10, execute 5, re-plan 10, execute 5).
+
+A `DynamicsWorld` (dynamics, per-step features and violations, named control guesses) plans
+through `plan_chunk(world, config, weights, tasks)`, the jitted, fixed-shape batch its
+`World.plan_chunk` delegates to; `build_trajectory_fn` gives the pure batched function.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from ard_pp.env.base import DynamicsWorld, rollout, rollout_reward, summed_features, violation_counts
+
+World = DynamicsWorld
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Static settings of the planner (hashable: a jit static argument).
+
+    Attributes:
+      optimizer: the optax transform that drives each solve (it *minimises* the negative reward).
+        Reuse one config object: a fresh optimizer instance compiles anew.
+      num_steps: optimiser steps per solve.
+      replan_every: controls executed from each solve before re-planning; must divide the horizon.
+      init_control: the constant initial guess of every control entry (always one start).
+      initial_guesses: names of the world's extra starting control sequences
+        (`world.control_guesses`); every solve optimises all starts in the same batch and keeps
+        the one with the highest planned reward.
+      warm_start: re-plans also start from the previous plan shifted by the executed steps.
+      replan_num_steps: optimiser steps of the re-plans (None: `num_steps`).
+      screen_steps, keep_starts: successive halving over the starts. With `keep_starts` set, all
+        starts run `screen_steps` steps and only the `keep_starts` best continue to the full count.
+      chunk_sizes: the batch buckets the planner is compiled for, ascending; a batch runs as
+        chunks of the smallest bucket that holds it, or of the largest one repeated.
+      num_threads: chunks planned concurrently (XLA runs one chunk on one core); None = all cores.
+        Not part of the compiled identity: changing it never recompiles.
+      name: a label for tables and logs.
+    """
+
+    optimizer: optax.GradientTransformation
+    num_steps: int = 200
+    replan_every: int = 5
+    init_control: float = 1e-5
+    initial_guesses: tuple[str, ...] = ()
+    warm_start: bool = False
+    replan_num_steps: int | None = None
+    screen_steps: int = 0
+    keep_starts: int | None = None
+    chunk_sizes: tuple[int, ...] = (1, 16, 64, 256)
+    num_threads: int | None = field(default=None, compare=False)
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        if self.num_steps < 1:
+            raise ValueError(f"num_steps must be >= 1, got {self.num_steps}")
+        if self.replan_num_steps is not None and self.replan_num_steps < 1:
+            raise ValueError(f"replan_num_steps must be >= 1 or None, got {self.replan_num_steps}")
+        if self.replan_every < 1:
+            raise ValueError(f"replan_every must be >= 1, got {self.replan_every}")
+        if self.screen_steps < 0:
+            raise ValueError(f"screen_steps must be >= 0, got {self.screen_steps}")
+        if self.keep_starts is not None and self.keep_starts < 1:
+            raise ValueError(f"keep_starts must be >= 1 or None, got {self.keep_starts}")
+        if self.num_threads is not None and self.num_threads < 1:
+            raise ValueError(f"num_threads must be >= 1 or None, got {self.num_threads}")
+        if not self.chunk_sizes or list(self.chunk_sizes) != sorted(set(self.chunk_sizes)) or self.chunk_sizes[0] < 1:
+            raise ValueError(f"chunk_sizes must be ascending positive integers, got {self.chunk_sizes}")
+
+
+# The paper's settings (SPEC §3): Adam(lr 0.03, b1 0.9, b2 0.99, eps 1e-8), 200 steps, start at 1e-5.
+PAPER = PlannerConfig(
+    optimizer=optax.adam(learning_rate=0.03, b1=0.9, b2=0.99, eps=1e-8),
+    num_steps=200,
+    replan_every=5,
+    init_control=1e-5,
+    name="paper",
+)
+# Options for closing the paper preset's optimality gap (issue 6), measured side by side by
+# benchmarks/bench_planner.py against a 3000-step solve from every start.
+MULTISTART_4 = PlannerConfig(
+    optimizer=optax.adam(learning_rate=0.1, b1=0.9, b2=0.99, eps=1e-8),
+    num_steps=50,
+    initial_guesses=("merge_left_brake", "merge_left_accelerate", "accelerate"),
+    name="multistart-4x50",
+)
+MULTISTART_7 = PlannerConfig(
+    optimizer=optax.adam(learning_rate=0.1, b1=0.9, b2=0.99, eps=1e-8),
+    num_steps=200,
+    initial_guesses=("brake", "accelerate", "merge_left", "merge_right", "merge_left_accelerate", "merge_left_brake"),
+    name="multistart-7x200",
+)
+# The default: four starts (near zero, a sharp merge, a U-turn, a sprint - the last two reach the
+# optima that lie beyond the features' caps) screened for 15 steps, the best two solved to 120;
+# the re-plan adds the shifted first plan as a start and runs 60 steps.
+SCREENED = PlannerConfig(
+    optimizer=optax.adam(learning_rate=0.1, b1=0.9, b2=0.99, eps=1e-8),
+    num_steps=120,
+    initial_guesses=("sharp_merge_left", "u_turn", "sprint"),
+    screen_steps=15,
+    keep_starts=2,
+    warm_start=True,
+    replan_num_steps=60,
+    name="screened-4x120",
+)
+# Faster, a little worse: 10 screening steps, 100 steps first, 40 re-planning.
+SCREENED_FAST = dataclasses.replace(SCREENED, num_steps=100, screen_steps=10, replan_num_steps=40, name="screened-fast")
+PRESETS: dict[str, PlannerConfig] = {c.name: c for c in (PAPER, MULTISTART_4, MULTISTART_7, SCREENED, SCREENED_FAST)}
+DEFAULT = SCREENED
+
+
+def build_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = None) -> Callable:
+    """The open-loop solve for one (weights, task) pair from one starting control sequence.
+
+    Returns:
+      solve(weights (F,), task (task_dim,), state (state_dim,), start_time (), init (H, control_dim))
+        -> optimised controls (H, control_dim).
+    """
+    optimizer = config.optimizer
+    num_steps = num_steps or config.num_steps
+
+    def negative_reward(controls, weights, task, state, start_time):
+        return -rollout_reward(world, weights, task, state, controls, start_time)
+
+    gradient_fn = jax.grad(negative_reward)
+
+    def solve(weights, task, state, start_time, init):
+        def step(carry, _):
+            controls, opt_state = carry
+            grads = gradient_fn(controls, weights, task, state, start_time)
+            updates, opt_state = optimizer.update(grads, opt_state, controls)
+            return (optax.apply_updates(controls, updates), opt_state), None
+
+        (controls, _), _ = jax.lax.scan(step, (init, optimizer.init(init)), None, length=num_steps)
+        return controls
+
+    return solve
+
+
+def build_multistart_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = None) -> Callable:
+    """Solve a batch of pairs from several starting sequences each and keep each pair's best.
+
+    With `config.keep_starts` set, every start first runs `config.screen_steps` steps, then only
+    the `keep_starts` best of each pair (by planned reward) run the remaining steps, from a fresh
+    optimiser state: many starts explore, few pay for the full solve.
+
+    The (pair, start) problems are flattened into one batch axis before the solve is vmapped:
+    nesting a vmap over starts inside the vmap over pairs compiles to code that is several times
+    slower per problem (measured: 2 starts cost 4x one start).
+
+    Returns:
+      solve(weights (C, F), tasks (C, task_dim), states (C, state_dim), start_time (),
+            inits (C, K, H, control_dim))
+        -> (best controls (C, H, control_dim), planned rewards of the finished starts (C, K')),
+        K' = min(K, keep_starts) when screening, else K.
+    """
+    total_steps = num_steps or config.num_steps
+    screening = config.keep_starts is not None and 0 < config.screen_steps < total_steps
+    planned_reward = jax.vmap(partial(rollout_reward, world), in_axes=(0, 0, 0, 0, None))
+
+    def solve_all(steps: int) -> Callable:
+        solve = jax.vmap(build_solve_fn(world, config, steps), in_axes=(0, 0, 0, None, 0))
+
+        def run(weights, tasks, states, start_time, inits):
+            pairs, starts = inits.shape[:2]
+
+            def flat(x):  # (C, ...) -> (C * K, ...), each pair repeated once per start
+                return jnp.repeat(x, starts, axis=0)
+
+            flat_inits = inits.reshape((pairs * starts, *inits.shape[2:]))
+            plans = solve(flat(weights), flat(tasks), flat(states), start_time, flat_inits)
+            rewards = planned_reward(flat(weights), flat(tasks), flat(states), plans, start_time)
+            return plans.reshape(inits.shape), rewards.reshape(pairs, starts)
+
+        return run
+
+    if screening:
+        screen, finish = solve_all(config.screen_steps), solve_all(total_steps - config.screen_steps)
+    else:
+        finish = solve_all(total_steps)
+
+    def multistart(weights, tasks, states, start_time, inits):
+        if screening:  # with keep_starts >= K every start survives and still gets all its steps
+            screened, rewards = screen(weights, tasks, states, start_time, inits)
+            _, survivors = jax.lax.top_k(rewards, min(config.keep_starts, inits.shape[1]))  # (C, K')
+            inits = jnp.take_along_axis(screened, survivors[:, :, None, None], axis=1)
+        plans, rewards = finish(weights, tasks, states, start_time, inits)
+        best = jnp.argmax(rewards, axis=1)
+        return plans[jnp.arange(plans.shape[0]), best], rewards
+
+    return multistart
+
+
+def starting_sequences(world: World, config: PlannerConfig, dtype=jnp.float32) -> jax.Array:
+    """The starts every solve uses: the constant `init_control`, then the named world guesses.
+
+    Returns:
+      (1 + len(config.initial_guesses), H, control_dim).
+    """
+    constant = jnp.full((1, world.horizon, world.control_dim), config.init_control, dtype=dtype)
+    if not config.initial_guesses:
+        return constant
+    guesses = jnp.asarray(world.control_guesses(config.initial_guesses), dtype=dtype)
+    return jnp.concatenate([constant, guesses], axis=0)
+
+
+def build_trajectory_fn(world: World, config: PlannerConfig) -> Callable:
+    """The model-predictive trajectories of a batch of (weights, task) pairs.
+
+    Returns:
+      trajectory(weights (C, F), tasks (C, task_dim))
+        -> (controls (C, H, control_dim), states (C, H + 1, state_dim)).
+    """
+    horizon, execute = world.horizon, config.replan_every
+    if horizon % execute:
+        raise ValueError(f"replan_every={execute} must divide the horizon {horizon}")
+    first_solve = build_multistart_solve_fn(world, config)
+    replan_solve = build_multistart_solve_fn(world, config, config.replan_num_steps)
+    initial_states = jax.vmap(world.initial_state)
+    rollouts = jax.vmap(partial(rollout, world))
+
+    def trajectory(weights, tasks):
+        states = initial_states(tasks)
+        pairs, dtype = states.shape[0], states.dtype
+        guesses = starting_sequences(world, config, dtype)
+        starts = jnp.broadcast_to(guesses, (pairs, *guesses.shape))
+        executed = []
+        plans = None
+        for start in range(0, horizon, execute):
+            inits = starts
+            if config.warm_start and plans is not None:
+                # The rest of the previous plan, its last control held for the new tail.
+                shifted = jnp.concatenate([plans[:, execute:], jnp.repeat(plans[:, -1:], execute, axis=1)], axis=1)
+                inits = jnp.concatenate([starts, shifted[:, None]], axis=1)
+            solve = first_solve if start == 0 else replan_solve
+            plans, _ = solve(weights, tasks, states, jnp.asarray(start, dtype=dtype), inits)
+            # Re-plan from the true state reached by the executed part of this plan.
+            states = rollouts(states, plans[:, :execute])[:, -1]
+            executed.append(plans[:, :execute])
+        controls = jnp.concatenate(executed, axis=1)
+        return controls, rollouts(initial_states(tasks), controls)
+
+    return trajectory
+
+
+@partial(jax.jit, static_argnums=(0, 1))
+def plan_chunk(world: World, config: PlannerConfig, weights: jax.Array, tasks: jax.Array):
+    """Batched planning of one chunk: weights (C, F), tasks (C, task_dim), C a bucket size."""
+    controls, states = build_trajectory_fn(world, config)(weights, tasks)
+
+    def measured(task, states, controls):
+        return summed_features(world, task, states, controls), violation_counts(world, task, states, controls)
+
+    features, violations = jax.vmap(measured)(tasks, states, controls)
+    return controls, states, features, violations
+
+
+def compiled_chunk_count() -> int:
+    """How many (world, config, bucket) variants of the MPC chunk planner have been compiled so far."""
+    return plan_chunk._cache_size()
