@@ -26,12 +26,15 @@ def _initial(args: argparse.Namespace) -> int:
     os.makedirs(args.out, exist_ok=True)
     world = make_world(args.world)
     true_weights = true_weight_vector(world)
-    # Two reward designs: the true reward, and a proxy that forgot the feature w* weighs most (the
-    # highway's fences, Lavaland's lava): the kind of mistake assisted reward design should surface.
-    forgotten = int(np.argmax(true_weights))
+    # Two reward designs: the true reward, and a proxy that forgot one feature (the world's
+    # `blind_spot` where it names one - the highway's cones, Lavaland's lava - else the one w* weighs
+    # most): the kind of mistake assisted reward design should surface.
+    blind_spot = getattr(world, "blind_spot", None)
+    forgotten = world.features.index(blind_spot) if blind_spot in world.features else int(np.argmax(true_weights))
     blind = true_weights.copy()
     blind[forgotten] *= 0.01
-    designs = {"true reward w*": true_weights, f"proxy ignoring {world.features[forgotten]}": blind}
+    label = getattr(world, "blind_spot_label", None) or world.features[forgotten]
+    designs = {"true reward w*": true_weights, f"proxy ignoring {label}": blind}
     tasks = world.initial_tasks()
     weights = np.concatenate([np.tile(w, (len(tasks), 1)) for w in designs.values()])
     all_tasks = np.concatenate([tasks] * len(designs))
@@ -197,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     demo = commands.add_parser("demo", help="an assisted design session with the simulated designer")
     demo.add_argument("--out", default="out/demo", help="folder for the pictures, tables and JSON")
     demo.add_argument("--world", default=DEFAULT_WORLD, help="an installed world (see `ard worlds`)")
-    demo.add_argument("--preset", default="demo", choices=["demo", "reduced", "paper", "tiny"], help="sizes")
+    demo.add_argument("--preset", default="demo", choices=["demo", "reduced", "paper", "tiny", "ird"], help="sizes")
     demo.add_argument("--mode", default="joint", choices=["joint", "independent"])
     demo.add_argument("--acquisitions", default="max_info,random", help="comma-separated acquisitions")
     demo.add_argument("--seed", type=int, default=0)

@@ -11,7 +11,8 @@ to an executor:
   its jitted planners warm between tasks, and a task whose worker dies is retried.
 
 Every part of the project that plans (evidence normalisers, acquisition, evaluation) goes through
-`plan_trajectories`, on any world (each chunk is planned by `World.plan_chunk`), so `set_default_executor` or `using_executor` moves all of it at once.
+`plan_trajectories`, on any world (each chunk is planned by `World.plan_chunk`), so
+`set_default_executor` or `using_executor` moves all of it at once.
 """
 
 from __future__ import annotations

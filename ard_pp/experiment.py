@@ -60,7 +60,8 @@ class ExperimentPreset:
             return world.default_planner
         presets = world.planner_presets
         if self.planner not in presets:
-            raise ValueError(f"unknown planner preset {self.planner!r} on world {world.name!r}; known: {sorted(presets)}")
+            known = sorted(presets)
+            raise ValueError(f"unknown planner preset {self.planner!r} on world {world.name!r}; known: {known}")
         return presets[self.planner]
 
 
@@ -69,6 +70,9 @@ PRESETS_BY_NAME = {
     "reduced": ExperimentPreset("reduced", 1000, 100, 16, 16, 100, 8),
     "demo": ExperimentPreset("demo", 1000, 100, 32, 16, 100, 6),
     "tiny": ExperimentPreset("tiny", 100, 16, 4, 4, 12, 2, num_sir_particles=500, rejuvenation_steps=2),
+    # The IRD story on Lavaland (benchmarks/lavaland_ird.py): exact planning is cheap, so the
+    # proposal and evaluation sizes sit between the reduced and the paper's.
+    "ird": ExperimentPreset("ird", 1000, 250, 32, 32, 250, 8),
 }
 
 
@@ -177,6 +181,8 @@ def run_one(
         if on_iteration is not None:
             on_iteration(record)
     final = _evaluate(session, reference, preset)
+    final["posterior_mean_log_weights"] = session.posterior.mean().tolist()
+    final["posterior_sd_log_weights"] = session.posterior.sd().tolist()
     record["final"] = final
     record["complete"] = True
     if on_iteration is not None:

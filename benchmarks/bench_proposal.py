@@ -1,8 +1,9 @@
 """Wall time of one max-info proposal step at the paper's sizes (N_p = 500, N_cand = 64), beside the
 paper's 4 minutes on 4 vCPU. The posterior is a real one: SIR after the simulated designer's proxies
-on T1 and T2 (K normalisers).
+on the world's initial environments (K normalisers).
 
     python benchmarks/bench_proposal.py --json
+    python benchmarks/bench_proposal.py --world lavaland --json
 """
 
 from __future__ import annotations
@@ -15,11 +16,10 @@ import time
 
 import jax
 import numpy as np
-from common import add_planner_arguments, emit, planner_from_args
+from common import add_planner_arguments, emit, planner_from_args, world_from_args
 
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
-from ard_pp.env.highway import INITIAL_TASKS
 from ard_pp.model import ModelConfig
 
 PAPER_SECONDS = 240.0  # "4 minutes on 4 vCPU"
@@ -36,9 +36,11 @@ def main() -> int:
     parser.add_argument("--out", default=None)
     add_planner_arguments(parser)
     args = parser.parse_args()
-    planner = planner_from_args(args)
+    world = world_from_args(args)
+    planner = planner_from_args(args, world)
 
     config = design.DesignConfig(
+        world=world,
         model=ModelConfig(num_normalisers=args.normalisers),
         planner=planner,
         acquisition=AcquisitionSettings(
@@ -46,7 +48,7 @@ def main() -> int:
         ),
     )
     session = design.start_session(config, seed=0)
-    for task in INITIAL_TASKS:
+    for task in world.initial_tasks():
         session = design.simulated_update(session, task[None])
 
     started = time.perf_counter()
@@ -58,8 +60,11 @@ def main() -> int:
         proposal = design.propose(session, "max_info", seed=repeat + 1)
         times.append(time.perf_counter() - started)
     seconds = float(np.median(times))
+    distinct = int(len(np.unique(session.posterior.resample(jax.random.key(0), args.particles), axis=0)))
     report = {
         "benchmark": "proposal",
+        "world": world.name,
+        "distinct_particles": distinct,
         "seconds": seconds,
         "seconds_all": times,
         "compile_s": max(first - seconds, 0.0),
@@ -81,7 +86,8 @@ def main() -> int:
         args.out,
         args.json,
         lambda: print(
-            f"one proposal step (N_p={args.particles}, N_cand={args.candidates}): {seconds:.2f} s steady state, "
+            f"{world.name}: one proposal step (N_p={args.particles}, N_cand={args.candidates}): "
+            f"{seconds:.2f} s steady state, "
             f"{report['compile_s']:.1f} s compile; paper: {PAPER_SECONDS:.0f} s on 4 vCPU "
             f"({report['speedup_vs_paper']:.0f}x)"
         ),

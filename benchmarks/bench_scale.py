@@ -32,13 +32,17 @@ def measure_here(args) -> dict:
     """One row, in this process: plan the batch `args.repeats` times through the chosen executor."""
     import jax
 
-    from ard_pp.env.highway import TRUE_WEIGHTS, HighwayWorld
+    from ard_pp.env import make_world, true_weight_vector
     from ard_pp.executors import LocalExecutor, RayExecutor
-    from ard_pp.plan import PRESETS, plan_trajectories
+    from ard_pp.plan import plan_trajectories
 
-    config = with_chunk_sizes(PRESETS[args.planner], args.chunk_sizes)
-    tasks = HighwayWorld().deploy_tasks()[np.random.default_rng(0).choice(91476, args.batch, replace=False)]
-    weights = np.tile(TRUE_WEIGHTS, (len(tasks), 1))
+    world = make_world(args.world)
+    base = world.planner_presets[args.planner] if args.planner else world.default_planner
+    config = with_chunk_sizes(base, args.chunk_sizes)
+    deploy = world.deploy_tasks()
+    tasks = deploy[np.random.default_rng(0).choice(len(deploy), args.batch, replace=len(deploy) < args.batch)]
+    true_weights = true_weight_vector(world)
+    weights = np.tile(true_weights, (len(tasks), 1))
     if args.measure == "ray":
         root = os.path.dirname(HERE)
         executor = RayExecutor(
@@ -48,12 +52,12 @@ def measure_here(args) -> dict:
     else:
         executor = LocalExecutor(num_threads=args.threads)
     started = time.perf_counter()
-    result = plan_trajectories(weights, tasks, config, executor=executor)
+    result = plan_trajectories(weights, tasks, config, world, executor=executor)
     warmup = time.perf_counter() - started
     times = []
     for _ in range(args.repeats):
         started = time.perf_counter()
-        plan_trajectories(weights, tasks, config, executor=executor)
+        plan_trajectories(weights, tasks, config, world, executor=executor)
         times.append(time.perf_counter() - started)
     if args.measure == "ray":
         executor.shutdown()
@@ -67,7 +71,7 @@ def measure_here(args) -> dict:
         "warmup_s": warmup,
         "controls_checksum": float(np.abs(result.controls).sum()),
         "controls": result.controls.tolist() if args.keep_controls else None,
-        "rewards": result.rewards(TRUE_WEIGHTS).tolist() if args.keep_controls else None,
+        "rewards": result.rewards(true_weights).tolist() if args.keep_controls else None,
     }
 
 
@@ -83,7 +87,8 @@ def run_row(args, label: str, extra: list[str], env: dict) -> dict:
 
 
 def common_flags(args) -> list[str]:
-    flags = ["--batch", str(args.batch), "--repeats", str(args.repeats), "--planner", args.planner]
+    flags = ["--batch", str(args.batch), "--repeats", str(args.repeats), "--world", args.world]
+    flags += ["--planner", args.planner] if args.planner else []
     return flags + (["--chunk-sizes", args.chunk_sizes] if args.chunk_sizes else [])
 
 
@@ -111,7 +116,8 @@ def main() -> int:
     parser.add_argument("--plot", default=None, help="write a bar chart here (PNG)")
     parser.add_argument("--batch", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--planner", default="screened-4x120")
+    parser.add_argument("--world", default="highway", help="an installed world (`ard worlds`)")
+    parser.add_argument("--planner", default=None, help="one of the world's planner presets (default: its default)")
     parser.add_argument("--chunk-sizes", default=None)
     parser.add_argument("--devices", default="1,2,4", help="host device counts for the sharded rows")
     parser.add_argument("--ray-workers", default="1,2", help="Ray worker counts (skipped without Ray)")
@@ -160,6 +166,7 @@ def main() -> int:
 
     report = {
         "benchmark": "scale",
+        "world": args.world,
         "planner": args.planner,
         "batch": args.batch,
         "rows": rows,

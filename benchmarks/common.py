@@ -19,11 +19,13 @@ def emit(report: dict, out: str | None, as_json: bool, table: Callable[[], None]
 
 
 def add_planner_arguments(parser) -> None:
-    """`--planner` (a preset name), `--chunk-sizes` (e.g. 1,256,4096 for a GPU) and the executor options."""
+    """`--world`, `--planner` (one of the world's presets), `--chunk-sizes` (e.g. 1,256,4096 for a
+    GPU) and the executor options."""
+    from ard_pp.env import DEFAULT_WORLD
     from ard_pp.executors import add_executor_arguments
-    from ard_pp.plan import DEFAULT, PRESETS
 
-    parser.add_argument("--planner", default=DEFAULT.name, choices=sorted(PRESETS), help="planner preset")
+    parser.add_argument("--world", default=DEFAULT_WORLD, help="an installed world (`ard worlds`)")
+    parser.add_argument("--planner", default=None, help="one of the world's planner presets (default: its default)")
     parser.add_argument(
         "--chunk-sizes", default=None, help="comma-separated planner buckets (default: the preset's; GPUs want large)"
     )
@@ -39,10 +41,22 @@ def with_chunk_sizes(config, chunk_sizes: str | None):
     return dataclasses.replace(config, chunk_sizes=tuple(int(size) for size in chunk_sizes.split(",")))
 
 
-def planner_from_args(args):
-    """The planner preset the options name, with their buckets; also sets up the executor they ask for."""
-    from ard_pp.executors import configure_from_args
-    from ard_pp.plan import PRESETS
+def world_from_args(args):
+    """The world `--world` names."""
+    from ard_pp.env import make_world
 
+    return make_world(args.world)
+
+
+def planner_from_args(args, world=None):
+    """The planner preset the options name on the world (`--world` unless given), with their
+    buckets; also sets up the executor they ask for."""
+    from ard_pp.executors import configure_from_args
+
+    world = world if world is not None else world_from_args(args)
+    presets = world.planner_presets
+    if args.planner is not None and args.planner not in presets:
+        raise SystemExit(f"unknown planner {args.planner!r} on world {world.name!r}; known: {sorted(presets)}")
     configure_from_args(args)
-    return with_chunk_sizes(PRESETS[args.planner], args.chunk_sizes)
+    planner = presets[args.planner] if args.planner is not None else world.default_planner
+    return with_chunk_sizes(planner, args.chunk_sizes)

@@ -4,6 +4,7 @@ designer; max-info vs difficult vs random, independent and joint modes, several 
     python benchmarks/paper_experiment.py --preset reduced          # ~30 minutes or less here
     python benchmarks/paper_experiment.py --preset paper            # the paper's sizes
     python benchmarks/paper_experiment.py --preset reduced --planner paper
+    python benchmarks/paper_experiment.py --world lavaland --preset reduced --out benchmarks/results/lavaland_reduced
 
 Writes (in --out): runs.json (every iteration; an interrupted run resumes from it), regret.png
 (mean and 5–95 % band per method, proxies dashed), edge_case_ratio.png and results.md (final
@@ -23,6 +24,7 @@ import numpy as np
 from scipy import stats
 
 from ard_pp import figures
+from ard_pp.env import DEFAULT_WORLD, make_world
 from ard_pp.experiment import PRESETS_BY_NAME, RunSpec, run_experiment
 
 METHODS = ("max_info", "difficult", "random")
@@ -37,9 +39,10 @@ def final_regrets(runs: dict, mode: str, acquisition: str) -> dict[int, float]:
     }
 
 
-def results_table(runs: dict, preset_name: str, planner: str) -> str:
+def results_table(runs: dict, preset_name: str, planner: str, world: str = DEFAULT_WORLD) -> str:
     lines = [
-        f"Preset `{preset_name}`, planner `{planner}`. Final relative regret of the posterior on the deploy "
+        f"World `{world}`, preset `{preset_name}`, planner `{planner}`. "
+        "Final relative regret of the posterior on the deploy "
         "sample (mean ± sd over seeds); paired one-sided t-test (and Wilcoxon) that max-info is lower.",
         "",
         "| mode | method | final regret | mean edge-case ratio | p (t) vs max-info | p (Wilcoxon) |",
@@ -75,6 +78,7 @@ def results_table(runs: dict, preset_name: str, planner: str) -> str:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--world", default=DEFAULT_WORLD, help="an installed world (`ard worlds`)")
     parser.add_argument("--preset", default="reduced", choices=sorted(PRESETS_BY_NAME))
     parser.add_argument("--planner", default=None, help="planner preset (default: the preset's)")
     parser.add_argument("--seeds", type=int, default=5)
@@ -85,6 +89,7 @@ def main() -> int:
     parser.add_argument("--fresh", action="store_true", help="start over instead of resuming runs.json")
     args = parser.parse_args()
 
+    world = make_world(args.world)
     preset = PRESETS_BY_NAME[args.preset]
     if args.planner:
         preset = dataclasses.replace(preset, planner=args.planner)
@@ -100,16 +105,19 @@ def main() -> int:
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "runs.json")
     started = time.perf_counter()
-    record = run_experiment(specs, preset, path, resume=not args.fresh, log=lambda m: print(m, flush=True))
+    preset.planner_config(world)  # an unknown planner fails before any work
+    record = run_experiment(specs, preset, path, resume=not args.fresh, log=lambda m: print(m, flush=True), world=world)
     elapsed = time.perf_counter() - started
 
-    figures.plot_regret(record.runs, modes, os.path.join(args.out, "regret.png"), title=f"preset {preset.name}")
+    title = f"{world.name}, preset {preset.name}"
+    figures.plot_regret(record.runs, modes, os.path.join(args.out, "regret.png"), title=title)
     figures.plot_edge_case_ratio(record.runs, modes, os.path.join(args.out, "edge_case_ratio.png"))
-    table = results_table(record.runs, preset.name, preset.planner)
+    table = results_table(record.runs, preset.name, preset.planner or "default", world.name)
     with open(os.path.join(args.out, "results.md"), "w") as handle:
         handle.write(table)
     with open(os.path.join(args.out, "timing.json"), "w") as handle:
-        json.dump({"seconds_this_invocation": elapsed, "preset": dataclasses.asdict(preset)}, handle, indent=2)
+        timing = {"seconds_this_invocation": elapsed, "world": world.name, "preset": dataclasses.asdict(preset)}
+        json.dump(timing, handle, indent=2)
     print(table)
     print(f"{elapsed:.0f} s; wrote {args.out}/runs.json, regret.png, edge_case_ratio.png, results.md")
     return 0

@@ -83,10 +83,12 @@ async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, 
 def _warm_up() -> None:
     import numpy as np
 
-    from ard_pp.env.highway import INITIAL_TASKS, TRUE_WEIGHTS
-    from ard_pp.plan import DEFAULT, plan_trajectories
+    from ard_pp.env import default_world, true_weight_vector
+    from ard_pp.plan import plan_trajectories
 
-    plan_trajectories(np.tile(TRUE_WEIGHTS, (2, 1)), INITIAL_TASKS, DEFAULT)
+    world = default_world()
+    tasks = world.initial_tasks()
+    plan_trajectories(np.tile(true_weight_vector(world), (len(tasks), 1)), tasks, None, world)
 
 
 async def serve(settings: ServerSettings) -> None:

@@ -13,6 +13,7 @@ import threading
 import grpc
 from pydantic import ValidationError
 
+from ard_pp.env import DEFAULT_WORLD
 from service import convert
 from service.ard.v1 import ard_pb2 as pb
 from service.ard.v1 import ard_pb2_grpc
@@ -182,10 +183,10 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServicer):
 
     @unary
     async def Render(self, request, context, owner):
-        features = None
+        features, world_name = None, DEFAULT_WORLD
         if request.session_id:
             live = await self.manager.get(owner, request.session_id)
-            features = live.features
+            features, world_name = live.features, live.spec.world
         refs = convert.environment_refs([request.environment]) if request.HasField("environment") else []
         if not refs:
             raise ValueError("Render needs an environment")
@@ -195,10 +196,8 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServicer):
             task = self.manager.resolve(live, refs)[0]
         else:
             task = tuple(refs[0][1])
-        if len(task) != 6 or not all(map(lambda x: x == x and abs(x) != float("inf"), task)):
-            raise ValueError(f"environment must be 6 finite numbers, got {list(task)}")
-        from ard_pp.env.highway import FEATURES
-
+        if not all(map(lambda x: x == x and abs(x) != float("inf"), task)):
+            raise ValueError("environment has non-finite numbers")
         weights = [(w.label, dict(w.weights)) for w in request.weights]
-        png = await self.manager.render(tuple(features or FEATURES), task, weights, request.title)
+        png = await self.manager.render(world_name, tuple(features or ()), task, weights, request.title)
         return pb.RenderResponse(png=png)

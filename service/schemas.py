@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from ard_pp.env import WORLDS
-from ard_pp.env.highway import EXTRA_FEATURES, FEATURES
+from ard_pp.env import DEFAULT_WORLD, make_world
 
 BACKENDS = ("sir", "smc", "mcmc", "rwm")
 MODES = ("independent", "joint")
@@ -24,12 +24,12 @@ MAX_WEIGHT_VECTORS = 64
 
 
 class SessionSpec(BaseModel):
-    """A session's configuration with defaults filled in."""
+    """A session's configuration with defaults filled in (features: the world's defaults when empty)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    world: str = "highway"
-    features: tuple[str, ...] = FEATURES
+    world: str = DEFAULT_WORLD
+    features: tuple[str, ...] = ()
     prior_low: float = -15.0
     prior_high: float = 15.0
     backend: str = "sir"
@@ -43,23 +43,27 @@ class SessionSpec(BaseModel):
     initial_environments: tuple[tuple[float, ...], ...] = ()
     rejuvenation_steps: int = Field(10, ge=0, le=1000)
 
-    @field_validator("world")
+    @model_validator(mode="before")
     @classmethod
-    def _known_world(cls, value: str) -> str:
-        if value not in WORLDS:
-            raise ValueError(f"unknown world {value!r}; known: {sorted(WORLDS)}")
-        return value
-
-    @field_validator("features")
-    @classmethod
-    def _known_features(cls, value: tuple[str, ...]) -> tuple[str, ...]:
-        known = set(FEATURES) | set(EXTRA_FEATURES)
-        unknown = [f for f in value if f not in known]
-        if unknown:
-            raise ValueError(f"unknown feature(s) {unknown}; known: {sorted(known)}")
-        if len(set(value)) != len(value) or not value:
-            raise ValueError(f"features must be distinct and non-empty, got {list(value)}")
-        return value
+    def _world_and_features(cls, values):
+        """The world must be installed; empty features mean the world's own defaults."""
+        if not isinstance(values, dict):
+            return values
+        values = dict(values)
+        name = values.get("world") or DEFAULT_WORLD
+        if not isinstance(name, str):
+            raise ValueError(f"world must be a name, got {type(name).__name__}")
+        world = make_world(name)  # ValueError listing the installed worlds
+        features = tuple(values.get("features") or ())
+        if features:
+            known = set(world.features) | set(world.extra_features)
+            unknown = [f for f in features if f not in known]
+            if unknown:
+                raise ValueError(f"unknown feature(s) {unknown} on world {name!r}; known: {sorted(known)}")
+            if len(set(features)) != len(features):
+                raise ValueError(f"features must be distinct, got {list(features)}")
+        values["world"], values["features"] = name, features or world.features
+        return values
 
     @field_validator("backend")
     @classmethod
@@ -82,13 +86,22 @@ class SessionSpec(BaseModel):
             raise ValueError(f"beta must be positive and finite, got {value}")
         return value
 
-    @field_validator("initial_environments")
-    @classmethod
-    def _finite_environments(cls, value):
-        for i, task in enumerate(value):
-            if len(task) != 6 or not all(math.isfinite(x) for x in task):
-                raise ValueError(f"initial environment {i} must be 6 finite numbers, got {list(task)}")
-        return value
+    @model_validator(mode="after")
+    def _valid_initial_environments(self) -> SessionSpec:
+        if self.initial_environments:
+            world = self.make_world()
+            for i, task in enumerate(self.initial_environments):
+                if len(task) != world.task_dim or not all(math.isfinite(x) for x in task):
+                    raise ValueError(
+                        f"initial environment {i} must be {world.task_dim} finite numbers "
+                        f"({world.name} environment), got {len(task)}"
+                    )
+            world.check_tasks(np.array(self.initial_environments, np.float32))
+        return self
+
+    def make_world(self):
+        """The library world of this session (its active features included)."""
+        return make_world(self.world, self.features)
 
     @model_validator(mode="after")
     def _prior_box(self) -> SessionSpec:
@@ -119,20 +132,12 @@ class UpdateSpec(BaseModel):
     @field_validator("tasks")
     @classmethod
     def _environments(cls, value):
+        # Their length and content are the world's to check (World.check_tasks, in the session).
         if not value:
             raise ValueError("the environment set is empty: a proxy must come with at least one environment")
         for i, task in enumerate(value):
-            if len(task) != 6:
-                raise ValueError(f"environment {i} must have 6 numbers (the highway task vector), got {len(task)}")
             if not all(math.isfinite(x) for x in task):
-                raise ValueError(f"environment {i} has non-finite values: {list(task)}")
-        return value
-
-    @field_validator("add_feature")
-    @classmethod
-    def _known_feature(cls, value: str) -> str:
-        if value and value not in set(FEATURES) | set(EXTRA_FEATURES):
-            raise ValueError(f"unknown feature {value!r} to add; known: {sorted(set(FEATURES) | set(EXTRA_FEATURES))}")
+                raise ValueError(f"environment {i} has non-finite values: {list(task)[:8]}")
         return value
 
 
@@ -177,6 +182,6 @@ class EvaluateSpec(BaseModel):
             if bad:
                 raise ValueError(f"weights {label!r} must be positive and finite, got {bad}")
         for i, task in enumerate(self.tasks):
-            if len(task) != 6 or not all(math.isfinite(x) for x in task):
-                raise ValueError(f"environment {i} must be 6 finite numbers, got {list(task)}")
+            if not all(math.isfinite(x) for x in task):
+                raise ValueError(f"environment {i} has non-finite values: {list(task)[:8]}")
         return self

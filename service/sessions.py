@@ -24,12 +24,12 @@ import numpy as np
 
 from ard_pp import design, diagnostics
 from ard_pp.acquire import AcquisitionSettings
-from ard_pp.env.highway import HighwayWorld
+from ard_pp.env import can_draw, make_world
 from ard_pp.evaluate import DeployReference, build_deploy_reference, evaluate_weights
 from ard_pp.evidence import task_key
 from ard_pp.infer import NUTSSettings, Posterior, RWMSettings, SIRSettings, SMCSettings
 from ard_pp.model import ModelConfig
-from ard_pp.plan import DEFAULT, plan_trajectories
+from ard_pp.plan import plan_trajectories
 from ard_pp.render import render_environment_png
 from ard_pp.validation import weights_by_name
 from service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec
@@ -69,7 +69,7 @@ def design_config(spec: SessionSpec) -> design.DesignConfig:
     else:
         settings = RWMSettings(num_draws=spec.num_particles or 40_000)
     return design.DesignConfig(
-        world=HighwayWorld(features=tuple(spec.features)),
+        world=spec.make_world(),
         model=ModelConfig(
             beta=spec.beta,
             prior_low=spec.prior_low,
@@ -77,7 +77,6 @@ def design_config(spec: SessionSpec) -> design.DesignConfig:
             num_normalisers=spec.num_normalisers,
             mode=spec.mode,
         ),
-        planner=DEFAULT,
         backend=spec.backend,
         backend_settings=settings,
         acquisition=AcquisitionSettings(num_candidates=spec.num_candidates, num_particles=spec.num_proposal_particles),
@@ -154,7 +153,7 @@ class SessionManager:
         self.storage = storage
         self.executor = executor
         self._live: dict[str, LiveSession] = {}
-        self._references: dict[int, DeployReference] = {}
+        self._references: dict[tuple[str, int], DeployReference] = {}
         self._references_lock = threading.Lock()
         self.last_compute_seconds = 0.0  # of the latest update, reported in trailing metadata
 
@@ -167,7 +166,8 @@ class SessionManager:
         session_id = uuid.uuid4().hex[:16]
         create_time = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
         live = LiveSession(session_id, owner, spec, create_time, [])
-        live.register(spec.initial_environments)
+        # A session that names no initial environments starts from the world's own.
+        live.register(spec.initial_environments or spec.make_world().initial_tasks().tolist())
         # Drawing the normalisers is cheap; planning them waits for the first update.
         live.state = await self._run(design.start_session, design_config(spec), spec.seed)
         self.storage.create_session(session_id, owner, spec.model_dump(mode="json"), create_time, live.environments)
@@ -318,12 +318,14 @@ class SessionManager:
             raise PreconditionFailed("no posterior yet: call UpdateBelief with a proxy first")
         return live, state.posterior
 
-    def reference(self, num_tasks: int) -> DeployReference:
-        """The w* plans on the fixed deploy sample of `num_tasks` (computed once per size)."""
+    def reference(self, world_name: str, num_tasks: int) -> DeployReference:
+        """The w* plans on the world's fixed deploy sample of `num_tasks` (computed once per world and size)."""
+        key = (world_name, num_tasks)
         with self._references_lock:
-            if num_tasks not in self._references:
-                self._references[num_tasks] = build_deploy_reference(HighwayWorld(), DEFAULT, num_tasks=num_tasks)
-            return self._references[num_tasks]
+            if key not in self._references:
+                world = make_world(world_name)
+                self._references[key] = build_deploy_reference(world, world.default_planner, num_tasks=num_tasks)
+            return self._references[key]
 
     async def evaluate(self, owner: str, session_id: str, spec: EvaluateSpec):
         live = await self.get(owner, session_id)
@@ -331,35 +333,39 @@ class SessionManager:
             state = await self.materialise(live)
 
         def compute():
-            world = state.world
+            world, planner = state.world, state.config.planner
+            vectors = [(label, weights_by_name(world, weights)) for label, weights in spec.weights]
             if spec.tasks:
-                reference = build_deploy_reference(world, DEFAULT, tasks=np.array(spec.tasks, np.float32))
+                reference = build_deploy_reference(world, planner, tasks=np.array(spec.tasks, np.float32))
             else:
-                reference = self.reference(spec.num_deploy_tasks)
-            results = []
-            for label, weights in spec.weights:
-                vector = weights_by_name(world, weights)
-                results.append((label, evaluate_weights(vector[None], reference, world, DEFAULT)))
+                reference = self.reference(world.name, spec.num_deploy_tasks)
+            results = [(label, evaluate_weights(v[None], reference, world, planner)) for label, v in vectors]
             if spec.num_posterior_samples:
                 samples = design.posterior_weight_samples(state, spec.num_posterior_samples)
-                results.append(("posterior", evaluate_weights(samples, reference, world, DEFAULT)))
+                results.append(("posterior", evaluate_weights(samples, reference, world, planner)))
             return results, len(reference.tasks)
 
         if spec.num_posterior_samples and state.posterior is None:
             raise PreconditionFailed("no posterior yet to draw samples from: call UpdateBelief first")
         return await self._run(compute)
 
-    async def render(self, world_features: tuple[str, ...], task, weights, title: str) -> bytes:
+    async def render(self, world_name: str, world_features: tuple[str, ...], task, weights, title: str) -> bytes:
+        world = make_world(world_name, world_features)
+        if not can_draw(world):
+            raise PreconditionFailed(f"world {world.name!r} cannot draw environments")
+        vectors = [weights_by_name(world, w) for _, w in weights]  # ValueError before any planning
+        if len(task) != world.task_dim:
+            raise ValueError(f"environment must have {world.task_dim} numbers on world {world.name!r}, got {len(task)}")
+        world.check_tasks(np.asarray(task, np.float32).reshape(1, -1))
+
         def compute():
-            world = HighwayWorld(features=world_features)
-            vectors = [weights_by_name(world, w) for _, w in weights]
             trajectories = {}
             if vectors:
                 plans = plan_trajectories(
-                    np.array(vectors), np.tile(np.asarray(task, np.float32), (len(vectors), 1)), DEFAULT, world
+                    np.array(vectors), np.tile(np.asarray(task, np.float32), (len(vectors), 1)), None, world
                 )
                 trajectories = {label or f"weights {i}": plans.states[i] for i, (label, _) in enumerate(weights)}
-            return render_environment_png(np.asarray(task, np.float32), trajectories, title=title or None)
+            return render_environment_png(np.asarray(task, np.float32), trajectories, title=title or None, world=world)
 
         return await self._run(compute)
 

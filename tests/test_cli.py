@@ -15,3 +15,38 @@ def test_initial_plans_and_renders_the_initial_tasks(tmp_path, capsys):
     # The true reward does at least as well as the cone-blind proxy under the true reward on T2.
     assert by_design[("T2", "true reward w*")] > by_design[("T2", "proxy ignoring cones")]
     assert "T2" in capsys.readouterr().out
+
+
+def test_initial_on_lavaland(tmp_path):
+    assert main(["initial", "--world", "lavaland", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert {row["design"] for row in summary} == {"true reward w*", "proxy ignoring lava"}
+    assert (tmp_path / "initial_task_T1.png").stat().st_size > 10_000
+
+
+def test_worlds_lists_the_built_in_worlds(capsys):
+    assert main(["worlds", "--json"]) == 0
+    rows = {row["name"]: row for row in json.loads(capsys.readouterr().out)}
+    assert rows["highway"]["task_dim"] == 6 and rows["highway"]["num_devel"] == 274_400
+    assert rows["lavaland"]["task_dim"] == 102 and rows["lavaland"]["features"] == ["target", "dirt", "grass", "lava"]
+    assert rows["lavaland"]["entry_point"] == "ard_pp.env.lavaland:LavalandWorld"
+    assert main(["worlds"]) == 0
+    assert "lavaland" in capsys.readouterr().out
+
+
+def test_demo_on_lavaland(tmp_path, capsys):
+    out = tmp_path / "demo"
+    argv = ["demo", "--world", "lavaland", "--preset", "tiny", "--iterations", "2", "--out", str(out)]
+    assert main(argv) == 0
+    for name in ("regret.png", "edge_case_ratio.png", "proposals_max_info.png", "proposals_random.png"):
+        assert (out / name).stat().st_size > 5_000, name
+    runs = json.loads((out / "demo_runs.json").read_text())
+    assert runs["world"] == "lavaland" and set(runs["runs"]) == {"joint/max_info/seed0", "joint/random/seed0"}
+    assert "assisted design on 'lavaland'" in capsys.readouterr().out
+
+
+def test_demo_refuses_a_planner_the_world_does_not_have(tmp_path):
+    import pytest
+
+    with pytest.raises(ValueError, match="unknown planner preset 'paper' on world 'lavaland'"):
+        main(["demo", "--world", "lavaland", "--planner", "paper", "--out", str(tmp_path)])

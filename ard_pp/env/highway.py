@@ -238,8 +238,11 @@ class HighwayWorld:
     state_dim: int = 4
     control_dim: int = 2
     horizon: int = HORIZON
-    # Not a field: the size (inches) of one environment's picture.
+    # Not fields: the size (inches) of one environment's picture, and the feature a demo's proxy
+    # forgets (`ard initial`).
     figure_size = (11.0, 3.2)
+    blind_spot = "dist_objects"
+    blind_spot_label = "cones"
 
     def __post_init__(self) -> None:
         features = tuple(self.features)

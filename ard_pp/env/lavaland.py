@@ -396,8 +396,11 @@ class LavalandWorld:
     violation_names: tuple[str, ...] = VIOLATIONS
     control_dim: int = 1
     state_dim: int = 2
-    # Not a field: the size (inches) of one environment's picture.
+    # Not fields: the size (inches) of one environment's picture, and the feature a demo's proxy
+    # forgets (`ard initial`).
     figure_size = (5.2, 5.4)
+    blind_spot = "lava"
+    blind_spot_label = "lava"
 
     def __post_init__(self) -> None:
         features = tuple(self.features)

@@ -3,7 +3,7 @@
 // another language would: create a session, hand over proxies, ask for proposals, answer them,
 // evaluate, render, delete. Loads the .proto at run time (no generated JavaScript).
 //
-//   node design_loop.js 127.0.0.1:50051 [--token T] [--iterations 2]
+//   node design_loop.js 127.0.0.1:50051 [--token T] [--iterations 2] [--world highway|lavaland]
 //
 // Exits 0 and prints "design loop ok" when every call behaved; non-zero with the error otherwise.
 "use strict";
@@ -13,19 +13,30 @@ const grpc = require("@grpc/grpc-js");
 const protoLoader = require("@grpc/proto-loader");
 
 const PROTO_ROOT = path.join(__dirname, "..", "..", "protos");
-const FEATURES = ["dist_cars", "dist_lanes", "dist_fences", "dist_objects", "speed", "control"];
-const TRUE_WEIGHTS = [1.0, 1.25, 2.675, 1.125, 2.5, 2.0];
-const T1 = [-0.5, -0.5, -0.08, -0.5, 0.12, -0.9];
-const T2 = [-0.8, -0.5, -0.12, 0.5, 0.12, -0.6];
+// What this designer knows of each world: the reward it has in mind, and (for the highway) the
+// environments it starts from. Lavaland sessions start from the world's own initial maps, which
+// the server registers as env-0 and env-1 when a session names none.
+const WORLDS = {
+  highway: {
+    trueWeights: { dist_cars: 1.0, dist_lanes: 1.25, dist_fences: 2.675, dist_objects: 1.125, speed: 2.5, control: 2.0 },
+    initial: [
+      [-0.5, -0.5, -0.08, -0.5, 0.12, -0.9],
+      [-0.8, -0.5, -0.12, 0.5, 0.12, -0.6],
+    ],
+  },
+  lavaland: { trueWeights: { target: 1.0, dirt: 0.1, grass: 0.4, lava: 4.0 }, initial: null },
+};
 
 function parseArgs(argv) {
-  const args = { address: argv[0], token: "", iterations: 2 };
+  const args = { address: argv[0], token: "", iterations: 2, world: "highway" };
   for (let i = 1; i < argv.length; i += 2) {
     if (argv[i] === "--token") args.token = argv[i + 1];
     else if (argv[i] === "--iterations") args.iterations = Number(argv[i + 1]);
+    else if (argv[i] === "--world") args.world = argv[i + 1];
     else throw new Error(`unknown argument ${argv[i]}`);
   }
-  if (!args.address) throw new Error("usage: node design_loop.js HOST:PORT [--token T] [--iterations N]");
+  if (!args.address) throw new Error("usage: node design_loop.js HOST:PORT [--token T] [--iterations N] [--world W]");
+  if (!WORLDS[args.world]) throw new Error(`this client knows the worlds ${Object.keys(WORLDS)}, not ${args.world}`);
   return args;
 }
 
@@ -63,8 +74,9 @@ function propose(client, metadata, request) {
   });
 }
 
-function proxyFor(weights) {
-  return Object.fromEntries(FEATURES.map((f, i) => [f, weights[i]]));
+// A proxy: the designer's reward scaled per feature (scale: feature -> factor, default 1).
+function proxyFor(trueWeights, scale = {}) {
+  return Object.fromEntries(Object.entries(trueWeights).map(([f, w]) => [f, w * (scale[f] ?? 1)]));
 }
 
 function check(condition, message) {
@@ -77,8 +89,11 @@ async function main() {
   const metadata = new grpc.Metadata();
   if (args.token) metadata.set("authorization", `Bearer ${args.token}`);
 
+  const world = WORLDS[args.world];
+  const trueWeights = world.trueWeights;
   const created = await call(client, metadata, "CreateSession", {
     config: {
+      world: args.world,
       mode: "joint",
       num_normalisers: 60,
       num_particles: 400,
@@ -86,19 +101,24 @@ async function main() {
       num_candidates: 4,
       num_proposal_particles: 8,
       seed: 7,
-      initial_environments: [{ task: T1 }, { task: T2 }],
+      initial_environments: (world.initial || []).map((task) => ({ task })),
     },
   });
   const id = created.session.session_id;
+  const features = created.session.features;
+  check(features.every((f) => f in trueWeights), `session features ${features} are this designer's`);
   console.log(`created session ${id} with environments ${created.session.environments.map((e) => e.environment_id)}`);
 
   // The designer's first two proxies, on the initial environments (by id).
   let version = 0;
-  const proxies = [TRUE_WEIGHTS.map((w) => w * 1.1), TRUE_WEIGHTS.map((w, i) => (i === 3 ? w * 0.2 : w))];
+  // The second proxy nearly forgets the feature the true reward weighs most.
+  const heaviest = Object.entries(trueWeights).sort((a, b) => b[1] - a[1])[0][0];
+  const scaleAll = Object.fromEntries(features.map((f) => [f, 1.1]));
+  const proxies = [proxyFor(trueWeights, scaleAll), proxyFor(trueWeights, { [heaviest]: 0.2 })];
   for (const [i, envId] of ["env-0", "env-1"].entries()) {
     const answer = await call(client, metadata, "UpdateBelief", {
       session_id: id,
-      proxy: proxyFor(proxies[i]),
+      proxy: proxies[i],
       environments: [{ environment_id: envId }],
       request_id: `node-${id}-${i}`,
       expected_version: version,
@@ -117,7 +137,7 @@ async function main() {
     console.log(`proposal ${iteration + 1}: ${best.environment_id} score ${best.score.toFixed(3)} ± ${best.standard_error.toFixed(3)}`);
     const answer = await call(client, metadata, "UpdateBelief", {
       session_id: id,
-      proxy: proxyFor(TRUE_WEIGHTS),
+      proxy: proxyFor(trueWeights),
       environments: [{ environment_id: best.environment_id }],
       request_id: `node-${id}-p${iteration}`,
       expected_version: version,
@@ -127,7 +147,7 @@ async function main() {
 
   const evaluation = await call(client, metadata, "Evaluate", {
     session_id: id,
-    weights: [{ label: "true reward", weights: proxyFor(TRUE_WEIGHTS) }],
+    weights: [{ label: "true reward", weights: proxyFor(trueWeights) }],
     num_posterior_samples: 4,
     num_deploy_tasks: 10,
   });
@@ -137,12 +157,12 @@ async function main() {
   const picture = await call(client, metadata, "Render", {
     session_id: id,
     environment: { environment_id: "env-0" },
-    weights: [{ label: "w*", weights: proxyFor(TRUE_WEIGHTS) }],
+    weights: [{ label: "w*", weights: proxyFor(trueWeights) }],
   });
   check(picture.png.subarray(1, 4).toString() === "PNG", "a PNG came back");
 
   const posterior = await call(client, metadata, "GetPosterior", { session_id: id });
-  check(posterior.log_weights.length === posterior.num_chains * posterior.num_draws * FEATURES.length, "posterior shape");
+  check(posterior.log_weights.length === posterior.num_chains * posterior.num_draws * features.length, "posterior shape");
 
   await call(client, metadata, "DeleteSession", { session_id: id });
   try {
@@ -151,7 +171,7 @@ async function main() {
   } catch (error) {
     check(error.code === grpc.status.NOT_FOUND, `NOT_FOUND after delete, got ${error.code}`);
   }
-  console.log(`design loop ok (${version} updates)`);
+  console.log(`design loop ok (${args.world}, ${version} updates)`);
   client.close();
 }
 

@@ -67,16 +67,17 @@ def test_tls(tmp_path):
         running.stop()
 
 
-def test_the_node_client_drives_a_design_loop(server):
+@pytest.mark.parametrize("world", ["highway", "lavaland"])
+def test_the_node_client_drives_a_design_loop(server, world):
     node_modules = os.path.join(ROOT, "clients", "node", "node_modules")
     if shutil.which("node") is None or not os.path.isdir(node_modules):
         pytest.fail("Node.js and clients/node/node_modules are required (make installs them with npm ci)")
     result = subprocess.run(
-        ["node", os.path.join(ROOT, "clients", "node", "design_loop.js"), server.address],
+        ["node", os.path.join(ROOT, "clients", "node", "design_loop.js"), server.address, "--world", world],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "design loop ok" in result.stdout
+    assert f"design loop ok ({world}" in result.stdout
 
 
 def test_generated_code_is_fresh(tmp_path):

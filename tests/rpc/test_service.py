@@ -74,7 +74,7 @@ def observed(client):
 @pytest.mark.parametrize(
     "change, message",
     [
-        ({"environments": [[0.0] * 5]}, "must have 6 numbers"),
+        ({"environments": [[0.0] * 5]}, "must have shape (batch, 6)"),
         ({"environments": [[float("nan")] * 6]}, "non-finite"),
         ({"environments": []}, "environment set is empty"),
         ({"environments": ["env-99"]}, "unknown environment id 'env-99'"),
@@ -82,7 +82,7 @@ def observed(client):
         ({"proxy": {**TRUE_PROXY, "speed": -1.0}}, "positive and finite"),
         ({"proxy": {**TRUE_PROXY, "jerk": 1.0}}, "unknown feature"),
         ({"proxy": {"speed": 1.0}}, "missing weight"),
-        ({"add_feature": "teleport"}, "unknown feature 'teleport'"),
+        ({"add_feature": "teleport"}, "unknown feature(s) ['teleport']"),
     ],
 )
 def test_bad_updates_are_invalid_argument_and_change_nothing(client, observed, change, message):

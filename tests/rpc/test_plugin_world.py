@@ -1,0 +1,145 @@
+"""A world of one's own, as a user brings it: the example distribution in examples/point-mass-world is
+pip-installed into this environment, found through the entry-point group `ard_pp.worlds` by `ard
+worlds` and by a real `ard serve`, and used for a design loop through the Python client."""
+
+import importlib
+import json
+import os
+import subprocess
+import sys
+from importlib.metadata import entry_points
+from pathlib import Path
+
+import grpc
+import pytest
+from server_helpers import ROOT, start_server
+
+from service.client import ArdClient
+from service.launcher import SMALL_SESSION
+
+EXAMPLE = Path(ROOT) / "examples" / "point-mass-world"
+PACKAGE = "ard_pp_point_mass"
+WORLD = "point-mass"
+ARD = os.path.join(os.path.dirname(sys.executable), "ard")
+# Small enough that the test measures the plumbing, not the inference.
+SESSION = {
+    **SMALL_SESSION,
+    "world": WORLD,
+    "mode": "joint",
+    "num_normalisers": 60,
+    "num_particles": 400,
+    "num_candidates": 8,
+    "num_proposal_particles": 16,
+}
+
+
+def _installed_from_example() -> bool:
+    """Whether `point-mass` is registered by an install of EXAMPLE that matches its sources."""
+    point = next((p for p in entry_points(group="ard_pp.worlds") if p.name == WORLD), None)
+    if point is None or point.dist is None:
+        return False
+    direct_url = json.loads(point.dist.read_text("direct_url.json") or "{}")
+    if direct_url.get("url") != EXAMPLE.resolve().as_uri():
+        return False
+    if direct_url.get("dir_info", {}).get("editable"):
+        return True  # an editable install always runs the sources
+    # A regular install is a copy: reinstall when the sources changed since.
+    for source in (EXAMPLE / PACKAGE).glob("*.py"):
+        installed = Path(point.dist.locate_file(f"{PACKAGE}/{source.name}"))
+        if not installed.is_file() or installed.read_bytes() != source.read_bytes():
+            return False
+    return True
+
+
+@pytest.fixture(scope="module")
+def installed():
+    """The example installed into the running interpreter's environment (once; kept afterwards)."""
+    if not _installed_from_example():
+        install = subprocess.run(
+            [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", str(EXAMPLE)],
+            capture_output=True,
+            text=True,
+        )
+        assert install.returncode == 0, f"pip install {EXAMPLE} failed:\n{install.stdout}\n{install.stderr}"
+        importlib.invalidate_caches()
+    assert _installed_from_example()
+    from ard_pp.env import make_world
+
+    return make_world(WORLD)
+
+
+@pytest.fixture(scope="module")
+def plugin_server(installed, tmp_path_factory):
+    running = start_server(str(tmp_path_factory.mktemp("plugin") / "ard.sqlite"))
+    yield running
+    running.stop()
+
+
+@pytest.fixture()
+def plugin_client(plugin_server):
+    with ArdClient(plugin_server.address) as connection:
+        yield connection
+
+
+def test_ard_worlds_lists_the_installed_world(installed):
+    listed = subprocess.run([ARD, "worlds", "--json"], check=True, capture_output=True, text=True, timeout=300)
+    rows = {row["name"]: row for row in json.loads(listed.stdout)}
+    assert {"highway", "lavaland", WORLD} <= set(rows)
+    row = rows[WORLD]
+    assert "error" not in row, row.get("error")
+    assert row["entry_point"] == "ard_pp_point_mass.world:PointMassWorld"
+    assert row["task_dim"] == 4
+    assert row["task_fields"] == ["goal_x", "goal_y", "obstacle_x", "obstacle_y"]
+    assert row["features"] == ["goal", "obstacle", "effort"] and row["extra_features"] == ["bias"]
+    assert row["violations"] == ["collision", "far_from_goal"]
+    assert row["true_weights"] == {"goal": 1.0, "obstacle": 2.0, "effort": 0.2}
+    assert row["reward_min"] == pytest.approx(-68.0)
+    assert (row["num_initial"], row["num_devel"], row["num_deploy"]) == (2, 2000, 500)
+    assert row["difficulty"] and row["can_draw"]
+    assert row["planners"] == ["adam-60", "multistart-5x60"]
+
+
+def test_a_design_loop_on_the_plugin_world(plugin_client, installed):
+    world = installed
+    session = plugin_client.create_session(**SESSION, initial_environments=world.initial_tasks().tolist())
+    assert session.config.world == WORLD
+    assert list(session.config.features) == list(world.features)
+    assert [e.environment_id for e in session.environments] == ["env-0", "env-1"]
+
+    # The designer's proxy underweights the obstacle, which the initial environments never show.
+    proxy = {"goal": 1.0, "obstacle": 0.3, "effort": 0.2}
+    first = plugin_client.update_belief(session.session_id, proxy, ["env-0"])
+    assert first.version == 1
+    assert [f.feature for f in first.summary.features] == list(world.features)
+
+    result = plugin_client.propose_environment(session.session_id, acquisition="max_info")
+    assert result.version == 1 and len(result.proposals) == 1
+    proposal = result.proposals[0]
+    assert len(proposal.environment.task) == 4
+    assert proposal.environment_id.startswith("env-")
+
+    second = plugin_client.update_belief(session.session_id, proxy, [proposal.environment_id])
+    assert second.version == 2
+    assert len(second.environments) == 2  # joint mode: env-0 and the proposal
+
+    true_proxy = world.true_weights
+    evaluation = plugin_client.evaluate(
+        session.session_id, {"w*": true_proxy}, num_posterior_samples=4, num_deploy_tasks=10
+    )
+    assert evaluation.num_tasks == 10
+    by_label = {e.label: e for e in evaluation.evaluations}
+    assert by_label["w*"].mean_regret == pytest.approx(0.0, abs=1e-5)
+    assert set(by_label["posterior"].violations) == {"collision", "far_from_goal"}
+
+    png = plugin_client.render(proposal.environment_id, {"w*": true_proxy}, session_id=session.session_id)
+    assert png[:4] == b"\x89PNG"
+
+
+def test_an_unknown_world_is_invalid_argument_and_lists_the_installed_ones(plugin_client):
+    with pytest.raises(grpc.RpcError) as error:
+        plugin_client.create_session(world="no-such-world")
+    assert error.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    details = error.value.details()
+    assert "no-such-world" in details
+    assert WORLD in details and "lavaland" in details and "highway" in details
+    assert plugin_client.healthy()
