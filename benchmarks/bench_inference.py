@@ -1,6 +1,7 @@
-"""SIR vs SMC vs MCMC on the highway world, against a long reference posterior.
+"""SIR vs SMC vs MCMC on any world, against a long reference posterior (the highway by default).
 
-A simulated designer (SPEC §4) gives proxies on T1, T2 and then fixed random devel environments.
+A simulated designer (SPEC §4) gives proxies on the world's initial environments (the highway's
+T1, T2; `--world lavaland` for Lavaland's two lava-free maps) and then fixed random devel ones.
 After 2, 5 and 10 observations every backend is run `--repeats` times (different seeds) and
 compared with a reference posterior: error of the posterior mean and sd per feature in units of
 the reference sd (the worst over the repeats), the energy distance between the two (standardised
@@ -27,10 +28,10 @@ import time
 
 import jax
 import numpy as np
-from common import add_planner_arguments, emit, planner_from_args
+from common import add_planner_arguments, emit, planner_from_args, world_from_args
 
 from ard_pp import diagnostics
-from ard_pp.env.highway import INITIAL_TASKS, TRUE_WEIGHTS, HighwayWorld
+from ard_pp.env import true_weight_vector
 from ard_pp.evidence import environment_set, new_evidence, observe, plan_normalisers, simulated_proxy
 from ard_pp.infer import NUTSSettings, RWMSettings, SIRSettings, SMCSettings, infer
 from ard_pp.model import ModelConfig
@@ -147,13 +148,13 @@ def gather_evidence(world, model, planner, num_observations: int, progress: bool
     """Evidence snapshots after each simulated observation (independent mode: newest env only)."""
     devel = world.devel_tasks()
     rng = np.random.default_rng(SEED)
-    tasks = np.concatenate([INITIAL_TASKS, devel[rng.choice(len(devel), num_observations, replace=False)]])
+    tasks = np.concatenate([world.initial_tasks(), devel[rng.choice(len(devel), num_observations, replace=False)]])
     evidence = new_evidence(jax.random.key(SEED), world, model, planner)
     snapshots = []
     for i in range(num_observations):
         environments = environment_set(evidence, tasks[i : i + 1])
         evidence = plan_normalisers(evidence, environments)
-        proxy = simulated_proxy(jax.random.key(SEED + i), evidence, environments, TRUE_WEIGHTS)
+        proxy = simulated_proxy(jax.random.key(SEED + i), evidence, environments, true_weight_vector(world))
         evidence = observe(evidence, proxy, environments)
         snapshots.append(evidence)
         if progress:
@@ -171,7 +172,7 @@ def update_time(snapshots, tasks, backend: str, settings, model, features) -> di
     started = time.perf_counter()
     environments = environment_set(base, tasks[5:6])
     evidence = plan_normalisers(base, environments)
-    proxy = simulated_proxy(jax.random.key(99), evidence, environments, TRUE_WEIGHTS)
+    proxy = simulated_proxy(jax.random.key(99), evidence, environments, true_weight_vector(base.world))
     evidence = observe(evidence, proxy, environments)
     planned = time.perf_counter() - started
     infer(backend, jax.random.key(2), evidence.data(), model, features, settings, previous)
@@ -190,10 +191,10 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=0, help="runs per backend and checkpoint (default 3, quick 2)")
     add_planner_arguments(parser)
     args = parser.parse_args()
-    planner = planner_from_args(args)
+    world = world_from_args(args)
+    planner = planner_from_args(args, world)
     checkpoints = [int(c) for c in args.checkpoints.split(",")]
 
-    world = HighwayWorld()
     model = ModelConfig(num_normalisers=args.normalisers)
     features = world.features
     log = lambda message: print(message, file=sys.stderr, flush=True)  # noqa: E731

@@ -21,11 +21,11 @@ import time
 import numpy as np
 from common import emit
 
-from ard_pp.env.highway import FEATURES, TRUE_WEIGHTS, HighwayWorld
+from ard_pp.env import make_world
 from service.client import ArdClient
 from service.launcher import SMALL_SESSION, start_server
 
-TRUE_PROXY = dict(zip(FEATURES, TRUE_WEIGHTS.tolist()))
+TRUE_PROXY = dict(make_world("highway").true_weights)
 
 
 def percentiles(values) -> dict:
@@ -42,7 +42,8 @@ def main() -> int:
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
 
-    tasks = HighwayWorld().deploy_tasks()[:: 91476 // (args.updates + 2)]
+    deploy = make_world("highway").deploy_tasks()
+    tasks = deploy[:: len(deploy) // (args.updates + 2)]
     with tempfile.TemporaryDirectory() as folder:
         server = start_server(os.path.join(folder, "ard.sqlite"), "--workers", "4")
         try:

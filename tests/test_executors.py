@@ -59,6 +59,19 @@ def test_ray_executor_plans_what_the_local_executor_plans(batch, local_result, r
     assert seen[-1] == (40, 40) and len(seen) >= 5  # one report per chunk
 
 
+def test_ray_and_threads_plan_lavaland_exactly_alike(ray_executor):
+    """Executors chunk any world's planning: Lavaland's exact plans are bit-identical everywhere."""
+    from ard_pp.env.lavaland import ExactPlanner, LavalandWorld
+
+    world, planner = LavalandWorld(), ExactPlanner(chunk_sizes=(1, 8))
+    tasks = world.devel_tasks()[:40]
+    weights = np.exp(np.random.default_rng(4).normal(size=(40, 4))).astype(np.float32)
+    local = plan_trajectories(weights, tasks, planner, world, executor=LocalExecutor(num_threads=2))
+    remote = plan_trajectories(weights, tasks, planner, world, executor=ray_executor)
+    np.testing.assert_array_equal(remote.states, local.states)
+    np.testing.assert_array_equal(remote.features, local.features)
+
+
 def test_a_worker_that_dies_mid_batch_is_retried(batch, local_result, ray_executor, tmp_path):
     from ard_pp.executors import RayExecutor
 

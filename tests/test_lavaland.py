@@ -117,7 +117,10 @@ def test_generator_is_seeded_and_follows_the_spec():
     assert not set(map(bytes, deploy[:500])) & set(map(bytes, devel))
     # The hash is the documented one (a world in another language must reproduce it).
     assert [int(x) for x in lv.hash32(np.array([0, 1, 2, 123456789], np.uint32))] == [
-        0x0, 0x688990C0, 0xD1132181, 0xA8F1DB88
+        0x0,
+        0x688990C0,
+        0xD1132181,
+        0xA8F1DB88,
     ]
     expected = lv.hash32(lv.hash32(np.array([3 + 0x9E3779B9], np.uint32)) + np.arange(2, dtype=np.uint32))
     np.testing.assert_array_equal(lv.map_draws(np.array([3]), 2)[0], expected)
@@ -177,8 +180,9 @@ def test_picture_shows_terrain_and_paths():
 
     world = LavalandWorld()
     task = world.devel_tasks()[3]
-    plans = plan_trajectories(np.array([[1.0, 0.1, 0.4, 4.0], [1.0, 0.1, 0.4, 0.01]], np.float32), np.stack([task] * 2),
-                              world=world)
+    plans = plan_trajectories(
+        np.array([[1.0, 0.1, 0.4, 4.0], [1.0, 0.1, 0.4, 0.01]], np.float32), np.stack([task] * 2), world=world
+    )
     png = render_environment_png(task, {"w*": plans.states[0], "proxy": plans.states[1]}, world=world)
     image = mpimg.imread(io.BytesIO(png), format="png")
     assert image.shape[0] > 300 and image.std() > 0.1

@@ -76,7 +76,8 @@ def test_bad_lavaland_requests_are_invalid_argument(session):
     assert code == grpc.StatusCode.INVALID_ARGUMENT and "exactly one target" in message
     code, message = status_of(lambda: client.update_belief(created.session_id, TRUE, [map_[:6]]))
     assert code == grpc.StatusCode.INVALID_ARGUMENT and "102" in message
-    code, message = status_of(lambda: client.update_belief(created.session_id, {"target": 1.0, "speed": 1.0}, ["env-0"]))
+    wrong_features = {"target": 1.0, "speed": 1.0}
+    code, message = status_of(lambda: client.update_belief(created.session_id, wrong_features, ["env-0"]))
     assert code == grpc.StatusCode.INVALID_ARGUMENT and "unknown feature" in message
     code, message = status_of(lambda: client.create_session(world="lavaland", features=["target", "dist_cars"]))
     assert code == grpc.StatusCode.INVALID_ARGUMENT and "on world 'lavaland'" in message
