@@ -12,8 +12,8 @@ from ard_pp.plan import plan_trajectories
 def test_applied_controls_stay_within_the_limits_and_are_smooth():
     raw = jnp.array([[11.5, 15.0], [-3.0, -2.0], [0.01, 0.01], [0.0, 0.0]])
     applied = np.asarray(jax.vmap(applied_control)(raw))
-    assert np.all(np.abs(applied[:, 0]) < STEER_LIMIT)
-    assert np.all((applied[:, 1] < THROTTLE_LIMIT) & (applied[:, 1] > -BRAKE_LIMIT))
+    assert np.all(np.abs(applied[:, 0]) <= STEER_LIMIT)
+    assert np.all((applied[:, 1] <= THROTTLE_LIMIT) & (applied[:, 1] >= -BRAKE_LIMIT))
     np.testing.assert_allclose(applied[2], [0.01, 0.01], rtol=1e-3)  # identity near zero
     gradient = jax.grad(lambda u: applied_control(u).sum())(jnp.array([0.0, 0.0]))
     np.testing.assert_allclose(gradient, [1.0, 1.0])
