@@ -28,3 +28,17 @@ def test_render_writes_a_png_with_the_trajectories(tmp_path):
 def test_render_rejects_a_bad_task():
     with pytest.raises(ValueError, match="task must have shape"):
         render_environment_png(np.zeros(5))
+
+
+def test_importing_the_drawing_modules_leaves_the_matplotlib_backend_alone():
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import matplotlib\n"
+        "before = matplotlib.get_backend()\n"
+        "import ard_pp.render, ard_pp.figures, ard_pp.env.highway_drawing, ard_pp.env.lavaland_drawing\n"
+        "assert matplotlib.get_backend() == before == 'svg', (before, matplotlib.get_backend())\n"
+    )
+    subprocess.run([sys.executable, "-c", script], check=True, env={**os.environ, "MPLBACKEND": "svg"})
