@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ard_pp.env.base import DynamicsWorld, rollout, rollout_reward, summed_features, violation_counts
+from ard_pp.env.base import DynamicsWorld, check_chunk_sizes, rollout, rollout_reward, summed_features, violation_counts
 
 World = DynamicsWorld
 
@@ -76,8 +76,7 @@ class PlannerConfig:
             raise ValueError(f"keep_starts must be >= 1 or None, got {self.keep_starts}")
         if self.num_threads is not None and self.num_threads < 1:
             raise ValueError(f"num_threads must be >= 1 or None, got {self.num_threads}")
-        if not self.chunk_sizes or list(self.chunk_sizes) != sorted(set(self.chunk_sizes)) or self.chunk_sizes[0] < 1:
-            raise ValueError(f"chunk_sizes must be ascending positive integers, got {self.chunk_sizes}")
+        check_chunk_sizes(self.chunk_sizes)
 
 
 # The paper's settings (SPEC §3): Adam(lr 0.03, b1 0.9, b2 0.99, eps 1e-8), 200 steps, start at 1e-5.

@@ -129,6 +129,29 @@ class DynamicsWorld(World, Protocol):
         ...
 
 
+def check_feature_names(features, known) -> tuple[str, ...]:
+    """`features` as a tuple of distinct names from `known` (a world's constructor check).
+
+    Raises:
+      ValueError: empty, unknown (the message lists `known` in the order given) or repeated names.
+    """
+    features = tuple(features)
+    if not features:
+        raise ValueError("a world needs at least one feature")
+    unknown = [f for f in features if f not in known]
+    if unknown:
+        raise ValueError(f"unknown feature(s) {unknown}; known: {list(known)}")
+    if len(set(features)) != len(features):
+        raise ValueError(f"duplicate feature names in {features}")
+    return features
+
+
+def check_chunk_sizes(chunk_sizes: tuple[int, ...]) -> None:
+    """ValueError unless the planner buckets are ascending, distinct, positive integers."""
+    if not chunk_sizes or list(chunk_sizes) != sorted(set(chunk_sizes)) or chunk_sizes[0] < 1:
+        raise ValueError(f"chunk_sizes must be ascending positive integers, got {chunk_sizes}")
+
+
 def true_weight_vector(world: World, true_weights: Mapping[str, float] | None = None) -> np.ndarray:
     """w* in the world's feature order (F,), zero on active features the true reward does not use.
 

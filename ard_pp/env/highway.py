@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ard_pp import mpc
-from ard_pp.env.base import batched_feature_sums
+from ard_pp.env.base import batched_feature_sums, check_feature_names
 
 # --- geometry (SPEC §1) -------------------------------------------------------------------------
 LANE_WIDTH = 0.13
@@ -247,13 +247,7 @@ class HighwayWorld:
     def __post_init__(self) -> None:
         features = tuple(self.features)
         object.__setattr__(self, "features", features)
-        if not features:
-            raise ValueError("a world needs at least one feature")
-        unknown = [f for f in features if f not in FEATURE_FUNCTIONS]
-        if unknown:
-            raise ValueError(f"unknown feature(s) {unknown}; known: {sorted(FEATURE_FUNCTIONS)}")
-        if len(set(features)) != len(features):
-            raise ValueError(f"duplicate feature names in {features}")
+        check_feature_names(features, sorted(FEATURE_FUNCTIONS))
 
     def with_feature(self, name: str) -> HighwayWorld:
         """The same world with feature `name` appended (feature augmentation)."""

@@ -25,6 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ard_pp.env.base import check_chunk_sizes, check_feature_names
+
 DIRT, GRASS, LAVA, TARGET = 0, 1, 2, 3
 TERRAINS = ("dirt", "grass", "lava", "target")
 ACTIONS = ("up", "down", "left", "right", "stay")
@@ -72,8 +74,7 @@ class ExactPlanner:
     name: str = "exact"
 
     def __post_init__(self) -> None:
-        if not self.chunk_sizes or list(self.chunk_sizes) != sorted(set(self.chunk_sizes)) or self.chunk_sizes[0] < 1:
-            raise ValueError(f"chunk_sizes must be ascending positive integers, got {self.chunk_sizes}")
+        check_chunk_sizes(self.chunk_sizes)
 
 
 EXACT = ExactPlanner()
@@ -403,15 +404,7 @@ class LavalandWorld:
     blind_spot_label = "lava"
 
     def __post_init__(self) -> None:
-        features = tuple(self.features)
-        object.__setattr__(self, "features", features)
-        if not features:
-            raise ValueError("a world needs at least one feature")
-        unknown = [f for f in features if f not in ALL_FEATURES]
-        if unknown:
-            raise ValueError(f"unknown feature(s) {unknown}; known: {list(ALL_FEATURES)}")
-        if len(set(features)) != len(features):
-            raise ValueError(f"duplicate feature names in {features}")
+        object.__setattr__(self, "features", check_feature_names(self.features, ALL_FEATURES))
         if self.size < 2 or self.horizon < 1:
             raise ValueError(f"size must be >= 2 and horizon >= 1, got size={self.size}, horizon={self.horizon}")
 
