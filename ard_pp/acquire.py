@@ -26,7 +26,7 @@ import numpy as np
 from ard_pp.env.base import World, difficulty_of
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import ModelConfig
-from ard_pp.plan import plan_trajectories
+from ard_pp.plan import plan_product, plan_trajectories
 
 ACQUISITIONS = ("max_info", "random", "difficult", "violations")
 ENTROPIES = ("histogram", "weights")
@@ -209,13 +209,7 @@ def propose(
     num = len(particles)
     # Resampling repeats particles: plan each distinct one once per candidate, then scatter back.
     distinct, inverse = np.unique(particles, axis=0, return_inverse=True)
-    plans = plan_trajectories(
-        np.tile(np.exp(distinct), (len(candidates), 1)),
-        np.repeat(candidates, len(distinct), axis=0),
-        planner,
-        world,
-        progress,
-    )
+    plans = plan_product(np.exp(distinct), candidates, planner, world, progress)  # rows c * P + p
     features = plans.features.reshape(len(candidates), len(distinct), -1)[:, inverse.reshape(-1)]
     scores, errors = information_gain(
         jnp.asarray(particles),

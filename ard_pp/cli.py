@@ -4,6 +4,7 @@ ard demo      an assisted design session (simulated designer), max-info against 
 ard initial   plan and render a world's initial environments
 ard worlds    the installed worlds, with their features and environment size
 ard serve     the gRPC service
+ard world serve   an installed world as a WorldService (for `grpc://` worlds)
 """
 
 from __future__ import annotations
@@ -195,6 +196,10 @@ def main(argv: list[str] | None = None) -> int:
         from service.app import main as serve_main
 
         return serve_main(argv[1:])
+    if argv[:2] == ["world", "serve"]:
+        from service.world_server import main as world_serve_main
+
+        return world_serve_main(argv[2:])
     parser = argparse.ArgumentParser(prog="ard", description="Assisted reward design: inference and proposals.")
     commands = parser.add_subparsers(dest="command", required=True)
     demo = commands.add_parser("demo", help="an assisted design session with the simulated designer")
@@ -220,6 +225,9 @@ def main(argv: list[str] | None = None) -> int:
     worlds.add_argument("--json", action="store_true", help="print JSON instead of a table")
     worlds.set_defaults(handler=_worlds)
     commands.add_parser("serve", help="serve the ard.v1 gRPC API (ard serve --help)", add_help=False)
+    world = commands.add_parser("world", help="serve an installed world as an ard.v1 WorldService")
+    world_commands = world.add_subparsers(dest="world_command", required=True)
+    world_commands.add_parser("serve", help="ard world serve --world NAME --port P (see its --help)", add_help=False)
     args = parser.parse_args(argv)
     if getattr(args, "executor", "local") != "local" or getattr(args, "workers", None):
         configure_from_args(args)

@@ -16,7 +16,7 @@ import jax
 import numpy as np
 
 from ard_pp.env.base import World, true_weight_vector
-from ard_pp.plan import plan_trajectories
+from ard_pp.plan import plan_product, plan_trajectories
 
 DEPLOY_SAMPLE_SEED = 6  # the fixed key of the 500-task deploy sample: the same for every run
 
@@ -97,9 +97,7 @@ def evaluate_weights(
     """Plan each of `weights` (S, F) (linear, positive) on every reference task and score the plans."""
     weights = np.atleast_2d(np.asarray(weights, dtype=np.float32))
     num_weights, num_tasks = len(weights), len(reference.tasks)
-    plans = plan_trajectories(
-        np.repeat(weights, num_tasks, axis=0), np.tile(reference.tasks, (num_weights, 1)), planner, world, progress
-    )
+    plans = plan_product(weights, reference.tasks, planner, world, progress, task_major=False)  # rows s * T + t
     true_rewards = plans.rewards(true_weights_for(world)).reshape(num_weights, num_tasks)
     denominator = reference.true_rewards - reference.reward_min
     regret = (reference.true_rewards - true_rewards) / denominator

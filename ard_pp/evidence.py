@@ -18,7 +18,7 @@ import numpy as np
 
 from ard_pp.env.base import World, can_rescore
 from ard_pp.model import ModelConfig, ObservationData, sample_prior
-from ard_pp.plan import plan_trajectories
+from ard_pp.plan import plan_product, plan_trajectories
 from ard_pp.validation import check_tasks
 
 
@@ -154,9 +154,8 @@ def plan_normalisers(evidence: Evidence, tasks: np.ndarray, progress=None) -> Ev
         return evidence
     num_normalisers = len(evidence.normaliser_log_weights)
     pending = np.array(list(new.values()), dtype=np.float32)
-    weights = np.tile(np.exp(evidence.normaliser_log_weights), (len(pending), 1))
-    all_tasks = np.repeat(pending, num_normalisers, axis=0)
-    result = plan_trajectories(weights, all_tasks, evidence.planner, evidence.world, progress=progress)
+    weights = np.exp(evidence.normaliser_log_weights)
+    result = plan_product(weights, pending, evidence.planner, evidence.world, progress=progress)  # task-major
     features = result.features.reshape(len(pending), num_normalisers, -1)
     cache = dict(evidence.normaliser_features)
     for key, block in zip(new, features):

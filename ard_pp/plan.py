@@ -122,10 +122,58 @@ def plan_trajectories(
         if progress is not None:
             progress(done_rows, batch_size)
 
+    if callable(getattr(world, "plan_batch", None)):
+        # A world that cuts batches itself (a remote world: into messages).
+        return _result(world, world.plan_batch(config, weights, tasks, progress))
     parts = executor.map_chunks(world, config, weights, tasks, chunks, on_chunk_done)
-    controls, states, features, counts = (np.concatenate(column) for column in zip(*parts))
+    return _result(world, [np.concatenate(column) for column in zip(*parts)])
+
+
+def _result(world: World, outputs) -> PlanResult:
+    controls, states, features, counts = (np.asarray(x) for x in outputs)
     violations = {name: counts[:, i] for i, name in enumerate(world.violation_names)}
     return PlanResult(controls=controls, states=states, features=features, violations=violations)
+
+
+def plan_product(
+    weights,
+    tasks,
+    config: Any = None,
+    world: World | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    executor=None,
+    task_major: bool = True,
+) -> PlanResult:
+    """Plan every (weights p, environment c) pair of P weight vectors and C environments.
+
+    A world with a `plan_product` method (a remote one) gets the product as such, so each
+    environment is sent once; any other world plans the P * C explicit pairs.
+
+    Args:
+      weights: (P, F); tasks: (C, task_dim); config, world, progress, executor: as `plan_trajectories`.
+      task_major: rows ordered c * P + p (True) or p * C + c (False).
+
+    Returns:
+      PlanResult of batch size P * C.
+    """
+    from ard_pp.env import default_world
+
+    world = world if world is not None else default_world()
+    config = config if config is not None else world.default_planner
+    weights = check_weights(world, weights)
+    tasks = check_tasks(world, tasks)
+    num_weights, num_tasks = len(weights), len(tasks)
+    if callable(getattr(world, "plan_product", None)):
+        outputs = [np.asarray(x) for x in world.plan_product(config, weights, tasks, progress)]
+        if not task_major:
+            order = (np.arange(num_tasks)[None, :] * num_weights + np.arange(num_weights)[:, None]).reshape(-1)
+            outputs = [x[order] for x in outputs]
+        return _result(world, outputs)
+    if task_major:
+        pairs = np.tile(weights, (num_tasks, 1)), np.repeat(tasks, num_weights, axis=0)
+    else:
+        pairs = np.repeat(weights, num_tasks, axis=0), np.tile(tasks, (num_weights, 1))
+    return plan_trajectories(*pairs, config, world, progress, executor)
 
 
 __all__ = [
@@ -143,6 +191,7 @@ __all__ = [
     "build_trajectory_fn",
     "chunk_plan",
     "compiled_chunk_count",
+    "plan_product",
     "plan_trajectories",
     "starting_sequences",
 ]

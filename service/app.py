@@ -25,6 +25,7 @@ from service.ard.v1 import ard_pb2, ard_pb2_grpc
 from service.handlers import Authenticator, RewardDesignServicer
 from service.sessions import SessionManager
 from service.storage import Storage
+from service.worlds import WorldCatalog
 
 SERVICE_NAME = ard_pb2.DESCRIPTOR.services_by_name["RewardDesign"].full_name
 log = logging.getLogger("ard.service")
@@ -43,6 +44,9 @@ class ServerSettings:
     warmup: bool = True
     planner_executor: str = "local"  # where planning runs: "local" or "ray" (ard_pp.executors)
     ray_address: str | None = None
+    allowed_world_endpoints: list[str] = field(default_factory=list)  # "host:port" of WorldServices
+    world_token: str | None = None  # bearer token sent to the world endpoints
+    world_tls_ca: str | None = None  # PEM roots for TLS to the world endpoints
 
 
 async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, Storage]:
@@ -58,7 +62,12 @@ async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, 
     server = grpc.aio.server(options=options)
     storage = Storage(settings.db)
     executor = ThreadPoolExecutor(max_workers=settings.workers, thread_name_prefix="ard-compute")
-    manager = SessionManager(storage, executor)
+    root_certificates = None
+    if settings.world_tls_ca:
+        with open(settings.world_tls_ca, "rb") as handle:
+            root_certificates = handle.read()
+    worlds = WorldCatalog(tuple(settings.allowed_world_endpoints), settings.world_token, root_certificates)
+    manager = SessionManager(storage, executor, worlds)
     ard_pb2_grpc.add_RewardDesignServicer_to_server(
         RewardDesignServicer(manager, Authenticator(settings.tokens)), server
     )
@@ -127,7 +136,32 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         "--executor", default=env.get("ARD_EXECUTOR", "local"), choices=["local", "ray"], help="where planning runs"
     )
     parser.add_argument("--ray-address", default=env.get("ARD_RAY_ADDRESS"), help="Ray cluster (default: local)")
+    parser.add_argument(
+        "--allow-world-endpoint",
+        action="append",
+        default=None,
+        metavar="HOST:PORT",
+        help="a WorldService that sessions may name as grpc://HOST:PORT (repeatable; default none; "
+        "or ARD_ALLOW_WORLD_ENDPOINTS, comma-separated)",
+    )
+    parser.add_argument(
+        "--world-token-file",
+        default=env.get("ARD_WORLD_TOKEN_FILE"),
+        help="file holding the bearer token sent to world endpoints (or ARD_WORLD_TOKEN)",
+    )
+    parser.add_argument("--world-tls-ca", default=env.get("ARD_WORLD_TLS_CA"), help="PEM roots: TLS to world endpoints")
     args = parser.parse_args(argv)
+    allowed = args.allow_world_endpoint
+    if allowed is None:
+        allowed = [e for e in env.get("ARD_ALLOW_WORLD_ENDPOINTS", "").split(",") if e]
+    for endpoint in allowed:
+        host, _, port = endpoint.rpartition(":")
+        if not host or not port.isdigit():
+            parser.error(f"--allow-world-endpoint takes HOST:PORT, got {endpoint!r}")
+    world_token = env.get("ARD_WORLD_TOKEN")
+    if args.world_token_file:
+        with open(args.world_token_file) as handle:
+            world_token = handle.read().strip()
     tokens = args.token if args.token is not None else [t for t in env.get("ARD_TOKEN", "").split(",") if t]
     if bool(args.tls_cert) != bool(args.tls_key):
         parser.error("--tls-cert and --tls-key go together")
@@ -143,6 +177,9 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         warmup=not args.no_warmup,
         planner_executor=args.executor,
         ray_address=args.ray_address,
+        allowed_world_endpoints=allowed,
+        world_token=world_token,
+        world_tls_ca=args.world_tls_ca,
     )
 
 

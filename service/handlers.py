@@ -17,11 +17,17 @@ from ard_pp.env import DEFAULT_WORLD
 from service import convert
 from service.ard.v1 import ard_pb2 as pb
 from service.ard.v1 import ard_pb2_grpc
+from service.remote_world import WorldDeadlineExceeded, WorldReplyError, WorldUnavailable, planning_deadline
 from service.sessions import Cancelled, NotFound, PreconditionFailed, RequestIdReused, SessionManager, VersionConflict
+from service.worlds import EndpointNotAllowed
 
 log = logging.getLogger("ard.service")
 
 ERRORS = (
+    (EndpointNotAllowed, grpc.StatusCode.PERMISSION_DENIED),
+    (WorldUnavailable, grpc.StatusCode.UNAVAILABLE),
+    (WorldReplyError, grpc.StatusCode.FAILED_PRECONDITION),
+    (WorldDeadlineExceeded, grpc.StatusCode.DEADLINE_EXCEEDED),
     (NotFound, grpc.StatusCode.NOT_FOUND),
     (PreconditionFailed, grpc.StatusCode.FAILED_PRECONDITION),
     (VersionConflict, grpc.StatusCode.ABORTED),
@@ -78,7 +84,9 @@ def unary(method):
         if owner is None:
             await context.abort(grpc.StatusCode.UNAUTHENTICATED, "missing or invalid token (authorization: Bearer ...)")
         try:
-            return await method(self, request, context, owner)
+            # Work for this call (planning on a remote world included) ends with the call's deadline.
+            with planning_deadline(context.time_remaining()):
+                return await method(self, request, context, owner)
         except (asyncio.CancelledError, grpc.aio.AbortError):
             raise
         except Exception as error:  # translated, never leaked as a stack trace
@@ -145,7 +153,8 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServicer):
             spec = convert.propose_spec(request, live)
             return await self.manager.propose(owner, request.session_id, spec, on_progress, cancel)
 
-        task = asyncio.ensure_future(compute())
+        with planning_deadline(context.time_remaining()):
+            task = asyncio.ensure_future(compute())  # the task copies the context, deadline included
         task.add_done_callback(lambda _: loop.call_soon_threadsafe(events.put_nowait, ("done", 0, 0)))
         try:
             while True:

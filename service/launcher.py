@@ -41,19 +41,34 @@ class RunningServer:
                 self.kill()
 
 
-def start_server(db: str, *extra: str, port: int = 0, cwd: str | None = None) -> RunningServer:
-    """Start `ard serve` and wait for its 'serving on' line (which names the bound port)."""
-    args = [sys.executable, "-m", "ard_pp.cli", "serve", "--port", str(port), "--db", db, *extra]
+def start_process(args: list[str], cwd: str | None = None, what: str = "server") -> tuple[subprocess.Popen, str]:
+    """Start a process that prints a 'serving on HOST:PORT' line; returns it and "127.0.0.1:PORT"."""
     process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=cwd)
     deadline = time.time() + 120
+    lines = []
     while time.time() < deadline:
         line = process.stdout.readline()
         if not line and process.poll() is not None:
-            raise RuntimeError(f"server exited with {process.returncode}")
-        match = re.search(r"serving on ([\d.]+):(\d+)", line)
+            raise RuntimeError(f"{what} exited with {process.returncode}: {''.join(lines[-20:])}")
+        lines.append(line)
+        match = re.search(r"serving on ([\w.\[\]:-]+):(\d+)", line)
         if match:
             # Keep draining the output so the server never blocks on a full pipe.
             threading.Thread(target=lambda: [None for _ in process.stdout], daemon=True).start()
-            return RunningServer(process, f"127.0.0.1:{match.group(2)}", db, args)
+            return process, f"127.0.0.1:{match.group(2)}"
     process.kill()
-    raise RuntimeError("server did not start within 120 s")
+    raise RuntimeError(f"{what} did not start within 120 s")
+
+
+def start_server(db: str, *extra: str, port: int = 0, cwd: str | None = None) -> RunningServer:
+    """Start `ard serve` and wait for its 'serving on' line (which names the bound port)."""
+    args = [sys.executable, "-m", "ard_pp.cli", "serve", "--port", str(port), "--db", db, *extra]
+    process, address = start_process(args, cwd, "ard serve")
+    return RunningServer(process, address, db, args)
+
+
+def start_world_server(world: str = "lavaland", *extra: str, port: int = 0, cwd: str | None = None) -> RunningServer:
+    """Start `ard world serve --world WORLD` (a Python world as a WorldService) and wait until it listens."""
+    args = [sys.executable, "-m", "ard_pp.cli", "world", "serve", "--world", world, "--port", str(port), *extra]
+    process, address = start_process(args, cwd, "ard world serve")
+    return RunningServer(process, address, "", args)

@@ -8,6 +8,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ard_pp.env import DEFAULT_WORLD, make_world
+from service.remote_world import endpoint_of
 
 BACKENDS = ("sir", "smc", "mcmc", "rwm")
 MODES = ("independent", "joint")
@@ -21,6 +22,7 @@ MAX_PROPOSAL_PARTICLES = 2000
 MAX_DEPLOY_TASKS = 500
 MAX_POSTERIOR_SAMPLES = 256
 MAX_WEIGHT_VECTORS = 64
+MAX_NAME_LENGTH = 256
 
 
 class SessionSpec(BaseModel):
@@ -46,23 +48,26 @@ class SessionSpec(BaseModel):
     @model_validator(mode="before")
     @classmethod
     def _world_and_features(cls, values):
-        """The world must be installed; empty features mean the world's own defaults."""
+        """An installed world must exist and know the features (empty: the world's own defaults).
+
+        A remote world ("grpc://HOST:PORT") is checked here for its form only: the session manager
+        checks the endpoint against the allow-list before dialling, then the features
+        (`check_against_world`).
+        """
         if not isinstance(values, dict):
             return values
         values = dict(values)
         name = values.get("world") or DEFAULT_WORLD
         if not isinstance(name, str):
             raise ValueError(f"world must be a name, got {type(name).__name__}")
-        world = make_world(name)  # ValueError listing the installed worlds
+        if len(name) > MAX_NAME_LENGTH:
+            raise ValueError(f"world names have at most {MAX_NAME_LENGTH} characters, got {len(name)}")
         features = tuple(values.get("features") or ())
-        if features:
-            known = set(world.features) | set(world.extra_features)
-            unknown = [f for f in features if f not in known]
-            if unknown:
-                raise ValueError(f"unknown feature(s) {unknown} on world {name!r}; known: {sorted(known)}")
-            if len(set(features)) != len(features):
-                raise ValueError(f"features must be distinct, got {list(features)}")
-        values["world"], values["features"] = name, features or world.features
+        if endpoint_of(name) is None:
+            world = make_world(name)  # ValueError listing the installed worlds
+            check_features(features, world)
+            features = features or world.features
+        values["world"], values["features"] = name, features
         return values
 
     @field_validator("backend")
@@ -88,19 +93,21 @@ class SessionSpec(BaseModel):
 
     @model_validator(mode="after")
     def _valid_initial_environments(self) -> SessionSpec:
-        if self.initial_environments:
-            world = self.make_world()
-            for i, task in enumerate(self.initial_environments):
-                if len(task) != world.task_dim or not all(math.isfinite(x) for x in task):
-                    raise ValueError(
-                        f"initial environment {i} must be {world.task_dim} finite numbers "
-                        f"({world.name} environment), got {len(task)}"
-                    )
-            world.check_tasks(np.array(self.initial_environments, np.float32))
+        if self.initial_environments and not self.is_remote:
+            check_initial_environments(self, self.make_world())
         return self
 
-    def make_world(self):
-        """The library world of this session (its active features included)."""
+    @property
+    def is_remote(self) -> bool:
+        return endpoint_of(self.world) is not None
+
+    def make_world(self, worlds=None):
+        """The library world of this session (its active features included); remote worlds need
+        the server's `WorldCatalog`."""
+        if worlds is not None:
+            return worlds.resolve(self.world, self.features)
+        if self.is_remote:
+            raise ValueError(f"world {self.world!r} is remote: resolve it with the server's WorldCatalog")
         return make_world(self.world, self.features)
 
     @model_validator(mode="after")
@@ -108,6 +115,37 @@ class SessionSpec(BaseModel):
         if not (math.isfinite(self.prior_low) and math.isfinite(self.prior_high) and self.prior_low < self.prior_high):
             raise ValueError(f"prior bounds must be finite with low < high, got ({self.prior_low}, {self.prior_high})")
         return self
+
+
+def check_features(features: tuple[str, ...], world) -> None:
+    """ValueError unless `features` are distinct names the world knows (empty is fine: its defaults)."""
+    if not features:
+        return
+    known = set(world.features) | set(world.extra_features)
+    unknown = [f[:100] for f in features if f not in known]
+    if unknown:
+        raise ValueError(f"unknown feature(s) {unknown[:10]} on world {world.name!r}; known: {sorted(known)}")
+    if len(set(features)) != len(features):
+        raise ValueError(f"features must be distinct, got {list(features)[:20]}")
+
+
+def check_initial_environments(spec: SessionSpec, world) -> None:
+    """ValueError naming the first initial environment that is not one of `world`'s."""
+    for i, task in enumerate(spec.initial_environments):
+        if len(task) != world.task_dim or not all(math.isfinite(x) for x in task):
+            raise ValueError(
+                f"initial environment {i} must be {world.task_dim} finite numbers "
+                f"({world.name} environment), got {len(task)}"
+            )
+    world.check_tasks(np.array(spec.initial_environments, np.float32))
+
+
+def check_against_world(spec: SessionSpec, world) -> SessionSpec:
+    """A remote session's spec checked against its (now dialled) world, its features filled in."""
+    check_features(spec.features, world)
+    if spec.initial_environments:
+        check_initial_environments(spec, world)
+    return spec if spec.features else spec.model_copy(update={"features": tuple(world.features)})
 
 
 class UpdateSpec(BaseModel):

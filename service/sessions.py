@@ -9,6 +9,7 @@ Updates of one session are serialised by its lock; different sessions run concur
 from __future__ import annotations
 
 import asyncio
+import contextvars
 import hashlib
 import io
 import json
@@ -24,7 +25,7 @@ import numpy as np
 
 from ard_pp import design, diagnostics
 from ard_pp.acquire import AcquisitionSettings
-from ard_pp.env import can_draw, make_world
+from ard_pp.env import can_draw
 from ard_pp.evaluate import DeployReference, build_deploy_reference, evaluate_weights
 from ard_pp.evidence import task_key
 from ard_pp.infer import NUTSSettings, Posterior, RWMSettings, SIRSettings, SMCSettings
@@ -32,8 +33,9 @@ from ard_pp.model import ModelConfig
 from ard_pp.plan import plan_trajectories
 from ard_pp.render import render_environment_png
 from ard_pp.validation import weights_by_name
-from service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec
+from service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec, check_against_world
 from service.storage import Storage, StoredUpdate
+from service.worlds import WorldCatalog
 
 
 class NotFound(Exception):
@@ -56,8 +58,8 @@ class Cancelled(Exception):
     """The client went away; the computation stopped early."""
 
 
-def design_config(spec: SessionSpec) -> design.DesignConfig:
-    """The library configuration of a session spec."""
+def design_config(spec: SessionSpec, worlds: WorldCatalog | None = None) -> design.DesignConfig:
+    """The library configuration of a session spec (remote worlds resolved through `worlds`)."""
     if spec.backend == "sir":
         settings: Any = SIRSettings(
             num_particles=spec.num_particles or 4000, rejuvenation_steps=spec.rejuvenation_steps
@@ -69,7 +71,7 @@ def design_config(spec: SessionSpec) -> design.DesignConfig:
     else:
         settings = RWMSettings(num_draws=spec.num_particles or 40_000)
     return design.DesignConfig(
-        world=spec.make_world(),
+        world=spec.make_world(worlds),
         model=ModelConfig(
             beta=spec.beta,
             prior_low=spec.prior_low,
@@ -149,27 +151,34 @@ def request_hash(spec: UpdateSpec) -> str:
 class SessionManager:
     """Every session of this server, backed by `storage`, computing on `executor`."""
 
-    def __init__(self, storage: Storage, executor: Executor) -> None:
+    def __init__(self, storage: Storage, executor: Executor, worlds: WorldCatalog | None = None) -> None:
         self.storage = storage
         self.executor = executor
+        self.worlds = worlds if worlds is not None else WorldCatalog()
         self._live: dict[str, LiveSession] = {}
         self._references: dict[tuple[str, int], DeployReference] = {}
         self._references_lock = threading.Lock()
         self.last_compute_seconds = 0.0  # of the latest update, reported in trailing metadata
 
     async def _run(self, fn: Callable, *args):
-        return await asyncio.get_running_loop().run_in_executor(self.executor, fn, *args)
+        # The caller's context (its planning deadline) goes with the work to the compute thread.
+        context = contextvars.copy_context()
+        return await asyncio.get_running_loop().run_in_executor(self.executor, context.run, fn, *args)
 
     # --- lifecycle --------------------------------------------------------------------------------
 
     async def create(self, owner: str, spec: SessionSpec) -> LiveSession:
         session_id = uuid.uuid4().hex[:16]
         create_time = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+        self.worlds.check_allowed(spec.world)  # before anything is dialled
+        world = await self._run(spec.make_world, self.worlds)
+        if spec.is_remote:
+            spec = check_against_world(spec, world)
         live = LiveSession(session_id, owner, spec, create_time, [])
         # A session that names no initial environments starts from the world's own.
-        live.register(spec.initial_environments or spec.make_world().initial_tasks().tolist())
+        live.register(spec.initial_environments or (await self._run(world.initial_tasks)).tolist())
         # Drawing the normalisers is cheap; planning them waits for the first update.
-        live.state = await self._run(design.start_session, design_config(spec), spec.seed)
+        live.state = await self._run(design.start_session, design_config(spec, self.worlds), spec.seed)
         self.storage.create_session(session_id, owner, spec.model_dump(mode="json"), create_time, live.environments)
         self._live[session_id] = live
         return live
@@ -206,7 +215,7 @@ class SessionManager:
         return live.state
 
     def _replay(self, live: LiveSession) -> design.DesignSession:
-        state = design.start_session(design_config(live.spec), live.spec.seed)
+        state = design.start_session(design_config(live.spec, self.worlds), live.spec.seed)
         for stored in self.storage.updates(live.session_id):
             state = self._apply(state, UpdateSpec(**stored.request))
         return state
@@ -323,7 +332,7 @@ class SessionManager:
         key = (world_name, num_tasks)
         with self._references_lock:
             if key not in self._references:
-                world = make_world(world_name)
+                world = self.worlds.resolve(world_name)
                 self._references[key] = build_deploy_reference(world, world.default_planner, num_tasks=num_tasks)
             return self._references[key]
 
@@ -350,8 +359,10 @@ class SessionManager:
         return await self._run(compute)
 
     async def render(self, world_name: str, world_features: tuple[str, ...], task, weights, title: str) -> bytes:
-        world = make_world(world_name, world_features)
-        if not can_draw(world):
+        self.worlds.check_allowed(world_name)
+        world = await self._run(self.worlds.resolve, world_name, world_features)
+        remote = callable(getattr(world, "render_png", None))
+        if not (world.can_render if remote else can_draw(world)):
             raise PreconditionFailed(f"world {world.name!r} cannot draw environments")
         vectors = [weights_by_name(world, w) for _, w in weights]  # ValueError before any planning
         if len(task) != world.task_dim:
@@ -359,6 +370,11 @@ class SessionManager:
         world.check_tasks(np.asarray(task, np.float32).reshape(1, -1))
 
         def compute():
+            if remote:
+                labelled = [
+                    (label, dict(zip(world.features, map(float, v)))) for (label, _), v in zip(weights, vectors)
+                ]
+                return world.render_png(task, labelled, title)
             trajectories = {}
             if vectors:
                 plans = plan_trajectories(

@@ -1,0 +1,244 @@
+"""`ard world serve`: any installed world as an ard.v1 WorldService (world.proto).
+
+    ard world serve --world lavaland --port 50061 [--host 127.0.0.1] [--token T] [--tls-cert C --tls-key K]
+
+Planning can then live on another machine (one with a GPU, say) than the RewardDesign service,
+which dials it as the world "grpc://HOST:PORT" (`ard serve --allow-world-endpoint HOST:PORT`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+from concurrent import futures
+from functools import lru_cache
+
+import grpc
+import numpy as np
+from grpc_health.v1 import health, health_pb2, health_pb2_grpc
+
+from ard_pp.env import World, can_draw, difficulty_of, make_world
+from ard_pp.plan import plan_product, plan_trajectories
+from service.ard.v1 import world_pb2 as wpb
+from service.ard.v1 import world_pb2_grpc
+from service.handlers import Authenticator
+
+log = logging.getLogger("ard.world_server")
+SERVICE_NAME = wpb.DESCRIPTOR.services_by_name["WorldService"].full_name
+MAX_PAGE = 5000
+ROWS_PER_BLOCK = 8192  # rows per streamed PlanResponse: ~0.5 MB on Lavaland
+
+
+class InvalidRequest(Exception):
+    """A request the world cannot plan (INVALID_ARGUMENT)."""
+
+
+class WorldServicer(world_pb2_grpc.WorldServiceServicer):
+    """Serves one installed world; requests may choose any ordered subset of its features."""
+
+    def __init__(self, world: World, tokens: list[str] | None = None) -> None:
+        self.world = world
+        self.all_features = tuple(world.features) + tuple(world.extra_features)
+        self.auth = Authenticator(tokens or [])
+        self._sets_lock = threading.Lock()
+
+    @lru_cache(maxsize=16)  # noqa: B019 - one servicer per process; the worlds are small values
+    def world_with(self, features: tuple[str, ...]) -> World:
+        return make_world(self.world.name, features)
+
+    def sets(self, environment_set: int) -> np.ndarray:
+        with self._sets_lock:  # the first call generates the set
+            if environment_set == wpb.ENVIRONMENT_SET_INITIAL:
+                return self.world.initial_tasks()
+            if environment_set == wpb.ENVIRONMENT_SET_CANDIDATE:
+                return self.world.devel_tasks()
+            if environment_set == wpb.ENVIRONMENT_SET_DEPLOY:
+                return self.world.deploy_tasks()
+        raise InvalidRequest(f"unknown environment set {environment_set}")
+
+    def _authorise(self, context) -> None:
+        if self.auth.owner(context) is None:
+            context.abort(grpc.StatusCode.UNAUTHENTICATED, "missing or invalid token (authorization: Bearer ...)")
+
+    def DescribeWorld(self, request, context):
+        self._authorise(context)
+        world = self.world
+        true_weights = world.true_weights or {}
+        return wpb.DescribeWorldResponse(
+            name=world.name,
+            features=world.features,
+            extra_features=world.extra_features,
+            environment_fields=world.task_fields,
+            violation_names=world.violation_names,
+            num_initial_environments=len(world.initial_tasks()),
+            num_candidate_environments=len(world.devel_tasks()),
+            num_deploy_environments=len(world.deploy_tasks()),
+            reward_min=world.reward_min,
+            true_weights=true_weights,
+            has_difficulty=callable(getattr(world, "difficulty", None)),
+            can_render=can_draw(world),
+        )
+
+    def GetEnvironments(self, request, context):
+        self._authorise(context)
+        try:
+            tasks = self.sets(request.environment_set)
+        except InvalidRequest as error:
+            context.abort(grpc.StatusCode.INVALID_ARGUMENT, str(error))
+        stop = min(len(tasks), request.offset + max(1, min(request.limit or MAX_PAGE, MAX_PAGE)))
+        page = tasks[request.offset : stop]
+        difficulty = []
+        if request.environment_set == wpb.ENVIRONMENT_SET_CANDIDATE and callable(
+            getattr(self.world, "difficulty", None)
+        ):
+            difficulty = difficulty_of(self.world, page)
+        return wpb.GetEnvironmentsResponse(
+            offset=request.offset, count=len(page), values=page.ravel().astype(np.float64), difficulty=difficulty
+        )
+
+    def _environments(self, source: wpb.PlanEnvironments) -> np.ndarray:
+        kind = source.WhichOneof("source")
+        if kind == "values":
+            values = np.asarray(source.values.values, np.float32)
+            if len(values) % self.world.task_dim:
+                raise InvalidRequest(f"{len(values)} environment values are not rows of {self.world.task_dim}")
+            return values.reshape(-1, self.world.task_dim)
+        if kind == "indices":
+            tasks = self.sets(source.indices.environment_set)
+            index = np.asarray(source.indices.indices, np.int64)
+            if index.size and index.max() >= len(tasks):
+                raise InvalidRequest(f"environment index {int(index.max())} is outside the set of {len(tasks)}")
+            return tasks[index]
+        raise InvalidRequest("the request names no environments")
+
+    def _plan(self, request: wpb.PlanRequest):
+        features = tuple(request.features)
+        unknown = [f for f in features if f not in self.all_features]
+        if not features or unknown or len(set(features)) != len(features):
+            raise InvalidRequest(f"features must be distinct names of {list(self.all_features)}, got {list(features)}")
+        world = self.world_with(features)
+        weights = np.asarray(request.weights, np.float32)
+        if len(weights) % len(features) or not len(weights):
+            raise InvalidRequest(f"{len(weights)} weights are not rows of {len(features)} features")
+        weights = weights.reshape(-1, len(features))
+        tasks = self._environments(request.environments)
+        try:
+            if request.layout == wpb.PLAN_LAYOUT_PAIRS:
+                if len(tasks) != len(weights):
+                    raise InvalidRequest(
+                        f"pairs need as many environments as weights, got {len(tasks)} and {len(weights)}"
+                    )
+                result = plan_trajectories(weights, tasks, None, world)
+            elif request.layout == wpb.PLAN_LAYOUT_PRODUCT:
+                result = plan_product(weights, tasks, None, world)
+            else:
+                raise InvalidRequest("layout must be PLAN_LAYOUT_PAIRS or PLAN_LAYOUT_PRODUCT")
+        except ValueError as error:  # the library's checks of weights and environments
+            raise InvalidRequest(str(error)[:1000]) from None
+        counts = np.stack([result.violations[name] for name in world.violation_names], axis=1)
+        return features, result.features, counts
+
+    def Plan(self, request, context):
+        self._authorise(context)
+        try:
+            features, sums, counts = self._plan(request)
+        except InvalidRequest as error:
+            context.abort(grpc.StatusCode.INVALID_ARGUMENT, str(error))
+        for start in range(0, len(sums), ROWS_PER_BLOCK):
+            stop = min(start + ROWS_PER_BLOCK, len(sums))
+            yield wpb.PlanResponse(
+                first_row=start,
+                num_rows=stop - start,
+                features=features,
+                feature_sums=sums[start:stop].ravel().astype(np.float64),
+                violation_counts=counts[start:stop].ravel().astype(np.float64),
+            )
+
+    def RenderEnvironment(self, request, context):
+        self._authorise(context)
+        if not can_draw(self.world):
+            context.abort(grpc.StatusCode.UNIMPLEMENTED, f"world {self.world.name!r} cannot draw")
+        from ard_pp.render import render_environment_png
+        from ard_pp.validation import check_tasks, weights_by_name
+
+        try:
+            task = check_tasks(self.world, np.asarray(request.environment, np.float32).reshape(1, -1), "environment")
+            vectors = [weights_by_name(self.world, dict(w.weights)) for w in request.weights]
+            trajectories = {}
+            if vectors:
+                plans = plan_trajectories(np.array(vectors), np.repeat(task, len(vectors), 0), None, self.world)
+                labels = [w.label or f"weights {i}" for i, w in enumerate(request.weights)]
+                trajectories = dict(zip(labels, plans.states))
+        except ValueError as error:
+            context.abort(grpc.StatusCode.INVALID_ARGUMENT, str(error)[:1000])
+        png = render_environment_png(task[0], trajectories, title=request.title or None, world=self.world)
+        return wpb.RenderEnvironmentResponse(png=png)
+
+
+def build_world_server(servicer: WorldServicer, host: str, port: int, tls_cert=None, tls_key=None, workers: int = 4):
+    """A gRPC server of `servicer` with health checking, not yet started; returns (server, bound port)."""
+    options = [
+        ("grpc.max_receive_message_length", 64 * 1024 * 1024),
+        ("grpc.max_send_message_length", 64 * 1024 * 1024),
+    ]
+    server = grpc.server(futures.ThreadPoolExecutor(max_workers=workers), options=options)
+    world_pb2_grpc.add_WorldServiceServicer_to_server(servicer, server)
+    health_servicer = health.HealthServicer()
+    health_pb2_grpc.add_HealthServicer_to_server(health_servicer, server)
+    health_servicer.set(SERVICE_NAME, health_pb2.HealthCheckResponse.SERVING)
+    health_servicer.set("", health_pb2.HealthCheckResponse.SERVING)
+    address = f"{host}:{port}"
+    if tls_cert and tls_key:
+        with open(tls_key, "rb") as key, open(tls_cert, "rb") as cert:
+            bound = server.add_secure_port(address, grpc.ssl_server_credentials([(key.read(), cert.read())]))
+    else:
+        bound = server.add_insecure_port(address)
+    return server, bound
+
+
+def main(argv: list[str] | None = None) -> int:
+    env = os.environ
+    parser = argparse.ArgumentParser(
+        prog="ard world serve", description="Serve an installed world as an ard.v1 WorldService."
+    )
+    parser.add_argument("--world", default="lavaland", help="an installed world (`ard worlds`)")
+    parser.add_argument(
+        "--host", default=env.get("ARD_WORLD_HOST", "127.0.0.1"), help="bind address (default 127.0.0.1)"
+    )
+    parser.add_argument("--port", type=int, default=int(env.get("ARD_WORLD_PORT", "50061")), help="0 picks a free port")
+    parser.add_argument(
+        "--token", action="append", default=None, help="accepted bearer token (repeatable; or ARD_WORLD_TOKEN)"
+    )
+    parser.add_argument("--tls-cert", default=env.get("ARD_WORLD_TLS_CERT"), help="PEM certificate (with --tls-key)")
+    parser.add_argument("--tls-key", default=env.get("ARD_WORLD_TLS_KEY"), help="PEM private key")
+    parser.add_argument("--workers", type=int, default=4, help="requests served at once")
+    args = parser.parse_args(argv)
+    if bool(args.tls_cert) != bool(args.tls_key):
+        parser.error("--tls-cert and --tls-key go together")
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        world = make_world(args.world)
+    except ValueError as error:
+        parser.error(str(error))
+    tokens = args.token if args.token is not None else [t for t in env.get("ARD_WORLD_TOKEN", "").split(",") if t]
+    server, port = build_world_server(
+        WorldServicer(world, tokens), args.host, args.port, args.tls_cert, args.tls_key, args.workers
+    )
+    server.start()
+    # One line that tools (and tests) can wait for, like `ard serve`'s.
+    sys.stdout.write(f"world {world.name} serving on {args.host}:{port}\n")
+    sys.stdout.flush()
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    stop.wait()
+    server.stop(grace=2).wait()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

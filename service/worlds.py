@@ -1,0 +1,69 @@
+"""The worlds a server can reach: installed ones by name, remote ones only where the operator allowed.
+
+A session names its world: an installed world ("highway", "lavaland", ... `ard worlds`) or a
+WorldService endpoint "grpc://HOST:PORT". The server dials an endpoint only if it was started with
+`--allow-world-endpoint HOST:PORT`: a client can never make the server connect somewhere of its
+choosing (PermissionDenied, checked before anything is dialled).
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+from ard_pp.env import World, make_world
+from service.remote_world import RemoteWorld, WorldConnection, endpoint_of
+
+
+class EndpointNotAllowed(Exception):
+    """A session named a world endpoint the operator did not allow (PERMISSION_DENIED)."""
+
+
+@dataclass
+class WorldCatalog:
+    """Resolves world names; one shared connection per allowed endpoint.
+
+    Attributes:
+      allowed_endpoints: "host:port" endpoints sessions may name as grpc://host:port.
+      token: bearer token sent to every world endpoint (None: none).
+      root_certificates: PEM roots for TLS to the worlds (None: plaintext).
+    """
+
+    allowed_endpoints: tuple[str, ...] = ()
+    token: str | None = None
+    root_certificates: bytes | None = None
+    _connections: dict[str, WorldConnection] = field(default_factory=dict, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def check_allowed(self, name: str) -> str | None:
+        """The endpoint of a remote world name (None for installed worlds).
+
+        Raises:
+          ValueError: a malformed grpc:// name. EndpointNotAllowed: an endpoint not allowed.
+        """
+        endpoint = endpoint_of(name)
+        if endpoint is not None and endpoint not in self.allowed_endpoints:
+            allowed = ", ".join(self.allowed_endpoints) or "none"
+            raise EndpointNotAllowed(
+                f"world endpoint {endpoint[:200]!r} is not allowed on this server (allowed: {allowed}); "
+                "the operator allows one with `ard serve --allow-world-endpoint HOST:PORT`"
+            )
+        return endpoint
+
+    def resolve(self, name: str, features=None) -> World:
+        """The world `name` with active `features` (the world's defaults when empty)."""
+        endpoint = self.check_allowed(name)
+        if endpoint is None:
+            return make_world(name, features)
+        with self._lock:
+            connection = self._connections.get(endpoint)
+            if connection is None:
+                connection = WorldConnection(endpoint, token=self.token, root_certificates=self.root_certificates)
+                self._connections[endpoint] = connection
+        return RemoteWorld(endpoint, tuple(features or connection.description.features), connection)
+
+    def close(self) -> None:
+        with self._lock:
+            for connection in self._connections.values():
+                connection.close()
+            self._connections.clear()

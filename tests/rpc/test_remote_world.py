@@ -1,0 +1,263 @@
+"""Remote worlds: the ard server planning through a WorldService in another process.
+
+Real processes throughout: `ard serve`, `ard world serve --world lavaland` (a Python world), the
+JavaScript Lavaland (clients/node/lavaland_world.js) and, for the fault tests, a Lavaland world that
+misbehaves on purpose (faulty_world.py). Clients talk to `ard serve` over real channels.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import sys
+import threading
+import time
+
+import grpc
+import numpy as np
+import pytest
+from server_helpers import ROOT
+
+from ard_pp.env.lavaland import LavalandWorld
+from service.launcher import start_process, start_server, start_world_server
+
+TRUE = {"target": 1.0, "dirt": 0.1, "grass": 0.4, "lava": 4.0}
+LAVA_BLIND = {**TRUE, "lava": 0.01}
+SMALL = {
+    "num_normalisers": 200,
+    "num_particles": 500,
+    "rejuvenation_steps": 2,
+    "num_candidates": 16,
+    "num_proposal_particles": 50,
+    "seed": 11,
+}
+
+
+def status_of(call):
+    with pytest.raises(grpc.RpcError) as error:
+        call()
+    return error.value.code(), error.value.details()
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def start_faulty_world(fault: str, *extra: str, port: int = 0):
+    from service.launcher import RunningServer
+
+    args = [sys.executable, os.path.join(ROOT, "tests", "rpc", "faulty_world.py"), "--fault", fault]
+    args += ["--port", str(port), *extra]
+    process, address = start_process(args, what="faulty world")
+    return RunningServer(process, address, "", args)
+
+
+def start_js_world():
+    from service.launcher import RunningServer
+
+    if shutil.which("node") is None:
+        pytest.fail("the JavaScript world needs Node.js (make test installs its packages)")
+    args = ["node", os.path.join(ROOT, "clients", "node", "lavaland_world.js"), "--port", "0"]
+    process, address = start_process(args, what="JavaScript Lavaland world")
+    return RunningServer(process, address, "", args)
+
+
+@pytest.fixture(scope="module")
+def worlds():
+    """The Python world, the JavaScript world, and an ard server that may dial both (and a dead port)."""
+    python_world, js_world = start_world_server("lavaland"), start_js_world()
+    yield python_world, js_world
+    python_world.stop()
+    js_world.stop()
+
+
+@pytest.fixture(scope="module")
+def ard(worlds, tmp_path_factory):
+    python_world, js_world = worlds
+    allowed = ["--allow-world-endpoint", python_world.address, "--allow-world-endpoint", js_world.address]
+    running = start_server(str(tmp_path_factory.mktemp("remote") / "ard.sqlite"), *allowed)
+    yield running
+    running.stop()
+
+
+@pytest.fixture()
+def client(ard):
+    from service.client import ArdClient
+
+    with ArdClient(ard.address) as connection:
+        yield connection
+
+
+def tasks_of(proposals) -> np.ndarray:
+    return np.array([list(p.environment.task) for p in proposals], np.float32)
+
+
+def test_a_design_loop_through_the_python_world(client, worlds):
+    python_world, _ = worlds
+    created = client.create_session(**{**SMALL, "world": f"grpc://{python_world.address}", "mode": "joint"})
+    assert created.config.world == f"grpc://{python_world.address}"
+    assert list(created.features) == list(TRUE)  # the world's own defaults, from DescribeWorld
+    assert [e.environment_id for e in created.environments] == ["env-0", "env-1"]  # its initial set
+    sid = created.session_id
+    first = client.update_belief(sid, LAVA_BLIND, ["env-0", "env-1"])
+    assert first.version == 1 and np.isfinite(first.evidence_increment)
+    for acquisition in ("max_info", "random", "difficult", "violations"):
+        result = client.propose_environment(sid, acquisition=acquisition, top_k=2)
+        assert len(result.proposals) == 2, acquisition
+        LavalandWorld().check_tasks(tasks_of(result.proposals))
+    best = client.propose_environment(sid).proposals[0]
+    second = client.update_belief(sid, TRUE, [best.environment_id], request_id="loop-2")
+    assert second.version == 2
+    evaluation = client.evaluate(sid, {"w*": TRUE}, num_posterior_samples=4, num_deploy_tasks=20)
+    regret = {e.label: e.mean_regret for e in evaluation.evaluations}
+    assert regret["w*"] == 0.0 and set(regret) == {"w*", "posterior"}
+    png = client.render(best.environment_id, {"w*": TRUE}, session_id=sid)
+    assert png[:4] == b"\x89PNG"
+    # Feature augmentation: old proxies are re-scored from the world's all-feature sums.
+    third = client.update_belief(sid, {**TRUE, "near_lava": 0.5}, [best.environment_id], add_feature="near_lava")
+    assert [f.feature for f in third.summary.features] == [*TRUE, "near_lava"]
+
+
+def test_the_javascript_world_gives_the_in_process_session_bit_for_bit(client, worlds):
+    """Same seed, same proxies: posterior summaries and proposals equal to the last bit.
+
+    Compared exactly: every FeatureSummary field (mean, sd, interval, ess, rhat NaN-ness, E[w]),
+    the evidence increment, and each proposal's environment, score and standard error. Lavaland's
+    feature counts are integers and the JavaScript planner rounds every step to float32 as XLA
+    does, so nothing is left to tolerance.
+    """
+    _, js_world = worlds
+
+    def run(world: str):
+        created = client.create_session(**{**SMALL, "world": world})
+        sid = created.session_id
+        rows = [client.update_belief(sid, LAVA_BLIND, ["env-0"])]
+        proposals = [client.propose_environment(sid, top_k=3)]
+        rows.append(client.update_belief(sid, TRUE, [proposals[0].proposals[0].environment_id]))
+        proposals.append(client.propose_environment(sid, top_k=3))
+        proposals.append(client.propose_environment(sid, acquisition="random", top_k=3))
+        return rows, proposals
+
+    local_rows, local_proposals = run("lavaland")
+    remote_rows, remote_proposals = run(f"grpc://{js_world.address}")
+    for local, remote in zip(local_rows, remote_rows):
+        assert local.evidence_increment == remote.evidence_increment
+        for a, b in zip(local.summary.features, remote.summary.features, strict=True):
+            fields = ("feature", "mean", "sd", "interval_low", "interval_high", "ess", "weight_mean")
+            assert [getattr(a, f) for f in fields] == [getattr(b, f) for f in fields]
+            assert np.isnan(a.rhat) == np.isnan(b.rhat)
+    for local, remote in zip(local_proposals, remote_proposals):
+        assert np.array_equal(tasks_of(local.proposals), tasks_of(remote.proposals))
+        assert [p.score for p in local.proposals] == [p.score for p in remote.proposals]
+        assert [p.standard_error for p in local.proposals] == [p.standard_error for p in remote.proposals]
+
+
+def test_a_session_cannot_name_an_endpoint_that_is_not_allowed(client):
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen()
+    listener.settimeout(1.0)
+    port = listener.getsockname()[1]
+    try:
+        code, message = status_of(lambda: client.create_session(**{**SMALL, "world": f"grpc://127.0.0.1:{port}"}))
+        assert code == grpc.StatusCode.PERMISSION_DENIED
+        assert f"127.0.0.1:{port}" in message and "--allow-world-endpoint" in message
+        with pytest.raises(TimeoutError):
+            listener.accept()  # nothing was dialled
+    finally:
+        listener.close()
+    code, message = status_of(lambda: client.create_session(world="grpc://no-port"))
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and "grpc://HOST:PORT" in message
+
+
+@pytest.fixture()
+def fault_server(tmp_path):
+    """An ard server allowed to dial one port, where the tests start (and kill) worlds."""
+    port = free_port()
+    running = start_server(str(tmp_path / "ard.sqlite"), "--allow-world-endpoint", f"127.0.0.1:{port}")
+    yield running, port
+    running.stop()
+
+
+def test_a_world_killed_mid_update_leaves_the_session_as_it_was(fault_server, tmp_path):
+    from service.client import ArdClient
+
+    ard, port = fault_server
+    log = tmp_path / "plan.log"
+    world = start_faulty_world("slow", "--delay", "2", "--log", str(log), port=port)
+    with ArdClient(ard.address) as client:
+        sid = client.create_session(**{**SMALL, "world": f"grpc://127.0.0.1:{port}"}).session_id
+        outcome = {}
+
+        def update():
+            try:
+                outcome["reply"] = client.update_belief(sid, LAVA_BLIND, ["env-0"], request_id="first")
+            except grpc.RpcError as error:
+                outcome["error"] = error
+
+        thread = threading.Thread(target=update)
+        thread.start()
+        deadline = time.time() + 60
+        while not (log.exists() and "start" in log.read_text()) and time.time() < deadline:
+            time.sleep(0.05)
+        world.kill()  # in the middle of a Plan call
+        thread.join(timeout=60)
+        error = outcome["error"]
+        assert error.code() == grpc.StatusCode.UNAVAILABLE
+        assert f"127.0.0.1:{port}" in error.details()
+        assert client.get_session(sid).version == 0
+        code, _ = status_of(lambda: client.get_posterior(sid))
+        assert code == grpc.StatusCode.FAILED_PRECONDITION  # nothing was stored
+
+        revived = start_world_server("lavaland", port=port)
+        try:
+            reply = client.update_belief(sid, LAVA_BLIND, ["env-0"], request_id="first")
+            assert reply.version == 1
+            again = client.update_belief(sid, LAVA_BLIND, ["env-0"], request_id="first")
+            assert again.SerializeToString() == reply.SerializeToString()  # applied once
+        finally:
+            revived.stop()
+
+
+@pytest.mark.parametrize(
+    "fault, problem",
+    [("nan", "non-finite"), ("shape", "feature sums"), ("names", "not_a_feature")],
+)
+def test_a_world_answering_wrong_replies_is_a_failed_precondition(fault_server, fault, problem):
+    from service.client import ArdClient
+
+    ard, port = fault_server
+    world = start_faulty_world(fault, port=port)
+    try:
+        with ArdClient(ard.address) as client:
+            sid = client.create_session(**{**SMALL, "world": f"grpc://127.0.0.1:{port}"}).session_id
+            code, message = status_of(lambda: client.update_belief(sid, LAVA_BLIND, ["env-0"]))
+            assert code == grpc.StatusCode.FAILED_PRECONDITION
+            assert problem in message and f"127.0.0.1:{port}" in message
+            assert client.get_session(sid).version == 0
+    finally:
+        world.stop()
+
+
+def test_a_world_slower_than_the_deadline_is_no_longer_asked(fault_server, tmp_path):
+    from service.client import ArdClient
+
+    ard, port = fault_server
+    log = tmp_path / "plan.log"
+    world = start_faulty_world("slow", "--delay", "4", "--log", str(log), port=port)
+    try:
+        with ArdClient(ard.address) as client:
+            sid = client.create_session(**{**SMALL, "world": f"grpc://127.0.0.1:{port}"}).session_id
+            code, _ = status_of(lambda: client.update_belief(sid, LAVA_BLIND, ["env-0"], timeout=1.5))
+            assert code == grpc.StatusCode.DEADLINE_EXCEEDED
+            time.sleep(6)  # long enough for any further request to have been sent
+            starts = log.read_text().count("start")
+            assert 1 <= starts <= 2  # the requests in flight at the deadline (max_in_flight), no more
+            time.sleep(2)
+            assert log.read_text().count("start") == starts
+            assert client.get_session(sid).version == 0
+    finally:
+        world.stop()
