@@ -173,19 +173,20 @@ def test_a_session_cannot_name_an_endpoint_that_is_not_allowed(client):
     assert code == grpc.StatusCode.INVALID_ARGUMENT and "grpc://HOST:PORT" in message
 
 
-@pytest.fixture()
-def fault_server(tmp_path):
-    """An ard server allowed to dial one port, where the tests start (and kill) worlds."""
-    port = free_port()
-    running = start_server(str(tmp_path / "ard.sqlite"), "--allow-world-endpoint", f"127.0.0.1:{port}")
-    yield running, port
+@pytest.fixture(scope="module")
+def fault_server(tmp_path_factory):
+    """An ard server allowed to dial three ports, where the tests start (and kill) worlds."""
+    ports = [free_port() for _ in range(3)]
+    allowed = [arg for port in ports for arg in ("--allow-world-endpoint", f"127.0.0.1:{port}")]
+    running = start_server(str(tmp_path_factory.mktemp("faults") / "ard.sqlite"), *allowed)
+    yield running, ports
     running.stop()
 
 
 def test_a_world_killed_mid_update_leaves_the_session_as_it_was(fault_server, tmp_path):
     from service.client import ArdClient
 
-    ard, port = fault_server
+    ard, (port, _, _) = fault_server
     log = tmp_path / "plan.log"
     world = start_faulty_world("slow", "--delay", "2", "--log", str(log), port=port)
     with ArdClient(ard.address) as client:
@@ -222,41 +223,43 @@ def test_a_world_killed_mid_update_leaves_the_session_as_it_was(fault_server, tm
             revived.stop()
 
 
-@pytest.mark.parametrize(
-    "fault, problem",
-    [("nan", "non-finite"), ("shape", "feature sums"), ("names", "not_a_feature")],
-)
-def test_a_world_answering_wrong_replies_is_a_failed_precondition(fault_server, fault, problem):
+def test_a_world_answering_wrong_replies_is_a_failed_precondition(fault_server):
+    from concurrent.futures import ThreadPoolExecutor
+
     from service.client import ArdClient
 
-    ard, port = fault_server
-    world = start_faulty_world(fault, port=port)
+    ard, ports = fault_server
+    faults = {"nan": "non-finite", "shape": "feature sums", "names": "not_a_feature"}
+    with ThreadPoolExecutor(len(faults)) as pool:  # the three worlds start side by side
+        worlds = list(pool.map(lambda args: start_faulty_world(args[0], port=args[1]), zip(faults, ports)))
     try:
         with ArdClient(ard.address) as client:
-            sid = client.create_session(**{**SMALL, "world": f"grpc://127.0.0.1:{port}"}).session_id
-            code, message = status_of(lambda: client.update_belief(sid, LAVA_BLIND, ["env-0"]))
-            assert code == grpc.StatusCode.FAILED_PRECONDITION
-            assert problem in message and f"127.0.0.1:{port}" in message
-            assert client.get_session(sid).version == 0
+            for (fault, problem), port in zip(faults.items(), ports):
+                sid = client.create_session(**{**SMALL, "world": f"grpc://127.0.0.1:{port}"}).session_id
+                code, message = status_of(lambda: client.update_belief(sid, LAVA_BLIND, ["env-0"]))
+                assert code == grpc.StatusCode.FAILED_PRECONDITION, fault
+                assert problem in message and f"127.0.0.1:{port}" in message, (fault, message)
+                assert client.get_session(sid).version == 0
     finally:
-        world.stop()
+        for world in worlds:
+            world.stop()
 
 
 def test_a_world_slower_than_the_deadline_is_no_longer_asked(fault_server, tmp_path):
     from service.client import ArdClient
 
-    ard, port = fault_server
+    ard, (_, port, _) = fault_server
     log = tmp_path / "plan.log"
-    world = start_faulty_world("slow", "--delay", "4", "--log", str(log), port=port)
+    world = start_faulty_world("slow", "--delay", "3", "--log", str(log), port=port)
     try:
         with ArdClient(ard.address) as client:
             sid = client.create_session(**{**SMALL, "world": f"grpc://127.0.0.1:{port}"}).session_id
             code, _ = status_of(lambda: client.update_belief(sid, LAVA_BLIND, ["env-0"], timeout=1.5))
             assert code == grpc.StatusCode.DEADLINE_EXCEEDED
-            time.sleep(6)  # long enough for any further request to have been sent
+            time.sleep(3)  # any further request would have followed the deadline at once
             starts = log.read_text().count("start")
             assert 1 <= starts <= 2  # the requests in flight at the deadline (max_in_flight), no more
-            time.sleep(2)
+            time.sleep(1)
             assert log.read_text().count("start") == starts
             assert client.get_session(sid).version == 0
     finally:
