@@ -43,12 +43,11 @@ clean:
 	rm -rf $(VENV) out .pytest_cache clients/node/node_modules
 
 # Generated gRPC code: `make protos` regenerates it; `make protos-check` fails when it is stale.
-PROTOS := protos/service/ard/v1/ard.proto protos/service/ard/v1/world.proto
 protos: $(STAMP)
-	$(BIN)/python -m grpc_tools.protoc -I protos --python_out=. --grpc_python_out=. --pyi_out=. $(PROTOS)
+	./scripts/gen-protos service/ard/v1
 
 protos-check: $(STAMP)
-	@tmp=$$(mktemp -d); $(BIN)/python -m grpc_tools.protoc -I protos --python_out=$$tmp --grpc_python_out=$$tmp --pyi_out=$$tmp $(PROTOS) && \
-	  for f in ard_pb2.py ard_pb2_grpc.py ard_pb2.pyi world_pb2.py world_pb2_grpc.py world_pb2.pyi; do \
-	    cmp -s $$tmp/service/ard/v1/$$f service/ard/v1/$$f || { echo "service/ard/v1/$$f is stale: run 'make protos'"; rm -rf $$tmp; exit 1; }; \
+	@tmp=$$(mktemp -d); ./scripts/gen-protos $$tmp && \
+	  for f in $$(ls $$tmp); do \
+	    cmp -s $$tmp/$$f service/ard/v1/$$f || { echo "service/ard/v1/$$f is stale: run 'make protos'"; rm -rf $$tmp; exit 1; }; \
 	  done; rm -rf $$tmp; echo "generated code is up to date"

@@ -193,11 +193,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["serve"]:
         # The service is a separate package (ard_pp itself knows nothing of grpc).
-        from service.app import main as serve_main
+        from ard_pp_service.app import main as serve_main
 
         return serve_main(argv[1:])
     if argv[:2] == ["world", "serve"]:
-        from service.world_server import main as world_serve_main
+        from ard_pp_service.world_server import main as world_serve_main
 
         return world_serve_main(argv[2:])
     parser = argparse.ArgumentParser(prog="ard", description="Assisted reward design: inference and proposals.")

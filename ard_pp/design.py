@@ -28,6 +28,23 @@ from ard_pp.model import ModelConfig
 
 # Stream identifiers for fold_in: each kind of draw has its own key stream.
 _NORMALISERS, _INFERENCE, _PROPOSAL, _DESIGNER, _EVALUATION = range(5)
+MAX_SEED = 2**64 - 1
+
+
+def seed_key(seed: int) -> jax.Array:
+    """The PRNG key of a 64-bit seed: distinct keys for every seed in [0, 2^64).
+
+    Seeds below 2^32 give `jax.random.key(seed)` itself (the keys of earlier releases); larger ones
+    fold their upper 32 bits into the key of the lower 32.
+
+    Raises:
+      ValueError: a seed outside [0, 2^64).
+    """
+    seed = int(seed)
+    if not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"seeds are integers in [0, 2^64), got {seed}")
+    key = jax.random.key(seed & 0xFFFFFFFF)
+    return key if seed >> 32 == 0 else jax.random.fold_in(key, seed >> 32)
 
 
 @dataclass(frozen=True)
@@ -91,7 +108,7 @@ class DesignSession:
 
     def key(self, stream: int, *extra: int) -> jax.Array:
         """The key of draw `stream` at this version (and `extra` sub-indices)."""
-        key = jax.random.fold_in(jax.random.fold_in(jax.random.key(self.seed), stream), self.version)
+        key = jax.random.fold_in(jax.random.fold_in(seed_key(self.seed), stream), self.version)
         for index in extra:
             key = jax.random.fold_in(key, index)
         return key
@@ -99,7 +116,7 @@ class DesignSession:
 
 def start_session(config: DesignConfig, seed: int = 0) -> DesignSession:
     """A new session with its normalisers drawn and nothing observed."""
-    key = jax.random.fold_in(jax.random.key(seed), _NORMALISERS)
+    key = jax.random.fold_in(seed_key(seed), _NORMALISERS)
     return DesignSession(config, seed, evidence.new_evidence(key, config.world, config.model, config.planner))
 
 
@@ -194,7 +211,7 @@ def propose(
     if session.posterior is None and acquisition in ("max_info", "violations"):
         raise ValueError("a proposal needs a posterior: update the session with at least one observation first")
     pool = session.world.devel_tasks() if pool is None else pool
-    key = session.key(_PROPOSAL) if seed is None else jax.random.key(seed)
+    key = session.key(_PROPOSAL) if seed is None else seed_key(seed)
     return acquire.propose(
         key,
         acquisition,

@@ -74,7 +74,8 @@ def weights_by_name(world, weights: dict[str, float]) -> np.ndarray:
     """A feature→weight mapping as a (num_features,) vector in the world's feature order."""
     unknown = sorted(set(weights) - set(world.features))
     if unknown:
-        raise ValueError(f"unknown feature(s) {unknown}; this world's features are {list(world.features)}")
+        shown = [name[:64] for name in unknown[:10]]  # a request's names are echoed, never whole
+        raise ValueError(f"unknown feature(s) {shown}; this world's features are {list(world.features)}")
     missing = [f for f in world.features if f not in weights]
     if missing:
         raise ValueError(f"missing weight(s) for feature(s) {missing}")

@@ -26,8 +26,8 @@ from ard_pp.acquire import AcquisitionSettings
 from ard_pp.env import make_world
 from ard_pp.model import ModelConfig
 from ard_pp.plan import plan_trajectories
-from service.launcher import RunningServer, start_process, start_world_server
-from service.remote_world import RemoteWorld
+from ard_pp_service.launcher import RunningServer, start_process, start_world_server
+from ard_pp_service.remote_world import RemoteWorld
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -40,8 +40,8 @@ def start_worlds() -> list[RunningServer]:
         "--port",
         "0",
     ]
-    process, address = start_process(node, what="JavaScript Lavaland")
-    return [python_world, RunningServer(process, address, "", node)]
+    process, address, output = start_process(node, what="JavaScript Lavaland")
+    return [python_world, RunningServer(process, address, "", node, output)]
 
 
 def main() -> int:

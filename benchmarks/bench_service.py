@@ -22,8 +22,8 @@ import numpy as np
 from common import emit
 
 from ard_pp.env import make_world
-from service.client import ArdClient
-from service.launcher import SMALL_SESSION, start_server
+from ard_pp_service.client import ArdClient
+from ard_pp_service.launcher import SMALL_SESSION, start_server
 
 TRUE_PROXY = dict(make_world("highway").true_weights)
 
@@ -123,8 +123,8 @@ def main() -> int:
 def _request(session: str, task) -> object:
     import uuid
 
-    from service.ard.v1 import ard_pb2 as pb
-    from service.client import environment_ref
+    from ard_pp_service.ard.v1 import ard_pb2 as pb
+    from ard_pp_service.client import environment_ref
 
     return pb.UpdateBeliefRequest(
         session_id=session, proxy=TRUE_PROXY, environments=[environment_ref(task)], request_id=uuid.uuid4().hex

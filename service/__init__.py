@@ -2,5 +2,5 @@
 
 Modules: `app` (assembly and `ard serve`), `handlers` (thin RPC methods), `schemas` (validated
 request models), `convert` (wire <-> schema <-> library), `sessions` (compute and locking),
-`storage` (SQLite), `client` (a Python client helper). Generated code lives in `service.ard.v1`.
+`storage` (SQLite), `client` (a Python client helper). Generated code lives in `ard_pp_service.ard.v1`.
 """

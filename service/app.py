@@ -21,13 +21,13 @@ import grpc
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection
 
-from service.ard.v1 import ard_pb2, ard_pb2_grpc
-from service.handlers import Authenticator, RewardDesignServicer
-from service.sessions import SessionManager
-from service.storage import Storage
-from service.worlds import WorldCatalog
+from ard_pp_service.ard.v1 import ard_pb2, ard_pb2_grpc
+from ard_pp_service.handlers import Authenticator, RewardDesignServicer
+from ard_pp_service.sessions import SessionManager
+from ard_pp_service.storage import Storage
+from ard_pp_service.worlds import WorldCatalog
 
-SERVICE_NAME = ard_pb2.DESCRIPTOR.services_by_name["RewardDesign"].full_name
+SERVICE_NAME = ard_pb2.DESCRIPTOR.services_by_name["RewardDesignService"].full_name
 log = logging.getLogger("ard.service")
 
 
@@ -68,7 +68,7 @@ async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, 
             root_certificates = handle.read()
     worlds = WorldCatalog(tuple(settings.allowed_world_endpoints), settings.world_token, root_certificates)
     manager = SessionManager(storage, executor, worlds)
-    ard_pb2_grpc.add_RewardDesignServicer_to_server(
+    ard_pb2_grpc.add_RewardDesignServiceServicer_to_server(
         RewardDesignServicer(manager, Authenticator(settings.tokens)), server
     )
     health_servicer = health.aio.HealthServicer()

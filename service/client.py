@@ -1,6 +1,6 @@
 """A small Python client of the ard.v1 service.
 
-from service.client import ArdClient
+from ard_pp_service.client import ArdClient
 with ArdClient("127.0.0.1:50051") as client:
     session = client.create_session(num_normalisers=1000, mode="joint")
     answer = client.update_belief(session.session_id, proxy, [task])
@@ -15,8 +15,9 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 import grpc
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
-from service.ard.v1 import ard_pb2 as pb
-from service.ard.v1 import ard_pb2_grpc
+from ard_pp_service.ard.v1 import ard_pb2 as pb
+from ard_pp_service.ard.v1 import ard_pb2_grpc
+from ard_pp_service.enums import ACQUISITIONS, BACKENDS, MODES, to_wire
 
 
 def environment_ref(environment: str | Sequence[float]) -> pb.EnvironmentRef:
@@ -46,7 +47,7 @@ class ArdClient:
             )
         else:
             self.channel = grpc.insecure_channel(address, options=options)
-        self.stub = ard_pb2_grpc.RewardDesignStub(self.channel)
+        self.stub = ard_pb2_grpc.RewardDesignServiceStub(self.channel)
         self.metadata = (("authorization", f"Bearer {token}"),) if token else ()
 
     def __enter__(self) -> ArdClient:
@@ -65,7 +66,13 @@ class ArdClient:
         return response.status == health_pb2.HealthCheckResponse.SERVING
 
     def create_session(self, timeout: float | None = None, **config) -> pb.Session:
+        """Create a session; `config` holds SessionConfig fields (backend and mode also as names:
+        backend="smc", mode="joint")."""
         environments = [pb.Environment(task=list(t)) for t in config.pop("initial_environments", [])]
+        if "backend" in config:
+            config["backend"] = to_wire(BACKENDS, config["backend"], "backend")
+        if "mode" in config:
+            config["mode"] = to_wire(MODES, config["mode"], "mode")
         request = pb.CreateSessionRequest(config=pb.SessionConfig(initial_environments=environments, **config))
         return self.stub.CreateSession(request, metadata=self.metadata, timeout=timeout).session
 
@@ -74,8 +81,16 @@ class ArdClient:
             pb.GetSessionRequest(session_id=session_id), metadata=self.metadata, timeout=timeout
         ).session
 
-    def list_sessions(self, timeout: float | None = None) -> list[pb.Session]:
-        return list(self.stub.ListSessions(pb.ListSessionsRequest(), metadata=self.metadata, timeout=timeout).sessions)
+    def list_sessions(self, timeout: float | None = None, page_size: int = 0) -> list[pb.Session]:
+        """Every session visible to this client's token (all pages)."""
+        sessions, token = [], ""
+        while True:
+            request = pb.ListSessionsRequest(page_size=page_size, page_token=token)
+            page = self.stub.ListSessions(request, metadata=self.metadata, timeout=timeout)
+            sessions.extend(page.sessions)
+            token = page.next_page_token
+            if not token:
+                return sessions
 
     def delete_session(self, session_id: str, timeout: float | None = None) -> None:
         self.stub.DeleteSession(pb.DeleteSessionRequest(session_id=session_id), metadata=self.metadata, timeout=timeout)
@@ -104,7 +119,7 @@ class ArdClient:
     def propose_environment_stream(
         self,
         session_id: str,
-        acquisition: str = "max_info",
+        acquisition: str | int = "max_info",
         num_candidates: int = 0,
         top_k: int = 1,
         seed: int | None = None,
@@ -112,7 +127,10 @@ class ArdClient:
     ):
         """The raw event stream (a cancellable grpc call: `.cancel()`)."""
         request = pb.ProposeEnvironmentRequest(
-            session_id=session_id, acquisition=acquisition, num_candidates=num_candidates, top_k=top_k
+            session_id=session_id,
+            acquisition=to_wire(ACQUISITIONS, acquisition, "acquisition"),
+            num_candidates=num_candidates,
+            top_k=top_k,
         )
         if seed is not None:
             request.seed = seed
@@ -121,7 +139,7 @@ class ArdClient:
     def propose_environment(
         self,
         session_id: str,
-        acquisition: str = "max_info",
+        acquisition: str | int = "max_info",
         num_candidates: int = 0,
         top_k: int = 1,
         seed: int | None = None,

@@ -6,29 +6,32 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from google.protobuf.timestamp_pb2 import Timestamp
 
-from service.ard.v1 import ard_pb2 as pb
-from service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec
-from service.sessions import LiveSession, summary_rows
+from ard_pp_service.ard.v1 import ard_pb2 as pb
+from ard_pp_service.enums import ACQUISITIONS, BACKENDS, MODES, from_wire, to_wire
+from ard_pp_service.errors import InvalidArgument
+from ard_pp_service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec
+from ard_pp_service.sessions import LiveSession, summary_rows
 
 
 def session_spec(config: pb.SessionConfig) -> SessionSpec:
-    """A SessionConfig with zero/empty fields replaced by defaults, validated."""
+    """A SessionConfig with unset fields (zero sizes, UNSPECIFIED enums) replaced by defaults, validated."""
     given = {
         "world": config.world or None,
         "features": tuple(config.features) or None,
-        "prior_low": config.prior_low if config.prior_low or config.prior_high else None,
-        "prior_high": config.prior_high if config.prior_low or config.prior_high else None,
-        "backend": config.backend or None,
-        "mode": config.mode or None,
+        "prior_low": config.prior_low if config.HasField("prior_low") else None,
+        "prior_high": config.prior_high if config.HasField("prior_high") else None,
+        "backend": from_wire(BACKENDS, config.backend, "backend"),
+        "mode": from_wire(MODES, config.mode, "mode"),
         "num_particles": config.num_particles or None,
         "num_normalisers": config.num_normalisers or None,
         "num_candidates": config.num_candidates or None,
         "num_proposal_particles": config.num_proposal_particles or None,
-        "beta": config.beta if config.beta != 0 else None,
+        "beta": config.beta if config.HasField("beta") else None,
         "seed": config.seed,
         "initial_environments": tuple(tuple(e.task) for e in config.initial_environments),
-        "rejuvenation_steps": config.rejuvenation_steps or None,
+        "rejuvenation_steps": config.rejuvenation_steps if config.HasField("rejuvenation_steps") else None,
     }
     return SessionSpec(**{k: v for k, v in given.items() if v is not None})
 
@@ -40,8 +43,8 @@ def session_message(live: LiveSession) -> pb.Session:
         features=list(spec.features),
         prior_low=spec.prior_low,
         prior_high=spec.prior_high,
-        backend=spec.backend,
-        mode=spec.mode,
+        backend=to_wire(BACKENDS, spec.backend, "backend"),
+        mode=to_wire(MODES, spec.mode, "mode"),
         num_particles=spec.num_particles,
         num_normalisers=spec.num_normalisers,
         num_candidates=spec.num_candidates,
@@ -57,8 +60,15 @@ def session_message(live: LiveSession) -> pb.Session:
         version=live.version,
         features=list(live.features),
         environments=known_environments(live.environments),
-        create_time=live.create_time,
+        create_time=timestamp(live.create_time),
     )
+
+
+def timestamp(rfc3339: str) -> Timestamp:
+    """A stored RFC 3339 time ("2026-12-13T13:00:00Z") as a protobuf Timestamp."""
+    stamp = Timestamp()
+    stamp.FromJsonString(rfc3339)
+    return stamp
 
 
 def known_environments(rows) -> list[pb.KnownEnvironment]:
@@ -74,7 +84,7 @@ def environment_refs(refs) -> list[tuple[str, object]]:
         elif kind == "environment":
             out.append(("task", list(ref.environment.task)))
         else:
-            raise ValueError("an environment reference must set environment or environment_id")
+            raise InvalidArgument("an environment reference must set environment or environment_id")
     return out
 
 
@@ -87,9 +97,9 @@ def update_response(live: LiveSession, state, environment_set, version: int) -> 
     rows, warnings = summary_rows(posterior)
     summary = pb.PosteriorSummary(
         features=[pb.FeatureSummary(**row) for row in rows],
-        interval_kind="equal-tailed",
+        interval_kind=pb.INTERVAL_KIND_EQUAL_TAILED,
         interval_probability=0.9,
-        backend=posterior.backend,
+        backend=to_wire(BACKENDS, posterior.backend, "backend"),
         num_observations=posterior.num_observations,
         warnings=warnings,
     )
@@ -104,7 +114,7 @@ def update_response(live: LiveSession, state, environment_set, version: int) -> 
 
 def propose_spec(request: pb.ProposeEnvironmentRequest, live: LiveSession) -> ProposeSpec:
     return ProposeSpec(
-        acquisition=request.acquisition or "max_info",
+        acquisition=from_wire(ACQUISITIONS, request.acquisition, "acquisition") or "max_info",
         num_candidates=request.num_candidates or live.spec.num_candidates,
         top_k=request.top_k or 1,
         seed=request.seed if request.HasField("seed") else None,
@@ -122,7 +132,7 @@ def propose_result(live: LiveSession, proposal, version: int) -> pb.ProposeEnvir
             )
             for task, score, error in zip(proposal.tasks, proposal.scores, proposal.standard_errors)
         ],
-        acquisition=proposal.acquisition,
+        acquisition=to_wire(ACQUISITIONS, proposal.acquisition, "acquisition"),
         version=version,
     )
 
@@ -136,7 +146,7 @@ def posterior_response(live: LiveSession, posterior, netcdf: bytes) -> pb.GetPos
         log_particle_weights=np.asarray(posterior.log_particle_weights, np.float64).ravel().tolist(),
         netcdf=netcdf,
         version=live.version,
-        backend=posterior.backend,
+        backend=to_wire(BACKENDS, posterior.backend, "backend"),
     )
 
 

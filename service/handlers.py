@@ -8,18 +8,30 @@ import functools
 import hashlib
 import hmac
 import logging
+import math
 import threading
 
 import grpc
 from pydantic import ValidationError
 
 from ard_pp.env import DEFAULT_WORLD
-from service import convert
-from service.ard.v1 import ard_pb2 as pb
-from service.ard.v1 import ard_pb2_grpc
-from service.remote_world import WorldDeadlineExceeded, WorldReplyError, WorldUnavailable, planning_deadline
-from service.sessions import Cancelled, NotFound, PreconditionFailed, RequestIdReused, SessionManager, VersionConflict
-from service.worlds import EndpointNotAllowed
+from ard_pp_service import convert
+from ard_pp_service.ard.v1 import ard_pb2 as pb
+from ard_pp_service.ard.v1 import ard_pb2_grpc
+from ard_pp_service.errors import (
+    MAX_MESSAGE,
+    Cancelled,
+    InvalidArgument,
+    NotFound,
+    PreconditionFailed,
+    RequestIdReused,
+    VersionConflict,
+    echo,
+)
+from ard_pp_service.remote_world import WorldDeadlineExceeded, WorldReplyError, WorldUnavailable, planning_deadline
+from ard_pp_service.schemas import MAX_WEIGHT_VECTORS
+from ard_pp_service.sessions import SessionManager
+from ard_pp_service.worlds import EndpointNotAllowed
 
 log = logging.getLogger("ard.service")
 
@@ -33,14 +45,13 @@ ERRORS = (
     (VersionConflict, grpc.StatusCode.ABORTED),
     (RequestIdReused, grpc.StatusCode.ALREADY_EXISTS),
     (Cancelled, grpc.StatusCode.CANCELLED),
-    (ValueError, grpc.StatusCode.INVALID_ARGUMENT),
-    (KeyError, grpc.StatusCode.INVALID_ARGUMENT),
+    (InvalidArgument, grpc.StatusCode.INVALID_ARGUMENT),
 )
 
 
 def validation_message(error: ValidationError) -> str:
     parts = []
-    for item in error.errors():
+    for item in error.errors()[:10]:
         where = ".".join(str(p) for p in item["loc"])
         message = item["msg"].removeprefix("Value error, ")
         parts.append(f"{where}: {message}" if where else message)
@@ -48,13 +59,19 @@ def validation_message(error: ValidationError) -> str:
 
 
 def status_of(error: Exception) -> tuple[grpc.StatusCode, str]:
+    """The status code and message of an exception; anything not ours to report is INTERNAL."""
     if isinstance(error, ValidationError):
-        return grpc.StatusCode.INVALID_ARGUMENT, validation_message(error)
+        return grpc.StatusCode.INVALID_ARGUMENT, clipped(validation_message(error))
     for kind, code in ERRORS:
         if isinstance(error, kind):
-            return code, str(error).strip("'\"")
-    log.exception("internal error", exc_info=error)
-    return grpc.StatusCode.INTERNAL, f"internal error: {type(error).__name__}: {error}"
+            return code, clipped(str(error))
+    log.error("internal error", exc_info=error)
+    return grpc.StatusCode.INTERNAL, clipped(f"internal error ({type(error).__name__}); the server log has the details")
+
+
+def clipped(message: str) -> str:
+    """A message cut to MAX_MESSAGE characters (status messages travel in metadata, 16 KiB at most)."""
+    return message if len(message) <= MAX_MESSAGE else message[: MAX_MESSAGE - 20] + " ... (cut)"
 
 
 class Authenticator:
@@ -69,6 +86,8 @@ class Authenticator:
             return ""
         metadata = dict(context.invocation_metadata() or ())
         header = metadata.get("authorization", "")
+        if not header.startswith("Bearer "):
+            return None  # the scheme is required (RFC 6750)
         token = header.removeprefix("Bearer ").strip()
         if not token or not any(hmac.compare_digest(token, t) for t in self.tokens):
             return None
@@ -96,7 +115,7 @@ def unary(method):
     return wrapper
 
 
-class RewardDesignServicer(ard_pb2_grpc.RewardDesignServicer):
+class RewardDesignServicer(ard_pb2_grpc.RewardDesignServiceServicer):
     def __init__(self, manager: SessionManager, auth: Authenticator) -> None:
         self.manager = manager
         self.auth = auth
@@ -113,8 +132,10 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServicer):
 
     @unary
     async def ListSessions(self, request, context, owner):
-        sessions = await self.manager.list(owner)
-        return pb.ListSessionsResponse(sessions=[convert.session_message(s) for s in sessions])
+        sessions, next_token = await self.manager.list(owner, request.page_size, request.page_token)
+        return pb.ListSessionsResponse(
+            sessions=[convert.session_message(s) for s in sessions], next_page_token=next_token
+        )
 
     @unary
     async def DeleteSession(self, request, context, owner):
@@ -131,10 +152,9 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServicer):
         def build(live, state, _new):
             return convert.update_response(live, state, state.history[-1].tasks, live.version + 1).SerializeToString()
 
-        self.manager.last_compute_seconds = 0.0
-        data = await self.manager.update(owner, request.session_id, spec, request.request_id, expected, build)
+        data, seconds = await self.manager.update(owner, request.session_id, spec, request.request_id, expected, build)
         # The library's compute time, so clients (and bench_service.py) can see the service's overhead.
-        context.set_trailing_metadata((("ard-compute-ms", f"{self.manager.last_compute_seconds * 1000:.3f}"),))
+        context.set_trailing_metadata((("ard-compute-ms", f"{seconds * 1000:.3f}"),))
         return pb.UpdateBeliefResponse.FromString(data)
 
     async def ProposeEnvironment(self, request, context):
@@ -155,18 +175,27 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServicer):
 
         with planning_deadline(context.time_remaining()):
             task = asyncio.ensure_future(compute())  # the task copies the context, deadline included
-        task.add_done_callback(lambda _: loop.call_soon_threadsafe(events.put_nowait, ("done", 0, 0)))
+
+        def finished(done_task: asyncio.Task) -> None:
+            # Retrieve the outcome even when the client has gone (no "exception was never retrieved").
+            if not done_task.cancelled():
+                done_task.exception()
+            loop.call_soon_threadsafe(events.put_nowait, ("done", 0, 0))
+
+        task.add_done_callback(finished)
         try:
             while True:
                 kind, done, total = await events.get()
                 if kind == "done":
                     break
                 await context.write(
-                    pb.ProposeEnvironmentEvent(progress=pb.Progress(stage="planning", done=done, total=total))
+                    pb.ProposeEnvironmentResponse(
+                        progress=pb.Progress(stage=pb.PROGRESS_STAGE_PLANNING, done=done, total=total)
+                    )
                 )
             live, state, proposal = task.result()
             result = convert.propose_result(live, proposal, live.version)
-            await context.write(pb.ProposeEnvironmentEvent(result=result))
+            await context.write(pb.ProposeEnvironmentResponse(result=result))
         except asyncio.CancelledError:
             cancel.set()  # the planner stops at its next chunk
             raise
@@ -198,15 +227,21 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServicer):
             features, world_name = live.features, live.spec.world
         refs = convert.environment_refs([request.environment]) if request.HasField("environment") else []
         if not refs:
-            raise ValueError("Render needs an environment")
+            raise InvalidArgument("Render needs an environment")
         if refs[0][0] == "id":
             if not request.session_id:
-                raise ValueError("an environment id needs a session_id")
+                raise InvalidArgument("an environment id needs a session_id")
             task = self.manager.resolve(live, refs)[0]
         else:
             task = tuple(refs[0][1])
         if not all(map(lambda x: x == x and abs(x) != float("inf"), task)):
-            raise ValueError("environment has non-finite numbers")
+            raise InvalidArgument("environment has non-finite numbers")
         weights = [(w.label, dict(w.weights)) for w in request.weights]
+        if len(weights) > MAX_WEIGHT_VECTORS:
+            raise InvalidArgument(f"at most {MAX_WEIGHT_VECTORS} weight sets per picture, got {len(weights)}")
+        for label, values in weights:
+            bad = {k[:64]: v for k, v in values.items() if not (math.isfinite(v) and v > 0)}
+            if bad:
+                raise InvalidArgument(f"weights {echo(label)} must be positive and finite, got {bad}")
         png = await self.manager.render(world_name, tuple(features or ()), task, weights, request.title)
         return pb.RenderResponse(png=png)

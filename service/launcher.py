@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import collections
 import re
 import signal
 import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 # A session small enough that tests and service benchmarks measure the service, not the inference.
 SMALL_SESSION = {
@@ -27,6 +28,11 @@ class RunningServer:
     address: str
     db: str
     args: list[str]
+    output: collections.deque = field(default_factory=lambda: collections.deque(maxlen=5000))
+
+    def log(self) -> str:
+        """What the process printed so far (its last 5,000 lines)."""
+        return "".join(self.output)
 
     def kill(self) -> None:
         self.process.send_signal(signal.SIGKILL)
@@ -41,21 +47,24 @@ class RunningServer:
                 self.kill()
 
 
-def start_process(args: list[str], cwd: str | None = None, what: str = "server") -> tuple[subprocess.Popen, str]:
-    """Start a process that prints a 'serving on HOST:PORT' line; returns it and "127.0.0.1:PORT"."""
+def start_process(
+    args: list[str], cwd: str | None = None, what: str = "server"
+) -> tuple[subprocess.Popen, str, collections.deque]:
+    """Start a process that prints a 'serving on HOST:PORT' line; returns it, "127.0.0.1:PORT" and
+    the deque its output keeps going to."""
     process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=cwd)
     deadline = time.time() + 120
-    lines = []
+    lines: collections.deque = collections.deque(maxlen=5000)
     while time.time() < deadline:
         line = process.stdout.readline()
         if not line and process.poll() is not None:
-            raise RuntimeError(f"{what} exited with {process.returncode}: {''.join(lines[-20:])}")
+            raise RuntimeError(f"{what} exited with {process.returncode}: {''.join(list(lines)[-20:])}")
         lines.append(line)
         match = re.search(r"serving on ([\w.\[\]:-]+):(\d+)", line)
         if match:
             # Keep draining the output so the server never blocks on a full pipe.
-            threading.Thread(target=lambda: [None for _ in process.stdout], daemon=True).start()
-            return process, f"127.0.0.1:{match.group(2)}"
+            threading.Thread(target=lambda: lines.extend(process.stdout), daemon=True).start()
+            return process, f"127.0.0.1:{match.group(2)}", lines
     process.kill()
     raise RuntimeError(f"{what} did not start within 120 s")
 
@@ -63,12 +72,12 @@ def start_process(args: list[str], cwd: str | None = None, what: str = "server")
 def start_server(db: str, *extra: str, port: int = 0, cwd: str | None = None) -> RunningServer:
     """Start `ard serve` and wait for its 'serving on' line (which names the bound port)."""
     args = [sys.executable, "-m", "ard_pp.cli", "serve", "--port", str(port), "--db", db, *extra]
-    process, address = start_process(args, cwd, "ard serve")
-    return RunningServer(process, address, db, args)
+    process, address, output = start_process(args, cwd, "ard serve")
+    return RunningServer(process, address, db, args, output)
 
 
 def start_world_server(world: str = "lavaland", *extra: str, port: int = 0, cwd: str | None = None) -> RunningServer:
     """Start `ard world serve --world WORLD` (a Python world as a WorldService) and wait until it listens."""
     args = [sys.executable, "-m", "ard_pp.cli", "world", "serve", "--world", world, "--port", str(port), *extra]
-    process, address = start_process(args, cwd, "ard world serve")
-    return RunningServer(process, address, "", args)
+    process, address, output = start_process(args, cwd, "ard world serve")
+    return RunningServer(process, address, "", args, output)

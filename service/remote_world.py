@@ -31,10 +31,11 @@ import grpc
 import numpy as np
 
 from ard_pp.env.base import check_chunk_sizes, check_feature_names
-from service.ard.v1 import world_pb2 as wpb
-from service.ard.v1 import world_pb2_grpc
+from ard_pp_service.ard.v1 import world_pb2 as wpb
+from ard_pp_service.ard.v1 import world_pb2_grpc
+from ard_pp_service.errors import InvalidArgument, PreconditionFailed
 
-log = logging.getLogger("ard.service.remote_world")
+log = logging.getLogger("ard.ard_pp_service.remote_world")
 
 SCHEME = "grpc://"
 # Absolute time.monotonic() by which planning must be done (None: no deadline).
@@ -80,7 +81,7 @@ def endpoint_of(world_name: str) -> str | None:
     endpoint = world_name[len(SCHEME) :]
     host, _, port = endpoint.rpartition(":")
     if not host or not port.isdigit() or not 0 < int(port) < 65536 or "/" in endpoint:
-        raise ValueError(f"a remote world is named grpc://HOST:PORT, got {world_name[:200]!r}")
+        raise InvalidArgument(f"a remote world is named grpc://HOST:PORT, got {world_name[:200]!r}")
     return endpoint
 
 
@@ -257,7 +258,7 @@ class WorldConnection:
         if code == grpc.StatusCode.DEADLINE_EXCEEDED:
             return WorldDeadlineExceeded(f"{where} did not answer {method} in time")
         if code == grpc.StatusCode.INVALID_ARGUMENT:
-            return ValueError(f"{where} rejected the request ({method}): {details}")
+            return InvalidArgument(f"{where} rejected the request ({method}): {details}")
         return WorldReplyError(f"{where} failed {method}: {code.name}: {details}")
 
     def call(self, method: str, request, limit: float = 30.0, retries: int = 4):
@@ -316,7 +317,7 @@ class WorldConnection:
         index = self._index["candidate"]
         missing = [i for i, row in enumerate(tasks) if _key(row) not in index]
         if missing:
-            raise ValueError(f"environment {missing[0]} is not one of the world's candidates: no difficulty score")
+            raise InvalidArgument(f"environment {missing[0]} is not one of the world's candidates: no difficulty score")
         return self._difficulty[[index[_key(row)] for row in tasks]]
 
     def environment_source(self, tasks: np.ndarray) -> wpb.PlanEnvironments:
@@ -485,7 +486,7 @@ class RemoteWorld:
 
     def with_feature(self, name: str) -> RemoteWorld:
         if name in self.features:
-            raise ValueError(f"feature {name!r} is already active")
+            raise InvalidArgument(f"feature {name[:64]!r} is already active")
         return replace(self, features=self.features + (name,))
 
     # --- environments ------------------------------------------------------------------------------
@@ -495,7 +496,7 @@ class RemoteWorld:
         (it answers INVALID_ARGUMENT to Plan)."""
         tasks = np.asarray(tasks)
         if tasks.ndim != 2 or tasks.shape[1] != self.task_dim:
-            raise ValueError(f"environments of {self.name} have {self.task_dim} numbers, got shape {tasks.shape}")
+            raise InvalidArgument(f"environments of {self.name} have {self.task_dim} numbers, got shape {tasks.shape}")
 
     def initial_tasks(self) -> np.ndarray:
         return self.connection.environments("initial").copy()
@@ -505,7 +506,7 @@ class RemoteWorld:
 
     def deploy_tasks(self) -> np.ndarray:
         if dict(self.description.set_sizes)["deploy"] < 1:
-            raise ValueError(f"world {self.name} has no deploy environments: it cannot be evaluated")
+            raise PreconditionFailed(f"world {self.name} has no deploy environments: it cannot be evaluated")
         return self.connection.environments("deploy")
 
     @property

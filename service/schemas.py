@@ -8,7 +8,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ard_pp.env import DEFAULT_WORLD, make_world
-from service.remote_world import endpoint_of
+from ard_pp_service.remote_world import endpoint_of
 
 BACKENDS = ("sir", "smc", "mcmc", "rwm")
 MODES = ("independent", "joint")
@@ -41,7 +41,7 @@ class SessionSpec(BaseModel):
     num_candidates: int = Field(64, ge=1, le=MAX_CANDIDATES)
     num_proposal_particles: int = Field(500, ge=1, le=MAX_PROPOSAL_PARTICLES)
     beta: float = 0.1
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, le=2**64 - 1)
     initial_environments: tuple[tuple[float, ...], ...] = ()
     rejuvenation_steps: int = Field(10, ge=0, le=1000)
 
@@ -185,7 +185,7 @@ class ProposeSpec(BaseModel):
     acquisition: str = "max_info"
     num_candidates: int = Field(ge=1, le=MAX_CANDIDATES)
     top_k: int = Field(1, ge=1)
-    seed: int | None = None
+    seed: int | None = Field(None, ge=0, le=2**64 - 1)
 
     @field_validator("acquisition")
     @classmethod
@@ -219,6 +219,8 @@ class EvaluateSpec(BaseModel):
             bad = {k: v for k, v in weights.items() if not (math.isfinite(v) and v > 0)}
             if bad:
                 raise ValueError(f"weights {label!r} must be positive and finite, got {bad}")
+        if len(self.tasks) > MAX_DEPLOY_TASKS:
+            raise ValueError(f"at most {MAX_DEPLOY_TASKS} environments per evaluation, got {len(self.tasks)}")
         for i, task in enumerate(self.tasks):
             if not all(math.isfinite(x) for x in task):
                 raise ValueError(f"environment {i} has non-finite values: {list(task)[:8]}")

@@ -32,30 +32,24 @@ from ard_pp.infer import NUTSSettings, Posterior, RWMSettings, SIRSettings, SMCS
 from ard_pp.model import ModelConfig
 from ard_pp.plan import plan_trajectories
 from ard_pp.render import render_environment_png
-from ard_pp.validation import weights_by_name
-from service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec, check_against_world
-from service.storage import Storage, StoredUpdate
-from service.worlds import WorldCatalog
+from ard_pp.validation import check_tasks, weights_by_name
+from ard_pp_service.errors import (  # noqa: F401  (re-exported)
+    Cancelled,
+    InvalidArgument,
+    NotFound,
+    PreconditionFailed,
+    RequestIdReused,
+    VersionConflict,
+    echo,
+    invalid_input,
+)
+from ard_pp_service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec, check_against_world
+from ard_pp_service.storage import Storage, StoredUpdate
+from ard_pp_service.worlds import WorldCatalog
 
-
-class NotFound(Exception):
-    """No such session for this caller (NOT_FOUND)."""
-
-
-class PreconditionFailed(Exception):
-    """The session is not in a state for this call (FAILED_PRECONDITION)."""
-
-
-class VersionConflict(Exception):
-    """expected_version is stale (ABORTED)."""
-
-
-class RequestIdReused(Exception):
-    """A request id came back with different content (ALREADY_EXISTS)."""
-
-
-class Cancelled(Exception):
-    """The client went away; the computation stopped early."""
+MAX_ID_LENGTH = 128  # session and request ids
+DEFAULT_PAGE_SIZE = 50
+MAX_PAGE_SIZE = 500
 
 
 def design_config(spec: SessionSpec, worlds: WorldCatalog | None = None) -> design.DesignConfig:
@@ -158,7 +152,6 @@ class SessionManager:
         self._live: dict[str, LiveSession] = {}
         self._references: dict[tuple[str, int], DeployReference] = {}
         self._references_lock = threading.Lock()
-        self.last_compute_seconds = 0.0  # of the latest update, reported in trailing metadata
 
     async def _run(self, fn: Callable, *args):
         # The caller's context (its planning deadline) goes with the work to the compute thread.
@@ -171,9 +164,10 @@ class SessionManager:
         session_id = uuid.uuid4().hex[:16]
         create_time = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
         self.worlds.check_allowed(spec.world)  # before anything is dialled
-        world = await self._run(spec.make_world, self.worlds)
-        if spec.is_remote:
-            spec = check_against_world(spec, world)
+        with invalid_input():
+            world = await self._run(spec.make_world, self.worlds)
+            if spec.is_remote:
+                spec = check_against_world(spec, world)
         live = LiveSession(session_id, owner, spec, create_time, [])
         # A session that names no initial environments starts from the world's own.
         live.register(spec.initial_environments or (await self._run(world.initial_tasks)).tolist())
@@ -184,11 +178,13 @@ class SessionManager:
         return live
 
     async def get(self, owner: str, session_id: str) -> LiveSession:
+        if not session_id or len(session_id) > MAX_ID_LENGTH:
+            raise InvalidArgument(f"a session id has 1 to {MAX_ID_LENGTH} characters, got {len(session_id)}")
         live = self._live.get(session_id)
         if live is None:
             stored = self.storage.session(session_id)
             if stored is None:
-                raise NotFound(f"no session {session_id!r}")
+                raise NotFound(f"no session {echo(session_id)}")
             stored_owner, config, create_time = stored
             live = LiveSession(
                 session_id, stored_owner, SessionSpec(**config), create_time, self.storage.environments(session_id)
@@ -196,11 +192,26 @@ class SessionManager:
             live.version = len(self.storage.updates(session_id))
             live = self._live.setdefault(session_id, live)
         if live.owner != owner:
-            raise NotFound(f"no session {session_id!r}")  # another token's session is invisible
+            raise NotFound(f"no session {echo(session_id)}")  # another token's session is invisible
         return live
 
-    async def list(self, owner: str) -> list[LiveSession]:
-        return [await self.get(owner, session_id) for session_id in self.storage.session_ids(owner)]
+    async def list(self, owner: str, page_size: int = 0, page_token: str = "") -> tuple[list[LiveSession], str]:
+        """One page of the owner's sessions, oldest first, and the next page's token ("" at the end).
+
+        The token is the last session id of the page before (sessions created meanwhile come later).
+        """
+        if page_size < 0 or page_size > MAX_PAGE_SIZE:
+            raise InvalidArgument(f"page_size must be in [0, {MAX_PAGE_SIZE}], got {page_size}")
+        page_size = page_size or DEFAULT_PAGE_SIZE
+        ids = self.storage.session_ids(owner)
+        start = 0
+        if page_token:
+            if page_token not in ids:
+                raise InvalidArgument("page_token is not one this server gave (or its session was deleted)")
+            start = ids.index(page_token) + 1
+        page = ids[start : start + page_size]
+        next_token = page[-1] if start + page_size < len(ids) else ""
+        return [await self.get(owner, session_id) for session_id in page], next_token
 
     async def delete(self, owner: str, session_id: str) -> None:
         live = await self.get(owner, session_id)
@@ -236,7 +247,7 @@ class SessionManager:
             if kind == "id":
                 found = dict(live.environments).get(value)
                 if found is None:
-                    raise ValueError(f"unknown environment id {value!r} in this session")
+                    raise InvalidArgument(f"unknown environment id {echo(value)} in this session")
                 tasks.append(tuple(found))
             else:
                 tasks.append(tuple(value))
@@ -250,7 +261,10 @@ class SessionManager:
         request_id: str,
         expected_version: int | None,
         build_response: Callable[[LiveSession, design.DesignSession, list[tuple[str, list[float]]]], bytes],
-    ) -> bytes:
+    ) -> tuple[bytes, float]:
+        """Apply one update; returns the stored reply and the library's compute seconds (0 for a retry)."""
+        if len(request_id) > MAX_ID_LENGTH:
+            raise InvalidArgument(f"a request_id has at most {MAX_ID_LENGTH} characters, got {len(request_id)}")
         live = await self.get(owner, session_id)
         async with live.lock:
             digest = request_hash(spec)
@@ -259,16 +273,17 @@ class SessionManager:
                 if stored is not None:
                     if stored.request_hash != digest:
                         raise RequestIdReused(
-                            f"request_id {request_id!r} was already used for a different update "
+                            f"request_id {echo(request_id)} was already used for a different update "
                             f"(version {stored.version})"
                         )
-                    return stored.response
+                    return stored.response, 0.0
             if expected_version is not None and expected_version != live.version:
                 raise VersionConflict(f"expected version {expected_version}, but the session is at {live.version}")
             state = await self.materialise(live)
+            check_update(state.world, spec)  # before any planning
             started = time.perf_counter()
             new_state = await self._run(self._apply, state, spec)
-            self.last_compute_seconds = time.perf_counter() - started
+            compute_seconds = time.perf_counter() - started
             environment_set = new_state.history[-1].tasks
             catalogue_before = list(live.environments)
             new_environments = live.register(environment_set)
@@ -282,7 +297,7 @@ class SessionManager:
                 raise
             live.state = new_state
             live.version += 1
-            return response
+            return response, compute_seconds
 
     # --- proposals --------------------------------------------------------------------------------
 
@@ -301,6 +316,7 @@ class SessionManager:
                 raise PreconditionFailed(
                     f"acquisition {spec.acquisition!r} needs a posterior: call UpdateBelief with a proxy first"
                 )
+            check_proposal(state.world, spec)
 
             def progress(done: int, total: int) -> None:
                 if cancel.is_set():
@@ -356,6 +372,13 @@ class SessionManager:
 
         if spec.num_posterior_samples and state.posterior is None:
             raise PreconditionFailed("no posterior yet to draw samples from: call UpdateBelief first")
+        if state.world.true_weights is None:
+            raise PreconditionFailed(f"world {state.world.name!r} has no true reward: regret cannot be computed")
+        with invalid_input():  # before any planning
+            for _, weights in spec.weights:
+                weights_by_name(state.world, weights)
+            if spec.tasks:
+                check_tasks(state.world, np.array(spec.tasks, np.float32), "environments")
         return await self._run(compute)
 
     async def render(self, world_name: str, world_features: tuple[str, ...], task, weights, title: str) -> bytes:
@@ -366,7 +389,9 @@ class SessionManager:
             raise PreconditionFailed(f"world {world.name!r} cannot draw environments")
         vectors = [weights_by_name(world, w) for _, w in weights]  # ValueError before any planning
         if len(task) != world.task_dim:
-            raise ValueError(f"environment must have {world.task_dim} numbers on world {world.name!r}, got {len(task)}")
+            raise InvalidArgument(
+                f"environment must have {world.task_dim} numbers on world {world.name!r}, got {len(task)}"
+            )
         world.check_tasks(np.asarray(task, np.float32).reshape(1, -1))
 
         def compute():
@@ -384,6 +409,30 @@ class SessionManager:
             return render_environment_png(np.asarray(task, np.float32), trajectories, title=title or None, world=world)
 
         return await self._run(compute)
+
+
+def check_update(world, spec: UpdateSpec) -> None:
+    """InvalidArgument unless the proxy and environments fit the session's world (after add_feature)."""
+    with invalid_input():
+        if spec.add_feature:
+            if len(spec.add_feature) > 100:
+                raise InvalidArgument(f"feature names have at most 100 characters, got {len(spec.add_feature)}")
+            world = world.with_feature(spec.add_feature)
+        weights_by_name(world, spec.proxy)
+        check_tasks(world, np.array(spec.tasks, np.float32), "environments")
+
+
+def check_proposal(world, spec: ProposeSpec) -> None:
+    """InvalidArgument where the session's world cannot serve the proposal asked for."""
+    if spec.acquisition == "difficult" and not callable(getattr(world, "difficulty", None)):
+        raise InvalidArgument(
+            f"world {world.name!r} has no difficulty score, so 'difficult' is not available on it; "
+            "use max_info, random or violations"
+        )
+    with invalid_input():
+        available = len(world.devel_tasks())
+    if spec.num_candidates > available:
+        raise InvalidArgument(f"num_candidates={spec.num_candidates} exceeds the world's {available} candidates")
 
 
 def summary_rows(posterior: Posterior) -> tuple[list[dict], list[str]]:

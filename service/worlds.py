@@ -12,7 +12,7 @@ import threading
 from dataclasses import dataclass, field
 
 from ard_pp.env import World, make_world
-from service.remote_world import RemoteWorld, WorldConnection, endpoint_of
+from ard_pp_service.remote_world import RemoteWorld, WorldConnection, endpoint_of
 
 
 class EndpointNotAllowed(Exception):

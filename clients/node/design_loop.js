@@ -41,7 +41,7 @@ function parseArgs(argv) {
 }
 
 function loadClient(address) {
-  const definition = protoLoader.loadSync("service/ard/v1/ard.proto", {
+  const definition = protoLoader.loadSync("ard/v1/ard.proto", {
     includeDirs: [PROTO_ROOT],
     keepCase: true,
     longs: Number,
@@ -50,7 +50,7 @@ function loadClient(address) {
     oneofs: true,
   });
   const ard = grpc.loadPackageDefinition(definition).ard.v1;
-  return new ard.RewardDesign(address, grpc.credentials.createInsecure());
+  return new ard.RewardDesignService(address, grpc.credentials.createInsecure());
 }
 
 function call(client, metadata, method, request) {
@@ -94,7 +94,7 @@ async function main() {
   const created = await call(client, metadata, "CreateSession", {
     config: {
       world: args.world,
-      mode: "joint",
+      mode: "INFERENCE_MODE_JOINT",
       num_normalisers: 60,
       num_particles: 400,
       rejuvenation_steps: 2,
@@ -130,7 +130,7 @@ async function main() {
   }
 
   for (let iteration = 0; iteration < args.iterations; iteration += 1) {
-    const { result, progressEvents } = await propose(client, metadata, { session_id: id, acquisition: "max_info", top_k: 2 });
+    const { result, progressEvents } = await propose(client, metadata, { session_id: id, acquisition: "ACQUISITION_MAX_INFO", top_k: 2 });
     check(result.proposals.length === 2, "two proposals");
     check(progressEvents > 0, "progress events streamed");
     const best = result.proposals[0];

@@ -1,5 +1,5 @@
 #!/usr/bin/env node
-// Lavaland served as an ard.v1 WorldService (protos/service/ard/v1/world.proto), in JavaScript:
+// Lavaland served as an ard.v1 WorldService (protos/ard/v1/world.proto), in JavaScript:
 // what the owner of a simulator in another language writes so that the service can design rewards
 // for it. Planning is exact (lavaland.js); environments travel by index into the world's sets.
 //
@@ -157,7 +157,7 @@ function main(argv) {
     else if (argv[i] === "--host") args.host = argv[i + 1];
     else throw new Error(`unknown argument ${argv[i]} (usage: node lavaland_world.js [--port P] [--host H])`);
   }
-  const definition = protoLoader.loadSync("service/ard/v1/world.proto", {
+  const definition = protoLoader.loadSync("ard/v1/world.proto", {
     includeDirs: [path.join(__dirname, "..", "..", "protos")],
     keepCase: true,
     longs: Number,

@@ -13,7 +13,7 @@ def server(tmp_path_factory):
 
 @pytest.fixture()
 def client(server):
-    from service.client import ArdClient
+    from ard_pp_service.client import ArdClient
 
     with ArdClient(server.address) as connection:
         yield connection

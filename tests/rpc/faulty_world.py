@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from ard_pp.env import make_world
-from service.world_server import WorldServicer, build_world_server
+from ard_pp_service.world_server import WorldServicer, build_world_server
 
 
 class FaultyWorld(WorldServicer):

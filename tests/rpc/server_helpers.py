@@ -5,8 +5,8 @@ from __future__ import annotations
 import os
 
 from ard_pp.env.highway import FEATURES, INITIAL_TASKS, TRUE_WEIGHTS
-from service.launcher import SMALL_SESSION as SMALL
-from service.launcher import RunningServer, start_server  # noqa: F401  (re-exported for the tests)
+from ard_pp_service.launcher import SMALL_SESSION as SMALL
+from ard_pp_service.launcher import RunningServer, start_server  # noqa: F401  (re-exported for the tests)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SMALL_SESSION = {**SMALL, "mode": "joint", "initial_environments": INITIAL_TASKS.tolist()}

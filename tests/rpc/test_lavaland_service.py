@@ -20,7 +20,7 @@ def status_of(call):
 
 @pytest.fixture(scope="module")
 def session(server):
-    from service.client import ArdClient
+    from ard_pp_service.client import ArdClient
 
     with ArdClient(server.address) as client:
         created = client.create_session(**{**SMALL, "world": "lavaland", "mode": "joint"})

@@ -14,8 +14,8 @@ import grpc
 import pytest
 from server_helpers import ROOT, start_server
 
-from service.client import ArdClient
-from service.launcher import SMALL_SESSION
+from ard_pp_service.client import ArdClient
+from ard_pp_service.launcher import SMALL_SESSION
 
 EXAMPLE = Path(ROOT) / "examples" / "point-mass-world"
 PACKAGE = "ard_pp_point_mass"

@@ -20,7 +20,7 @@ import pytest
 from server_helpers import ROOT
 
 from ard_pp.env.lavaland import LavalandWorld
-from service.launcher import start_process, start_server, start_world_server
+from ard_pp_service.launcher import start_process, start_server, start_world_server
 
 TRUE = {"target": 1.0, "dirt": 0.1, "grass": 0.4, "lava": 4.0}
 LAVA_BLIND = {**TRUE, "lava": 0.01}
@@ -47,22 +47,22 @@ def free_port() -> int:
 
 
 def start_faulty_world(fault: str, *extra: str, port: int = 0):
-    from service.launcher import RunningServer
+    from ard_pp_service.launcher import RunningServer
 
     args = [sys.executable, os.path.join(ROOT, "tests", "rpc", "faulty_world.py"), "--fault", fault]
     args += ["--port", str(port), *extra]
-    process, address = start_process(args, what="faulty world")
-    return RunningServer(process, address, "", args)
+    process, address, output = start_process(args, what="faulty world")
+    return RunningServer(process, address, "", args, output)
 
 
 def start_js_world():
-    from service.launcher import RunningServer
+    from ard_pp_service.launcher import RunningServer
 
     if shutil.which("node") is None:
         pytest.fail("the JavaScript world needs Node.js (make test installs its packages)")
     args = ["node", os.path.join(ROOT, "clients", "node", "lavaland_world.js"), "--port", "0"]
-    process, address = start_process(args, what="JavaScript Lavaland world")
-    return RunningServer(process, address, "", args)
+    process, address, output = start_process(args, what="JavaScript Lavaland world")
+    return RunningServer(process, address, "", args, output)
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +85,7 @@ def ard(worlds, tmp_path_factory):
 
 @pytest.fixture()
 def client(ard):
-    from service.client import ArdClient
+    from ard_pp_service.client import ArdClient
 
     with ArdClient(ard.address) as connection:
         yield connection
@@ -184,7 +184,7 @@ def fault_server(tmp_path_factory):
 
 
 def test_a_world_killed_mid_update_leaves_the_session_as_it_was(fault_server, tmp_path):
-    from service.client import ArdClient
+    from ard_pp_service.client import ArdClient
 
     ard, (port, _, _) = fault_server
     log = tmp_path / "plan.log"
@@ -226,7 +226,7 @@ def test_a_world_killed_mid_update_leaves_the_session_as_it_was(fault_server, tm
 def test_a_world_answering_wrong_replies_is_a_failed_precondition(fault_server):
     from concurrent.futures import ThreadPoolExecutor
 
-    from service.client import ArdClient
+    from ard_pp_service.client import ArdClient
 
     ard, ports = fault_server
     faults = {"nan": "non-finite", "shape": "feature sums", "names": "not_a_feature"}
@@ -236,7 +236,7 @@ def test_a_world_answering_wrong_replies_is_a_failed_precondition(fault_server):
         with ArdClient(ard.address) as client:
             for (fault, problem), port in zip(faults.items(), ports):
                 sid = client.create_session(**{**SMALL, "world": f"grpc://127.0.0.1:{port}"}).session_id
-                code, message = status_of(lambda: client.update_belief(sid, LAVA_BLIND, ["env-0"]))
+                code, message = status_of(lambda sid=sid: client.update_belief(sid, LAVA_BLIND, ["env-0"]))
                 assert code == grpc.StatusCode.FAILED_PRECONDITION, fault
                 assert problem in message and f"127.0.0.1:{port}" in message, (fault, message)
                 assert client.get_session(sid).version == 0
@@ -246,7 +246,7 @@ def test_a_world_answering_wrong_replies_is_a_failed_precondition(fault_server):
 
 
 def test_a_world_slower_than_the_deadline_is_no_longer_asked(fault_server, tmp_path):
-    from service.client import ArdClient
+    from ard_pp_service.client import ArdClient
 
     ard, (_, port, _) = fault_server
     log = tmp_path / "plan.log"

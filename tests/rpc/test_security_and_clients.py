@@ -11,7 +11,7 @@ import grpc
 import pytest
 from server_helpers import ROOT, SMALL_SESSION, TRUE_PROXY, start_server
 
-from service.client import ArdClient
+from ard_pp_service.client import ArdClient
 
 
 @pytest.fixture(scope="module")
@@ -32,6 +32,16 @@ def test_calls_without_a_valid_token_are_unauthenticated(token_server):
                 list(client.propose_environment_stream("any"))
             assert error.value.code() == grpc.StatusCode.UNAUTHENTICATED
             assert client.healthy()  # health checking needs no token
+
+
+def test_a_token_needs_the_bearer_scheme(token_server):
+    with ArdClient(token_server.address) as client:
+        client.metadata = (("authorization", "alpha"),)  # the right token, without "Bearer "
+        with pytest.raises(grpc.RpcError) as error:
+            client.list_sessions()
+        assert error.value.code() == grpc.StatusCode.UNAUTHENTICATED
+    with ArdClient(token_server.address, token="alpha") as client:
+        client.list_sessions()
 
 
 def test_a_session_is_visible_only_to_its_token(token_server):
@@ -81,13 +91,23 @@ def test_the_node_client_drives_a_design_loop(server, world):
 
 
 def test_generated_code_is_fresh(tmp_path):
-    proto = os.path.join("service", "ard", "v1", "ard.proto")
-    subprocess.run(
-        [sys.executable, "-m", "grpc_tools.protoc", "-I", "protos", f"--python_out={tmp_path}",
-         f"--grpc_python_out={tmp_path}", f"--pyi_out={tmp_path}", os.path.join("protos", proto)],
-        check=True, cwd=ROOT,
-    )  # fmt: skip
-    for name in ("ard_pb2.py", "ard_pb2_grpc.py", "ard_pb2.pyi"):
-        generated = tmp_path / "service" / "ard" / "v1" / name
+    subprocess.run(["bash", os.path.join(ROOT, "scripts", "gen-protos"), str(tmp_path)], check=True, cwd=ROOT,
+                   env={**os.environ, "PY": sys.executable})  # fmt: skip
+    names = sorted(os.listdir(tmp_path))
+    assert {"ard_pb2.py", "ard_pb2_grpc.py", "world_pb2.py", "ard.proto", "world.proto"} <= set(names)
+    for name in names:
         committed = os.path.join(ROOT, "service", "ard", "v1", name)
-        assert filecmp.cmp(generated, committed, shallow=False), f"{committed} is stale: run `make protos`"
+        assert filecmp.cmp(tmp_path / name, committed, shallow=False), f"{committed} is stale: run `make protos`"
+
+
+def test_the_proto_passes_buf_lint_and_stays_compatible_with_v1():
+    buf = os.path.join(ROOT, "clients", "node", "node_modules", ".bin", "buf")
+    assert os.path.exists(buf), "buf comes with the Node.js packages (make test runs npm ci in clients/node)"
+    lint = subprocess.run([buf, "lint"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert lint.returncode == 0, lint.stdout + lint.stderr
+    # The reshaped v1, frozen as an image: from here on only compatible changes.
+    image = os.path.join("protos", "ard-v1-image.binpb")
+    breaking = subprocess.run(
+        [buf, "breaking", "--against", image], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert breaking.returncode == 0, breaking.stdout + breaking.stderr

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from server_helpers import SMALL_SESSION, TRUE_PROXY, start_server
 
-from service.client import ArdClient
+from ard_pp_service.ard.v1 import ard_pb2 as pb
+from ard_pp_service.client import ArdClient
 
 
 def status_of(call):
@@ -22,13 +23,13 @@ def test_health_and_reflection(client, server):
     stub = reflection_pb2_grpc.ServerReflectionStub(client.channel)
     responses = stub.ServerReflectionInfo(iter([reflection_pb2.ServerReflectionRequest(list_services="")]))
     names = {s.name for r in responses for s in r.list_services_response.service}
-    assert "ard.v1.RewardDesign" in names and "grpc.health.v1.Health" in names
+    assert "ard.v1.RewardDesignService" in names and "grpc.health.v1.Health" in names
 
 
 def test_a_full_design_loop(client):
     session = client.create_session(**SMALL_SESSION)
     assert [e.environment_id for e in session.environments] == ["env-0", "env-1"]
-    assert session.config.backend == "sir" and session.config.num_normalisers == 60
+    assert session.config.backend == pb.BACKEND_SIR and session.config.num_normalisers == 60
     answers = []
     for environments in (["env-0"], ["env-1"], [[0.5, -0.5, -0.16, 1.0, 0.1, -1.0]]):
         answers.append(client.update_belief(session.session_id, TRUE_PROXY, environments))
@@ -36,7 +37,7 @@ def test_a_full_design_loop(client):
     assert [len(a.environments) for a in answers] == [1, 2, 3]  # joint mode accumulates
     summary = answers[-1].summary
     assert [f.feature for f in summary.features] == list(TRUE_PROXY)
-    assert summary.interval_kind == "equal-tailed" and summary.interval_probability == 0.9
+    assert summary.interval_kind == pb.INTERVAL_KIND_EQUAL_TAILED and summary.interval_probability == 0.9
     assert all(f.interval_low <= f.mean <= f.interval_high for f in summary.features)
 
     progress = []
@@ -102,8 +103,8 @@ def test_bad_updates_are_invalid_argument_and_change_nothing(client, observed, c
     "config, message",
     [
         ({"num_normalisers": 10**6}, "num_normalisers"),
-        ({"backend": "vi"}, "unknown backend"),
-        ({"mode": "together"}, "mode must be one of"),
+        ({"backend": 9}, "unknown backend enum value 9"),
+        ({"mode": 7}, "unknown mode enum value 7"),
         ({"features": ["dist_cars", "jerk"]}, "unknown feature"),
         ({"beta": -1.0}, "beta must be positive"),
         ({"prior_low": 5.0, "prior_high": 1.0}, "low < high"),
@@ -116,8 +117,10 @@ def test_bad_session_configs(client, config, message):
 
 
 def test_bad_proposals(client, observed):
-    code, details = status_of(lambda: client.propose_environment(observed, acquisition="thompson"))
-    assert code == grpc.StatusCode.INVALID_ARGUMENT and "unknown acquisition" in details
+    with pytest.raises(ValueError, match="unknown acquisition 'thompson'"):
+        client.propose_environment(observed, acquisition="thompson")  # the client knows the names
+    code, details = status_of(lambda: client.propose_environment(observed, acquisition=99))
+    assert code == grpc.StatusCode.INVALID_ARGUMENT and "unknown acquisition enum value 99" in details
     code, details = status_of(lambda: client.propose_environment(observed, num_candidates=4, top_k=9))
     assert code == grpc.StatusCode.INVALID_ARGUMENT and "top_k" in details
 

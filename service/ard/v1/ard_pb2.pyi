@@ -1,10 +1,63 @@
+import datetime
+
+from google.protobuf import timestamp_pb2 as _timestamp_pb2
 from google.protobuf.internal import containers as _containers
+from google.protobuf.internal import enum_type_wrapper as _enum_type_wrapper
 from google.protobuf import descriptor as _descriptor
 from google.protobuf import message as _message
 from collections.abc import Iterable as _Iterable, Mapping as _Mapping
 from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 
 DESCRIPTOR: _descriptor.FileDescriptor
+
+class Backend(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    BACKEND_UNSPECIFIED: _ClassVar[Backend]
+    BACKEND_SIR: _ClassVar[Backend]
+    BACKEND_SMC: _ClassVar[Backend]
+    BACKEND_MCMC: _ClassVar[Backend]
+    BACKEND_RWM: _ClassVar[Backend]
+
+class InferenceMode(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    INFERENCE_MODE_UNSPECIFIED: _ClassVar[InferenceMode]
+    INFERENCE_MODE_INDEPENDENT: _ClassVar[InferenceMode]
+    INFERENCE_MODE_JOINT: _ClassVar[InferenceMode]
+
+class Acquisition(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    ACQUISITION_UNSPECIFIED: _ClassVar[Acquisition]
+    ACQUISITION_MAX_INFO: _ClassVar[Acquisition]
+    ACQUISITION_RANDOM: _ClassVar[Acquisition]
+    ACQUISITION_DIFFICULT: _ClassVar[Acquisition]
+    ACQUISITION_VIOLATIONS: _ClassVar[Acquisition]
+
+class ProgressStage(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    PROGRESS_STAGE_UNSPECIFIED: _ClassVar[ProgressStage]
+    PROGRESS_STAGE_PLANNING: _ClassVar[ProgressStage]
+
+class IntervalKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    INTERVAL_KIND_UNSPECIFIED: _ClassVar[IntervalKind]
+    INTERVAL_KIND_EQUAL_TAILED: _ClassVar[IntervalKind]
+BACKEND_UNSPECIFIED: Backend
+BACKEND_SIR: Backend
+BACKEND_SMC: Backend
+BACKEND_MCMC: Backend
+BACKEND_RWM: Backend
+INFERENCE_MODE_UNSPECIFIED: InferenceMode
+INFERENCE_MODE_INDEPENDENT: InferenceMode
+INFERENCE_MODE_JOINT: InferenceMode
+ACQUISITION_UNSPECIFIED: Acquisition
+ACQUISITION_MAX_INFO: Acquisition
+ACQUISITION_RANDOM: Acquisition
+ACQUISITION_DIFFICULT: Acquisition
+ACQUISITION_VIOLATIONS: Acquisition
+PROGRESS_STAGE_UNSPECIFIED: ProgressStage
+PROGRESS_STAGE_PLANNING: ProgressStage
+INTERVAL_KIND_UNSPECIFIED: IntervalKind
+INTERVAL_KIND_EQUAL_TAILED: IntervalKind
 
 class Environment(_message.Message):
     __slots__ = ("task",)
@@ -48,8 +101,8 @@ class SessionConfig(_message.Message):
     features: _containers.RepeatedScalarFieldContainer[str]
     prior_low: float
     prior_high: float
-    backend: str
-    mode: str
+    backend: Backend
+    mode: InferenceMode
     num_particles: int
     num_normalisers: int
     num_candidates: int
@@ -58,7 +111,7 @@ class SessionConfig(_message.Message):
     seed: int
     initial_environments: _containers.RepeatedCompositeFieldContainer[Environment]
     rejuvenation_steps: int
-    def __init__(self, world: _Optional[str] = ..., features: _Optional[_Iterable[str]] = ..., prior_low: _Optional[float] = ..., prior_high: _Optional[float] = ..., backend: _Optional[str] = ..., mode: _Optional[str] = ..., num_particles: _Optional[int] = ..., num_normalisers: _Optional[int] = ..., num_candidates: _Optional[int] = ..., num_proposal_particles: _Optional[int] = ..., beta: _Optional[float] = ..., seed: _Optional[int] = ..., initial_environments: _Optional[_Iterable[_Union[Environment, _Mapping]]] = ..., rejuvenation_steps: _Optional[int] = ...) -> None: ...
+    def __init__(self, world: _Optional[str] = ..., features: _Optional[_Iterable[str]] = ..., prior_low: _Optional[float] = ..., prior_high: _Optional[float] = ..., backend: _Optional[_Union[Backend, str]] = ..., mode: _Optional[_Union[InferenceMode, str]] = ..., num_particles: _Optional[int] = ..., num_normalisers: _Optional[int] = ..., num_candidates: _Optional[int] = ..., num_proposal_particles: _Optional[int] = ..., beta: _Optional[float] = ..., seed: _Optional[int] = ..., initial_environments: _Optional[_Iterable[_Union[Environment, _Mapping]]] = ..., rejuvenation_steps: _Optional[int] = ...) -> None: ...
 
 class Session(_message.Message):
     __slots__ = ("session_id", "config", "version", "features", "environments", "create_time")
@@ -73,8 +126,8 @@ class Session(_message.Message):
     version: int
     features: _containers.RepeatedScalarFieldContainer[str]
     environments: _containers.RepeatedCompositeFieldContainer[KnownEnvironment]
-    create_time: str
-    def __init__(self, session_id: _Optional[str] = ..., config: _Optional[_Union[SessionConfig, _Mapping]] = ..., version: _Optional[int] = ..., features: _Optional[_Iterable[str]] = ..., environments: _Optional[_Iterable[_Union[KnownEnvironment, _Mapping]]] = ..., create_time: _Optional[str] = ...) -> None: ...
+    create_time: _timestamp_pb2.Timestamp
+    def __init__(self, session_id: _Optional[str] = ..., config: _Optional[_Union[SessionConfig, _Mapping]] = ..., version: _Optional[int] = ..., features: _Optional[_Iterable[str]] = ..., environments: _Optional[_Iterable[_Union[KnownEnvironment, _Mapping]]] = ..., create_time: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ...) -> None: ...
 
 class CreateSessionRequest(_message.Message):
     __slots__ = ("config",)
@@ -101,14 +154,20 @@ class GetSessionResponse(_message.Message):
     def __init__(self, session: _Optional[_Union[Session, _Mapping]] = ...) -> None: ...
 
 class ListSessionsRequest(_message.Message):
-    __slots__ = ()
-    def __init__(self) -> None: ...
+    __slots__ = ("page_size", "page_token")
+    PAGE_SIZE_FIELD_NUMBER: _ClassVar[int]
+    PAGE_TOKEN_FIELD_NUMBER: _ClassVar[int]
+    page_size: int
+    page_token: str
+    def __init__(self, page_size: _Optional[int] = ..., page_token: _Optional[str] = ...) -> None: ...
 
 class ListSessionsResponse(_message.Message):
-    __slots__ = ("sessions",)
+    __slots__ = ("sessions", "next_page_token")
     SESSIONS_FIELD_NUMBER: _ClassVar[int]
+    NEXT_PAGE_TOKEN_FIELD_NUMBER: _ClassVar[int]
     sessions: _containers.RepeatedCompositeFieldContainer[Session]
-    def __init__(self, sessions: _Optional[_Iterable[_Union[Session, _Mapping]]] = ...) -> None: ...
+    next_page_token: str
+    def __init__(self, sessions: _Optional[_Iterable[_Union[Session, _Mapping]]] = ..., next_page_token: _Optional[str] = ...) -> None: ...
 
 class DeleteSessionRequest(_message.Message):
     __slots__ = ("session_id",)
@@ -172,12 +231,12 @@ class PosteriorSummary(_message.Message):
     NUM_OBSERVATIONS_FIELD_NUMBER: _ClassVar[int]
     WARNINGS_FIELD_NUMBER: _ClassVar[int]
     features: _containers.RepeatedCompositeFieldContainer[FeatureSummary]
-    interval_kind: str
+    interval_kind: IntervalKind
     interval_probability: float
-    backend: str
+    backend: Backend
     num_observations: int
     warnings: _containers.RepeatedScalarFieldContainer[str]
-    def __init__(self, features: _Optional[_Iterable[_Union[FeatureSummary, _Mapping]]] = ..., interval_kind: _Optional[str] = ..., interval_probability: _Optional[float] = ..., backend: _Optional[str] = ..., num_observations: _Optional[int] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...
+    def __init__(self, features: _Optional[_Iterable[_Union[FeatureSummary, _Mapping]]] = ..., interval_kind: _Optional[_Union[IntervalKind, str]] = ..., interval_probability: _Optional[float] = ..., backend: _Optional[_Union[Backend, str]] = ..., num_observations: _Optional[int] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class UpdateBeliefResponse(_message.Message):
     __slots__ = ("version", "summary", "evidence_increment", "environments")
@@ -199,21 +258,21 @@ class ProposeEnvironmentRequest(_message.Message):
     TOP_K_FIELD_NUMBER: _ClassVar[int]
     SEED_FIELD_NUMBER: _ClassVar[int]
     session_id: str
-    acquisition: str
+    acquisition: Acquisition
     num_candidates: int
     top_k: int
     seed: int
-    def __init__(self, session_id: _Optional[str] = ..., acquisition: _Optional[str] = ..., num_candidates: _Optional[int] = ..., top_k: _Optional[int] = ..., seed: _Optional[int] = ...) -> None: ...
+    def __init__(self, session_id: _Optional[str] = ..., acquisition: _Optional[_Union[Acquisition, str]] = ..., num_candidates: _Optional[int] = ..., top_k: _Optional[int] = ..., seed: _Optional[int] = ...) -> None: ...
 
 class Progress(_message.Message):
     __slots__ = ("stage", "done", "total")
     STAGE_FIELD_NUMBER: _ClassVar[int]
     DONE_FIELD_NUMBER: _ClassVar[int]
     TOTAL_FIELD_NUMBER: _ClassVar[int]
-    stage: str
+    stage: ProgressStage
     done: int
     total: int
-    def __init__(self, stage: _Optional[str] = ..., done: _Optional[int] = ..., total: _Optional[int] = ...) -> None: ...
+    def __init__(self, stage: _Optional[_Union[ProgressStage, str]] = ..., done: _Optional[int] = ..., total: _Optional[int] = ...) -> None: ...
 
 class Proposal(_message.Message):
     __slots__ = ("environment_id", "environment", "score", "standard_error")
@@ -233,11 +292,11 @@ class ProposeEnvironmentResult(_message.Message):
     ACQUISITION_FIELD_NUMBER: _ClassVar[int]
     VERSION_FIELD_NUMBER: _ClassVar[int]
     proposals: _containers.RepeatedCompositeFieldContainer[Proposal]
-    acquisition: str
+    acquisition: Acquisition
     version: int
-    def __init__(self, proposals: _Optional[_Iterable[_Union[Proposal, _Mapping]]] = ..., acquisition: _Optional[str] = ..., version: _Optional[int] = ...) -> None: ...
+    def __init__(self, proposals: _Optional[_Iterable[_Union[Proposal, _Mapping]]] = ..., acquisition: _Optional[_Union[Acquisition, str]] = ..., version: _Optional[int] = ...) -> None: ...
 
-class ProposeEnvironmentEvent(_message.Message):
+class ProposeEnvironmentResponse(_message.Message):
     __slots__ = ("progress", "result")
     PROGRESS_FIELD_NUMBER: _ClassVar[int]
     RESULT_FIELD_NUMBER: _ClassVar[int]
@@ -270,8 +329,8 @@ class GetPosteriorResponse(_message.Message):
     log_particle_weights: _containers.RepeatedScalarFieldContainer[float]
     netcdf: bytes
     version: int
-    backend: str
-    def __init__(self, features: _Optional[_Iterable[str]] = ..., num_chains: _Optional[int] = ..., num_draws: _Optional[int] = ..., log_weights: _Optional[_Iterable[float]] = ..., log_particle_weights: _Optional[_Iterable[float]] = ..., netcdf: _Optional[bytes] = ..., version: _Optional[int] = ..., backend: _Optional[str] = ...) -> None: ...
+    backend: Backend
+    def __init__(self, features: _Optional[_Iterable[str]] = ..., num_chains: _Optional[int] = ..., num_draws: _Optional[int] = ..., log_weights: _Optional[_Iterable[float]] = ..., log_particle_weights: _Optional[_Iterable[float]] = ..., netcdf: _Optional[bytes] = ..., version: _Optional[int] = ..., backend: _Optional[_Union[Backend, str]] = ...) -> None: ...
 
 class Weights(_message.Message):
     __slots__ = ("weights", "label")

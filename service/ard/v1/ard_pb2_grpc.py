@@ -3,7 +3,7 @@
 import grpc
 import warnings
 
-from service.ard.v1 import ard_pb2 as service_dot_ard_dot_v1_dot_ard__pb2
+from ard_pp_service.ard.v1 import ard_pb2 as ard_dot_v1_dot_ard__pb2
 
 GRPC_GENERATED_VERSION = '1.85.4'
 GRPC_VERSION = grpc.__version__
@@ -18,15 +18,16 @@ except ImportError:
 if _version_not_supported:
     raise RuntimeError(
         f'The grpc package installed is at version {GRPC_VERSION},'
-        + ' but the generated code in service/ard/v1/ard_pb2_grpc.py depends on'
+        + ' but the generated code in ard/v1/ard_pb2_grpc.py depends on'
         + f' grpcio>={GRPC_GENERATED_VERSION}.'
         + f' Please upgrade your grpc module to grpcio>={GRPC_GENERATED_VERSION}'
         + f' or downgrade your generated code using grpcio-tools<={GRPC_VERSION}.'
     )
 
 
-class RewardDesignStub:
-    """Missing associated documentation comment in .proto file."""
+class RewardDesignServiceStub:
+    """Sessions, their evidence, and proposals of the next environment.
+    """
 
     def __init__(self, channel):
         """Constructor.
@@ -35,54 +36,55 @@ class RewardDesignStub:
             channel: A grpc.Channel.
         """
         self.CreateSession = channel.unary_unary(
-                '/ard.v1.RewardDesign/CreateSession',
-                request_serializer=service_dot_ard_dot_v1_dot_ard__pb2.CreateSessionRequest.SerializeToString,
-                response_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.CreateSessionResponse.FromString,
+                '/ard.v1.RewardDesignService/CreateSession',
+                request_serializer=ard_dot_v1_dot_ard__pb2.CreateSessionRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_ard__pb2.CreateSessionResponse.FromString,
                 _registered_method=True)
         self.GetSession = channel.unary_unary(
-                '/ard.v1.RewardDesign/GetSession',
-                request_serializer=service_dot_ard_dot_v1_dot_ard__pb2.GetSessionRequest.SerializeToString,
-                response_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.GetSessionResponse.FromString,
+                '/ard.v1.RewardDesignService/GetSession',
+                request_serializer=ard_dot_v1_dot_ard__pb2.GetSessionRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_ard__pb2.GetSessionResponse.FromString,
                 _registered_method=True)
         self.ListSessions = channel.unary_unary(
-                '/ard.v1.RewardDesign/ListSessions',
-                request_serializer=service_dot_ard_dot_v1_dot_ard__pb2.ListSessionsRequest.SerializeToString,
-                response_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.ListSessionsResponse.FromString,
+                '/ard.v1.RewardDesignService/ListSessions',
+                request_serializer=ard_dot_v1_dot_ard__pb2.ListSessionsRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_ard__pb2.ListSessionsResponse.FromString,
                 _registered_method=True)
         self.DeleteSession = channel.unary_unary(
-                '/ard.v1.RewardDesign/DeleteSession',
-                request_serializer=service_dot_ard_dot_v1_dot_ard__pb2.DeleteSessionRequest.SerializeToString,
-                response_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.DeleteSessionResponse.FromString,
+                '/ard.v1.RewardDesignService/DeleteSession',
+                request_serializer=ard_dot_v1_dot_ard__pb2.DeleteSessionRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_ard__pb2.DeleteSessionResponse.FromString,
                 _registered_method=True)
         self.UpdateBelief = channel.unary_unary(
-                '/ard.v1.RewardDesign/UpdateBelief',
-                request_serializer=service_dot_ard_dot_v1_dot_ard__pb2.UpdateBeliefRequest.SerializeToString,
-                response_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.UpdateBeliefResponse.FromString,
+                '/ard.v1.RewardDesignService/UpdateBelief',
+                request_serializer=ard_dot_v1_dot_ard__pb2.UpdateBeliefRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_ard__pb2.UpdateBeliefResponse.FromString,
                 _registered_method=True)
         self.ProposeEnvironment = channel.unary_stream(
-                '/ard.v1.RewardDesign/ProposeEnvironment',
-                request_serializer=service_dot_ard_dot_v1_dot_ard__pb2.ProposeEnvironmentRequest.SerializeToString,
-                response_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.ProposeEnvironmentEvent.FromString,
+                '/ard.v1.RewardDesignService/ProposeEnvironment',
+                request_serializer=ard_dot_v1_dot_ard__pb2.ProposeEnvironmentRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_ard__pb2.ProposeEnvironmentResponse.FromString,
                 _registered_method=True)
         self.GetPosterior = channel.unary_unary(
-                '/ard.v1.RewardDesign/GetPosterior',
-                request_serializer=service_dot_ard_dot_v1_dot_ard__pb2.GetPosteriorRequest.SerializeToString,
-                response_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.GetPosteriorResponse.FromString,
+                '/ard.v1.RewardDesignService/GetPosterior',
+                request_serializer=ard_dot_v1_dot_ard__pb2.GetPosteriorRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_ard__pb2.GetPosteriorResponse.FromString,
                 _registered_method=True)
         self.Evaluate = channel.unary_unary(
-                '/ard.v1.RewardDesign/Evaluate',
-                request_serializer=service_dot_ard_dot_v1_dot_ard__pb2.EvaluateRequest.SerializeToString,
-                response_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.EvaluateResponse.FromString,
+                '/ard.v1.RewardDesignService/Evaluate',
+                request_serializer=ard_dot_v1_dot_ard__pb2.EvaluateRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_ard__pb2.EvaluateResponse.FromString,
                 _registered_method=True)
         self.Render = channel.unary_unary(
-                '/ard.v1.RewardDesign/Render',
-                request_serializer=service_dot_ard_dot_v1_dot_ard__pb2.RenderRequest.SerializeToString,
-                response_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.RenderResponse.FromString,
+                '/ard.v1.RewardDesignService/Render',
+                request_serializer=ard_dot_v1_dot_ard__pb2.RenderRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_ard__pb2.RenderResponse.FromString,
                 _registered_method=True)
 
 
-class RewardDesignServicer:
-    """Missing associated documentation comment in .proto file."""
+class RewardDesignServiceServicer:
+    """Sessions, their evidence, and proposals of the next environment.
+    """
 
     def CreateSession(self, request, context):
         """Create a session: a world, its active features, the observation model and the backend.
@@ -99,7 +101,7 @@ class RewardDesignServicer:
         raise NotImplementedError('Method not implemented!')
 
     def ListSessions(self, request, context):
-        """Sessions visible to the caller's token.
+        """Sessions visible to the caller's token, oldest first, a page at a time.
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
@@ -148,63 +150,64 @@ class RewardDesignServicer:
         raise NotImplementedError('Method not implemented!')
 
 
-def add_RewardDesignServicer_to_server(servicer, server):
+def add_RewardDesignServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
             'CreateSession': grpc.unary_unary_rpc_method_handler(
                     servicer.CreateSession,
-                    request_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.CreateSessionRequest.FromString,
-                    response_serializer=service_dot_ard_dot_v1_dot_ard__pb2.CreateSessionResponse.SerializeToString,
+                    request_deserializer=ard_dot_v1_dot_ard__pb2.CreateSessionRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_ard__pb2.CreateSessionResponse.SerializeToString,
             ),
             'GetSession': grpc.unary_unary_rpc_method_handler(
                     servicer.GetSession,
-                    request_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.GetSessionRequest.FromString,
-                    response_serializer=service_dot_ard_dot_v1_dot_ard__pb2.GetSessionResponse.SerializeToString,
+                    request_deserializer=ard_dot_v1_dot_ard__pb2.GetSessionRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_ard__pb2.GetSessionResponse.SerializeToString,
             ),
             'ListSessions': grpc.unary_unary_rpc_method_handler(
                     servicer.ListSessions,
-                    request_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.ListSessionsRequest.FromString,
-                    response_serializer=service_dot_ard_dot_v1_dot_ard__pb2.ListSessionsResponse.SerializeToString,
+                    request_deserializer=ard_dot_v1_dot_ard__pb2.ListSessionsRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_ard__pb2.ListSessionsResponse.SerializeToString,
             ),
             'DeleteSession': grpc.unary_unary_rpc_method_handler(
                     servicer.DeleteSession,
-                    request_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.DeleteSessionRequest.FromString,
-                    response_serializer=service_dot_ard_dot_v1_dot_ard__pb2.DeleteSessionResponse.SerializeToString,
+                    request_deserializer=ard_dot_v1_dot_ard__pb2.DeleteSessionRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_ard__pb2.DeleteSessionResponse.SerializeToString,
             ),
             'UpdateBelief': grpc.unary_unary_rpc_method_handler(
                     servicer.UpdateBelief,
-                    request_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.UpdateBeliefRequest.FromString,
-                    response_serializer=service_dot_ard_dot_v1_dot_ard__pb2.UpdateBeliefResponse.SerializeToString,
+                    request_deserializer=ard_dot_v1_dot_ard__pb2.UpdateBeliefRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_ard__pb2.UpdateBeliefResponse.SerializeToString,
             ),
             'ProposeEnvironment': grpc.unary_stream_rpc_method_handler(
                     servicer.ProposeEnvironment,
-                    request_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.ProposeEnvironmentRequest.FromString,
-                    response_serializer=service_dot_ard_dot_v1_dot_ard__pb2.ProposeEnvironmentEvent.SerializeToString,
+                    request_deserializer=ard_dot_v1_dot_ard__pb2.ProposeEnvironmentRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_ard__pb2.ProposeEnvironmentResponse.SerializeToString,
             ),
             'GetPosterior': grpc.unary_unary_rpc_method_handler(
                     servicer.GetPosterior,
-                    request_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.GetPosteriorRequest.FromString,
-                    response_serializer=service_dot_ard_dot_v1_dot_ard__pb2.GetPosteriorResponse.SerializeToString,
+                    request_deserializer=ard_dot_v1_dot_ard__pb2.GetPosteriorRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_ard__pb2.GetPosteriorResponse.SerializeToString,
             ),
             'Evaluate': grpc.unary_unary_rpc_method_handler(
                     servicer.Evaluate,
-                    request_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.EvaluateRequest.FromString,
-                    response_serializer=service_dot_ard_dot_v1_dot_ard__pb2.EvaluateResponse.SerializeToString,
+                    request_deserializer=ard_dot_v1_dot_ard__pb2.EvaluateRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_ard__pb2.EvaluateResponse.SerializeToString,
             ),
             'Render': grpc.unary_unary_rpc_method_handler(
                     servicer.Render,
-                    request_deserializer=service_dot_ard_dot_v1_dot_ard__pb2.RenderRequest.FromString,
-                    response_serializer=service_dot_ard_dot_v1_dot_ard__pb2.RenderResponse.SerializeToString,
+                    request_deserializer=ard_dot_v1_dot_ard__pb2.RenderRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_ard__pb2.RenderResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
-            'ard.v1.RewardDesign', rpc_method_handlers)
+            'ard.v1.RewardDesignService', rpc_method_handlers)
     server.add_generic_rpc_handlers((generic_handler,))
-    server.add_registered_method_handlers('ard.v1.RewardDesign', rpc_method_handlers)
+    server.add_registered_method_handlers('ard.v1.RewardDesignService', rpc_method_handlers)
 
 
  # This class is part of an EXPERIMENTAL API.
-class RewardDesign:
-    """Missing associated documentation comment in .proto file."""
+class RewardDesignService:
+    """Sessions, their evidence, and proposals of the next environment.
+    """
 
     @staticmethod
     def CreateSession(request,
@@ -220,9 +223,9 @@ class RewardDesign:
         return grpc.experimental.unary_unary(
             request,
             target,
-            '/ard.v1.RewardDesign/CreateSession',
-            service_dot_ard_dot_v1_dot_ard__pb2.CreateSessionRequest.SerializeToString,
-            service_dot_ard_dot_v1_dot_ard__pb2.CreateSessionResponse.FromString,
+            '/ard.v1.RewardDesignService/CreateSession',
+            ard_dot_v1_dot_ard__pb2.CreateSessionRequest.SerializeToString,
+            ard_dot_v1_dot_ard__pb2.CreateSessionResponse.FromString,
             options,
             channel_credentials,
             insecure,
@@ -247,9 +250,9 @@ class RewardDesign:
         return grpc.experimental.unary_unary(
             request,
             target,
-            '/ard.v1.RewardDesign/GetSession',
-            service_dot_ard_dot_v1_dot_ard__pb2.GetSessionRequest.SerializeToString,
-            service_dot_ard_dot_v1_dot_ard__pb2.GetSessionResponse.FromString,
+            '/ard.v1.RewardDesignService/GetSession',
+            ard_dot_v1_dot_ard__pb2.GetSessionRequest.SerializeToString,
+            ard_dot_v1_dot_ard__pb2.GetSessionResponse.FromString,
             options,
             channel_credentials,
             insecure,
@@ -274,9 +277,9 @@ class RewardDesign:
         return grpc.experimental.unary_unary(
             request,
             target,
-            '/ard.v1.RewardDesign/ListSessions',
-            service_dot_ard_dot_v1_dot_ard__pb2.ListSessionsRequest.SerializeToString,
-            service_dot_ard_dot_v1_dot_ard__pb2.ListSessionsResponse.FromString,
+            '/ard.v1.RewardDesignService/ListSessions',
+            ard_dot_v1_dot_ard__pb2.ListSessionsRequest.SerializeToString,
+            ard_dot_v1_dot_ard__pb2.ListSessionsResponse.FromString,
             options,
             channel_credentials,
             insecure,
@@ -301,9 +304,9 @@ class RewardDesign:
         return grpc.experimental.unary_unary(
             request,
             target,
-            '/ard.v1.RewardDesign/DeleteSession',
-            service_dot_ard_dot_v1_dot_ard__pb2.DeleteSessionRequest.SerializeToString,
-            service_dot_ard_dot_v1_dot_ard__pb2.DeleteSessionResponse.FromString,
+            '/ard.v1.RewardDesignService/DeleteSession',
+            ard_dot_v1_dot_ard__pb2.DeleteSessionRequest.SerializeToString,
+            ard_dot_v1_dot_ard__pb2.DeleteSessionResponse.FromString,
             options,
             channel_credentials,
             insecure,
@@ -328,9 +331,9 @@ class RewardDesign:
         return grpc.experimental.unary_unary(
             request,
             target,
-            '/ard.v1.RewardDesign/UpdateBelief',
-            service_dot_ard_dot_v1_dot_ard__pb2.UpdateBeliefRequest.SerializeToString,
-            service_dot_ard_dot_v1_dot_ard__pb2.UpdateBeliefResponse.FromString,
+            '/ard.v1.RewardDesignService/UpdateBelief',
+            ard_dot_v1_dot_ard__pb2.UpdateBeliefRequest.SerializeToString,
+            ard_dot_v1_dot_ard__pb2.UpdateBeliefResponse.FromString,
             options,
             channel_credentials,
             insecure,
@@ -355,9 +358,9 @@ class RewardDesign:
         return grpc.experimental.unary_stream(
             request,
             target,
-            '/ard.v1.RewardDesign/ProposeEnvironment',
-            service_dot_ard_dot_v1_dot_ard__pb2.ProposeEnvironmentRequest.SerializeToString,
-            service_dot_ard_dot_v1_dot_ard__pb2.ProposeEnvironmentEvent.FromString,
+            '/ard.v1.RewardDesignService/ProposeEnvironment',
+            ard_dot_v1_dot_ard__pb2.ProposeEnvironmentRequest.SerializeToString,
+            ard_dot_v1_dot_ard__pb2.ProposeEnvironmentResponse.FromString,
             options,
             channel_credentials,
             insecure,
@@ -382,9 +385,9 @@ class RewardDesign:
         return grpc.experimental.unary_unary(
             request,
             target,
-            '/ard.v1.RewardDesign/GetPosterior',
-            service_dot_ard_dot_v1_dot_ard__pb2.GetPosteriorRequest.SerializeToString,
-            service_dot_ard_dot_v1_dot_ard__pb2.GetPosteriorResponse.FromString,
+            '/ard.v1.RewardDesignService/GetPosterior',
+            ard_dot_v1_dot_ard__pb2.GetPosteriorRequest.SerializeToString,
+            ard_dot_v1_dot_ard__pb2.GetPosteriorResponse.FromString,
             options,
             channel_credentials,
             insecure,
@@ -409,9 +412,9 @@ class RewardDesign:
         return grpc.experimental.unary_unary(
             request,
             target,
-            '/ard.v1.RewardDesign/Evaluate',
-            service_dot_ard_dot_v1_dot_ard__pb2.EvaluateRequest.SerializeToString,
-            service_dot_ard_dot_v1_dot_ard__pb2.EvaluateResponse.FromString,
+            '/ard.v1.RewardDesignService/Evaluate',
+            ard_dot_v1_dot_ard__pb2.EvaluateRequest.SerializeToString,
+            ard_dot_v1_dot_ard__pb2.EvaluateResponse.FromString,
             options,
             channel_credentials,
             insecure,
@@ -436,9 +439,9 @@ class RewardDesign:
         return grpc.experimental.unary_unary(
             request,
             target,
-            '/ard.v1.RewardDesign/Render',
-            service_dot_ard_dot_v1_dot_ard__pb2.RenderRequest.SerializeToString,
-            service_dot_ard_dot_v1_dot_ard__pb2.RenderResponse.FromString,
+            '/ard.v1.RewardDesignService/Render',
+            ard_dot_v1_dot_ard__pb2.RenderRequest.SerializeToString,
+            ard_dot_v1_dot_ard__pb2.RenderResponse.FromString,
             options,
             channel_credentials,
             insecure,

@@ -3,7 +3,7 @@
 import grpc
 import warnings
 
-from service.ard.v1 import world_pb2 as service_dot_ard_dot_v1_dot_world__pb2
+from ard_pp_service.ard.v1 import world_pb2 as ard_dot_v1_dot_world__pb2
 
 GRPC_GENERATED_VERSION = '1.85.4'
 GRPC_VERSION = grpc.__version__
@@ -18,7 +18,7 @@ except ImportError:
 if _version_not_supported:
     raise RuntimeError(
         f'The grpc package installed is at version {GRPC_VERSION},'
-        + ' but the generated code in service/ard/v1/world_pb2_grpc.py depends on'
+        + ' but the generated code in ard/v1/world_pb2_grpc.py depends on'
         + f' grpcio>={GRPC_GENERATED_VERSION}.'
         + f' Please upgrade your grpc module to grpcio>={GRPC_GENERATED_VERSION}'
         + f' or downgrade your generated code using grpcio-tools<={GRPC_VERSION}.'
@@ -37,23 +37,23 @@ class WorldServiceStub:
         """
         self.DescribeWorld = channel.unary_unary(
                 '/ard.v1.WorldService/DescribeWorld',
-                request_serializer=service_dot_ard_dot_v1_dot_world__pb2.DescribeWorldRequest.SerializeToString,
-                response_deserializer=service_dot_ard_dot_v1_dot_world__pb2.DescribeWorldResponse.FromString,
+                request_serializer=ard_dot_v1_dot_world__pb2.DescribeWorldRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_world__pb2.DescribeWorldResponse.FromString,
                 _registered_method=True)
         self.GetEnvironments = channel.unary_unary(
                 '/ard.v1.WorldService/GetEnvironments',
-                request_serializer=service_dot_ard_dot_v1_dot_world__pb2.GetEnvironmentsRequest.SerializeToString,
-                response_deserializer=service_dot_ard_dot_v1_dot_world__pb2.GetEnvironmentsResponse.FromString,
+                request_serializer=ard_dot_v1_dot_world__pb2.GetEnvironmentsRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_world__pb2.GetEnvironmentsResponse.FromString,
                 _registered_method=True)
         self.Plan = channel.unary_stream(
                 '/ard.v1.WorldService/Plan',
-                request_serializer=service_dot_ard_dot_v1_dot_world__pb2.PlanRequest.SerializeToString,
-                response_deserializer=service_dot_ard_dot_v1_dot_world__pb2.PlanResponse.FromString,
+                request_serializer=ard_dot_v1_dot_world__pb2.PlanRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_world__pb2.PlanResponse.FromString,
                 _registered_method=True)
         self.RenderEnvironment = channel.unary_unary(
                 '/ard.v1.WorldService/RenderEnvironment',
-                request_serializer=service_dot_ard_dot_v1_dot_world__pb2.RenderEnvironmentRequest.SerializeToString,
-                response_deserializer=service_dot_ard_dot_v1_dot_world__pb2.RenderEnvironmentResponse.FromString,
+                request_serializer=ard_dot_v1_dot_world__pb2.RenderEnvironmentRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_world__pb2.RenderEnvironmentResponse.FromString,
                 _registered_method=True)
 
 
@@ -97,23 +97,23 @@ def add_WorldServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
             'DescribeWorld': grpc.unary_unary_rpc_method_handler(
                     servicer.DescribeWorld,
-                    request_deserializer=service_dot_ard_dot_v1_dot_world__pb2.DescribeWorldRequest.FromString,
-                    response_serializer=service_dot_ard_dot_v1_dot_world__pb2.DescribeWorldResponse.SerializeToString,
+                    request_deserializer=ard_dot_v1_dot_world__pb2.DescribeWorldRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_world__pb2.DescribeWorldResponse.SerializeToString,
             ),
             'GetEnvironments': grpc.unary_unary_rpc_method_handler(
                     servicer.GetEnvironments,
-                    request_deserializer=service_dot_ard_dot_v1_dot_world__pb2.GetEnvironmentsRequest.FromString,
-                    response_serializer=service_dot_ard_dot_v1_dot_world__pb2.GetEnvironmentsResponse.SerializeToString,
+                    request_deserializer=ard_dot_v1_dot_world__pb2.GetEnvironmentsRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_world__pb2.GetEnvironmentsResponse.SerializeToString,
             ),
             'Plan': grpc.unary_stream_rpc_method_handler(
                     servicer.Plan,
-                    request_deserializer=service_dot_ard_dot_v1_dot_world__pb2.PlanRequest.FromString,
-                    response_serializer=service_dot_ard_dot_v1_dot_world__pb2.PlanResponse.SerializeToString,
+                    request_deserializer=ard_dot_v1_dot_world__pb2.PlanRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_world__pb2.PlanResponse.SerializeToString,
             ),
             'RenderEnvironment': grpc.unary_unary_rpc_method_handler(
                     servicer.RenderEnvironment,
-                    request_deserializer=service_dot_ard_dot_v1_dot_world__pb2.RenderEnvironmentRequest.FromString,
-                    response_serializer=service_dot_ard_dot_v1_dot_world__pb2.RenderEnvironmentResponse.SerializeToString,
+                    request_deserializer=ard_dot_v1_dot_world__pb2.RenderEnvironmentRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_world__pb2.RenderEnvironmentResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -142,8 +142,8 @@ class WorldService:
             request,
             target,
             '/ard.v1.WorldService/DescribeWorld',
-            service_dot_ard_dot_v1_dot_world__pb2.DescribeWorldRequest.SerializeToString,
-            service_dot_ard_dot_v1_dot_world__pb2.DescribeWorldResponse.FromString,
+            ard_dot_v1_dot_world__pb2.DescribeWorldRequest.SerializeToString,
+            ard_dot_v1_dot_world__pb2.DescribeWorldResponse.FromString,
             options,
             channel_credentials,
             insecure,
@@ -169,8 +169,8 @@ class WorldService:
             request,
             target,
             '/ard.v1.WorldService/GetEnvironments',
-            service_dot_ard_dot_v1_dot_world__pb2.GetEnvironmentsRequest.SerializeToString,
-            service_dot_ard_dot_v1_dot_world__pb2.GetEnvironmentsResponse.FromString,
+            ard_dot_v1_dot_world__pb2.GetEnvironmentsRequest.SerializeToString,
+            ard_dot_v1_dot_world__pb2.GetEnvironmentsResponse.FromString,
             options,
             channel_credentials,
             insecure,
@@ -196,8 +196,8 @@ class WorldService:
             request,
             target,
             '/ard.v1.WorldService/Plan',
-            service_dot_ard_dot_v1_dot_world__pb2.PlanRequest.SerializeToString,
-            service_dot_ard_dot_v1_dot_world__pb2.PlanResponse.FromString,
+            ard_dot_v1_dot_world__pb2.PlanRequest.SerializeToString,
+            ard_dot_v1_dot_world__pb2.PlanResponse.FromString,
             options,
             channel_credentials,
             insecure,
@@ -223,8 +223,8 @@ class WorldService:
             request,
             target,
             '/ard.v1.WorldService/RenderEnvironment',
-            service_dot_ard_dot_v1_dot_world__pb2.RenderEnvironmentRequest.SerializeToString,
-            service_dot_ard_dot_v1_dot_world__pb2.RenderEnvironmentResponse.FromString,
+            ard_dot_v1_dot_world__pb2.RenderEnvironmentRequest.SerializeToString,
+            ard_dot_v1_dot_world__pb2.RenderEnvironmentResponse.FromString,
             options,
             channel_credentials,
             insecure,

@@ -1,0 +1,42 @@
+"""The wire's closed sets (proto enums) <-> the names the library and users type ("sir", "joint", ...)."""
+
+from __future__ import annotations
+
+from ard_pp_service.ard.v1 import ard_pb2 as pb
+from ard_pp_service.errors import InvalidArgument
+
+BACKENDS = {"sir": pb.BACKEND_SIR, "smc": pb.BACKEND_SMC, "mcmc": pb.BACKEND_MCMC, "rwm": pb.BACKEND_RWM}
+MODES = {"independent": pb.INFERENCE_MODE_INDEPENDENT, "joint": pb.INFERENCE_MODE_JOINT}
+ACQUISITIONS = {
+    "max_info": pb.ACQUISITION_MAX_INFO,
+    "random": pb.ACQUISITION_RANDOM,
+    "difficult": pb.ACQUISITION_DIFFICULT,
+    "violations": pb.ACQUISITION_VIOLATIONS,
+}
+
+
+def to_wire(table: dict[str, int], value: str | int, what: str) -> int:
+    """The enum number of a name (or a number passed through).
+
+    Raises:
+      InvalidArgument: an unknown name, listing the known ones.
+    """
+    if isinstance(value, int):
+        return value
+    if value not in table:
+        raise InvalidArgument(f"unknown {what} {str(value)[:100]!r}; known: {list(table)}")
+    return table[value]
+
+
+def from_wire(table: dict[str, int], value: int, what: str) -> str | None:
+    """The name of an enum number; None for 0 (UNSPECIFIED: the default).
+
+    Raises:
+      InvalidArgument: a number the service does not know (a newer client's value).
+    """
+    if value == 0:
+        return None
+    for name, number in table.items():
+        if number == value:
+            return name
+    raise InvalidArgument(f"unknown {what} enum value {value}; known: {list(table)}")
