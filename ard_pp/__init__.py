@@ -5,10 +5,36 @@ any world (`ard_pp.plan`), the observation model, inference, acquisition, evalua
 design loop. It performs no I/O at import.
 """
 
-from ard_pp.env import DEFAULT_WORLD, World, installed_worlds, make_world
-from ard_pp.plan import PAPER, PlannerConfig, PlanResult, plan_trajectories
+from importlib import import_module
+from importlib.metadata import PackageNotFoundError, version
 
-__version__ = "0.1.0"
+try:
+    __version__ = version("ard-pp")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.0.0+unknown"
+
+# Exported lazily (PEP 562), so that `import ard_pp.cli` (and `ard --help`) need not import JAX.
+_EXPORTS = {
+    "DEFAULT_WORLD": "ard_pp.names",
+    "World": "ard_pp.env",
+    "installed_worlds": "ard_pp.env",
+    "make_world": "ard_pp.env",
+    "PAPER": "ard_pp.plan",
+    "PlannerConfig": "ard_pp.plan",
+    "PlanResult": "ard_pp.plan",
+    "plan_trajectories": "ard_pp.plan",
+}
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'ard_pp' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + list(_EXPORTS))
+
 
 __all__ = [
     "DEFAULT_WORLD",

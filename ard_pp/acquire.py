@@ -26,9 +26,9 @@ import numpy as np
 from ard_pp.env.base import World, difficulty_of
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import ModelConfig
+from ard_pp.names import ACQUISITIONS  # noqa: E402
 from ard_pp.plan import plan_product, plan_trajectories
 
-ACQUISITIONS = ("max_info", "random", "difficult", "violations")
 ENTROPIES = ("histogram", "weights")
 
 

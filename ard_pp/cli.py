@@ -186,29 +186,22 @@ def _worlds(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    from ard_pp.env import DEFAULT_WORLD
-    from ard_pp.executors import add_executor_arguments, configure_from_args
+def build_parser() -> argparse.ArgumentParser:
+    """The `ard` parser (built without importing JAX, so `--help` answers at once)."""
+    from ard_pp import __version__
+    from ard_pp.names import DEFAULT_WORLD
+    from ard_pp.options import add_executor_arguments
 
-    argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["serve"]:
-        # The service is a separate package (ard_pp itself knows nothing of grpc).
-        from ard_pp_service.app import main as serve_main
-
-        return serve_main(argv[1:])
-    if argv[:2] == ["world", "serve"]:
-        from ard_pp_service.world_server import main as world_serve_main
-
-        return world_serve_main(argv[2:])
     parser = argparse.ArgumentParser(prog="ard", description="Assisted reward design: inference and proposals.")
+    parser.add_argument("--version", action="version", version=f"ard {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
     demo = commands.add_parser("demo", help="an assisted design session with the simulated designer")
     demo.add_argument("--out", default="out/demo", help="folder for the pictures, tables and JSON")
     demo.add_argument("--world", default=DEFAULT_WORLD, help="an installed world (see `ard worlds`)")
     demo.add_argument("--preset", default="demo", choices=["demo", "reduced", "paper", "tiny", "ird"], help="sizes")
-    demo.add_argument("--mode", default="joint", choices=["joint", "independent"])
+    demo.add_argument("--mode", default="joint", choices=["joint", "independent"], help="how proxies are evidence")
     demo.add_argument("--acquisitions", default="max_info,random", help="comma-separated acquisitions")
-    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--seed", type=int, default=0, help="the run's seed")
     demo.add_argument("--iterations", type=int, default=None, help="override the preset's iterations")
     demo.add_argument("--normalisers", type=int, default=None, help="override K (paper: 3000)")
     demo.add_argument("--particles", type=int, default=None, help="override N_p (paper: 500)")
@@ -228,8 +221,43 @@ def main(argv: list[str] | None = None) -> int:
     world = commands.add_parser("world", help="serve an installed world as an ard.v1 WorldService")
     world_commands = world.add_subparsers(dest="world_command", required=True)
     world_commands.add_parser("serve", help="ard world serve --world NAME --port P (see its --help)", add_help=False)
+    return parser
+
+
+def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse bad flags before any work (parser.error exits with status 2 and one line)."""
+    from ard_pp.names import ACQUISITIONS, installed_world_names
+
+    world = getattr(args, "world", None)
+    if world is not None and world not in installed_world_names():
+        parser.error(f"unknown world {world!r}; installed: {', '.join(installed_world_names())}")
+    if getattr(args, "acquisitions", None) is not None:
+        unknown = [a for a in args.acquisitions.split(",") if a not in ACQUISITIONS]
+        if unknown or not args.acquisitions:
+            parser.error(f"unknown acquisition(s) {unknown}; known: {', '.join(ACQUISITIONS)}")
+    for name in ("iterations", "normalisers", "particles", "candidates", "workers"):
+        value = getattr(args, name, None)
+        if value is not None and value < 1:
+            parser.error(f"--{name} must be a positive integer, got {value}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["serve"]:
+        # The service is a separate package (ard_pp itself knows nothing of grpc).
+        from ard_pp_service.app import main as serve_main
+
+        return serve_main(argv[1:])
+    if argv[:2] == ["world", "serve"]:
+        from ard_pp_service.world_cli import main as world_serve_main
+
+        return world_serve_main(argv[2:])
+    parser = build_parser()
     args = parser.parse_args(argv)
+    check_args(parser, args)
     if getattr(args, "executor", "local") != "local" or getattr(args, "workers", None):
+        from ard_pp.executors import configure_from_args
+
         configure_from_args(args)
     return args.handler(args)
 

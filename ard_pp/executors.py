@@ -29,6 +29,7 @@ import jax
 import numpy as np
 
 from ard_pp.env.base import World
+from ard_pp.options import add_executor_arguments  # noqa: F401  (re-exported)
 
 # One chunk: rows start:stop of the batch, run padded to `bucket` rows.
 Chunk = tuple[int, int, int]
@@ -313,14 +314,6 @@ def make_executor(name: str, ray_address: str | None = None, num_workers: int | 
     if name == "ray":
         return RayExecutor(address=ray_address, num_workers=num_workers)
     raise ValueError(f"unknown executor {name!r}; known: local, ray")
-
-
-def add_executor_arguments(parser) -> None:
-    """The `--executor`, `--ray-address` and `--workers` options of the command-line tools."""
-    group = parser.add_argument_group("where planning runs")
-    group.add_argument("--executor", default="local", choices=["local", "ray"], help="planning executor")
-    group.add_argument("--ray-address", default=None, help="Ray cluster to join (default: start a local one)")
-    group.add_argument("--workers", type=int, default=None, help="threads (local) or Ray tasks in flight")
 
 
 def configure_from_args(args) -> Executor:

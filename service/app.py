@@ -12,23 +12,8 @@ import argparse
 import asyncio
 import logging
 import os
-import signal
 import sys
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-
-import grpc
-from grpc_health.v1 import health, health_pb2, health_pb2_grpc
-from grpc_reflection.v1alpha import reflection
-
-from ard_pp_service.ard.v1 import ard_pb2, ard_pb2_grpc
-from ard_pp_service.handlers import Authenticator, RewardDesignServicer
-from ard_pp_service.sessions import SessionManager
-from ard_pp_service.storage import Storage
-from ard_pp_service.worlds import WorldCatalog
-
-SERVICE_NAME = ard_pb2.DESCRIPTOR.services_by_name["RewardDesignService"].full_name
-log = logging.getLogger("ard.service")
 
 
 @dataclass
@@ -47,88 +32,38 @@ class ServerSettings:
     allowed_world_endpoints: list[str] = field(default_factory=list)  # "host:port" of WorldServices
     world_token: str | None = None  # bearer token sent to the world endpoints
     world_tls_ca: str | None = None  # PEM roots for TLS to the world endpoints
-
-
-async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, Storage]:
-    """The server with the RewardDesign service, health checking and reflection; returns its port."""
-    options = [
-        ("grpc.max_receive_message_length", settings.max_message_bytes),
-        ("grpc.max_send_message_length", max(settings.max_message_bytes, 64 * 1024 * 1024)),
-    ]
-    if settings.planner_executor != "local":
-        from ard_pp.executors import make_executor, set_default_executor
-
-        set_default_executor(make_executor(settings.planner_executor, settings.ray_address))
-    server = grpc.aio.server(options=options)
-    storage = Storage(settings.db)
-    executor = ThreadPoolExecutor(max_workers=settings.workers, thread_name_prefix="ard-compute")
-    root_certificates = None
-    if settings.world_tls_ca:
-        with open(settings.world_tls_ca, "rb") as handle:
-            root_certificates = handle.read()
-    worlds = WorldCatalog(tuple(settings.allowed_world_endpoints), settings.world_token, root_certificates)
-    manager = SessionManager(storage, executor, worlds)
-    ard_pb2_grpc.add_RewardDesignServiceServicer_to_server(
-        RewardDesignServicer(manager, Authenticator(settings.tokens)), server
-    )
-    health_servicer = health.aio.HealthServicer()
-    health_pb2_grpc.add_HealthServicer_to_server(health_servicer, server)
-    reflection.enable_server_reflection((SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME), server)
-    address = f"{settings.host}:{settings.port}"
-    if settings.tls_cert and settings.tls_key:
-        with open(settings.tls_key, "rb") as key, open(settings.tls_cert, "rb") as cert:
-            credentials = grpc.ssl_server_credentials([(key.read(), cert.read())])
-        port = server.add_secure_port(address, credentials)
-    else:
-        port = server.add_insecure_port(address)
-    await health_servicer.set(SERVICE_NAME, health_pb2.HealthCheckResponse.SERVING)
-    await health_servicer.set("", health_pb2.HealthCheckResponse.SERVING)
-    if settings.warmup:
-        # Compile the planner's common buckets while the first client connects.
-        asyncio.get_running_loop().run_in_executor(executor, _warm_up)
-    return server, port, storage
-
-
-def _warm_up() -> None:
-    import numpy as np
-
-    from ard_pp.env import default_world, true_weight_vector
-    from ard_pp.plan import plan_trajectories
-
-    world = default_world()
-    tasks = world.initial_tasks()
-    plan_trajectories(np.tile(true_weight_vector(world), (len(tasks), 1)), tasks, None, world)
-
-
-async def serve(settings: ServerSettings) -> None:
-    server, port, storage = await build_server(settings)
-    await server.start()
-    # One line that tools (and tests) can wait for.
-    print(
-        f"ard serving on {settings.host}:{port} (db {settings.db}, tls {'on' if settings.tls_cert else 'off'}, "
-        f"auth {'on' if settings.tokens else 'off'})",
-        flush=True,
-    )
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(signum, stop.set)
-    await stop.wait()
-    await server.stop(grace=5)
-    storage.close()
+    compilation_cache: str | None = None  # JAX's persistent cache; None: none
 
 
 def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
     env = os.environ
-    parser = argparse.ArgumentParser(prog="ard serve", description="Serve the ard.v1 RewardDesign gRPC API.")
+    parser = argparse.ArgumentParser(prog="ard serve", description="Serve the ard.v1 RewardDesignService gRPC API.")
     parser.add_argument("--host", default=env.get("ARD_HOST", "127.0.0.1"), help="bind address (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=int(env.get("ARD_PORT", "50051")), help="0 picks a free port")
     parser.add_argument("--db", default=env.get("ARD_DB", "ard.sqlite"), help="SQLite file of the sessions")
-    parser.add_argument("--token", action="append", default=None, help="accepted bearer token (repeatable)")
-    parser.add_argument("--tls-cert", default=env.get("ARD_TLS_CERT"))
-    parser.add_argument("--tls-key", default=env.get("ARD_TLS_KEY"))
     parser.add_argument(
-        "--max-message-bytes", type=int, default=int(env.get("ARD_MAX_MESSAGE_BYTES", 16 * 1024 * 1024))
+        "--token",
+        action="append",
+        default=None,
+        help="accepted bearer token (repeatable; visible in ps: prefer --token-file)",
+    )
+    parser.add_argument(
+        "--token-file",
+        default=env.get("ARD_TOKEN_FILE"),
+        help="file of accepted bearer tokens, one per line (or ARD_TOKEN=a,b)",
+    )
+    parser.add_argument("--tls-cert", default=env.get("ARD_TLS_CERT"), help="PEM certificate chain (with --tls-key)")
+    parser.add_argument("--tls-key", default=env.get("ARD_TLS_KEY"), help="PEM private key (with --tls-cert)")
+    parser.add_argument(
+        "--max-message-bytes",
+        type=int,
+        default=int(env.get("ARD_MAX_MESSAGE_BYTES", 16 * 1024 * 1024)),
+        help="largest request accepted (default 16 MiB)",
+    )
+    parser.add_argument(
+        "--compilation-cache",
+        default=env.get("ARD_COMPILATION_CACHE"),
+        help="JAX's persistent compilation cache (default: ard-jax-cache beside --db; 'none' turns it off)",
     )
     parser.add_argument("--workers", type=int, default=int(env.get("ARD_WORKERS", "2")), help="compute threads")
     parser.add_argument("--no-warmup", action="store_true", help="do not pre-compile the planner at start")
@@ -160,11 +95,18 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
             parser.error(f"--allow-world-endpoint takes HOST:PORT, got {endpoint!r}")
     world_token = env.get("ARD_WORLD_TOKEN")
     if args.world_token_file:
-        with open(args.world_token_file) as handle:
-            world_token = handle.read().strip()
+        world_token = read_text(parser, args.world_token_file).strip()
     tokens = args.token if args.token is not None else [t for t in env.get("ARD_TOKEN", "").split(",") if t]
+    if args.token_file:
+        tokens = tokens + [line.strip() for line in read_text(parser, args.token_file).splitlines() if line.strip()]
     if bool(args.tls_cert) != bool(args.tls_key):
         parser.error("--tls-cert and --tls-key go together")
+    for path in (args.tls_cert, args.tls_key, args.world_tls_ca):
+        if path:
+            read_text(parser, path)
+    cache = args.compilation_cache
+    if cache is None:
+        cache = os.path.join(os.path.dirname(os.path.abspath(args.db)), "ard-jax-cache")
     return ServerSettings(
         host=args.host,
         port=args.port,
@@ -180,12 +122,25 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         allowed_world_endpoints=allowed,
         world_token=world_token,
         world_tls_ca=args.world_tls_ca,
+        compilation_cache=None if cache == "none" else cache,
     )
 
 
+def read_text(parser: argparse.ArgumentParser, path: str) -> str:
+    """A file's text, or one clear line and exit status 2 when it cannot be read."""
+    try:
+        with open(path) as handle:
+            return handle.read()
+    except OSError as error:
+        parser.error(f"cannot read {path}: {error.strerror}")
+
+
 def main(argv: list[str] | None = None) -> int:
+    settings = settings_from_args(argv)  # before anything heavy is imported: --help answers at once
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    asyncio.run(serve(settings_from_args(argv)))
+    from ard_pp_service.server import serve
+
+    asyncio.run(serve(settings))
     return 0
 
 

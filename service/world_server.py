@@ -1,18 +1,13 @@
 """`ard world serve`: any installed world as an ard.v1 WorldService (world.proto).
 
-    ard world serve --world lavaland --port 50061 [--host 127.0.0.1] [--token T] [--tls-cert C --tls-key K]
-
-Planning can then live on another machine (one with a GPU, say) than the RewardDesign service,
-which dials it as the world "grpc://HOST:PORT" (`ard serve --allow-world-endpoint HOST:PORT`).
+Started by `ard world serve` (`ard_pp_service.world_cli`). Planning can then live on another
+machine (one with a GPU, say) than the RewardDesign service, which dials it as the world
+"grpc://HOST:PORT" (`ard serve --allow-world-endpoint HOST:PORT`).
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
-import os
-import signal
-import sys
 import threading
 from concurrent import futures
 from functools import lru_cache
@@ -184,6 +179,7 @@ def build_world_server(servicer: WorldServicer, host: str, port: int, tls_cert=N
     options = [
         ("grpc.max_receive_message_length", 64 * 1024 * 1024),
         ("grpc.max_send_message_length", 64 * 1024 * 1024),
+        ("grpc.so_reuseport", 0),
     ]
     server = grpc.server(futures.ThreadPoolExecutor(max_workers=workers), options=options)
     world_pb2_grpc.add_WorldServiceServicer_to_server(servicer, server)
@@ -198,47 +194,3 @@ def build_world_server(servicer: WorldServicer, host: str, port: int, tls_cert=N
     else:
         bound = server.add_insecure_port(address)
     return server, bound
-
-
-def main(argv: list[str] | None = None) -> int:
-    env = os.environ
-    parser = argparse.ArgumentParser(
-        prog="ard world serve", description="Serve an installed world as an ard.v1 WorldService."
-    )
-    parser.add_argument("--world", default="lavaland", help="an installed world (`ard worlds`)")
-    parser.add_argument(
-        "--host", default=env.get("ARD_WORLD_HOST", "127.0.0.1"), help="bind address (default 127.0.0.1)"
-    )
-    parser.add_argument("--port", type=int, default=int(env.get("ARD_WORLD_PORT", "50061")), help="0 picks a free port")
-    parser.add_argument(
-        "--token", action="append", default=None, help="accepted bearer token (repeatable; or ARD_WORLD_TOKEN)"
-    )
-    parser.add_argument("--tls-cert", default=env.get("ARD_WORLD_TLS_CERT"), help="PEM certificate (with --tls-key)")
-    parser.add_argument("--tls-key", default=env.get("ARD_WORLD_TLS_KEY"), help="PEM private key")
-    parser.add_argument("--workers", type=int, default=4, help="requests served at once")
-    args = parser.parse_args(argv)
-    if bool(args.tls_cert) != bool(args.tls_key):
-        parser.error("--tls-cert and --tls-key go together")
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    try:
-        world = make_world(args.world)
-    except ValueError as error:
-        parser.error(str(error))
-    tokens = args.token if args.token is not None else [t for t in env.get("ARD_WORLD_TOKEN", "").split(",") if t]
-    server, port = build_world_server(
-        WorldServicer(world, tokens), args.host, args.port, args.tls_cert, args.tls_key, args.workers
-    )
-    server.start()
-    # One line that tools (and tests) can wait for, like `ard serve`'s.
-    sys.stdout.write(f"world {world.name} serving on {args.host}:{port}\n")
-    sys.stdout.flush()
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    stop.wait()
-    server.stop(grace=2).wait()
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -50,3 +50,71 @@ def test_demo_refuses_a_planner_the_world_does_not_have(tmp_path):
 
     with pytest.raises(ValueError, match="unknown planner preset 'paper' on world 'lavaland'"):
         main(["demo", "--world", "lavaland", "--planner", "paper", "--out", str(tmp_path)])
+
+
+def test_version_and_help_need_no_scientific_stack():
+    import subprocess
+    import sys
+
+    from ard_pp import __version__
+
+    code = (
+        "import sys\n"
+        "from ard_pp.cli import main\n"
+        "try:\n"
+        "    main(sys.argv[1:])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "heavy = [m for m in ('jax', 'numpy', 'grpc', 'matplotlib') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+    )
+    for argv in (["--help"], ["--version"], ["serve", "--help"], ["world", "serve", "--help"], ["demo", "--help"]):
+        result = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, timeout=60)
+        assert result.returncode == 0, (argv, result.stderr)
+    version = subprocess.run([sys.executable, "-m", "ard_pp.cli", "--version"], capture_output=True, text=True)
+    assert version.stdout.strip() == f"ard {__version__}"
+
+
+def test_every_flag_has_help_text():
+    from ard_pp.cli import build_parser
+    from ard_pp_service.app import settings_from_args
+
+    def flags(parser):
+        for action in parser._actions:
+            if hasattr(action, "choices") and isinstance(action.choices, dict):
+                for sub in action.choices.values():
+                    yield from flags(sub)
+            elif action.option_strings and action.dest != "help":
+                yield parser.prog, action
+
+    import argparse
+    from unittest import mock
+
+    parsers = [build_parser()]
+    with mock.patch.object(
+        argparse.ArgumentParser, "parse_args", lambda self, argv=None: parsers.append(self) or exit(0)
+    ):
+        try:
+            settings_from_args([])
+        except SystemExit:
+            pass
+    missing = [(prog, a.option_strings) for parser in parsers for prog, a in flags(parser) if not a.help]
+    assert not missing
+
+
+def test_bad_flags_fail_before_any_work(tmp_path):
+    import subprocess
+    import sys
+
+    cases = [
+        (["demo", "--acquisitions", "max_info,foo", "--out", str(tmp_path)], "unknown acquisition"),
+        (["demo", "--world", "racetrack", "--out", str(tmp_path)], "unknown world"),
+        (["demo", "--iterations", "0", "--out", str(tmp_path)], "positive integer"),
+        (["serve", "--tls-cert", str(tmp_path / "missing.pem"), "--tls-key", str(tmp_path / "k.pem")], "cannot read"),
+        (["world", "serve", "--world", "racetrack"], "unknown world"),
+    ]
+    for argv, message in cases:
+        result = subprocess.run([sys.executable, "-m", "ard_pp.cli", *argv], capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2 and message in result.stderr, (argv, result.stderr)
+        assert "Traceback" not in result.stderr
+    assert not any(tmp_path.iterdir())  # nothing was planned or written

@@ -32,10 +32,7 @@ from ard_pp.env.base import (
     true_weight_vector,
     violation_counts,
 )
-
-ENTRY_POINT_GROUP = "ard_pp.worlds"
-# The one place that names the default world.
-DEFAULT_WORLD = "highway"
+from ard_pp.names import DEFAULT_WORLD, ENTRY_POINT_GROUP  # noqa: E402
 
 
 def installed_worlds() -> dict[str, Any]:

@@ -1,0 +1,11 @@
+"""Command-line options shared by `ard` and the benchmark scripts, importable without JAX."""
+
+from __future__ import annotations
+
+
+def add_executor_arguments(parser) -> None:
+    """The `--executor`, `--ray-address` and `--workers` options of the command-line tools."""
+    group = parser.add_argument_group("where planning runs")
+    group.add_argument("--executor", default="local", choices=["local", "ray"], help="planning executor")
+    group.add_argument("--ray-address", default=None, help="Ray cluster to join (default: start a local one)")
+    group.add_argument("--workers", type=int, default=None, help="threads (local) or Ray tasks in flight")

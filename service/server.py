@@ -1,0 +1,126 @@
+"""Assembling the server (imported only when it starts, so `ard serve --help` answers at once)."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+import signal
+import sys
+from concurrent.futures import ThreadPoolExecutor
+
+import grpc
+from grpc_health.v1 import health, health_pb2, health_pb2_grpc
+from grpc_reflection.v1alpha import reflection
+
+from ard_pp_service.app import ServerSettings
+from ard_pp_service.ard.v1 import ard_pb2, ard_pb2_grpc
+from ard_pp_service.handlers import Authenticator, RewardDesignServicer
+from ard_pp_service.sessions import SessionManager
+from ard_pp_service.storage import Storage
+from ard_pp_service.worlds import WorldCatalog
+
+SERVICE_NAME = ard_pb2.DESCRIPTOR.services_by_name["RewardDesignService"].full_name
+log = logging.getLogger("ard.service")
+
+
+def use_compilation_cache(directory: str | None) -> None:
+    """Keep JAX's compiled functions in `directory` across restarts (None: no persistent cache).
+
+    A server process owns its JAX settings, so it may set them (the library never does).
+    """
+    if not directory:
+        return
+    import jax
+
+    os.makedirs(directory, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", directory)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, Storage, asyncio.Future | None]:
+    """The server with the RewardDesign service, health checking and reflection; returns it, its
+    port, its storage and the warm-up's readiness task (None without warm-up)."""
+    options = [
+        ("grpc.max_receive_message_length", settings.max_message_bytes),
+        ("grpc.max_send_message_length", max(settings.max_message_bytes, 64 * 1024 * 1024)),
+        ("grpc.so_reuseport", 0),  # a port in use is an error, not a second server sharing it
+    ]
+    if settings.planner_executor != "local":
+        from ard_pp.executors import make_executor, set_default_executor
+
+        set_default_executor(make_executor(settings.planner_executor, settings.ray_address))
+    server = grpc.aio.server(options=options)
+    storage = Storage(settings.db)
+    executor = ThreadPoolExecutor(max_workers=settings.workers, thread_name_prefix="ard-compute")
+    root_certificates = None
+    if settings.world_tls_ca:
+        with open(settings.world_tls_ca, "rb") as handle:
+            root_certificates = handle.read()
+    worlds = WorldCatalog(tuple(settings.allowed_world_endpoints), settings.world_token, root_certificates)
+    manager = SessionManager(storage, executor, worlds)
+    ard_pb2_grpc.add_RewardDesignServiceServicer_to_server(
+        RewardDesignServicer(manager, Authenticator(settings.tokens)), server
+    )
+    health_servicer = health.aio.HealthServicer()
+    health_pb2_grpc.add_HealthServicer_to_server(health_servicer, server)
+    reflection.enable_server_reflection((SERVICE_NAME, health.SERVICE_NAME, reflection.SERVICE_NAME), server)
+    address = f"{settings.host}:{settings.port}"
+    if settings.tls_cert and settings.tls_key:
+        with open(settings.tls_key, "rb") as key, open(settings.tls_cert, "rb") as cert:
+            credentials = grpc.ssl_server_credentials([(key.read(), cert.read())])
+        port = server.add_secure_port(address, credentials)
+    else:
+        port = server.add_insecure_port(address)
+    # The process is alive at once; the service reports ready once its hot functions are compiled
+    # (from the persistent cache after the first start). Calls are answered meanwhile, only slower.
+    await health_servicer.set("", health_pb2.HealthCheckResponse.SERVING)
+    if settings.warmup:
+        await health_servicer.set(SERVICE_NAME, health_pb2.HealthCheckResponse.NOT_SERVING)
+        warming = asyncio.get_running_loop().run_in_executor(executor, _warm_up)
+
+        async def ready() -> None:
+            try:
+                await warming
+            except Exception:  # a failed warm-up costs speed, never service
+                log.exception("warm-up failed")
+            await health_servicer.set(SERVICE_NAME, health_pb2.HealthCheckResponse.SERVING)
+
+        return server, port, storage, asyncio.ensure_future(ready())
+    await health_servicer.set(SERVICE_NAME, health_pb2.HealthCheckResponse.SERVING)
+    return server, port, storage, None
+
+
+def _warm_up() -> None:
+    import numpy as np
+
+    from ard_pp.env import default_world, true_weight_vector
+    from ard_pp.plan import plan_trajectories
+
+    world = default_world()
+    tasks = world.initial_tasks()
+    plan_trajectories(np.tile(true_weight_vector(world), (len(tasks), 1)), tasks, None, world)
+
+
+async def serve(settings: ServerSettings) -> None:
+    use_compilation_cache(settings.compilation_cache)
+    try:
+        server, port, storage, _ready = await build_server(settings)
+        await server.start()
+    except (RuntimeError, OSError) as error:  # a port in use, a TLS file missing: one clear line
+        sys.stderr.write(f"ard serve: cannot start on {settings.host}:{settings.port}: {error}\n")
+        raise SystemExit(2) from None
+    # One line that tools (and tests) can wait for.
+    print(
+        f"ard serving on {settings.host}:{port} (db {settings.db}, tls {'on' if settings.tls_cert else 'off'}, "
+        f"auth {'on' if settings.tokens else 'off'})",
+        flush=True,
+    )
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(signum, stop.set)
+    await stop.wait()
+    await server.stop(grace=5)
+    storage.close()
