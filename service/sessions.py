@@ -1,9 +1,12 @@
 """Sessions: their compute (off the event loop), their locks, and their durability.
 
-Each session's state is an immutable `ard_pp.design.DesignSession`. It is rebuilt after a restart
-by replaying the stored updates: every random draw is derived from the session seed and version,
-so the rebuilt session is the one that was acknowledged, and proposes the same environments.
-Updates of one session are serialised by its lock; different sessions run concurrently.
+Each session's state is an immutable `ard_pp.design.DesignSession`. Every acknowledged update
+stores a snapshot of it (`ard_pp_service.snapshots`); after a restart, or when the state was
+dropped to bound memory (`max_states`), it comes back from that snapshot, or, where none can be
+read, by replaying the stored updates: every random draw derives from the session seed and
+version, so either way it is the session that was acknowledged, and proposes the same
+environments. Updates of one session are serialised by its lock; different sessions run
+concurrently.
 """
 
 from __future__ import annotations
@@ -11,13 +14,13 @@ from __future__ import annotations
 import asyncio
 import contextvars
 import hashlib
-import io
 import json
 import threading
 import time
 import uuid
+from collections import OrderedDict
 from collections.abc import Callable
-from concurrent.futures import Executor
+from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,6 +47,7 @@ from ard_pp_service.errors import (  # noqa: F401  (re-exported)
     invalid_input,
 )
 from ard_pp_service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec, check_against_world
+from ard_pp_service.snapshots import state_from_bytes, state_to_bytes
 from ard_pp_service.storage import Storage, StoredUpdate
 from ard_pp_service.worlds import WorldCatalog
 
@@ -77,28 +81,6 @@ def design_config(spec: SessionSpec, worlds: WorldCatalog | None = None) -> desi
         backend_settings=settings,
         acquisition=AcquisitionSettings(num_candidates=spec.num_candidates, num_particles=spec.num_proposal_particles),
     )
-
-
-def posterior_to_bytes(posterior: Posterior) -> bytes:
-    """A compact snapshot of a posterior (NumPy .npz)."""
-    buffer = io.BytesIO()
-    info = {f"info_{k}": np.asarray(v) for k, v in posterior.info.items()}
-    np.savez_compressed(
-        buffer,
-        log_weights=posterior.log_weights,
-        log_particle_weights=posterior.log_particle_weights,
-        meta=np.array(
-            json.dumps(
-                {
-                    "backend": posterior.backend,
-                    "features": posterior.features,
-                    "num_observations": posterior.num_observations,
-                }
-            )
-        ),
-        **info,
-    )
-    return buffer.getvalue()
 
 
 @dataclass
@@ -145,13 +127,22 @@ def request_hash(spec: UpdateSpec) -> str:
 class SessionManager:
     """Every session of this server, backed by `storage`, computing on `executor`."""
 
-    def __init__(self, storage: Storage, executor: Executor, worlds: WorldCatalog | None = None) -> None:
+    def __init__(
+        self, storage: Storage, executor: Executor, worlds: WorldCatalog | None = None, max_states: int = 64
+    ) -> None:
         self.storage = storage
         self.executor = executor
         self.worlds = worlds if worlds is not None else WorldCatalog()
+        self.max_states = max_states
+        self._recent: OrderedDict[str, LiveSession] = OrderedDict()
+        # SQLite calls leave the event loop on their own thread, never queued behind planning.
+        self._storage_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ard-storage")
         self._live: dict[str, LiveSession] = {}
         self._references: dict[tuple[str, int], DeployReference] = {}
         self._references_lock = threading.Lock()
+
+    async def _io(self, fn: Callable, *args):
+        return await asyncio.get_running_loop().run_in_executor(self._storage_thread, fn, *args)
 
     async def _run(self, fn: Callable, *args):
         # The caller's context (its planning deadline) goes with the work to the compute thread.
@@ -173,8 +164,11 @@ class SessionManager:
         live.register(spec.initial_environments or (await self._run(world.initial_tasks)).tolist())
         # Drawing the normalisers is cheap; planning them waits for the first update.
         live.state = await self._run(design.start_session, design_config(spec, self.worlds), spec.seed)
-        self.storage.create_session(session_id, owner, spec.model_dump(mode="json"), create_time, live.environments)
+        await self._io(
+            self.storage.create_session, session_id, owner, spec.model_dump(mode="json"), create_time, live.environments
+        )
         self._live[session_id] = live
+        self._touch(live)
         return live
 
     async def get(self, owner: str, session_id: str) -> LiveSession:
@@ -182,14 +176,13 @@ class SessionManager:
             raise InvalidArgument(f"a session id has 1 to {MAX_ID_LENGTH} characters, got {len(session_id)}")
         live = self._live.get(session_id)
         if live is None:
-            stored = self.storage.session(session_id)
+            stored = await self._io(self.storage.session, session_id)
             if stored is None:
                 raise NotFound(f"no session {echo(session_id)}")
             stored_owner, config, create_time = stored
-            live = LiveSession(
-                session_id, stored_owner, SessionSpec(**config), create_time, self.storage.environments(session_id)
-            )
-            live.version = len(self.storage.updates(session_id))
+            environments = await self._io(self.storage.environments, session_id)
+            live = LiveSession(session_id, stored_owner, SessionSpec(**config), create_time, environments)
+            live.version = await self._io(self.storage.latest_version, session_id)
             live = self._live.setdefault(session_id, live)
         if live.owner != owner:
             raise NotFound(f"no session {echo(session_id)}")  # another token's session is invisible
@@ -203,7 +196,7 @@ class SessionManager:
         if page_size < 0 or page_size > MAX_PAGE_SIZE:
             raise InvalidArgument(f"page_size must be in [0, {MAX_PAGE_SIZE}], got {page_size}")
         page_size = page_size or DEFAULT_PAGE_SIZE
-        ids = self.storage.session_ids(owner)
+        ids = await self._io(self.storage.session_ids, owner)
         start = 0
         if page_token:
             if page_token not in ids:
@@ -216,14 +209,31 @@ class SessionManager:
     async def delete(self, owner: str, session_id: str) -> None:
         live = await self.get(owner, session_id)
         async with live.lock:
-            self.storage.delete_session(session_id)
+            await self._io(self.storage.delete_session, session_id)
             self._live.pop(session_id, None)
+            self._recent.pop(session_id, None)
 
     async def materialise(self, live: LiveSession) -> design.DesignSession:
-        """The session's design state, replaying the stored updates after a restart. Hold live.lock."""
+        """The session's design state after a restart (or an eviction): from its latest snapshot,
+        else by replaying the stored updates. Hold live.lock."""
         if live.state is None:
-            live.state = await self._run(self._replay, live)
+            blob = await self._io(self.storage.snapshot, live.session_id, live.version) if live.version else None
+            state = await self._run(state_from_bytes, blob, self.worlds.resolve, live.version) if blob else None
+            live.state = state if state is not None else await self._run(self._replay, live)
+        self._touch(live)
         return live.state
+
+    def _touch(self, live: LiveSession) -> None:
+        """Mark `live` recently used; drop the design state of the least recently used sessions
+        beyond `max_states` (their snapshots bring them back)."""
+        self._recent.pop(live.session_id, None)
+        self._recent[live.session_id] = live
+        while len(self._recent) > self.max_states:
+            _, oldest = self._recent.popitem(last=False)
+            if oldest.lock.locked():  # in use: keep it, look again next time
+                self._recent[oldest.session_id] = oldest
+                break
+            oldest.state = None
 
     def _replay(self, live: LiveSession) -> design.DesignSession:
         state = design.start_session(design_config(live.spec, self.worlds), live.spec.seed)
@@ -269,7 +279,7 @@ class SessionManager:
         async with live.lock:
             digest = request_hash(spec)
             if request_id:
-                stored = self.storage.update_by_request(session_id, request_id)
+                stored = await self._io(self.storage.update_by_request, session_id, request_id)
                 if stored is not None:
                     if stored.request_hash != digest:
                         raise RequestIdReused(
@@ -290,13 +300,14 @@ class SessionManager:
             try:
                 response = build_response(live, new_state, new_environments)
                 record = StoredUpdate(live.version + 1, request_id, digest, spec.model_dump(mode="json"), response)
-                snapshot = await self._run(posterior_to_bytes, new_state.posterior)
-                self.storage.acknowledge_update(session_id, record, snapshot, new_environments)
+                snapshot = await self._run(state_to_bytes, new_state)
+                await self._io(self.storage.acknowledge_update, session_id, record, snapshot, new_environments)
             except BaseException:
                 live.environments[:] = catalogue_before
                 raise
             live.state = new_state
             live.version += 1
+            self._touch(live)
             return response, compute_seconds
 
     # --- proposals --------------------------------------------------------------------------------
@@ -330,7 +341,7 @@ class SessionManager:
             )
             new = live.register(proposal.tasks)
             if new:
-                self.storage.add_environments(session_id, new)
+                await self._io(self.storage.add_environments, session_id, new)
             return live, state, proposal
 
     # --- reads ------------------------------------------------------------------------------------

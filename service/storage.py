@@ -1,6 +1,7 @@
 """Durable sessions in SQLite (WAL): configurations, acknowledged updates with their answers,
-posterior snapshots and environment ids. One transaction per acknowledged update, committed before
-the answer is sent, so a restart loses nothing that a client was told."""
+design-state snapshots (the latest per session) and environment ids. One transaction per
+acknowledged update, committed before the answer is sent, so a restart loses nothing that a
+client was told."""
 
 from __future__ import annotations
 
@@ -152,11 +153,19 @@ class Storage:
                     update.response,
                 ),
             )
+            # Only the latest snapshot is kept: it is what a restart restores.
+            self._db.execute("DELETE FROM snapshots WHERE session_id = ? AND version < ?", (session_id, update.version))
             self._db.execute("INSERT INTO snapshots VALUES (?, ?, ?)", (session_id, update.version, snapshot))
             self._db.executemany(
                 "INSERT OR IGNORE INTO environments VALUES (?, ?, ?)",
                 [(session_id, env_id, json.dumps(task)) for env_id, task in environments],
             )
+
+    def latest_version(self, session_id: str) -> int:
+        """The number of acknowledged updates of a session."""
+        with self._lock:
+            row = self._db.execute("SELECT MAX(version) FROM updates WHERE session_id = ?", (session_id,)).fetchone()
+        return int(row[0] or 0)
 
     def snapshot(self, session_id: str, version: int) -> bytes | None:
         with self._lock:

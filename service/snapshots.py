@@ -1,0 +1,75 @@
+"""Snapshots of a session's whole design state, so a restart restores it instead of replaying it.
+
+A snapshot is the pickled `ard_pp.design.DesignSession` (evidence with every planned normaliser,
+observations, posterior, history) with its world (and the world's planner settings) left out: they are written as references
+(name and active features) and resolved again on load, through the server's `WorldCatalog` (a
+remote world's connection is the server's, not the snapshot's). The blob carries a format tag; a
+snapshot that cannot be read (another format, a changed class) is ignored and the session is
+replayed from its stored updates instead, which gives the same state.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import pickle
+import zlib
+
+from ard_pp import design
+
+log = logging.getLogger("ard.service.snapshots")
+TAG = b"ard-design-state-v1\n"
+
+
+class _Pickler(pickle.Pickler):
+    def __init__(self, file, world) -> None:
+        super().__init__(file, protocol=pickle.HIGHEST_PROTOCOL)
+        self.world = world
+
+    def persistent_id(self, obj):
+        if obj is self.world:
+            return ("world", obj.name, tuple(obj.features))
+        if obj is self.world.default_planner:  # planner settings may hold closures (optax)
+            return ("planner", self.world.name, tuple(self.world.features))
+        return None
+
+
+class _Unpickler(pickle.Unpickler):
+    def __init__(self, file, resolve_world) -> None:
+        super().__init__(file)
+        self.resolve_world = resolve_world
+
+    def persistent_load(self, pid):
+        kind, name, features = pid
+        if kind == "world":
+            return self.resolve_world(name, features)
+        if kind == "planner":
+            return self.resolve_world(name, features).default_planner
+        raise pickle.UnpicklingError(f"unknown reference {kind!r}")
+
+
+def state_to_bytes(state: design.DesignSession) -> bytes:
+    """A compressed snapshot of `state` (its world by reference)."""
+    buffer = io.BytesIO()
+    _Pickler(buffer, state.world).dump(state)
+    return TAG + zlib.compress(buffer.getvalue(), 3)
+
+
+def state_from_bytes(blob: bytes, resolve_world, version: int) -> design.DesignSession | None:
+    """The state of a snapshot at `version`, or None where it cannot be used (then: replay).
+
+    Args:
+      blob: what `state_to_bytes` wrote.
+      resolve_world: (name, features) -> the world, as the server resolves session worlds.
+      version: the version the session is at; a snapshot of another is not used.
+    """
+    if not blob.startswith(TAG):
+        return None
+    try:
+        state = _Unpickler(io.BytesIO(zlib.decompress(blob[len(TAG) :])), resolve_world).load()
+    except Exception:  # an older format or a changed class: replaying is always possible
+        log.warning("a stored snapshot could not be read; replaying the session's updates", exc_info=True)
+        return None
+    if not isinstance(state, design.DesignSession) or state.version != version:
+        return None
+    return state
