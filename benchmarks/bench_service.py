@@ -11,6 +11,7 @@ transaction and the network stack.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import sys
@@ -40,7 +41,17 @@ def main() -> int:
     parser.add_argument("--clients", type=int, default=16)
     parser.add_argument("--updates-per-client", type=int, default=4)
     parser.add_argument("--out", default=None)
+    parser.add_argument(
+        "--only-restart", action="store_true", help="only the cold/warm start and restore-after-restart rows"
+    )
+    parser.add_argument("--restart-updates", type=int, default=20, help="updates of the session that is restored")
     args = parser.parse_args()
+    if args.only_restart:
+        report = {"benchmark": "service-restart", **restart_rows(args), "session_sizes": SMALL_SESSION}
+        report.update(machine={"cpu_count": os.cpu_count(), "python": platform.python_version()})
+        report["date"] = time.strftime("%Y-%m-%d")
+        emit(report, args.out, args.json, lambda: print(json.dumps(report, indent=2)))
+        return 0
 
     deploy = make_world("highway").deploy_tasks()
     tasks = deploy[:: len(deploy) // (args.updates + 2)]
@@ -118,6 +129,68 @@ def main() -> int:
 
     emit(report, args.out, args.json, table)
     return 0
+
+
+def restart_rows(args) -> dict:
+    """Cold vs warm start (JAX's persistent compilation cache), and after a restart the first call on
+    a session of `--restart-updates` updates vs the first call on a session of one update (each the
+    first call of a freshly started server): what restoring costs per stored update."""
+    deploy = make_world("highway").deploy_tasks()
+    tasks = deploy[:: len(deploy) // (args.restart_updates + 4)]
+
+    def started_server(folder: str, cache: str):
+        return start_server(os.path.join(folder, "ard.sqlite"), "--compilation-cache", cache)
+
+    def start_to_first_update(folder: str, cache: str) -> float:
+        started = time.perf_counter()
+        server = started_server(folder, cache)
+        try:
+            with ArdClient(server.address) as client:
+                session = client.create_session(**SMALL_SESSION).session_id
+                client.update_belief(session, TRUE_PROXY, [tasks[0]], timeout=600)
+                return time.perf_counter() - started
+        finally:
+            server.stop()
+
+    def first_proposal(folder: str, cache: str, session: str) -> float:
+        server = started_server(folder, cache)
+        try:
+            with ArdClient(server.address) as client:
+                started = time.perf_counter()
+                client.propose_environment(session, timeout=600)
+                return time.perf_counter() - started
+        finally:
+            server.stop()
+
+    with tempfile.TemporaryDirectory() as folder:
+        cache = os.path.join(folder, "jax-cache")
+        for name in ("cold", "warm", "restart"):
+            os.makedirs(os.path.join(folder, name))
+        cold = start_to_first_update(os.path.join(folder, "cold"), cache)  # the cache starts empty
+        warm = start_to_first_update(os.path.join(folder, "warm"), cache)
+        restart = os.path.join(folder, "restart")
+        server = started_server(restart, cache)
+        try:
+            with ArdClient(server.address) as client:
+                long = client.create_session(**SMALL_SESSION).session_id
+                for task in tasks[: args.restart_updates]:
+                    client.update_belief(long, TRUE_PROXY, [task], timeout=600)
+                short = client.create_session(**SMALL_SESSION).session_id
+                client.update_belief(short, TRUE_PROXY, [tasks[0]], timeout=600)
+                client.propose_environment(short, timeout=600)  # compiled once, into the cache
+        finally:
+            server.stop()
+        restored_long = first_proposal(restart, cache, long)
+        restored_short = first_proposal(restart, cache, short)
+    return {
+        "start_to_first_update_cold_s": cold,
+        "start_to_first_update_warm_s": warm,
+        "restored_session_updates": args.restart_updates,
+        "first_call_after_restart_long_session_s": restored_long,
+        "first_call_after_restart_one_update_session_s": restored_short,
+        "long_minus_short_s": restored_long - restored_short,
+        "target_long_minus_short_s": 2.0,
+    }
 
 
 def _request(session: str, task) -> object:
