@@ -20,6 +20,22 @@ from ard_pp_service.ard.v1 import ard_pb2_grpc
 from ard_pp_service.enums import ACQUISITIONS, BACKENDS, MODES, to_wire
 
 
+def field_violations(error: grpc.RpcError) -> list[tuple[str, str]]:
+    """The (field, description) pairs of an INVALID_ARGUMENT's google.rpc.BadRequest ([] if none)."""
+    from google.rpc import error_details_pb2, status_pb2
+
+    for key, value in error.trailing_metadata() or ():
+        if key == "grpc-status-details-bin":
+            status = status_pb2.Status.FromString(value)
+            rows = []
+            for detail in status.details:
+                bad_request = error_details_pb2.BadRequest()
+                if detail.Unpack(bad_request):
+                    rows.extend((v.field, v.description) for v in bad_request.field_violations)
+            return rows
+    return []
+
+
 def environment_ref(environment: str | Sequence[float]) -> pb.EnvironmentRef:
     """An environment id ("env-3") or a task vector as a reference."""
     if isinstance(environment, str):

@@ -14,7 +14,15 @@ MAX_MESSAGE = 2000  # characters of a status message (gRPC's metadata limit is 1
 
 
 class InvalidArgument(ValueError):
-    """The request is malformed or names things that do not exist (INVALID_ARGUMENT)."""
+    """The request is malformed or names things that do not exist (INVALID_ARGUMENT).
+
+    Attributes:
+      field: the request field at fault, as a dotted path ("config.beta"), or "" where unknown.
+    """
+
+    def __init__(self, message: str, field: str = "") -> None:
+        super().__init__(message)
+        self.field = field
 
 
 class NotFound(Exception):

@@ -12,6 +12,7 @@ import math
 import threading
 
 import grpc
+from google.rpc import error_details_pb2, status_pb2
 from pydantic import ValidationError
 
 from ard_pp.env import DEFAULT_WORLD
@@ -19,6 +20,7 @@ from ard_pp_service import convert
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.ard.v1 import ard_pb2_grpc
 from ard_pp_service.errors import (
+    MAX_ECHO,
     MAX_MESSAGE,
     Cancelled,
     InvalidArgument,
@@ -69,6 +71,36 @@ def status_of(error: Exception) -> tuple[grpc.StatusCode, str]:
     return grpc.StatusCode.INTERNAL, clipped(f"internal error ({type(error).__name__}); the server log has the details")
 
 
+def field_violations(error: Exception, prefix: str = "") -> list[tuple[str, str]]:
+    """(field, description) pairs of an invalid request, for google.rpc.BadRequest."""
+    if isinstance(error, ValidationError):
+        rows = []
+        for item in error.errors()[:10]:
+            where = ".".join(str(p) for p in item["loc"] if not isinstance(p, int))
+            rows.append((prefix + where if where else prefix.rstrip("."), item["msg"].removeprefix("Value error, ")))
+        return rows
+    if isinstance(error, InvalidArgument):
+        return [(error.field, str(error))]
+    return []
+
+
+def error_trailer(error: Exception, code: grpc.StatusCode, message: str, prefix: str = "") -> tuple:
+    """The `grpc-status-details-bin` trailer of an INVALID_ARGUMENT: a google.rpc.Status holding a
+    google.rpc.BadRequest with one violation per offending field (empty for other codes)."""
+    violations = field_violations(error, prefix) if code == grpc.StatusCode.INVALID_ARGUMENT else []
+    if not violations:
+        return ()
+    bad_request = error_details_pb2.BadRequest(
+        field_violations=[
+            error_details_pb2.BadRequest.FieldViolation(field=field[:MAX_ECHO], description=clipped(text)[:500])
+            for field, text in violations
+        ]
+    )
+    status = status_pb2.Status(code=code.value[0], message=message)
+    status.details.add().Pack(bad_request)
+    return (("grpc-status-details-bin", status.SerializeToString()),)
+
+
 def clipped(message: str) -> str:
     """A message cut to MAX_MESSAGE characters (status messages travel in metadata, 16 KiB at most)."""
     return message if len(message) <= MAX_MESSAGE else message[: MAX_MESSAGE - 20] + " ... (cut)"
@@ -110,7 +142,8 @@ def unary(method):
             raise
         except Exception as error:  # translated, never leaked as a stack trace
             code, message = status_of(error)
-            await context.abort(code, message)
+            prefix = "config." if method.__name__ == "CreateSession" else ""
+            await context.abort(code, message, trailing_metadata=error_trailer(error, code, message, prefix))
 
     return wrapper
 
@@ -201,7 +234,7 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServiceServicer):
             raise
         except Exception as error:
             code, message = status_of(error)
-            await context.abort(code, message)
+            await context.abort(code, message, trailing_metadata=error_trailer(error, code, message))
 
     @unary
     async def GetPosterior(self, request, context, owner):

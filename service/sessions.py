@@ -173,7 +173,9 @@ class SessionManager:
 
     async def get(self, owner: str, session_id: str) -> LiveSession:
         if not session_id or len(session_id) > MAX_ID_LENGTH:
-            raise InvalidArgument(f"a session id has 1 to {MAX_ID_LENGTH} characters, got {len(session_id)}")
+            raise InvalidArgument(
+                f"a session id has 1 to {MAX_ID_LENGTH} characters, got {len(session_id)}", "session_id"
+            )
         live = self._live.get(session_id)
         if live is None:
             stored = await self._io(self.storage.session, session_id)
@@ -194,13 +196,15 @@ class SessionManager:
         The token is the last session id of the page before (sessions created meanwhile come later).
         """
         if page_size < 0 or page_size > MAX_PAGE_SIZE:
-            raise InvalidArgument(f"page_size must be in [0, {MAX_PAGE_SIZE}], got {page_size}")
+            raise InvalidArgument(f"page_size must be in [0, {MAX_PAGE_SIZE}], got {page_size}", "page_size")
         page_size = page_size or DEFAULT_PAGE_SIZE
         ids = await self._io(self.storage.session_ids, owner)
         start = 0
         if page_token:
             if page_token not in ids:
-                raise InvalidArgument("page_token is not one this server gave (or its session was deleted)")
+                raise InvalidArgument(
+                    "page_token is not one this server gave (or its session was deleted)", "page_token"
+                )
             start = ids.index(page_token) + 1
         page = ids[start : start + page_size]
         next_token = page[-1] if start + page_size < len(ids) else ""
@@ -257,7 +261,7 @@ class SessionManager:
             if kind == "id":
                 found = dict(live.environments).get(value)
                 if found is None:
-                    raise InvalidArgument(f"unknown environment id {echo(value)} in this session")
+                    raise InvalidArgument(f"unknown environment id {echo(value)} in this session", "environments")
                 tasks.append(tuple(found))
             else:
                 tasks.append(tuple(value))
@@ -274,7 +278,9 @@ class SessionManager:
     ) -> tuple[bytes, float]:
         """Apply one update; returns the stored reply and the library's compute seconds (0 for a retry)."""
         if len(request_id) > MAX_ID_LENGTH:
-            raise InvalidArgument(f"a request_id has at most {MAX_ID_LENGTH} characters, got {len(request_id)}")
+            raise InvalidArgument(
+                f"a request_id has at most {MAX_ID_LENGTH} characters, got {len(request_id)}", "request_id"
+            )
         live = await self.get(owner, session_id)
         async with live.lock:
             digest = request_hash(spec)

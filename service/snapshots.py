@@ -1,11 +1,11 @@
 """Snapshots of a session's whole design state, so a restart restores it instead of replaying it.
 
 A snapshot is the pickled `ard_pp.design.DesignSession` (evidence with every planned normaliser,
-observations, posterior, history) with its world (and the world's planner settings) left out: they are written as references
-(name and active features) and resolved again on load, through the server's `WorldCatalog` (a
-remote world's connection is the server's, not the snapshot's). The blob carries a format tag; a
-snapshot that cannot be read (another format, a changed class) is ignored and the session is
-replayed from its stored updates instead, which gives the same state.
+observations, posterior, history) with its world (and the world's planner settings) left out:
+they are written as references (name and active features) and resolved again on load, through
+the server's `WorldCatalog` (a remote world's connection is the server's, not the snapshot's).
+The blob carries a format tag; a snapshot that cannot be read (another format, a changed class)
+is ignored and the session is replayed from its stored updates instead, which gives the same state.
 """
 
 from __future__ import annotations

@@ -11,6 +11,7 @@
 const path = require("path");
 const grpc = require("@grpc/grpc-js");
 const protoLoader = require("@grpc/proto-loader");
+const protobuf = require("protobufjs");
 
 const PROTO_ROOT = path.join(__dirname, "..", "..", "protos");
 // What this designer knows of each world: the reward it has in mind, and (for the highway) the
@@ -60,6 +61,46 @@ function call(client, metadata, method, request) {
   });
 }
 
+// google.rpc.Status and BadRequest, to read the field violations of an INVALID_ARGUMENT (they
+// travel in the grpc-status-details-bin trailer; the googleapis protos are small enough to inline).
+const RPC_TYPES = protobuf.Root.fromJSON({
+  nested: {
+    google: {
+      nested: {
+        protobuf: { nested: { Any: { fields: { type_url: { type: "string", id: 1 }, value: { type: "bytes", id: 2 } } } } },
+        rpc: {
+          nested: {
+            Status: {
+              fields: {
+                code: { type: "int32", id: 1 },
+                message: { type: "string", id: 2 },
+                details: { rule: "repeated", type: "google.protobuf.Any", id: 3 },
+              },
+            },
+            BadRequest: {
+              fields: { field_violations: { rule: "repeated", type: "FieldViolation", id: 1 } },
+              nested: {
+                FieldViolation: { fields: { field: { type: "string", id: 1 }, description: { type: "string", id: 2 } } },
+              },
+            },
+          },
+        },
+      },
+    },
+  },
+});
+
+// The [field, description] pairs of an INVALID_ARGUMENT error ([] when it carries none).
+function fieldViolations(error) {
+  const details = error.metadata ? error.metadata.get("grpc-status-details-bin") : [];
+  if (!details.length) return [];
+  const status = RPC_TYPES.lookupType("google.rpc.Status").decode(details[0]);
+  const badRequest = RPC_TYPES.lookupType("google.rpc.BadRequest");
+  return status.details
+    .filter((any) => any.type_url.endsWith("google.rpc.BadRequest"))
+    .flatMap((any) => badRequest.decode(any.value).field_violations.map((v) => [v.field, v.description]));
+}
+
 function propose(client, metadata, request) {
   return new Promise((resolve, reject) => {
     let result = null;
@@ -91,6 +132,16 @@ async function main() {
 
   const world = WORLDS[args.world];
   const trueWeights = world.trueWeights;
+  // A mistake first, as a tool in development makes them: the service says which field is wrong.
+  try {
+    await call(client, metadata, "CreateSession", { config: { world: args.world, beta: -1 } });
+    throw new Error("check failed: a negative beta was accepted");
+  } catch (error) {
+    check(error.code === grpc.status.INVALID_ARGUMENT, `expected INVALID_ARGUMENT, got ${error.code}`);
+    const violations = fieldViolations(error);
+    check(violations.some(([field]) => field === "config.beta"), `field violations ${JSON.stringify(violations)}`);
+    console.log(`field violation shown: ${violations.map(([f, d]) => `${f}: ${d}`).join("; ")}`);
+  }
   const created = await call(client, metadata, "CreateSession", {
     config: {
       world: args.world,

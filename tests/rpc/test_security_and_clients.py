@@ -16,7 +16,9 @@ from ard_pp_service.client import ArdClient
 
 @pytest.fixture(scope="module")
 def token_server(tmp_path_factory):
-    running = start_server(str(tmp_path_factory.mktemp("auth") / "ard.sqlite"), "--token", "alpha", "--token", "beta")
+    folder = tmp_path_factory.mktemp("auth")
+    (folder / "tokens").write_text("beta\n")  # tokens from a file (not visible in ps) and from flags
+    running = start_server(str(folder / "ard.sqlite"), "--token", "alpha", "--token-file", str(folder / "tokens"))
     yield running
     running.stop()
 
@@ -111,3 +113,11 @@ def test_the_proto_passes_buf_lint_and_stays_compatible_with_v1():
         [buf, "breaking", "--against", image], cwd=ROOT, capture_output=True, text=True, timeout=120
     )
     assert breaking.returncode == 0, breaking.stdout + breaking.stderr
+
+
+def test_a_port_in_use_is_one_clear_line(server, tmp_path):
+    port = server.address.rsplit(":", 1)[1]
+    command = [sys.executable, "-m", "ard_pp.cli", "serve", "--port", port, "--db", str(tmp_path / "a.sqlite")]
+    result = subprocess.run([*command, "--no-warmup"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and f"cannot start on 127.0.0.1:{port}" in result.stderr
+    assert "Traceback" not in result.stderr

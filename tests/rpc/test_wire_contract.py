@@ -157,3 +157,18 @@ def test_sessions_are_listed_a_page_at_a_time(client):
     assert all(s.create_time.seconds > 1_700_000_000 for s in everything)  # a Timestamp
     code, _ = status_of(lambda: client.stub.ListSessions(pb.ListSessionsRequest(page_token="bogus")))
     assert code == grpc.StatusCode.INVALID_ARGUMENT
+
+
+def test_invalid_arguments_name_their_fields(client):
+    from ard_pp_service.client import field_violations
+
+    with pytest.raises(grpc.RpcError) as error:
+        client.create_session(**{**SMALL_SESSION, "beta": -1.0})
+    assert error.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert [field for field, _ in field_violations(error.value)] == ["config.beta"]
+    with pytest.raises(grpc.RpcError) as error:
+        client.get_session("x" * 500)
+    assert field_violations(error.value)[0][0] == "session_id"
+    with pytest.raises(grpc.RpcError) as error:
+        client.get_session("nope")
+    assert field_violations(error.value) == []  # NOT_FOUND carries none
