@@ -8,11 +8,13 @@ import math
 import numpy as np
 from google.protobuf.timestamp_pb2 import Timestamp
 
+from ard_pp import diagnostics
+from ard_pp.infer import Posterior
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.enums import ACQUISITIONS, BACKENDS, MODES, from_wire, to_wire
 from ard_pp_service.errors import InvalidArgument
 from ard_pp_service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec
-from ard_pp_service.sessions import LiveSession, summary_rows
+from ard_pp_service.sessions import LiveSession
 
 
 def session_spec(config: pb.SessionConfig) -> SessionSpec:
@@ -172,3 +174,26 @@ def evaluate_response(results, num_tasks: int) -> pb.EvaluateResponse:
 
 def finite_or_nan(value: float) -> float:
     return value if math.isfinite(value) else float("nan")
+
+
+def summary_rows(posterior: Posterior) -> tuple[list[dict], list[str]]:
+    """Per-feature summary rows and warnings for the wire."""
+    table = diagnostics.summary(posterior, ci_prob=0.9)
+    draws, p = posterior.flat()
+    weight_means = p @ np.exp(draws)
+    rows = []
+    for i, feature in enumerate(posterior.features):
+        row = table.loc[feature]
+        rows.append(
+            {
+                "feature": feature,
+                "mean": float(row["mean"]),
+                "sd": float(row["sd"]),
+                "interval_low": float(row["eti90_lb"]),
+                "interval_high": float(row["eti90_ub"]),
+                "ess": float(row["ess_bulk"]),
+                "rhat": float(row["r_hat"]),
+                "weight_mean": float(weight_means[i]),
+            }
+        )
+    return rows, diagnostics.warnings(posterior)

@@ -26,16 +26,16 @@ from typing import Any
 
 import numpy as np
 
-from ard_pp import design, diagnostics
-from ard_pp.acquire import AcquisitionSettings
+from ard_pp import design
 from ard_pp.env import can_draw
 from ard_pp.evaluate import DeployReference, build_deploy_reference, evaluate_weights
 from ard_pp.evidence import task_key
-from ard_pp.infer import NUTSSettings, Posterior, RWMSettings, SIRSettings, SMCSettings
-from ard_pp.model import ModelConfig
+from ard_pp.infer import Posterior
 from ard_pp.plan import plan_trajectories
 from ard_pp.render import render_environment_png
 from ard_pp.validation import check_tasks, weights_by_name
+from ard_pp_service.checks import check_proposal, check_update
+from ard_pp_service.configs import design_config
 from ard_pp_service.errors import (  # noqa: F401  (re-exported)
     Cancelled,
     InvalidArgument,
@@ -54,33 +54,6 @@ from ard_pp_service.worlds import WorldCatalog
 MAX_ID_LENGTH = 128  # session and request ids
 DEFAULT_PAGE_SIZE = 50
 MAX_PAGE_SIZE = 500
-
-
-def design_config(spec: SessionSpec, worlds: WorldCatalog | None = None) -> design.DesignConfig:
-    """The library configuration of a session spec (remote worlds resolved through `worlds`)."""
-    if spec.backend == "sir":
-        settings: Any = SIRSettings(
-            num_particles=spec.num_particles or 4000, rejuvenation_steps=spec.rejuvenation_steps
-        )
-    elif spec.backend == "smc":
-        settings = SMCSettings(num_particles=spec.num_particles or SMCSettings().num_particles)
-    elif spec.backend == "mcmc":
-        settings = NUTSSettings(num_draws=spec.num_particles or 1000)
-    else:
-        settings = RWMSettings(num_draws=spec.num_particles or 40_000)
-    return design.DesignConfig(
-        world=spec.make_world(worlds),
-        model=ModelConfig(
-            beta=spec.beta,
-            prior_low=spec.prior_low,
-            prior_high=spec.prior_high,
-            num_normalisers=spec.num_normalisers,
-            mode=spec.mode,
-        ),
-        backend=spec.backend,
-        backend_settings=settings,
-        acquisition=AcquisitionSettings(num_candidates=spec.num_candidates, num_particles=spec.num_proposal_particles),
-    )
 
 
 @dataclass
@@ -426,50 +399,3 @@ class SessionManager:
             return render_environment_png(np.asarray(task, np.float32), trajectories, title=title or None, world=world)
 
         return await self._run(compute)
-
-
-def check_update(world, spec: UpdateSpec) -> None:
-    """InvalidArgument unless the proxy and environments fit the session's world (after add_feature)."""
-    with invalid_input():
-        if spec.add_feature:
-            if len(spec.add_feature) > 100:
-                raise InvalidArgument(f"feature names have at most 100 characters, got {len(spec.add_feature)}")
-            world = world.with_feature(spec.add_feature)
-        weights_by_name(world, spec.proxy)
-        check_tasks(world, np.array(spec.tasks, np.float32), "environments")
-
-
-def check_proposal(world, spec: ProposeSpec) -> None:
-    """InvalidArgument where the session's world cannot serve the proposal asked for."""
-    if spec.acquisition == "difficult" and not callable(getattr(world, "difficulty", None)):
-        raise InvalidArgument(
-            f"world {world.name!r} has no difficulty score, so 'difficult' is not available on it; "
-            "use max_info, random or violations"
-        )
-    with invalid_input():
-        available = len(world.devel_tasks())
-    if spec.num_candidates > available:
-        raise InvalidArgument(f"num_candidates={spec.num_candidates} exceeds the world's {available} candidates")
-
-
-def summary_rows(posterior: Posterior) -> tuple[list[dict], list[str]]:
-    """Per-feature summary rows and warnings for the wire."""
-    table = diagnostics.summary(posterior, ci_prob=0.9)
-    draws, p = posterior.flat()
-    weight_means = p @ np.exp(draws)
-    rows = []
-    for i, feature in enumerate(posterior.features):
-        row = table.loc[feature]
-        rows.append(
-            {
-                "feature": feature,
-                "mean": float(row["mean"]),
-                "sd": float(row["sd"]),
-                "interval_low": float(row["eti90_lb"]),
-                "interval_high": float(row["eti90_ub"]),
-                "ess": float(row["ess_bulk"]),
-                "rhat": float(row["r_hat"]),
-                "weight_mean": float(weight_means[i]),
-            }
-        )
-    return rows, diagnostics.warnings(posterior)

@@ -1,0 +1,39 @@
+"""A session's spec (the wire's settings, validated) as the library's design configuration."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ard_pp import design
+from ard_pp.acquire import AcquisitionSettings
+from ard_pp.infer import NUTSSettings, RWMSettings, SIRSettings, SMCSettings
+from ard_pp.model import ModelConfig
+from ard_pp_service.schemas import SessionSpec
+from ard_pp_service.worlds import WorldCatalog
+
+
+def design_config(spec: SessionSpec, worlds: WorldCatalog | None = None) -> design.DesignConfig:
+    """The library configuration of a session spec (remote worlds resolved through `worlds`)."""
+    if spec.backend == "sir":
+        settings: Any = SIRSettings(
+            num_particles=spec.num_particles or 4000, rejuvenation_steps=spec.rejuvenation_steps
+        )
+    elif spec.backend == "smc":
+        settings = SMCSettings(num_particles=spec.num_particles or SMCSettings().num_particles)
+    elif spec.backend == "mcmc":
+        settings = NUTSSettings(num_draws=spec.num_particles or 1000)
+    else:
+        settings = RWMSettings(num_draws=spec.num_particles or 40_000)
+    return design.DesignConfig(
+        world=spec.make_world(worlds),
+        model=ModelConfig(
+            beta=spec.beta,
+            prior_low=spec.prior_low,
+            prior_high=spec.prior_high,
+            num_normalisers=spec.num_normalisers,
+            mode=spec.mode,
+        ),
+        backend=spec.backend,
+        backend_settings=settings,
+        acquisition=AcquisitionSettings(num_candidates=spec.num_candidates, num_particles=spec.num_proposal_particles),
+    )
