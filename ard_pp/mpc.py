@@ -47,7 +47,7 @@ class PlannerConfig:
         chunks of the smallest bucket that holds it, or of the largest one repeated.
       num_threads: chunks planned concurrently (XLA runs one chunk on one core); None = all cores.
         Not part of the compiled identity: changing it never recompiles.
-      name: a label for tables and logs.
+      name: a label for tables and logs (not compared: renaming a planner never recompiles it).
     """
 
     optimizer: optax.GradientTransformation
@@ -61,7 +61,8 @@ class PlannerConfig:
     keep_starts: int | None = None
     chunk_sizes: tuple[int, ...] = (1, 16, 64, 256)
     num_threads: int | None = field(default=None, compare=False)
-    name: str = "custom"
+    # A label only: not part of equality or the hash, so equal planners share one compilation.
+    name: str = field(default="custom", compare=False)
 
     def __post_init__(self) -> None:
         if self.num_steps < 1:

@@ -106,6 +106,17 @@ def test_repeated_batches_never_recompile(pairs):
     assert compiled_chunk_count() == compiled
 
 
+def test_equal_planners_under_other_names_compile_once(pairs):
+    weights, tasks = pairs
+    renamed = dataclasses.replace(PAPER, name="the paper's planner, renamed")
+    assert renamed == PAPER and hash(renamed) == hash(PAPER)
+    plan_trajectories(weights[:1], tasks[:1], PAPER)
+    compiled = compiled_chunk_count()
+    again = plan_trajectories(weights[:1], tasks[:1], renamed)
+    assert compiled_chunk_count() == compiled
+    np.testing.assert_array_equal(again.features, plan_trajectories(weights[:1], tasks[:1], PAPER).features)
+
+
 @pytest.mark.parametrize("batch_size, pieces", [(1, 1), (5, 2), (16, 2), (500, 2), (3000, 2), (7, 8), (1000, 1)])
 def test_chunk_plan_covers_every_row_once(batch_size, pieces):
     chunks = chunk_plan(batch_size, PAPER.chunk_sizes, pieces)
