@@ -102,16 +102,29 @@ def plan_trajectories(
       ValueError: on wrong shapes, mismatched batch sizes, non-finite inputs or environments the
         world does not accept.
     """
-    from ard_pp.env import default_world
-    from ard_pp.executors import default_executor
-
-    world = world if world is not None else default_world()
-    config = config if config is not None else world.default_planner
-    executor = executor or default_executor()
+    world, config = _world_and_planner(world, config)
     weights = check_weights(world, weights)
     tasks = check_tasks(world, tasks)
-    batch_size = check_same_batch(weights=weights, tasks=tasks)
+    check_same_batch(weights=weights, tasks=tasks)
+    return _plan_checked(weights, tasks, config, world, progress, executor)
 
+
+def _world_and_planner(world: World | None, config: Any) -> tuple[World, Any]:
+    from ard_pp.env import default_world
+
+    world = world if world is not None else default_world()
+    return world, (config if config is not None else world.default_planner)
+
+
+def _plan_checked(weights: np.ndarray, tasks: np.ndarray, config, world: World, progress, executor) -> PlanResult:
+    """`plan_trajectories` on arrays already checked against the world (no second validation)."""
+    if callable(getattr(world, "plan_batch", None)):
+        # A world that cuts batches itself (a remote world: into messages).
+        return _result(world, world.plan_batch(config, weights, tasks, progress))
+    from ard_pp.executors import default_executor
+
+    executor = executor or default_executor()
+    batch_size = len(weights)
     chunks = chunk_plan(batch_size, tuple(config.chunk_sizes), executor.pieces_for(config))
     done_rows = 0
 
@@ -122,9 +135,6 @@ def plan_trajectories(
         if progress is not None:
             progress(done_rows, batch_size)
 
-    if callable(getattr(world, "plan_batch", None)):
-        # A world that cuts batches itself (a remote world: into messages).
-        return _result(world, world.plan_batch(config, weights, tasks, progress))
     parts = executor.map_chunks(world, config, weights, tasks, chunks, on_chunk_done)
     return _result(world, [np.concatenate(column) for column in zip(*parts)])
 
@@ -156,10 +166,7 @@ def plan_product(
     Returns:
       PlanResult of batch size P * C.
     """
-    from ard_pp.env import default_world
-
-    world = world if world is not None else default_world()
-    config = config if config is not None else world.default_planner
+    world, config = _world_and_planner(world, config)
     weights = check_weights(world, weights)
     tasks = check_tasks(world, tasks)
     num_weights, num_tasks = len(weights), len(tasks)
@@ -173,7 +180,8 @@ def plan_product(
         pairs = np.tile(weights, (num_tasks, 1)), np.repeat(tasks, num_weights, axis=0)
     else:
         pairs = np.repeat(weights, num_tasks, axis=0), np.tile(tasks, (num_weights, 1))
-    return plan_trajectories(*pairs, config, world, progress, executor)
+    # The rows are tilings of checked arrays: planned without checking them again.
+    return _plan_checked(*pairs, config, world, progress, executor)
 
 
 __all__ = [

@@ -36,7 +36,7 @@ from ard_pp.render import render_environment_png
 from ard_pp.validation import check_tasks, weights_by_name
 from ard_pp_service.checks import check_proposal, check_update
 from ard_pp_service.configs import design_config
-from ard_pp_service.errors import (  # noqa: F401  (re-exported)
+from ard_pp_service.errors import (
     Cancelled,
     InvalidArgument,
     NotFound,

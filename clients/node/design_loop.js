@@ -8,12 +8,10 @@
 // Exits 0 and prints "design loop ok" when every call behaved; non-zero with the error otherwise.
 "use strict";
 
-const path = require("path");
 const grpc = require("@grpc/grpc-js");
-const protoLoader = require("@grpc/proto-loader");
+const { loadArdV1 } = require("./proto");
 const protobuf = require("protobufjs");
 
-const PROTO_ROOT = path.join(__dirname, "..", "..", "protos");
 // What this designer knows of each world: the reward it has in mind, and (for the highway) the
 // environments it starts from. Lavaland sessions start from the world's own initial maps, which
 // the server registers as env-0 and env-1 when a session names none.
@@ -42,15 +40,7 @@ function parseArgs(argv) {
 }
 
 function loadClient(address) {
-  const definition = protoLoader.loadSync("ard/v1/ard.proto", {
-    includeDirs: [PROTO_ROOT],
-    keepCase: true,
-    longs: Number,
-    enums: String,
-    defaults: true,
-    oneofs: true,
-  });
-  const ard = grpc.loadPackageDefinition(definition).ard.v1;
+  const ard = loadArdV1("ard/v1/ard.proto");
   return new ard.RewardDesignService(address, grpc.credentials.createInsecure());
 }
 

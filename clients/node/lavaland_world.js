@@ -8,9 +8,8 @@
 // Prints "lavaland (JavaScript) serving on HOST:PORT" once it listens.
 "use strict";
 
-const path = require("path");
 const grpc = require("@grpc/grpc-js");
-const protoLoader = require("@grpc/proto-loader");
+const { loadArdV1 } = require("./proto");
 const lavaland = require("./lavaland");
 
 const ROWS_PER_BLOCK = 8192;
@@ -157,15 +156,7 @@ function main(argv) {
     else if (argv[i] === "--host") args.host = argv[i + 1];
     else throw new Error(`unknown argument ${argv[i]} (usage: node lavaland_world.js [--port P] [--host H])`);
   }
-  const definition = protoLoader.loadSync("ard/v1/world.proto", {
-    includeDirs: [path.join(__dirname, "..", "..", "protos")],
-    keepCase: true,
-    longs: Number,
-    enums: String,
-    defaults: true,
-    oneofs: true,
-  });
-  const ard = grpc.loadPackageDefinition(definition).ard.v1;
+  const ard = loadArdV1("ard/v1/world.proto");
   const server = new grpc.Server({ "grpc.max_send_message_length": 64 * 1024 * 1024, "grpc.max_receive_message_length": 64 * 1024 * 1024 });
   server.addService(ard.WorldService.service, {
     DescribeWorld: describeWorld,

@@ -28,7 +28,7 @@ import numpy as np
 import optax
 
 from ard_pp import mpc
-from ard_pp.env.base import batched_feature_sums
+from ard_pp.env.base import batched_feature_sums, check_feature_names
 
 DT = 0.25
 HORIZON = 10
@@ -158,15 +158,7 @@ class PointMassWorld:
     figure_size = (5.0, 5.0)
 
     def __post_init__(self) -> None:
-        features = tuple(self.features)
-        object.__setattr__(self, "features", features)
-        if not features:
-            raise ValueError("a world needs at least one feature")
-        unknown = [f for f in features if f not in FEATURE_FUNCTIONS]
-        if unknown:
-            raise ValueError(f"unknown feature(s) {unknown}; known: {sorted(FEATURE_FUNCTIONS)}")
-        if len(set(features)) != len(features):
-            raise ValueError(f"duplicate feature names in {features}")
+        object.__setattr__(self, "features", check_feature_names(self.features, sorted(FEATURE_FUNCTIONS)))
 
     def with_feature(self, name: str) -> PointMassWorld:
         """The same world with feature `name` appended (feature augmentation)."""
