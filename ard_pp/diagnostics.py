@@ -29,8 +29,8 @@ def to_datatree(posterior: Posterior):
     """The posterior as an ArviZ DataTree: group `posterior` with `log_weights` and `weights`
     (chain, draw, feature), group `sample_stats` with what the backend knows per draw
     (acceptance, divergences, log importance weights), scalar info as attributes."""
-    draws = np.asarray(posterior.log_weights, dtype=np.float64)
-    sample_stats = {"log_particle_weight": np.asarray(posterior.log_particle_weights, dtype=np.float64)}
+    draws = np.asarray(posterior.log_reward_weights, dtype=np.float64)
+    sample_stats = {"log_particle_weight": np.asarray(posterior.log_importance_weights, dtype=np.float64)}
     attrs: dict[str, object] = {"backend": posterior.backend, "num_observations": posterior.num_observations}
     for name, value in posterior.info.items():
         value = np.asarray(value)
@@ -67,22 +67,22 @@ def to_netcdf_bytes(posterior: Posterior) -> bytes:
 
 def ess_bulk(posterior: Posterior) -> np.ndarray:
     """Bulk ESS (F,) of θ across chains (draws treated as a chain sequence)."""
-    return np.asarray(bjd.ess_bulk(jnp.asarray(posterior.log_weights)))
+    return np.asarray(bjd.ess_bulk(jnp.asarray(posterior.log_reward_weights)))
 
 
 def ess_tail(posterior: Posterior, prob: float = 0.9) -> np.ndarray:
     """Tail ESS (F,) of θ at the (1 ∓ prob)/2 quantiles."""
-    return np.asarray(bjd.ess_tail(jnp.asarray(posterior.log_weights), prob=prob))
+    return np.asarray(bjd.ess_tail(jnp.asarray(posterior.log_reward_weights), prob=prob))
 
 
 def rhat(posterior: Posterior) -> np.ndarray:
     """Rank-normalised split R-hat (F,); NaN with a single chain too short to split."""
-    return np.asarray(bjd.rhat(jnp.asarray(posterior.log_weights)))
+    return np.asarray(bjd.rhat(jnp.asarray(posterior.log_reward_weights)))
 
 
 def pareto_khat(posterior: Posterior) -> float:
     """Pareto k̂ of the log importance weights (NaN when they are uniform)."""
-    log_p = np.asarray(posterior.log_particle_weights).reshape(-1)
+    log_p = np.asarray(posterior.log_importance_weights).reshape(-1)
     if not is_weighted(posterior):
         return float("nan")
     _, khat = bjd.psis_weights(jnp.asarray(log_p))
@@ -91,7 +91,7 @@ def pareto_khat(posterior: Posterior) -> float:
 
 def is_weighted(posterior: Posterior) -> bool:
     """Whether the draws carry non-uniform importance weights."""
-    return bool(np.ptp(posterior.log_particle_weights) > 1e-12)
+    return bool(np.ptp(posterior.log_importance_weights) > 1e-12)
 
 
 def is_particle_set(posterior: Posterior) -> bool:
@@ -101,7 +101,7 @@ def is_particle_set(posterior: Posterior) -> bool:
 
 def unique_draws(posterior: Posterior) -> int:
     """How many distinct draws there are (resampling duplicates particles)."""
-    return len(np.unique(posterior.log_weights.reshape(-1, posterior.log_weights.shape[-1]), axis=0))
+    return len(np.unique(posterior.log_reward_weights.reshape(-1, posterior.log_reward_weights.shape[-1]), axis=0))
 
 
 def particle_ess(posterior: Posterior) -> float:

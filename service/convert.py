@@ -142,10 +142,10 @@ def propose_result(live: LiveSession, proposal, version: int) -> pb.ProposeEnvir
 def posterior_response(live: LiveSession, posterior, netcdf: bytes) -> pb.GetPosteriorResponse:
     return pb.GetPosteriorResponse(
         features=list(posterior.features),
-        num_chains=posterior.log_weights.shape[0],
-        num_draws=posterior.log_weights.shape[1],
-        log_weights=np.asarray(posterior.log_weights, np.float64).ravel().tolist(),
-        log_particle_weights=np.asarray(posterior.log_particle_weights, np.float64).ravel().tolist(),
+        num_chains=posterior.log_reward_weights.shape[0],
+        num_draws=posterior.log_reward_weights.shape[1],
+        log_weights=np.asarray(posterior.log_reward_weights, np.float64).ravel().tolist(),
+        log_particle_weights=np.asarray(posterior.log_importance_weights, np.float64).ravel().tolist(),
         netcdf=netcdf,
         version=live.version,
         backend=to_wire(BACKENDS, posterior.backend, "backend"),

@@ -89,7 +89,7 @@ def test_feature_augmentation_in_a_session(loop):
     session, _ = loop
     augmented = design.add_feature(session, "speed_over")
     assert augmented.world.features[-1] == "speed_over"
-    assert augmented.posterior.log_weights.shape[-1] == 7
+    assert augmented.posterior.log_reward_weights.shape[-1] == 7
     assert augmented.evidence.normaliser_log_weights.shape == (300, 7)
     assert augmented.evidence.num_observations == 4
     assert design.propose(augmented).tasks.shape == (1, 6)

@@ -53,7 +53,7 @@ def test_datatree_layout(mixed):
     tree = diagnostics.to_datatree(mixed)
     assert tree["posterior"]["log_weights"].dims == ("chain", "draw", "feature")
     assert list(tree["posterior"]["feature"].values) == list(FEATURES)
-    np.testing.assert_allclose(tree["posterior"]["weights"].values, np.exp(mixed.log_weights))
+    np.testing.assert_allclose(tree["posterior"]["weights"].values, np.exp(mixed.log_reward_weights))
     assert set(tree["sample_stats"].data_vars) >= {"acceptance_rate", "diverging", "log_particle_weight"}
     assert tree.attrs["backend"] == "mcmc-nuts"
 
@@ -63,14 +63,14 @@ def test_netcdf_round_trip(mixed, tmp_path):
     path = tmp_path / "p.nc"
     path.write_bytes(data)
     tree = az.from_netcdf(str(path))
-    np.testing.assert_allclose(tree["posterior"]["log_weights"].values, mixed.log_weights)
+    np.testing.assert_allclose(tree["posterior"]["log_weights"].values, mixed.log_reward_weights)
 
 
 def test_summary_states_its_interval_and_matches_numpy(mixed):
     table = diagnostics.summary(mixed, ci_prob=0.9)
     assert table.attrs["interval"] == "equal-tailed, 90%"
     assert list(table.columns[:4]) == ["mean", "sd", "eti90_lb", "eti90_ub"]
-    flat = mixed.log_weights.reshape(-1, 3)
+    flat = mixed.log_reward_weights.reshape(-1, 3)
     np.testing.assert_allclose(table["mean"], flat.mean(axis=0), atol=1e-9)
     np.testing.assert_allclose(table["eti90_lb"], np.quantile(flat, 0.05, axis=0), atol=0.02)
     assert np.all(table["r_hat"] < 1.01) and np.all(table["mcse_mean"] > 0)

@@ -71,10 +71,10 @@ def test_final_moves_leave_equal_weights_and_validation():
     data = toy_data()
     features = ("a", "b")
     posterior = infer("smc", jax.random.key(0), data, CONFIG, features, SMCSettings(num_particles=600))
-    np.testing.assert_allclose(np.exp(posterior.log_particle_weights), 1 / 600, rtol=1e-4)
+    np.testing.assert_allclose(np.exp(posterior.log_importance_weights), 1 / 600, rtol=1e-4)
     settings = SMCSettings(num_particles=600, final_mcmc_steps=0)
     weighted = infer("smc", jax.random.key(0), data, CONFIG, features, settings)
-    assert np.std(np.exp(weighted.log_particle_weights)) > 0
+    assert np.std(np.exp(weighted.log_importance_weights)) > 0
     assert float(posterior.info["final_tempering_param"]) == pytest.approx(1.0)
     with pytest.raises(ValueError, match="histogram_floor"):
         SMCSettings(histogram_floor=0.0)

@@ -118,8 +118,8 @@ def run_nuts(
     log_weights = np.asarray(to_log_weights(z, model))
     num = log_weights.shape[0] * log_weights.shape[1]
     return Posterior(
-        log_weights=log_weights,
-        log_particle_weights=np.full(log_weights.shape[:2], -np.log(num)),
+        log_reward_weights=log_weights,
+        log_importance_weights=np.full(log_weights.shape[:2], -np.log(num)),
         backend="mcmc-nuts",
         features=features,
         num_observations=data.proxy_features.shape[0],
@@ -168,8 +168,8 @@ def run_rwm(
     positions = np.asarray(positions)
     num = positions.shape[0] * positions.shape[1]
     return Posterior(
-        log_weights=positions,
-        log_particle_weights=np.full(positions.shape[:2], -np.log(num)),
+        log_reward_weights=positions,
+        log_importance_weights=np.full(positions.shape[:2], -np.log(num)),
         backend="mcmc-rwm",
         features=features,
         num_observations=num_observations,

@@ -155,8 +155,8 @@ def run_sir(
         log_p = jnp.full(settings.num_particles, -np.log(settings.num_particles))
         seen = 0
     else:
-        z = to_unconstrained(jnp.asarray(previous.log_weights[0]), model)
-        log_p = jnp.asarray(previous.log_particle_weights[0])
+        z = to_unconstrained(jnp.asarray(previous.log_reward_weights[0]), model)
+        log_p = jnp.asarray(previous.log_importance_weights[0])
         seen = previous.num_observations
     if num_observations <= seen:
         raise ValueError(f"no new observations: the posterior already conditions on {seen}")
@@ -176,8 +176,8 @@ def run_sir(
     else:
         info["log_evidence"] = info["log_evidence_increment"]
     return Posterior(
-        log_weights=np.asarray(to_log_weights(z, model))[None],
-        log_particle_weights=np.asarray(log_p)[None],
+        log_reward_weights=np.asarray(to_log_weights(z, model))[None],
+        log_importance_weights=np.asarray(log_p)[None],
         backend="sir",
         features=features,
         num_observations=num_observations,

@@ -245,8 +245,8 @@ def run_smc(
     z, weights, reached, steps, log_evidence, acceptance = _smc(model, settings, rng_key, padded(data))
     log_p = np.log(np.maximum(np.asarray(weights, np.float64), 1e-300))
     return Posterior(
-        log_weights=np.asarray(to_log_weights(z, model))[None],
-        log_particle_weights=(log_p - np.log(np.sum(np.exp(log_p))))[None],
+        log_reward_weights=np.asarray(to_log_weights(z, model))[None],
+        log_importance_weights=(log_p - np.log(np.sum(np.exp(log_p))))[None],
         backend=f"smc-{settings.kernel}",
         features=features,
         num_observations=data.proxy_features.shape[0],
