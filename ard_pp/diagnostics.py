@@ -8,6 +8,8 @@ capped by the number of distinct particles, with the Pareto k̂ of their log wei
 
 from __future__ import annotations
 
+import warnings as _warnings
+
 import arviz as az
 import blackjax.diagnostics as bjd
 import jax.numpy as jnp
@@ -24,40 +26,93 @@ KHAT_LIMIT = 0.7
 # Info entries with one value per draw go to sample_stats; the rest become attributes.
 _PER_DRAW = ("acceptance_rate", "diverging", "num_integration_steps")
 
+# A particle set exported for ArviZ holds this fraction of its ESS in equally weighted draws (see
+# `to_datatree`). ArviZ's ESS estimate of exchangeable draws scatters around their number (sd ~5%,
+# up to +20% seen with 2000 draws); the margin keeps it from reporting more effective draws than
+# the particles hold.
+EXPORT_ESS_FRACTION = 0.8
 
-def to_datatree(posterior: Posterior):
-    """The posterior as an ArviZ DataTree: group `posterior` with `log_weights` and `weights`
-    (chain, draw, feature), group `sample_stats` with what the backend knows per draw
-    (acceptance, divergences, log importance weights), scalar info as attributes."""
-    draws = np.asarray(posterior.log_reward_weights, dtype=np.float64)
-    sample_stats = {"log_particle_weight": np.asarray(posterior.log_importance_weights, dtype=np.float64)}
+
+def equal_weight_draws(posterior: Posterior, seed: int = 0, num_draws: int | None = None) -> np.ndarray:
+    """Equally weighted, shuffled draws (num_draws, F) of θ from a weighted particle set.
+
+    Systematic resampling (BlackJAX) of the particles in a seeded random order, then a seeded
+    shuffle, so the draws are exchangeable. `num_draws` defaults to ⌊0.8 · particle ESS⌋.
+    """
+    import jax
+    from blackjax.smc.resampling import systematic
+
+    draws, probabilities = posterior.flat()
+    if num_draws is None:
+        num_draws = max(1, int(EXPORT_ESS_FRACTION * particle_ess(posterior)))
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(draws))
+    index = np.asarray(systematic(jax.random.key(seed), jnp.asarray(probabilities[order]), num_draws))
+    return draws[order][index][rng.permutation(num_draws)]
+
+
+def to_datatree(posterior: Posterior, seed: int = 0):
+    """The posterior as an ArviZ DataTree that ArviZ reads correctly.
+
+    Group `posterior` holds equally weighted draws, so `az.summary`, `az.ess` and the plots are
+    right: MCMC chains as they are (chain, draw); a particle set (SIR, SMC) resampled to
+    ⌊0.8 · ESS⌋ shuffled draws in one chain (`equal_weight_draws`; the seed is the attribute
+    `resampling_seed`), so ArviZ's ESS of them does not exceed the particles'. Variables:
+    `log_reward_weight` (θ = log w) and `reward_weight` (w), dims (chain, draw, feature).
+
+    A particle set also gets group `particles` with the raw particles, `log_reward_weight`
+    (particle, feature), and their normalised `log_importance_weight` (particle,). MCMC runs get
+    `sample_stats` with what the backend knows per draw (acceptance, divergences). Scalar info
+    goes into the attributes.
+    """
     attrs: dict[str, object] = {"backend": posterior.backend, "num_observations": posterior.num_observations}
+    per_draw: dict[str, np.ndarray] = {}
+    chain_shape = posterior.log_reward_weights.shape[:2]
     for name, value in posterior.info.items():
         value = np.asarray(value)
         if value.dtype == bool:  # netCDF has no boolean type
             value = value.astype(np.int8)
-        if name in _PER_DRAW and value.shape == draws.shape[:2]:
-            sample_stats[name] = value
+        if name in _PER_DRAW and value.shape == chain_shape:
+            per_draw[name] = value
         elif value.size == 1:
             attrs[name] = value.item()
         else:
             attrs[name] = value.tolist()
-    tree = az.from_dict(
-        {"posterior": {"log_weights": draws, "weights": np.exp(draws)}, "sample_stats": sample_stats},
-        dims={"log_weights": ["feature"], "weights": ["feature"]},
-        coords={"feature": list(posterior.features)},
-    )
+    groups: dict[str, dict[str, np.ndarray]] = {}
+    dims = {"log_reward_weight": ["feature"], "reward_weight": ["feature"]}
+    if is_particle_set(posterior):
+        draws = equal_weight_draws(posterior, seed)[None]
+        draws_flat, probabilities = posterior.flat()
+        groups["particles"] = {
+            "log_reward_weight": draws_flat[None].astype(np.float64),
+            "log_importance_weight": np.log(probabilities)[None],
+        }
+        attrs.update(
+            resampling_seed=seed,
+            resampling=f"systematic, {EXPORT_ESS_FRACTION} x particle ESS equally weighted draws, shuffled",
+            particle_ess=particle_ess(posterior),
+        )
+    else:
+        draws = np.asarray(posterior.log_reward_weights, dtype=np.float64)
+        if per_draw:
+            groups["sample_stats"] = per_draw
+    groups["posterior"] = {"log_reward_weight": draws, "reward_weight": np.exp(draws)}
+    tree = az.from_dict(groups, dims=dims, coords={"feature": list(posterior.features)})
+    if "particles" in groups:
+        # from_dict reads every group as (chain, draw, ...): the particles are one "chain".
+        particles = tree["particles"].to_dataset().isel(chain=0, drop=True).rename({"draw": "particle"})
+        tree["particles"] = particles
     tree.attrs.update(attrs)
-    tree["sample_stats"].attrs.update(attrs)
+    tree["posterior"].attrs.update(attrs)
     return tree
 
 
-def to_netcdf_bytes(posterior: Posterior) -> bytes:
+def to_netcdf_bytes(posterior: Posterior, seed: int = 0) -> bytes:
     """The DataTree as netCDF bytes (for storage and the wire)."""
     import os
     import tempfile
 
-    tree = to_datatree(posterior)
+    tree = to_datatree(posterior, seed)
     with tempfile.TemporaryDirectory() as folder:
         path = os.path.join(folder, "posterior.nc")
         tree.to_netcdf(path)
@@ -66,7 +121,19 @@ def to_netcdf_bytes(posterior: Posterior) -> bytes:
 
 
 def ess_bulk(posterior: Posterior) -> np.ndarray:
-    """Bulk ESS (F,) of θ across chains (draws treated as a chain sequence)."""
+    """Bulk ESS (F,) of θ across MCMC chains.
+
+    A particle set (SIR, SMC) is not a chain and has no bulk ESS: for one, this returns its
+    `particle_ess` per feature with a DeprecationWarning (what ard-pp <= 0.1 reported under this
+    name); call `particle_ess` instead.
+    """
+    if is_particle_set(posterior):
+        _warnings.warn(
+            "ess_bulk of a particle set is deprecated (it is not ArviZ's bulk ESS); use diagnostics.particle_ess",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return np.full(len(posterior.features), particle_ess(posterior))
     return np.asarray(bjd.ess_bulk(jnp.asarray(posterior.log_reward_weights)))
 
 
@@ -109,27 +176,51 @@ def particle_ess(posterior: Posterior) -> float:
     return float(min(posterior.weight_ess(), unique_draws(posterior)))
 
 
-def summary(posterior: Posterior, ci_prob: float = 0.9) -> pd.DataFrame:
-    """One row per feature (of θ = log w): mean, sd, an equal-tailed interval, ESS, R-hat, MCSE.
+class SummaryTable(pd.DataFrame):
+    """The summary's DataFrame; reading the column `ess_bulk` of a particle set's table (its name in
+    ard-pp <= 0.1) gives `particle_ess` with a DeprecationWarning."""
+
+    @property
+    def _constructor(self) -> type[SummaryTable]:
+        return SummaryTable
+
+    def __getitem__(self, key):  # type: ignore[no-untyped-def]
+        if (
+            isinstance(key, str)
+            and key == "ess_bulk"
+            and "ess_bulk" not in self.columns
+            and "particle_ess" in self.columns
+        ):
+            _warnings.warn(
+                "the summary column ess_bulk of a particle set is deprecated; read particle_ess",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            key = "particle_ess"
+        return super().__getitem__(key)
+
+
+def summary(posterior: Posterior, ci_prob: float = 0.9) -> SummaryTable:
+    """One row per feature (of θ = log w): mean, sd, an equal-tailed interval, ESS, MCSE.
 
     The interval's kind and probability are in the column names (`eti90_lb`, `eti90_ub`) and in
-    `DataFrame.attrs["interval"]`. Weighted particles use weighted moments and quantiles, their
-    ESS is Kish's weight ESS, and the table gains `weight_ess` and `pareto_k`.
+    `DataFrame.attrs["interval"]`. MCMC chains get `ess_bulk`, `ess_tail`, `r_hat` and
+    `mcse_mean` (the same estimators as ArviZ). Weighted particles (SIR, SMC) get weighted
+    moments and quantiles, `particle_ess` (Kish's weight ESS capped by the distinct particles),
+    `mcse_mean` = sd / √particle_ess, `weight_ess`, `unique_particles` and `pareto_k`.
     """
     if not 0 < ci_prob < 1:
         raise ValueError(f"ci_prob must be in (0, 1), got {ci_prob}")
     percent = round(ci_prob * 100)
     low, high = f"eti{percent}_lb", f"eti{percent}_ub"
     quantiles = posterior.quantiles([(1 - ci_prob) / 2, (1 + ci_prob) / 2])
-    table = pd.DataFrame(
+    table = SummaryTable(
         {"mean": posterior.mean(), "sd": posterior.sd(), low: quantiles[0], high: quantiles[1]},
         index=pd.Index(posterior.features, name="feature"),
     )
     if is_particle_set(posterior):
         ess = particle_ess(posterior)
-        table["ess_bulk"] = ess
-        table["ess_tail"] = np.nan
-        table["r_hat"] = np.nan
+        table["particle_ess"] = ess
         table["mcse_mean"] = table["sd"] / np.sqrt(ess)
         table["weight_ess"] = posterior.weight_ess()
         table["unique_particles"] = unique_draws(posterior)
@@ -139,7 +230,7 @@ def summary(posterior: Posterior, ci_prob: float = 0.9) -> pd.DataFrame:
         table["ess_tail"] = ess_tail(posterior, ci_prob)
         table["r_hat"] = rhat(posterior) if posterior.num_chains > 1 else np.nan
         tree = to_datatree(posterior)
-        table["mcse_mean"] = az.mcse(tree, var_names=["log_weights"])["log_weights"].values
+        table["mcse_mean"] = az.mcse(tree, var_names=["log_reward_weight"])["log_reward_weight"].values
     table.attrs["interval"] = f"equal-tailed, {percent}%"
     table.attrs["backend"] = posterior.backend
     return table

@@ -191,8 +191,9 @@ def summary_rows(posterior: Posterior) -> tuple[list[dict], list[str]]:
                 "sd": float(row["sd"]),
                 "interval_low": float(row["eti90_lb"]),
                 "interval_high": float(row["eti90_ub"]),
-                "ess": float(row["ess_bulk"]),
-                "rhat": float(row["r_hat"]),
+                # Particle sets: their particle ESS, and no R-hat (NaN).
+                "ess": float(row["particle_ess"] if "particle_ess" in table.columns else row["ess_bulk"]),
+                "rhat": float(row["r_hat"]) if "r_hat" in table.columns else float("nan"),
                 "weight_mean": float(weight_means[i]),
             }
         )

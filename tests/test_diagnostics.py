@@ -2,11 +2,12 @@
 and warnings that fire on a deliberately broken posterior (and stay quiet on a good one)."""
 
 import arviz as az
+import jax
 import numpy as np
 import pytest
 
 from ard_pp import diagnostics
-from ard_pp.infer import Posterior
+from ard_pp.infer import NUTSSettings, Posterior, RWMSettings, SIRSettings, SMCSettings, infer
 
 FEATURES = ("a", "b", "c")
 
@@ -39,22 +40,26 @@ def test_ess_and_rhat_equal_arviz_on_the_same_draws(mixed, stuck):
     the stuck chains), 1e-4 on R-hat."""
     for posterior in (mixed, stuck):
         tree = diagnostics.to_datatree(posterior)
-        np.testing.assert_allclose(
-            diagnostics.ess_bulk(posterior), az.ess(tree, var_names=["log_weights"])["log_weights"].values, rtol=1e-2
-        )
-        arviz_tail = az.ess(tree, var_names=["log_weights"], method="tail", prob=(0.05, 0.95))["log_weights"].values
+        arviz_bulk = az.ess(tree, var_names=["log_reward_weight"])["log_reward_weight"].values
+        np.testing.assert_allclose(diagnostics.ess_bulk(posterior), arviz_bulk, rtol=1e-2)
+        arviz_tail = az.ess(tree, var_names=["log_reward_weight"], method="tail", prob=(0.05, 0.95))[
+            "log_reward_weight"
+        ].values
         np.testing.assert_allclose(diagnostics.ess_tail(posterior), arviz_tail, rtol=1e-2)
         np.testing.assert_allclose(
-            diagnostics.rhat(posterior), az.rhat(tree, var_names=["log_weights"])["log_weights"].values, rtol=1e-4
+            diagnostics.rhat(posterior),
+            az.rhat(tree, var_names=["log_reward_weight"])["log_reward_weight"].values,
+            rtol=1e-4,
         )
 
 
 def test_datatree_layout(mixed):
     tree = diagnostics.to_datatree(mixed)
-    assert tree["posterior"]["log_weights"].dims == ("chain", "draw", "feature")
+    assert tree["posterior"]["log_reward_weight"].dims == ("chain", "draw", "feature")
     assert list(tree["posterior"]["feature"].values) == list(FEATURES)
-    np.testing.assert_allclose(tree["posterior"]["weights"].values, np.exp(mixed.log_reward_weights))
-    assert set(tree["sample_stats"].data_vars) >= {"acceptance_rate", "diverging", "log_particle_weight"}
+    np.testing.assert_allclose(tree["posterior"]["reward_weight"].values, np.exp(mixed.log_reward_weights))
+    assert set(tree["sample_stats"].data_vars) >= {"acceptance_rate", "diverging"}
+    assert "particles" not in tree.children  # chains are exported as they are
     assert tree.attrs["backend"] == "mcmc-nuts"
 
 
@@ -63,7 +68,7 @@ def test_netcdf_round_trip(mixed, tmp_path):
     path = tmp_path / "p.nc"
     path.write_bytes(data)
     tree = az.from_netcdf(str(path))
-    np.testing.assert_allclose(tree["posterior"]["log_weights"].values, mixed.log_reward_weights)
+    np.testing.assert_allclose(tree["posterior"]["log_reward_weight"].values, mixed.log_reward_weights)
 
 
 def test_summary_states_its_interval_and_matches_numpy(mixed):
@@ -103,3 +108,66 @@ def test_collapsed_particles_are_flagged():
     posterior = Posterior(draws, np.full((1, 1000), -np.log(1000)), "sir", FEATURES, 1, {})
     assert any("collapsed" in w for w in diagnostics.warnings(posterior))
     assert diagnostics.particle_ess(posterior) == 5
+
+
+# --- What ArviZ reads from the export, for every backend -------------------------------------------
+
+ARVIZ_CASES = {
+    "sir": SIRSettings(num_particles=4000),
+    "sir-rejuvenated": SIRSettings(num_particles=3000, rejuvenation_steps=5),
+    "smc": SMCSettings(num_particles=3000),
+    "smc-weighted": SMCSettings(num_particles=3000, final_mcmc_steps=0),  # ends on weighted particles
+    "mcmc": NUTSSettings(num_chains=4, num_warmup=300, num_draws=800),
+    "rwm": RWMSettings(num_chains=2, num_draws=8000),
+}
+
+
+@pytest.mark.parametrize("name", list(ARVIZ_CASES))
+def test_arviz_reads_the_export_right(name):
+    """az.summary on the DataTree gives our (weighted) means within Monte-Carlo error, and ArviZ's
+    ESS is not larger than ours: the particle sets' export is resampled to equal weights."""
+    from tests.test_infer import CONFIG, toy_data
+
+    backend = name.split("-")[0]
+    posterior = infer(backend, jax.random.key(3), toy_data("joint"), CONFIG, ("a", "b"), ARVIZ_CASES[name])
+    ours = diagnostics.summary(posterior)
+    tree = diagnostics.to_datatree(posterior, seed=5)
+    theirs = az.summary(tree, var_names=["log_reward_weight"])
+    # The export's Monte-Carlo error on top of ours: 4 of each MCSE.
+    tolerance = 4 * ours["mcse_mean"].values + 4 * theirs["mcse_mean"].values
+    np.testing.assert_array_less(np.abs(theirs["mean"].values - ours["mean"].values), tolerance)
+    if diagnostics.is_particle_set(posterior):
+        assert tree.attrs["resampling_seed"] == 5
+        assert tree["posterior"].sizes["draw"] == int(0.8 * diagnostics.particle_ess(posterior))
+        np.testing.assert_array_less(theirs["ess_bulk"].values, ours["particle_ess"].values)
+        particles = tree["particles"]
+        np.testing.assert_allclose(particles["log_reward_weight"].values, posterior.flat()[0])
+        np.testing.assert_allclose(np.exp(particles["log_importance_weight"].values), posterior.flat()[1], rtol=1e-5)
+    else:
+        # The same draws and estimator (BlackJAX in float32, ArviZ in float64: 1% apart at most).
+        np.testing.assert_array_less(theirs["ess_bulk"].values, 1.01 * ours["ess_bulk"].values)
+
+
+def test_the_old_names_still_work_with_a_deprecation_warning():
+    rng = np.random.default_rng(4)
+    draws = rng.normal(size=(1, 500, 3))
+    renamed = [pytest.warns(DeprecationWarning, match=name) for name in ("log_reward_weights", "log_importance")]
+    with renamed[0], renamed[1]:
+        posterior = Posterior(
+            log_weights=draws,
+            log_particle_weights=np.full((1, 500), -np.log(500)),
+            backend="sir",
+            features=FEATURES,
+            num_observations=1,
+            info={},
+        )
+    with pytest.warns(DeprecationWarning, match="log_reward_weights"):
+        np.testing.assert_array_equal(posterior.log_weights, draws)
+    with pytest.warns(DeprecationWarning, match="log_importance_weights"):
+        assert posterior.log_particle_weights.shape == (1, 500)
+    table = diagnostics.summary(posterior)
+    assert "ess_bulk" not in table.columns and "r_hat" not in table.columns
+    with pytest.warns(DeprecationWarning, match="particle_ess"):
+        np.testing.assert_array_equal(table["ess_bulk"], table["particle_ess"])
+    with pytest.warns(DeprecationWarning, match="particle_ess"):
+        np.testing.assert_array_equal(diagnostics.ess_bulk(posterior), table["particle_ess"])

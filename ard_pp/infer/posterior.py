@@ -25,7 +25,8 @@ DEPRECATED_FIELDS = {"log_weights": "log_reward_weights", "log_particle_weights"
 
 def _warn_renamed(old: str) -> None:
     warnings.warn(
-        f"Posterior.{old} is deprecated and will be removed in the next release; use Posterior.{DEPRECATED_FIELDS[old]}",
+        f"Posterior.{old} is deprecated and will be removed in the next release; "
+        f"use Posterior.{DEPRECATED_FIELDS[old]}",
         DeprecationWarning,
         stacklevel=3,
     )
