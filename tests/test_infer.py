@@ -7,7 +7,17 @@ import numpy as np
 import pytest
 
 from ard_pp import diagnostics
-from ard_pp.infer import NUTSSettings, RWMSettings, SIRSettings, SMCSettings, infer
+from ard_pp.infer import (
+    HMC,
+    HistogramIMH,
+    NUTSSettings,
+    RandomWalk,
+    RWMSettings,
+    SIRSettings,
+    SMCSettings,
+    StudentTIMH,
+    infer,
+)
 from ard_pp.model import ModelConfig, ObservationData, log_likelihood
 
 CONFIG = ModelConfig(beta=1.0, prior_low=-3.0, prior_high=3.0, num_normalisers=5)
@@ -15,12 +25,12 @@ FEATURES = ("a", "b")
 BACKENDS = {
     "sir": SIRSettings(num_particles=20_000),
     "sir-rejuvenated": SIRSettings(num_particles=4000, rejuvenation_steps=10),
-    "sir-rejuvenated-rmh": SIRSettings(num_particles=4000, rejuvenation_steps=10, rejuvenation_kernel="rmh"),
+    "sir-rejuvenated-rmh": SIRSettings(num_particles=4000, rejuvenation_steps=10, rejuvenation=RandomWalk()),
     "smc": SMCSettings(),
-    "smc-rmh": SMCSettings(num_particles=4000, kernel="rmh", num_mcmc_steps=10, final_mcmc_steps=0),
+    "smc-rmh": SMCSettings(num_particles=4000, kernel=RandomWalk(), num_mcmc_steps=10, final_mcmc_steps=0),
     "smc-waste-free": SMCSettings(num_particles=4000, waste_free_chain_length=8),
-    "smc-hmc": SMCSettings(num_particles=4000, kernel="hmc"),
-    "smc-imh": SMCSettings(num_particles=4000, kernel="imh", num_mcmc_steps=5),
+    "smc-hmc": SMCSettings(num_particles=4000, kernel=HMC()),
+    "smc-imh": SMCSettings(num_particles=4000, kernel=StudentTIMH(), num_mcmc_steps=5),
     "mcmc": NUTSSettings(num_chains=4, num_warmup=300, num_draws=1500),
     "rwm": RWMSettings(num_chains=2, num_draws=20_000),
 }
@@ -107,9 +117,52 @@ def test_infer_rejects_bad_requests():
         infer("smc", jax.random.key(0), data, CONFIG, FEATURES, SIRSettings())
     with pytest.raises(ValueError, match="names given for 3"):
         infer("smc", jax.random.key(0), data, CONFIG, ("a", "b", "c"))
-    with pytest.raises(ValueError, match="kernel must be"):
+    with pytest.raises(ValueError, match="unknown move kernel .mala."):
         SMCSettings(kernel="mala")
+    with pytest.raises(ValueError, match="SMCSettings.kernel must be a move kernel"):
+        SMCSettings(kernel=3)
     with pytest.raises(ValueError, match="rejuvenation_kernel must be"):
         SIRSettings(rejuvenation_kernel="hmc")
+    with pytest.raises(ValueError, match="HistogramIMH.floor|histogram_floor"):
+        HistogramIMH(floor=0.0)
     with pytest.raises(ValueError, match="num_chains must be positive"):
         NUTSSettings(num_chains=0)
+
+
+def test_kernels_by_name_still_work_with_a_deprecation_warning_and_give_the_same_posterior():
+    data = toy_data("joint")
+    with pytest.warns(DeprecationWarning, match="kernel value"):
+        by_name = SMCSettings(num_particles=500, kernel="rmh", num_mcmc_steps=3)
+    assert by_name.kernel == RandomWalk() and by_name == SMCSettings(
+        num_particles=500, kernel=RandomWalk(), num_mcmc_steps=3
+    )
+    with pytest.warns(DeprecationWarning, match="rejuvenation="):
+        sir_by_name = SIRSettings(num_particles=500, rejuvenation_steps=2, rejuvenation_kernel="rmh")
+    assert sir_by_name == SIRSettings(num_particles=500, rejuvenation_steps=2, rejuvenation=RandomWalk())
+    old = infer("smc", jax.random.key(2), data, CONFIG, FEATURES, by_name)
+    assert old.backend == "smc-rmh"
+
+
+def test_sir_building_blocks_vmap_over_seeds_and_equal_the_convenience_function():
+    """sir.init / sir.build_kernel are pure: vmapped over 4 seeds they give, seed by seed, what
+    infer("sir", ...) gives for the same keys. Not bit for bit: the vmapped program rounds
+    differently, which flips a rare MH accept decision, so almost all particles are equal."""
+    from ard_pp.infer import sir
+    from ard_pp.infer.common import padded
+
+    data = padded(toy_data("joint"))
+    settings = SIRSettings(num_particles=2000, rejuvenation_steps=2)
+    keys = jax.random.split(jax.random.key(5), 4)
+    split = jax.vmap(jax.random.split)(keys)  # what infer does: (init key, update key)
+    states = jax.vmap(lambda key: sir.init(key, settings.num_particles, 2))(split[:, 0])
+    step = jax.jit(jax.vmap(sir.build_kernel(CONFIG, settings), in_axes=(0, 0, None)))
+    states, info = step(split[:, 1], states, data)
+    assert states.z.shape == (4, 2000, 2) and info.resampled.shape == (4,)
+    for i in range(4):
+        one = infer("sir", keys[i], toy_data("joint"), CONFIG, FEATURES, settings)
+        seed_state = sir.SIRState(*(field[i] for field in states))
+        theta = sir.to_posterior(seed_state, CONFIG, FEATURES, 3).log_reward_weights
+        same = np.all(np.abs(theta - one.log_reward_weights) < 1e-4, axis=-1)
+        assert np.mean(same) > 0.98, np.mean(same)
+    # Different seeds give different particle sets.
+    assert not np.allclose(states.z[0], states.z[1])

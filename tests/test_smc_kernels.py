@@ -7,8 +7,15 @@ import numpy as np
 import pytest
 
 from ard_pp.infer import SMCSettings, infer
-from ard_pp.infer.moves import Particle, histogram_fit, histogram_log_density, histogram_sample
-from ard_pp.infer.smc import _inner_kernel
+from ard_pp.infer.moves import (
+    HistogramIMH,
+    Particle,
+    RandomWalk,
+    StudentTIMH,
+    histogram_fit,
+    histogram_log_density,
+    histogram_sample,
+)
 from ard_pp.model import ModelConfig, ObservationData, log_likelihood, to_log_weights
 
 CONFIG = ModelConfig(beta=1.0, prior_low=-3.0, prior_high=3.0, num_normalisers=5)
@@ -23,12 +30,12 @@ def toy_data() -> ObservationData:
     )
 
 
-@pytest.mark.parametrize("kernel", ["rmh", "imh", "imh-histogram"])
+@pytest.mark.parametrize("kernel", [RandomWalk(), StudentTIMH(), HistogramIMH()], ids=lambda kernel: kernel.name)
 def test_moved_particles_carry_their_own_log_likelihood(kernel):
     data = toy_data()
     evaluate = lambda z: log_likelihood(to_log_weights(z, CONFIG), data, CONFIG.beta)  # noqa: E731
     with_likelihood = lambda z: Particle(z, evaluate(z))  # noqa: E731
-    step, init, parameters = _inner_kernel(SMCSettings(kernel=kernel), with_likelihood)
+    step, init, parameters = kernel.build(with_likelihood)
     z = jax.random.logistic(jax.random.key(0), (256, 2))
     shared = parameters(z, jnp.full(256, 1 / 256))
     logdensity = lambda particle: 0.5 * particle.log_likelihood - jnp.sum(particle.z**2)  # noqa: E731
@@ -77,8 +84,29 @@ def test_final_moves_leave_equal_weights_and_validation():
     assert np.std(np.exp(weighted.log_importance_weights)) > 0
     assert float(posterior.info["final_tempering_param"]) == pytest.approx(1.0)
     with pytest.raises(ValueError, match="histogram_floor"):
-        SMCSettings(histogram_floor=0.0)
+        SMCSettings(kernel=HistogramIMH(floor=0.0))
     with pytest.raises(ValueError, match="multiple of waste_free_chain_length"):
         SMCSettings(num_particles=1000, waste_free_chain_length=7)
     with pytest.raises(ValueError, match="final_mcmc_steps"):
         SMCSettings(final_mcmc_steps=-1)
+
+
+def test_smc_building_blocks_step_by_step_equal_the_whole_run():
+    """smc.init + smc.build_kernel stepped by hand until λ = 1, then smc.build_final_kernel, give
+    the particles smc.sample gives for the same key (the convenience is only a loop)."""
+    from ard_pp.infer import smc
+    from ard_pp.infer.common import padded
+
+    data = padded(toy_data())
+    settings = SMCSettings(num_particles=500)
+    z, weights, info = jax.jit(smc.sample, static_argnums=(2, 3))(jax.random.key(4), data, CONFIG, settings)
+    key_init, key_loop, key_final = jax.random.split(jax.random.key(4), 3)
+    state = smc.init(key_init, data, CONFIG, settings)
+    step = jax.jit(smc.build_kernel(data, CONFIG, settings))
+    while float(state.tempered.tempering_param) < 1.0:
+        key_loop, key_step = jax.random.split(key_loop)
+        state, _ = step(key_step, state)
+    state = jax.jit(smc.build_final_kernel(data, CONFIG, settings))(key_final, state)
+    assert int(state.num_steps) == int(info.tempering_steps) > 1
+    np.testing.assert_allclose(state.tempered.particles.z, z, atol=1e-4)
+    np.testing.assert_allclose(state.tempered.weights, weights, atol=1e-6)

@@ -5,8 +5,12 @@
 
 Backends: "sir" (the paper's sequential importance resampling), "smc" (BlackJAX adaptive tempered
 SMC; by default with independent-MH moves from per-feature histograms of the particles,
-`SMCSettings(kernel="rmh" | "imh" | "hmc")` for random-walk, Student-t or HMC moves), "mcmc"
-(BlackJAX NUTS with window adaptation, several chains) and "rwm" (the original's random-walk Metropolis baseline).
+`SMCSettings(kernel=RandomWalk() | StudentTIMH() | HMC())` for other moves), "mcmc" (BlackJAX NUTS
+with window adaptation, several chains) and "rwm" (the original's random-walk Metropolis baseline).
+
+Under the convenience `infer`, each backend module has BlackJAX-style pure building blocks (key
+first, no hidden jit): `sir.init` / `sir.build_kernel`, `smc.init` / `smc.build_kernel` /
+`smc.sample`; the move kernels are values in `ard_pp.infer.moves`.
 """
 
 from __future__ import annotations
@@ -15,7 +19,9 @@ from typing import Any
 
 import jax
 
+from ard_pp.infer import moves, sir, smc
 from ard_pp.infer.mcmc import NUTSSettings, RWMSettings, run_nuts, run_rwm
+from ard_pp.infer.moves import HMC, HistogramIMH, RandomWalk, StudentTIMH, kernel_from_name
 from ard_pp.infer.posterior import Posterior
 from ard_pp.infer.sir import SIRSettings, run_sir
 from ard_pp.infer.smc import SMCSettings, run_smc
@@ -72,6 +78,14 @@ def infer(
 
 __all__ = [
     "BACKENDS",
+    "HMC",
+    "HistogramIMH",
+    "RandomWalk",
+    "StudentTIMH",
+    "kernel_from_name",
+    "moves",
+    "sir",
+    "smc",
     "NUTSSettings",
     "Posterior",
     "RWMSettings",

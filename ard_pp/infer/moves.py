@@ -1,11 +1,23 @@
-"""Moves shared by the particle backends (SMC's inner kernel, SIR's rejuvenation): particles that
-carry their log likelihood, and independent Metropolis-Hastings from a product of per-feature
-histograms of the particles.
+"""MCMC moves for the particle backends (SMC's inner kernel, SIR's rejuvenation), as values.
+
+A move kernel is a small frozen dataclass holding its own settings (`RandomWalk`,
+`StudentTIMH`, `HistogramIMH`, `HMC`); `kernel.build(with_likelihood)` returns BlackJAX's
+(step_fn, init_fn, parameters_fn) triple, where `parameters_fn(z (N, F), weights (N,))` fits the
+shared parameters (step sizes, proposals) to the particles at every step. Pass your own kernel
+with the same `build` to `SMCSettings(kernel=...)` or `SIRSettings(rejuvenation=...)`.
+
+Every kernel but HMC moves `Particle`s, which carry their log likelihood so that only proposals
+evaluate it; HMC needs gradients and moves plain z.
+
+String names ("rmh", "imh", "imh-histogram", "hmc") are for the edges where users type them (CLI,
+service, benchmarks): `kernel_from_name`.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, NamedTuple, Protocol
 
 import blackjax
 import jax
@@ -84,3 +96,173 @@ def histogram_imh(num_bins: int, floor: float, with_likelihood):
         return {"log_bin_probabilities": log_bin_probabilities}
 
     return step, blackjax.irmh.init, parameters
+
+
+# --- Kernels as values -----------------------------------------------------------------------------
+
+WithLikelihood = Callable[[jax.Array], Particle]
+# (step_fn(key, state, logdensity_fn, **parameters), init_fn(position, logdensity_fn), parameters_fn)
+KernelParts = tuple[Callable[..., Any], Callable[..., Any], Callable[[jax.Array, jax.Array], dict[str, Any]]]
+
+
+class MoveKernel(Protocol):
+    """What the particle backends need of a move kernel."""
+
+    @property
+    def name(self) -> str:
+        """A short name for reports (the backend's name is "smc-<name>")."""
+        ...
+
+    @property
+    def moves_particles(self) -> bool:
+        """True: moves `Particle`s built with `with_likelihood`; False: moves plain z (HMC)."""
+        ...
+
+    def build(self, with_likelihood: WithLikelihood) -> KernelParts:
+        """(step_fn, init_fn, parameters_fn) for BlackJAX's SMC."""
+        ...
+
+
+def random_walk_scale(z: jax.Array, probabilities: jax.Array | None = None) -> jax.Array:
+    """The random-walk step (F,) for particles z (N, F): 2.38/√F times their (weighted) sd."""
+    if probabilities is None:
+        probabilities = jnp.full(z.shape[0], 1.0 / z.shape[0])
+    mean = probabilities @ z
+    sd = jnp.sqrt(probabilities @ (z - mean) ** 2)
+    return 2.38 / np.sqrt(z.shape[1]) * jnp.maximum(sd, 1e-3)
+
+
+@dataclass(frozen=True)
+class RandomWalk:
+    """Random-walk Metropolis with a Gaussian step 2.38/√F times the particles' sd per feature."""
+
+    name: str = "rmh"
+    moves_particles: bool = True
+
+    def build(self, with_likelihood: WithLikelihood) -> KernelParts:
+        rmh_kernel = blackjax.rmh.build_kernel()
+
+        def step(rng_key, state, logdensity_fn, sigma):
+            def generate(key, particle):
+                return with_likelihood(particle.z + sigma * jax.random.normal(key, sigma.shape))
+
+            return rmh_kernel(rng_key, state, logdensity_fn, generate)  # symmetric proposal
+
+        return step, blackjax.rmh.init, lambda z, w: {"sigma": random_walk_scale(z, w)}
+
+
+@dataclass(frozen=True)
+class StudentTIMH:
+    """Independent Metropolis-Hastings from a multivariate Student-t with the particles' mean and
+    covariance (times `scale`), with `dof` degrees of freedom (heavier tails than the particles)."""
+
+    scale: float = 1.3
+    dof: float = 5.0
+    name: str = "imh"
+    moves_particles: bool = True
+
+    def __post_init__(self) -> None:
+        for field, value in (("scale", self.scale), ("dof", self.dof)):
+            if not value > 0:
+                raise ValueError(f"StudentTIMH.{field} must be positive, got {value}")
+
+    def build(self, with_likelihood: WithLikelihood) -> KernelParts:
+        imh_kernel = blackjax.irmh.build_kernel()
+        dof = self.dof
+
+        def log_density(z, mean, chol):
+            # Multivariate t up to a constant (the constant cancels in the MH ratio).
+            scaled = jax.scipy.linalg.solve_triangular(chol, z - mean, lower=True)
+            return -0.5 * (dof + z.shape[-1]) * jnp.log1p(jnp.sum(scaled**2) / dof)
+
+        def step(rng_key, state, logdensity_fn, mean, chol):
+            def propose(key):
+                key_normal, key_chi2 = jax.random.split(key)
+                normal = jax.random.normal(key_normal, mean.shape)
+                mixing = jax.random.gamma(key_chi2, dof / 2.0) / (dof / 2.0)
+                return with_likelihood(mean + chol @ normal / jnp.sqrt(mixing))
+
+            def proposal_logdensity(from_state, to_state):
+                return log_density(to_state.position.z, mean, chol)
+
+            return imh_kernel(rng_key, state, logdensity_fn, propose, proposal_logdensity)
+
+        def parameters(z, weights):
+            mean = weights @ z
+            centred = z - mean
+            covariance = (weights[:, None] * centred).T @ centred + 1e-6 * jnp.eye(z.shape[1])
+            return {"mean": mean, "chol": self.scale * jnp.linalg.cholesky(covariance)}
+
+        return step, blackjax.irmh.init, parameters
+
+
+@dataclass(frozen=True)
+class HistogramIMH:
+    """Independent Metropolis-Hastings from a product over features of histograms of the particles
+    on the prior box (`num_bins` equal bins in σ(z)), mixed with the uniform prior (weight
+    `floor`, which keeps every bin reachable). A global move that fits this posterior's shape – a
+    plateau ending in a steep wall per feature, weak correlations – so most proposals are accepted."""
+
+    num_bins: int = 30
+    floor: float = 0.05
+    name: str = "imh-histogram"
+    moves_particles: bool = True
+
+    def __post_init__(self) -> None:
+        check_histogram_settings(self.num_bins, self.floor)
+
+    def build(self, with_likelihood: WithLikelihood) -> KernelParts:
+        return histogram_imh(self.num_bins, self.floor, with_likelihood)
+
+
+@dataclass(frozen=True)
+class HMC:
+    """HMC with the particles' variance as the inverse mass matrix; `step_size` in units of the
+    particles' sd, `num_integration_steps` leapfrog steps per move. Moves plain z (it needs
+    gradients of the likelihood, so it cannot use the cached one)."""
+
+    step_size: float = 0.3
+    num_integration_steps: int = 8
+    name: str = "hmc"
+    moves_particles: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.step_size > 0 or not self.num_integration_steps > 0:
+            raise ValueError(
+                f"HMC needs a positive step_size and num_integration_steps, got {self.step_size}, "
+                f"{self.num_integration_steps}"
+            )
+
+    def build(self, with_likelihood: WithLikelihood) -> KernelParts:
+        hmc_kernel = blackjax.hmc.build_kernel()
+        num_steps = self.num_integration_steps
+
+        def step(rng_key, state, logdensity_fn, step_size, inverse_mass_matrix):
+            return hmc_kernel(rng_key, state, logdensity_fn, step_size, inverse_mass_matrix, num_steps)
+
+        def parameters(z, weights):
+            mean = weights @ z
+            variance = jnp.maximum(weights @ (z - mean) ** 2, 1e-6)
+            return {"step_size": jnp.asarray(self.step_size), "inverse_mass_matrix": variance}
+
+        return step, blackjax.hmc.init, parameters
+
+
+KERNELS: dict[str, type] = {"rmh": RandomWalk, "imh": StudentTIMH, "imh-histogram": HistogramIMH, "hmc": HMC}
+
+
+def kernel_from_name(name: str, **settings: Any) -> MoveKernel:
+    """A move kernel from its name ("rmh", "imh", "imh-histogram", "hmc") and its own settings."""
+    if name not in KERNELS:
+        raise ValueError(f"unknown move kernel {name!r}; known: {', '.join(map(repr, KERNELS))}")
+    kernel: MoveKernel = KERNELS[name](**settings)
+    return kernel
+
+
+def check_kernel(kernel: object, field: str) -> None:
+    """A clear error when `kernel` is not a move kernel."""
+    if not callable(getattr(kernel, "build", None)) or not hasattr(kernel, "moves_particles"):
+        raise ValueError(
+            f"{field} must be a move kernel (RandomWalk(), StudentTIMH(), HistogramIMH(), HMC() or one with "
+            f"build(with_likelihood) and moves_particles), got {kernel!r}"
+        )

@@ -1,6 +1,10 @@
-"""Adaptive tempered SMC from the prior to the posterior (BlackJAX), with random-walk,
-independent-Metropolis or HMC inner kernels whose parameters are fitted to the particles at every
+"""Adaptive tempered SMC from the prior to the posterior (BlackJAX), with inner move kernels
+passed as values (`ard_pp.infer.moves`) whose parameters are fitted to the particles at every
 tempering step.
+
+Building blocks, BlackJAX-style (key first, no hidden jit): `init(key, data, model, settings)`,
+`build_kernel(data, model, settings)` -> `step(key, state)`, `build_final_kernel`, and `sample`
+(a whole run, pure). `run_smc` jits `sample` and wraps the result as a `Posterior`.
 
 BlackJAX's tempered step resamples, moves the particles at the current temperature and then
 reweights them to the next one, so the run ends on weighted particles at λ = 1;
@@ -10,10 +14,10 @@ fresh.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
-from functools import partial
+from typing import Any, NamedTuple
 
-import blackjax
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -22,76 +26,63 @@ from blackjax.smc.base import extend_params
 from blackjax.smc.resampling import systematic
 from blackjax.smc.waste_free import waste_free_smc
 
-from ard_pp.infer.common import check_positive, padded, prior_draws_unconstrained, rmh_scale
-from ard_pp.infer.moves import Particle, check_histogram_settings, histogram_imh
+from ard_pp.infer.common import check_positive, padded, prior_draws_unconstrained
+from ard_pp.infer.moves import HistogramIMH, MoveKernel, Particle, check_kernel, kernel_from_name
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import ModelConfig, ObservationData, log_likelihood, log_prior_unconstrained, to_log_weights
-
-KERNELS = ("rmh", "imh", "imh-histogram", "hmc")
 
 
 @dataclass(frozen=True)
 class SMCSettings:
-    """The defaults (3000 particles, one histogram-IMH move per tempering step, target ESS 0.5, two
+    """The tempering schedule and the inner moves of adaptive tempered SMC.
+
+    The defaults (3000 particles, one histogram-IMH move per tempering step, target ESS 0.5, two
     final moves at λ = 1) were chosen on the highway world with benchmarks/bench_inference.py:
-    after 2, 5 and 10 observations they reach 0.1 reference sd on every feature (8 of 8 seeds; worst
-    0.08) in about half the time of the original's random-walk MH. The other kernels need more
-    moves per step: ~10 for "rmh", ~5 for "imh" and "hmc".
+    after 2, 5 and 10 observations they reach 0.1 reference sd on every feature (8 of 8 seeds;
+    worst 0.08) in about half the time of the original's random-walk MH. The other kernels need
+    more moves per step: ~10 for `RandomWalk()`, ~5 for `StudentTIMH()` and `HMC()`.
 
     Attributes:
     num_particles: particles.
-    kernel: the inner moves:
-      "rmh": random-walk Metropolis, step 2.38/√F times the particles' sd;
-      "imh": independent Metropolis-Hastings from a multivariate Student-t with the particles'
-        mean and covariance;
-      "imh-histogram": independent Metropolis-Hastings from a product over features of
-        histograms of the particles on the prior box (mixed with the uniform prior). A global
-        move that fits this posterior's shape – a plateau ending in a steep wall per feature,
-        with weak correlations between features – so most proposals are accepted;
-      "hmc": HMC with the particles' variance as the inverse mass matrix.
+    kernel: the inner move kernel, a value with its own settings (`ard_pp.infer.moves`):
+      `HistogramIMH()` (default), `RandomWalk()`, `StudentTIMH()`, `HMC()`, or your own.
     num_mcmc_steps: inner moves per tempering step.
     target_ess: the fraction of particles' ESS each tempering step keeps.
     max_tempering_steps: a bound on the number of tempering steps.
     final_mcmc_steps: moves of one extra resample-move step at λ = 1 (0: none, the run ends on
       the last reweighted particles).
-    hmc_step_size: HMC step size in units of the particles' sd (diagonal mass matrix = their variance).
-    hmc_integration_steps: leapfrog steps per HMC move.
-    imh_scale: the Student-t proposal's scale relative to the particles' covariance.
-    imh_dof: the Student-t proposal's degrees of freedom (heavier tails than the particles).
-    histogram_bins: bins per feature of the histogram proposal (equal widths on the prior box).
-    histogram_floor: the weight of the uniform prior in the histogram proposal (keeps every bin
-      reachable, so the moves stay ergodic).
     batch_size: particles moved per vectorised block (0: all at once). Blocks of 128 keep each
-        likelihood evaluation's (particles × observations × K) intermediates in cache (measured
-        2-3x faster than all at once with 2000 particles; the results are the same).
+      likelihood evaluation's (particles × observations × K) intermediates in cache (measured
+      2-3x faster than all at once with 2000 particles; the results are the same).
     waste_free_chain_length: P > 1 runs waste-free SMC (Dau & Chopin 2022, BlackJAX's
       `waste_free_smc`): num_particles / P resampled particles each start a chain of P − 1 moves
       and every state is kept; num_mcmc_steps is then unused. 0: off.
+
+    A kernel given by name (`kernel="rmh"`, ard-pp <= 0.1) still works with a DeprecationWarning;
+    use `moves.kernel_from_name` where names come from users.
     """
 
     num_particles: int = 3000
-    kernel: str = "imh-histogram"
+    kernel: MoveKernel = HistogramIMH()
     num_mcmc_steps: int = 1
     target_ess: float = 0.5
     max_tempering_steps: int = 200
     final_mcmc_steps: int = 2
-    hmc_step_size: float = 0.3
-    hmc_integration_steps: int = 8
-    imh_scale: float = 1.3
-    imh_dof: float = 5.0
-    histogram_bins: int = 30
-    histogram_floor: float = 0.05
     batch_size: int = 128
     waste_free_chain_length: int = 0
 
     def __post_init__(self) -> None:
+        if isinstance(self.kernel, str):
+            warnings.warn(
+                f"SMCSettings(kernel={self.kernel!r}) is deprecated; pass a kernel value such as "
+                f"moves.{type(kernel_from_name(self.kernel)).__name__}() (or moves.kernel_from_name)",
+                DeprecationWarning,
+                stacklevel=3,
+            )
+            object.__setattr__(self, "kernel", kernel_from_name(self.kernel))
+        check_kernel(self.kernel, "SMCSettings.kernel")
         check_positive("num_particles", self.num_particles)
         check_positive("num_mcmc_steps", self.num_mcmc_steps)
-        if self.kernel not in KERNELS:
-            raise ValueError(f"kernel must be one of {', '.join(map(repr, KERNELS))}, got {self.kernel!r}")
-        check_positive("imh_scale", self.imh_scale)
-        check_positive("imh_dof", self.imh_dof)
-        check_histogram_settings(self.histogram_bins, self.histogram_floor)
         if not 0 < self.target_ess < 1:
             raise ValueError(f"target_ess must be in (0, 1), got {self.target_ess}")
         if self.final_mcmc_steps < 0:
@@ -105,132 +96,170 @@ class SMCSettings:
             )
 
 
-def _inner_kernel(settings: SMCSettings, with_likelihood):
-    """(mcmc_step_fn, mcmc_init_fn, parameters_fn(z (N, F), weights (N,)) -> shared parameters).
+class SMCState(NamedTuple):
+    """Adaptive tempered SMC's state between steps.
 
-    Every kernel but HMC moves `Particle`s and builds its proposals with `with_likelihood(z)`; HMC
-    needs gradients, so it moves plain z and evaluates the likelihood itself.
+    Attributes:
+      tempered: BlackJAX's TemperedSMCState (particles, weights (N,), tempering_param λ ()).
+      num_steps: tempering steps taken ().
+      log_evidence: log Z estimate accumulated so far ().
+      acceptance_sum: sum over steps of the inner moves' mean acceptance rate ().
     """
-    if settings.kernel == "rmh":
-        rmh_kernel = blackjax.rmh.build_kernel()
 
-        def step(rng_key, state, logdensity_fn, sigma):
-            def generate(key, particle):
-                return with_likelihood(particle.z + sigma * jax.random.normal(key, sigma.shape))
-
-            return rmh_kernel(rng_key, state, logdensity_fn, generate)  # symmetric proposal
-
-        return step, blackjax.rmh.init, lambda z, w: {"sigma": rmh_scale(z, w)}
-
-    if settings.kernel == "imh":
-        return _student_t_imh(settings, with_likelihood)
-
-    if settings.kernel == "imh-histogram":
-        return histogram_imh(settings.histogram_bins, settings.histogram_floor, with_likelihood)
-
-    hmc_kernel = blackjax.hmc.build_kernel()
-
-    def step(rng_key, state, logdensity_fn, step_size, inverse_mass_matrix):
-        return hmc_kernel(rng_key, state, logdensity_fn, step_size, inverse_mass_matrix, settings.hmc_integration_steps)
-
-    def parameters(z, weights):
-        mean = weights @ z
-        variance = jnp.maximum(weights @ (z - mean) ** 2, 1e-6)
-        return {"step_size": jnp.asarray(settings.hmc_step_size), "inverse_mass_matrix": variance}
-
-    return step, blackjax.hmc.init, parameters
+    tempered: Any
+    num_steps: jax.Array
+    log_evidence: jax.Array
+    acceptance_sum: jax.Array
 
 
-def _student_t_imh(settings: SMCSettings, with_likelihood):
-    """Independent MH moves from a multivariate Student-t with the particles' mean and covariance."""
-    imh_kernel = blackjax.irmh.build_kernel()
-    dof = settings.imh_dof
+class SMCInfo(NamedTuple):
+    """What one run reports: tempering steps, the λ reached, log evidence, mean acceptance rate."""
 
-    def log_density(z, mean, chol):
-        # Multivariate t up to a constant (the constant cancels in the MH ratio).
-        scaled = jax.scipy.linalg.solve_triangular(chol, z - mean, lower=True)
-        return -0.5 * (dof + z.shape[-1]) * jnp.log1p(jnp.sum(scaled**2) / dof)
-
-    def step(rng_key, state, logdensity_fn, mean, chol):
-        def propose(key):
-            key_normal, key_chi2 = jax.random.split(key)
-            normal = jax.random.normal(key_normal, mean.shape)
-            mixing = jax.random.gamma(key_chi2, dof / 2.0) / (dof / 2.0)
-            return with_likelihood(mean + chol @ normal / jnp.sqrt(mixing))
-
-        def proposal_logdensity(from_state, to_state):
-            return log_density(to_state.position.z, mean, chol)
-
-        return imh_kernel(rng_key, state, logdensity_fn, propose, proposal_logdensity)
-
-    def parameters(z, weights):
-        mean = weights @ z
-        centred = z - mean
-        covariance = (weights[:, None] * centred).T @ centred + 1e-6 * jnp.eye(z.shape[1])
-        return {"mean": mean, "chol": settings.imh_scale * jnp.linalg.cholesky(covariance)}
-
-    return step, blackjax.irmh.init, parameters
+    tempering_steps: jax.Array
+    final_tempering_param: jax.Array
+    log_evidence: jax.Array
+    acceptance_rate: jax.Array
 
 
-@partial(jax.jit, static_argnums=(0, 1))
-def _smc(model: ModelConfig, settings: SMCSettings, rng_key, data: ObservationData):
-    num_features = data.proxy_features.shape[-1]
+class _Parts(NamedTuple):
+    """The pieces built from the data and settings that init and the steps share."""
+
+    step_fn: Any
+    init_fn: Any
+    parameters_fn: Any
+    with_likelihood: Any
+    log_prior_fn: Any
+    log_likelihood_fn: Any
+    positions_of: Any
+
+
+def _parts(data: ObservationData, model: ModelConfig, settings: SMCSettings) -> _Parts:
     evaluate = lambda z: log_likelihood(to_log_weights(z, model), data, model.beta)  # noqa: E731
     with_likelihood = lambda z: Particle(z, evaluate(z))  # noqa: E731
-    step_fn, init_fn, parameters_fn = _inner_kernel(settings, with_likelihood)
-    key_init, key_loop, key_final = jax.random.split(rng_key, 3)
-    prior_draws = prior_draws_unconstrained(key_init, settings.num_particles, num_features)
-    if settings.kernel == "hmc":
-        particles = prior_draws
-        log_prior_fn = lambda z: log_prior_unconstrained(z, model)  # noqa: E731
-        log_likelihood_fn = evaluate
-        positions_of = lambda particles: particles  # noqa: E731
-    else:
-        particles = jax.lax.map(with_likelihood, prior_draws, batch_size=settings.batch_size or None)
-        log_prior_fn = lambda particle: log_prior_unconstrained(particle.z, model)  # noqa: E731
-        log_likelihood_fn = lambda particle: particle.log_likelihood  # noqa: E731
-        positions_of = lambda particles: particles.z  # noqa: E731
+    step_fn, init_fn, parameters_fn = settings.kernel.build(with_likelihood)
+    if settings.kernel.moves_particles:
+        return _Parts(
+            step_fn,
+            init_fn,
+            parameters_fn,
+            with_likelihood,
+            lambda particle: log_prior_unconstrained(particle.z, model),
+            lambda particle: particle.log_likelihood,
+            lambda particles: particles.z,
+        )
+    return _Parts(
+        step_fn,
+        init_fn,
+        parameters_fn,
+        None,
+        lambda z: log_prior_unconstrained(z, model),
+        evaluate,
+        lambda particles: particles,
+    )
 
+
+def _update_options(settings: SMCSettings) -> dict[str, Any]:
     chain_length = settings.waste_free_chain_length
     strategy = {"update_strategy": waste_free_smc(settings.num_particles, chain_length)} if chain_length else {}
-    num_mcmc_steps = None if chain_length else settings.num_mcmc_steps
-    common = dict(batch_size=settings.batch_size, **strategy)
-    kernel = adaptive_tempered.build_kernel(
-        log_prior_fn, log_likelihood_fn, step_fn, init_fn, systematic, settings.target_ess, **common
-    )
-    state = adaptive_tempered.init(particles)
+    return dict(batch_size=settings.batch_size, **strategy)
 
-    def parameters(state):
-        return extend_params(parameters_fn(positions_of(state.particles), state.weights))
+
+def init(rng_key: jax.Array, data: ObservationData, model: ModelConfig, settings: SMCSettings) -> SMCState:
+    """Particles from the prior at λ = 0 (with their log likelihoods when the kernel moves
+    `Particle`s). `data` should be padded to a bucket (`ard_pp.infer.common.padded`)."""
+    parts = _parts(data, model, settings)
+    num_features = data.proxy_features.shape[-1]
+    prior_draws = prior_draws_unconstrained(rng_key, settings.num_particles, num_features)
+    if parts.with_likelihood is None:
+        particles = prior_draws
+    else:
+        particles = jax.lax.map(parts.with_likelihood, prior_draws, batch_size=settings.batch_size or None)
+    zero = jnp.asarray(0.0)
+    return SMCState(adaptive_tempered.init(particles), jnp.asarray(0), zero, zero)
+
+
+def build_kernel(data: ObservationData, model: ModelConfig, settings: SMCSettings):
+    """`step(rng_key, state) -> (state, info)`: one adaptive tempering step (reweight to the next
+    λ keeping `target_ess`, resample, `num_mcmc_steps` inner moves). No jit: callers jit or vmap."""
+    parts = _parts(data, model, settings)
+    kernel = adaptive_tempered.build_kernel(
+        parts.log_prior_fn,
+        parts.log_likelihood_fn,
+        parts.step_fn,
+        parts.init_fn,
+        systematic,
+        settings.target_ess,
+        **_update_options(settings),
+    )
+    num_mcmc_steps = None if settings.waste_free_chain_length else settings.num_mcmc_steps
+
+    def step(rng_key: jax.Array, state: SMCState):
+        current = state.tempered
+        shared = extend_params(parts.parameters_fn(parts.positions_of(current.particles), current.weights))
+        current, info = kernel(rng_key, current, num_mcmc_steps, shared)
+        rate = jnp.mean(info.update_info.acceptance_rate)
+        new_state = SMCState(
+            current,
+            state.num_steps + 1,
+            state.log_evidence + info.log_likelihood_increment,
+            state.acceptance_sum + rate,
+        )
+        return new_state, info
+
+    return step
+
+
+def build_final_kernel(data: ObservationData, model: ModelConfig, settings: SMCSettings):
+    """`final(rng_key, state) -> state`: resample and move `final_mcmc_steps` times at the λ
+    reached; the increment is zero, so the particles come out equally weighted."""
+    parts = _parts(data, model, settings)
+    options = _update_options(settings)
+    kernel = tempered.build_kernel(
+        parts.log_prior_fn, parts.log_likelihood_fn, parts.step_fn, parts.init_fn, systematic, **options
+    )
+    final_steps = None if settings.waste_free_chain_length else settings.final_mcmc_steps
+
+    def final(rng_key: jax.Array, state: SMCState) -> SMCState:
+        current = state.tempered
+        shared = extend_params(parts.parameters_fn(parts.positions_of(current.particles), current.weights))
+        moved, _ = kernel(rng_key, current, final_steps, current.tempering_param, shared)
+        return state._replace(tempered=moved)
+
+    return final
+
+
+def sample(
+    rng_key: jax.Array, data: ObservationData, model: ModelConfig, settings: SMCSettings
+) -> tuple[jax.Array, jax.Array, SMCInfo]:
+    """A whole run: tempering steps until λ = 1 (or `max_tempering_steps`), then the final moves.
+
+    Pure and not jitted (`run_smc` jits it). Returns (z (N, F), weights (N,), SMCInfo)."""
+    key_init, key_loop, key_final = jax.random.split(rng_key, 3)
+    step = build_kernel(data, model, settings)
 
     def cond(carry):
-        state, _, step, _, _ = carry
-        return (state.tempering_param < 1.0) & (step < settings.max_tempering_steps)
+        state, _ = carry
+        return (state.tempered.tempering_param < 1.0) & (state.num_steps < settings.max_tempering_steps)
 
     def body(carry):
-        state, key, step, log_evidence, acceptance = carry
+        state, key = carry
         key, key_step = jax.random.split(key)
-        state, info = kernel(key_step, state, num_mcmc_steps, parameters(state))
-        rate = jnp.mean(info.update_info.acceptance_rate)
-        return state, key, step + 1, log_evidence + info.log_likelihood_increment, acceptance + rate
+        state, _ = step(key_step, state)
+        return state, key
 
-    state, _, steps, log_evidence, acceptance = jax.lax.while_loop(
-        cond, body, (state, key_loop, jnp.asarray(0), jnp.asarray(0.0), jnp.asarray(0.0))
-    )
+    state, _ = jax.lax.while_loop(cond, body, (init(key_init, data, model, settings), key_loop))
     if settings.final_mcmc_steps:
-        # Resample and move at the temperature reached (λ = 1 unless the step bound hit first):
-        # the increment is zero, so the particles come out equally weighted.
-        final = tempered.build_kernel(log_prior_fn, log_likelihood_fn, step_fn, init_fn, systematic, **common)
-        final_steps = None if chain_length else settings.final_mcmc_steps
-        state, _ = final(key_final, state, final_steps, state.tempering_param, parameters(state))
-    return (
-        positions_of(state.particles),
-        state.weights,
-        state.tempering_param,
-        steps,
-        log_evidence,
-        acceptance / jnp.maximum(steps, 1),
+        state = build_final_kernel(data, model, settings)(key_final, state)
+    info = SMCInfo(
+        tempering_steps=state.num_steps,
+        final_tempering_param=state.tempered.tempering_param,
+        log_evidence=state.log_evidence,
+        acceptance_rate=state.acceptance_sum / jnp.maximum(state.num_steps, 1),
     )
+    return _parts(data, model, settings).positions_of(state.tempered.particles), state.tempered.weights, info
+
+
+_sample_jit = jax.jit(sample, static_argnums=(2, 3))
 
 
 def run_smc(
@@ -242,18 +271,13 @@ def run_smc(
     previous: Posterior | None = None,
 ) -> Posterior:
     """The posterior given every observation in `data`, tempered from the prior (`previous` unused)."""
-    z, weights, reached, steps, log_evidence, acceptance = _smc(model, settings, rng_key, padded(data))
+    z, weights, info = _sample_jit(rng_key, padded(data), model, settings)
     log_p = np.log(np.maximum(np.asarray(weights, np.float64), 1e-300))
     return Posterior(
         log_reward_weights=np.asarray(to_log_weights(z, model))[None],
         log_importance_weights=(log_p - np.log(np.sum(np.exp(log_p))))[None],
-        backend=f"smc-{settings.kernel}",
+        backend=f"smc-{settings.kernel.name}",
         features=features,
         num_observations=data.proxy_features.shape[0],
-        info={
-            "tempering_steps": np.asarray(steps),
-            "final_tempering_param": np.asarray(reached),
-            "log_evidence": np.asarray(log_evidence),
-            "acceptance_rate": np.asarray(acceptance),
-        },
+        info={name: np.asarray(value) for name, value in info._asdict().items()},
     )
