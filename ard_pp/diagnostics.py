@@ -15,6 +15,7 @@ import blackjax.diagnostics as bjd
 import jax.numpy as jnp
 import numpy as np
 import pandas as pd
+from xarray import DataTree
 
 from ard_pp.infer.posterior import Posterior
 
@@ -51,7 +52,7 @@ def equal_weight_draws(posterior: Posterior, seed: int = 0, num_draws: int | Non
     return draws[order][index][rng.permutation(num_draws)]
 
 
-def to_datatree(posterior: Posterior, seed: int = 0):
+def to_datatree(posterior: Posterior, seed: int = 0) -> DataTree:
     """The posterior as an ArviZ DataTree that ArviZ reads correctly.
 
     Group `posterior` holds equally weighted draws, so `az.summary`, `az.ess` and the plots are
@@ -97,7 +98,7 @@ def to_datatree(posterior: Posterior, seed: int = 0):
         if per_draw:
             groups["sample_stats"] = per_draw
     groups["posterior"] = {"log_reward_weight": draws, "reward_weight": np.exp(draws)}
-    tree = az.from_dict(groups, dims=dims, coords={"feature": list(posterior.features)})
+    tree: DataTree = az.from_dict(groups, dims=dims, coords={"feature": list(posterior.features)})
     if "particles" in groups:
         # from_dict reads every group as (chain, draw, ...): the particles are one "chain".
         particles = tree["particles"].to_dataset().isel(chain=0, drop=True).rename({"draw": "particle"})
@@ -176,7 +177,7 @@ def particle_ess(posterior: Posterior) -> float:
     return float(min(posterior.weight_ess(), unique_draws(posterior)))
 
 
-class SummaryTable(pd.DataFrame):
+class SummaryTable(pd.DataFrame):  # type: ignore[misc]  # pandas ships no type information
     """The summary's DataFrame; reading the column `ess_bulk` of a particle set's table (its name in
     ard-pp <= 0.1) gives `particle_ess` with a DeprecationWarning."""
 

@@ -15,6 +15,7 @@ first, no hidden jit): `sir.init` / `sir.build_kernel`, `smc.init` / `smc.build_
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -27,7 +28,9 @@ from ard_pp.infer.sir import SIRSettings, run_sir
 from ard_pp.infer.smc import SMCSettings, run_smc
 from ard_pp.model import ModelConfig, ObservationData
 
-BACKENDS = {
+Backend = Callable[..., Posterior]  # run_*(rng_key, data, model, settings, features, previous)
+
+BACKENDS: dict[str, tuple[Backend, type]] = {
     "sir": (run_sir, SIRSettings),
     "smc": (run_smc, SMCSettings),
     "mcmc": (run_nuts, NUTSSettings),

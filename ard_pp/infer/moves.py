@@ -77,21 +77,21 @@ def histogram_log_density(z: jax.Array, log_bin_probabilities: jax.Array) -> jax
     return jnp.sum(np.log(num_bins) + chosen + jax.nn.log_sigmoid(z) + jax.nn.log_sigmoid(-z))
 
 
-def histogram_imh(num_bins: int, floor: float, with_likelihood):
+def histogram_imh(num_bins: int, floor: float, with_likelihood: WithLikelihood) -> KernelParts:
     """Independent MH moves from Π_f h_f, h_f a histogram of feature f's particles on the prior box,
     on `Particle`s: (step(key, state, logdensity_fn, log_bin_probabilities), init, parameters(z, w))."""
     imh_kernel = blackjax.irmh.build_kernel()
 
-    def step(rng_key, state, logdensity_fn, log_bin_probabilities):
-        def propose(key):
+    def step(rng_key: jax.Array, state: Any, logdensity_fn: LogDensity, log_bin_probabilities: jax.Array) -> Any:
+        def propose(key: jax.Array) -> Particle:
             return with_likelihood(histogram_sample(key, log_bin_probabilities))
 
-        def proposal_logdensity(from_state, to_state):
+        def proposal_logdensity(from_state: Any, to_state: Any) -> jax.Array:
             return histogram_log_density(to_state.position.z, log_bin_probabilities)
 
         return imh_kernel(rng_key, state, logdensity_fn, propose, proposal_logdensity)
 
-    def parameters(z, weights):
+    def parameters(z: jax.Array, weights: jax.Array) -> dict[str, Any]:
         log_bin_probabilities = histogram_fit(z, weights, num_bins, floor)
         return {"log_bin_probabilities": log_bin_probabilities}
 
@@ -101,6 +101,7 @@ def histogram_imh(num_bins: int, floor: float, with_likelihood):
 # --- Kernels as values -----------------------------------------------------------------------------
 
 WithLikelihood = Callable[[jax.Array], Particle]
+LogDensity = Callable[[Any], jax.Array]
 # (step_fn(key, state, logdensity_fn, **parameters), init_fn(position, logdensity_fn), parameters_fn)
 KernelParts = tuple[Callable[..., Any], Callable[..., Any], Callable[[jax.Array, jax.Array], dict[str, Any]]]
 
@@ -129,7 +130,8 @@ def random_walk_scale(z: jax.Array, probabilities: jax.Array | None = None) -> j
         probabilities = jnp.full(z.shape[0], 1.0 / z.shape[0])
     mean = probabilities @ z
     sd = jnp.sqrt(probabilities @ (z - mean) ** 2)
-    return 2.38 / np.sqrt(z.shape[1]) * jnp.maximum(sd, 1e-3)
+    scale: jax.Array = 2.38 / np.sqrt(z.shape[1]) * jnp.maximum(sd, 1e-3)
+    return scale
 
 
 @dataclass(frozen=True)
@@ -142,8 +144,8 @@ class RandomWalk:
     def build(self, with_likelihood: WithLikelihood) -> KernelParts:
         rmh_kernel = blackjax.rmh.build_kernel()
 
-        def step(rng_key, state, logdensity_fn, sigma):
-            def generate(key, particle):
+        def step(rng_key: jax.Array, state: Any, logdensity_fn: LogDensity, sigma: jax.Array) -> Any:
+            def generate(key: jax.Array, particle: Particle) -> Particle:
                 return with_likelihood(particle.z + sigma * jax.random.normal(key, sigma.shape))
 
             return rmh_kernel(rng_key, state, logdensity_fn, generate)  # symmetric proposal
@@ -170,24 +172,24 @@ class StudentTIMH:
         imh_kernel = blackjax.irmh.build_kernel()
         dof = self.dof
 
-        def log_density(z, mean, chol):
+        def log_density(z: jax.Array, mean: jax.Array, chol: jax.Array) -> jax.Array:
             # Multivariate t up to a constant (the constant cancels in the MH ratio).
             scaled = jax.scipy.linalg.solve_triangular(chol, z - mean, lower=True)
             return -0.5 * (dof + z.shape[-1]) * jnp.log1p(jnp.sum(scaled**2) / dof)
 
-        def step(rng_key, state, logdensity_fn, mean, chol):
-            def propose(key):
+        def step(rng_key: jax.Array, state: Any, logdensity_fn: LogDensity, mean: jax.Array, chol: jax.Array) -> Any:
+            def propose(key: jax.Array) -> Particle:
                 key_normal, key_chi2 = jax.random.split(key)
                 normal = jax.random.normal(key_normal, mean.shape)
                 mixing = jax.random.gamma(key_chi2, dof / 2.0) / (dof / 2.0)
                 return with_likelihood(mean + chol @ normal / jnp.sqrt(mixing))
 
-            def proposal_logdensity(from_state, to_state):
+            def proposal_logdensity(from_state: Any, to_state: Any) -> jax.Array:
                 return log_density(to_state.position.z, mean, chol)
 
             return imh_kernel(rng_key, state, logdensity_fn, propose, proposal_logdensity)
 
-        def parameters(z, weights):
+        def parameters(z: jax.Array, weights: jax.Array) -> dict[str, Any]:
             mean = weights @ z
             centred = z - mean
             covariance = (weights[:, None] * centred).T @ centred + 1e-6 * jnp.eye(z.shape[1])
@@ -237,10 +239,16 @@ class HMC:
         hmc_kernel = blackjax.hmc.build_kernel()
         num_steps = self.num_integration_steps
 
-        def step(rng_key, state, logdensity_fn, step_size, inverse_mass_matrix):
+        def step(
+            rng_key: jax.Array,
+            state: Any,
+            logdensity_fn: LogDensity,
+            step_size: jax.Array,
+            inverse_mass_matrix: jax.Array,
+        ) -> Any:
             return hmc_kernel(rng_key, state, logdensity_fn, step_size, inverse_mass_matrix, num_steps)
 
-        def parameters(z, weights):
+        def parameters(z: jax.Array, weights: jax.Array) -> dict[str, Any]:
             mean = weights @ z
             variance = jnp.maximum(weights @ (z - mean) ** 2, 1e-6)
             return {"step_size": jnp.asarray(self.step_size), "inverse_mass_matrix": variance}

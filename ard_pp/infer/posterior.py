@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import jax
@@ -88,11 +89,11 @@ class Posterior(_PosteriorFields):
 
     @property
     def num_chains(self) -> int:
-        return self.log_reward_weights.shape[0]
+        return int(self.log_reward_weights.shape[0])
 
     @property
     def num_draws(self) -> int:
-        return self.log_reward_weights.shape[0] * self.log_reward_weights.shape[1]
+        return int(self.log_reward_weights.shape[0] * self.log_reward_weights.shape[1])
 
     def flat(self) -> tuple[np.ndarray, np.ndarray]:
         """(draws (C·S, F), normalised probabilities (C·S,))."""
@@ -103,15 +104,17 @@ class Posterior(_PosteriorFields):
     def mean(self) -> np.ndarray:
         """Posterior mean of θ (F,)."""
         draws, p = self.flat()
-        return p @ draws
+        mean: np.ndarray = p @ draws
+        return mean
 
     def sd(self) -> np.ndarray:
         """Posterior standard deviation of θ (F,)."""
         draws, p = self.flat()
         centred = draws - p @ draws
-        return np.sqrt(p @ centred**2)
+        sd: np.ndarray = np.sqrt(p @ centred**2)
+        return sd
 
-    def quantiles(self, probabilities) -> np.ndarray:
+    def quantiles(self, probabilities: Sequence[float] | np.ndarray) -> np.ndarray:
         """Weighted quantiles of θ (len(probabilities), F)."""
         draws, p = self.flat()
         out = []

@@ -14,9 +14,10 @@ that jits a step and returns a `Posterior`.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -114,7 +115,7 @@ def init(rng_key: jax.Array, num_particles: int, num_features: int) -> SIRState:
     return SIRState(z, jnp.full(num_particles, -jnp.log(num_particles)), jnp.zeros(()))
 
 
-def build_kernel(model: ModelConfig, settings: SIRSettings):
+def build_kernel(model: ModelConfig, settings: SIRSettings) -> Callable[..., tuple[SIRState, SIRInfo]]:
     """`step(rng_key, state, data, new_mask=None) -> (SIRState, SIRInfo)`: condition the particles
     on the observations of `data` marked new, resample (BlackJAX systematic) when the weight ESS
     falls below the threshold, then rejuvenate on the full posterior of `data`.
@@ -123,11 +124,13 @@ def build_kernel(model: ModelConfig, settings: SIRSettings):
     the rows this step adds (default: every unmasked row, i.e. the particles have seen none).
     Pure, key first, no jit: vmap over seeds or jit an outer loop as you like."""
 
-    def step(rng_key: jax.Array, state: SIRState, data: ObservationData, new_mask: jax.Array | None = None):
+    def step(
+        rng_key: jax.Array, state: SIRState, data: ObservationData, new_mask: jax.Array | None = None
+    ) -> tuple[SIRState, SIRInfo]:
         new_mask = data.mask if new_mask is None else new_mask
         num = state.z.shape[0]
 
-        def incremental(position):
+        def incremental(position: jax.Array) -> jax.Array:
             per_observation = observation_log_likelihoods(to_log_weights(position, model), data, model.beta)
             return jnp.sum(new_mask * per_observation)
 
@@ -160,23 +163,44 @@ def build_kernel(model: ModelConfig, settings: SIRSettings):
     return step
 
 
-def _rejuvenate(model: ModelConfig, settings: SIRSettings, rng_key, z, probabilities, data: ObservationData):
+def _rejuvenate(
+    model: ModelConfig,
+    settings: SIRSettings,
+    rng_key: jax.Array,
+    z: jax.Array,
+    probabilities: jax.Array,
+    data: ObservationData,
+) -> tuple[jax.Array, jax.Array]:
     """`settings.rejuvenation_steps` moves of every particle z (N, F) on the full posterior; returns
     (moved z, mean acceptance rate)."""
-    evaluate = lambda position: log_likelihood(to_log_weights(position, model), data, model.beta)  # noqa: E731
-    with_likelihood = lambda position: Particle(position, evaluate(position))  # noqa: E731
+
+    def evaluate(position: jax.Array) -> jax.Array:
+        return log_likelihood(to_log_weights(position, model), data, model.beta)
+
+    def with_likelihood(position: jax.Array) -> Particle:
+        return Particle(position, evaluate(position))
+
     kernel = settings.rejuvenation
     step_fn, init_fn, parameters_fn = kernel.build(with_likelihood)
     shared = parameters_fn(z, probabilities)
+    logdensity: Callable[[Any], jax.Array]
+    start: Callable[[jax.Array], Any]
+    position_of: Callable[[Any], jax.Array]
     if kernel.moves_particles:
-        logdensity = lambda particle: log_prior_unconstrained(particle.z, model) + particle.log_likelihood  # noqa: E731
-        start, position_of = with_likelihood, (lambda particle: particle.z)
-    else:
-        logdensity = lambda position: log_posterior_unconstrained(position, data, model)  # noqa: E731
-        start, position_of = (lambda position: position), (lambda position: position)
 
-    def move(key, position):
-        def one(state, key):
+        def logdensity(particle: Any) -> jax.Array:
+            return log_prior_unconstrained(particle.z, model) + jnp.asarray(particle.log_likelihood)
+
+        start, position_of = with_likelihood, _particle_position
+    else:
+
+        def logdensity(position: Any) -> jax.Array:
+            return log_posterior_unconstrained(position, data, model)
+
+        start, position_of = _identity, _identity
+
+    def move(key: jax.Array, position: jax.Array) -> tuple[jax.Array, jax.Array]:
+        def one(state: Any, key: jax.Array) -> tuple[Any, jax.Array]:
             state, info = step_fn(key, state, logdensity, **shared)
             return state, info.acceptance_rate
 
@@ -189,8 +213,23 @@ def _rejuvenate(model: ModelConfig, settings: SIRSettings, rng_key, z, probabili
     return z, jnp.mean(rates)
 
 
+def _identity(position: Any) -> Any:
+    return position
+
+
+def _particle_position(particle: Particle) -> jax.Array:
+    return particle.z
+
+
 @partial(jax.jit, static_argnums=(0, 1))
-def _step_jit(model: ModelConfig, settings: SIRSettings, rng_key, state: SIRState, data, new_mask):
+def _step_jit(
+    model: ModelConfig,
+    settings: SIRSettings,
+    rng_key: jax.Array,
+    state: SIRState,
+    data: ObservationData,
+    new_mask: jax.Array,
+) -> tuple[SIRState, SIRInfo]:
     return build_kernel(model, settings)(rng_key, state, data, new_mask)
 
 

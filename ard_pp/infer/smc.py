@@ -15,6 +15,7 @@ fresh.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -134,8 +135,12 @@ class _Parts(NamedTuple):
 
 
 def _parts(data: ObservationData, model: ModelConfig, settings: SMCSettings) -> _Parts:
-    evaluate = lambda z: log_likelihood(to_log_weights(z, model), data, model.beta)  # noqa: E731
-    with_likelihood = lambda z: Particle(z, evaluate(z))  # noqa: E731
+    def evaluate(z: jax.Array) -> jax.Array:
+        return log_likelihood(to_log_weights(z, model), data, model.beta)
+
+    def with_likelihood(z: jax.Array) -> Particle:
+        return Particle(z, evaluate(z))
+
     step_fn, init_fn, parameters_fn = settings.kernel.build(with_likelihood)
     if settings.kernel.moves_particles:
         return _Parts(
@@ -178,7 +183,9 @@ def init(rng_key: jax.Array, data: ObservationData, model: ModelConfig, settings
     return SMCState(adaptive_tempered.init(particles), jnp.asarray(0), zero, zero)
 
 
-def build_kernel(data: ObservationData, model: ModelConfig, settings: SMCSettings):
+def build_kernel(
+    data: ObservationData, model: ModelConfig, settings: SMCSettings
+) -> Callable[[jax.Array, SMCState], tuple[SMCState, Any]]:
     """`step(rng_key, state) -> (state, info)`: one adaptive tempering step (reweight to the next
     λ keeping `target_ess`, resample, `num_mcmc_steps` inner moves). No jit: callers jit or vmap."""
     parts = _parts(data, model, settings)
@@ -193,7 +200,7 @@ def build_kernel(data: ObservationData, model: ModelConfig, settings: SMCSetting
     )
     num_mcmc_steps = None if settings.waste_free_chain_length else settings.num_mcmc_steps
 
-    def step(rng_key: jax.Array, state: SMCState):
+    def step(rng_key: jax.Array, state: SMCState) -> tuple[SMCState, Any]:
         current = state.tempered
         shared = extend_params(parts.parameters_fn(parts.positions_of(current.particles), current.weights))
         current, info = kernel(rng_key, current, num_mcmc_steps, shared)
@@ -209,7 +216,9 @@ def build_kernel(data: ObservationData, model: ModelConfig, settings: SMCSetting
     return step
 
 
-def build_final_kernel(data: ObservationData, model: ModelConfig, settings: SMCSettings):
+def build_final_kernel(
+    data: ObservationData, model: ModelConfig, settings: SMCSettings
+) -> Callable[[jax.Array, SMCState], SMCState]:
     """`final(rng_key, state) -> state`: resample and move `final_mcmc_steps` times at the λ
     reached; the increment is zero, so the particles come out equally weighted."""
     parts = _parts(data, model, settings)
@@ -237,11 +246,12 @@ def sample(
     key_init, key_loop, key_final = jax.random.split(rng_key, 3)
     step = build_kernel(data, model, settings)
 
-    def cond(carry):
+    def cond(carry: tuple[SMCState, jax.Array]) -> jax.Array:
         state, _ = carry
-        return (state.tempered.tempering_param < 1.0) & (state.num_steps < settings.max_tempering_steps)
+        going: jax.Array = (state.tempered.tempering_param < 1.0) & (state.num_steps < settings.max_tempering_steps)
+        return going
 
-    def body(carry):
+    def body(carry: tuple[SMCState, jax.Array]) -> tuple[SMCState, jax.Array]:
         state, key = carry
         key, key_step = jax.random.split(key)
         state, _ = step(key_step, state)
