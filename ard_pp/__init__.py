@@ -7,6 +7,7 @@ design loop. It performs no I/O at import.
 
 from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
+from typing import Any
 
 try:
     __version__ = version("ard-pp")
@@ -26,7 +27,7 @@ _EXPORTS = {
 }
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:  # any of the lazily exported objects: a class, a function, a config
     if name in _EXPORTS:
         return getattr(import_module(_EXPORTS[name]), name)
     raise AttributeError(f"module 'ard_pp' has no attribute {name!r}")

@@ -19,7 +19,7 @@ from ard_pp.render import draw_environment, figure_size
 COLOURS = {"max_info": "tab:blue", "random": "tab:orange", "difficult": "tab:green", "violations": "tab:red"}
 
 
-def regret_series(runs: dict[str, dict], mode: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def regret_series(runs: dict[str, dict[str, Any]], mode: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """acquisition -> (posterior regret (seeds, T + 1), proxy regret (seeds, T + 1)) of complete runs."""
     grouped = defaultdict(list)
     for run in runs.values():
@@ -31,7 +31,7 @@ def regret_series(runs: dict[str, dict], mode: str) -> dict[str, tuple[np.ndarra
     return {a: (np.array([p for p, _ in rows]), np.array([q for _, q in rows])) for a, rows in grouped.items()}
 
 
-def plot_regret(runs: dict[str, dict], modes: list[str], path: str, title: str = "") -> None:
+def plot_regret(runs: dict[str, dict[str, Any]], modes: list[str], path: str, title: str = "") -> None:
     """Mean regret and its 5–95 % band over seeds per acquisition; proxies dashed."""
     fig = Figure(figsize=(5.5 * len(modes), 4))
     axes = fig.subplots(1, len(modes), squeeze=False)
@@ -56,7 +56,7 @@ def plot_regret(runs: dict[str, dict], modes: list[str], path: str, title: str =
     fig.savefig(path, dpi=110)
 
 
-def plot_edge_case_ratio(runs: dict[str, dict], modes: list[str], path: str) -> None:
+def plot_edge_case_ratio(runs: dict[str, dict[str, Any]], modes: list[str], path: str) -> None:
     """Mean edge-case ratio of the proposed environments per iteration and acquisition."""
     fig = Figure(figsize=(5.5 * len(modes), 3.6))
     axes = fig.subplots(1, len(modes), squeeze=False)
@@ -82,7 +82,7 @@ def plot_edge_case_ratio(runs: dict[str, dict], modes: list[str], path: str) -> 
     fig.savefig(path, dpi=110)
 
 
-def plot_proposals(run: dict, planner: Any, path: str, max_rows: int = 6, world: World | None = None) -> None:
+def plot_proposals(run: dict[str, Any], planner: Any, path: str, max_rows: int = 6, world: World | None = None) -> None:
     """The proposed environments of a run with the plans of the posterior mean, the designer's
     proxy (where recorded) and w*, on `world` (the default world when None).
 

@@ -18,6 +18,7 @@ prior density is smooth, so HMC never meets the box's walls.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -83,7 +84,10 @@ def pad_observations(data: ObservationData, size: int) -> ObservationData:
         raise ValueError(f"cannot pad {data.proxy_features.shape[0]} observations to {size}")
     if extra == 0:
         return data
-    pad = lambda x: jnp.concatenate([jnp.asarray(x), jnp.zeros((extra,) + x.shape[1:], x.dtype)])  # noqa: E731
+
+    def pad(x: jax.Array) -> jax.Array:
+        return jnp.concatenate([jnp.asarray(x), jnp.zeros((extra,) + x.shape[1:], x.dtype)])
+
     return ObservationData(pad(data.proxy_features), pad(data.normaliser_features), pad(data.mask))
 
 
@@ -133,8 +137,15 @@ def sample_prior(rng_key: jax.Array, num_samples: int, num_features: int, config
 # --- the likelihood ------------------------------------------------------------------------------
 
 
+# What the forward pass keeps for the gradient: proxy features (N, F), normaliser features
+# (N, F, K), normaliser terms (N, K), proxy term (N,), total (N,).
+_Residuals = tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]
+
+
 @jax.custom_vjp
-def _log_normalised_rewards(scaled_weights: jax.Array, proxy_features: jax.Array, normaliser_features: jax.Array):
+def _log_normalised_rewards(
+    scaled_weights: jax.Array, proxy_features: jax.Array, normaliser_features: jax.Array
+) -> jax.Array:
     """β w·φ̄(w̃) − log Z(w) per observation (N,), from scaled weights βw (F,).
 
     Written as F fused multiply-adds over contiguous K-vectors followed by the exponentials, so
@@ -146,7 +157,9 @@ def _log_normalised_rewards(scaled_weights: jax.Array, proxy_features: jax.Array
     return value
 
 
-def _log_normalised_rewards_forward(scaled_weights, proxy_features, normaliser_features):
+def _log_normalised_rewards_forward(
+    scaled_weights: jax.Array, proxy_features: jax.Array, normaliser_features: jax.Array
+) -> tuple[jax.Array, _Residuals]:
     num_features, num_normalisers = normaliser_features.shape[1], normaliser_features.shape[2]
     proxy_reward = proxy_features @ scaled_weights  # (N,)
     rewards = sum(normaliser_features[:, f, :] * scaled_weights[f] for f in range(num_features))  # (N, K)
@@ -159,7 +172,7 @@ def _log_normalised_rewards_forward(scaled_weights, proxy_features, normaliser_f
     return value, (proxy_features, normaliser_features, normaliser_terms, proxy_term, total)
 
 
-def _log_normalised_rewards_backward(residuals, cotangent):
+def _log_normalised_rewards_backward(residuals: _Residuals, cotangent: jax.Array) -> tuple[jax.Array, None, None]:
     proxy_features, normaliser_features, normaliser_terms, proxy_term, total = residuals
     # ∂/∂(βw) of the value: φ̄(w̃) − E_softmax[φ̄], the expectation over the K + 1 terms of Z
     # (a batched matrix-vector product here measured 2-5x faster than F separate reductions).
@@ -207,11 +220,14 @@ def numpyro_log_density(log_weights: jax.Array, data: ObservationData, config: M
     """NumPyro's joint log density () of `designer_model` at θ (F,), in the constrained space."""
     from numpyro.infer.util import log_density
 
+    value: jax.Array  # numpyro is untyped
     value, _ = log_density(designer_model, (data, config), {}, {"log_weights": log_weights})
     return value
 
 
-def numpyro_potential_fn(data: ObservationData, config: ModelConfig):
+def numpyro_potential_fn(
+    data: ObservationData, config: ModelConfig
+) -> tuple[Callable[[dict[str, jax.Array]], jax.Array], Callable[[dict[str, jax.Array]], dict[str, jax.Array]]]:
     """NumPyro's potential (negative log density in its unconstrained space) of `designer_model`.
 
     Returns:

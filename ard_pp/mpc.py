@@ -16,14 +16,28 @@ import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
+from typing import Any, cast
 
 import jax
 import jax.numpy as jnp
 import optax
+from jax.typing import DTypeLike
 
 from ard_pp.env.base import DynamicsWorld, check_chunk_sizes, rollout, rollout_reward, summed_features, violation_counts
 
 World = DynamicsWorld
+
+# solve(weights (F,), task (task_dim,), state (state_dim,), start_time (), init (H, control_dim))
+#   -> controls (H, control_dim).
+SolveFn = Callable[[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array], jax.Array]
+# multistart(weights (C, F), tasks (C, task_dim), states (C, state_dim), start_time (),
+#            inits (C, K, H, control_dim)) -> (controls (C, H, control_dim), rewards (C, K')).
+MultistartSolveFn = Callable[[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array], tuple[jax.Array, jax.Array]]
+# trajectory(weights (C, F), tasks (C, task_dim)) -> (controls (C, H, control_dim), states (C, H + 1, state_dim)).
+TrajectoryFn = Callable[[jax.Array, jax.Array], tuple[jax.Array, jax.Array]]
+# plan_chunk's outputs: controls (C, H, control_dim), states (C, H + 1, state_dim), feature sums
+# (C, F), violation counts (C, V).
+ChunkArrays = tuple[jax.Array, jax.Array, jax.Array, jax.Array]
 
 
 @dataclass(frozen=True)
@@ -121,7 +135,7 @@ PRESETS: dict[str, PlannerConfig] = {c.name: c for c in (PAPER, MULTISTART_4, MU
 DEFAULT = SCREENED
 
 
-def build_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = None) -> Callable:
+def build_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = None) -> SolveFn:
     """The open-loop solve for one (weights, task) pair from one starting control sequence.
 
     Returns:
@@ -131,13 +145,17 @@ def build_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = 
     optimizer = config.optimizer
     num_steps = num_steps or config.num_steps
 
-    def negative_reward(controls, weights, task, state, start_time):
+    def negative_reward(
+        controls: jax.Array, weights: jax.Array, task: jax.Array, state: jax.Array, start_time: jax.Array
+    ) -> jax.Array:
         return -rollout_reward(world, weights, task, state, controls, start_time)
 
     gradient_fn = jax.grad(negative_reward)
 
-    def solve(weights, task, state, start_time, init):
-        def step(carry, _):
+    def solve(
+        weights: jax.Array, task: jax.Array, state: jax.Array, start_time: jax.Array, init: jax.Array
+    ) -> jax.Array:
+        def step(carry: tuple[jax.Array, optax.OptState], _: None) -> tuple[tuple[jax.Array, optax.OptState], None]:
             controls, opt_state = carry
             grads = gradient_fn(controls, weights, task, state, start_time)
             updates, opt_state = optimizer.update(grads, opt_state, controls)
@@ -149,7 +167,7 @@ def build_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = 
     return solve
 
 
-def build_multistart_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = None) -> Callable:
+def build_multistart_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = None) -> MultistartSolveFn:
     """Solve a batch of pairs from several starting sequences each and keep each pair's best.
 
     With `config.keep_starts` set, every start first runs `config.screen_steps` steps, then only
@@ -170,13 +188,15 @@ def build_multistart_solve_fn(world: World, config: PlannerConfig, num_steps: in
     screening = config.keep_starts is not None and 0 < config.screen_steps < total_steps
     planned_reward = jax.vmap(partial(rollout_reward, world), in_axes=(0, 0, 0, 0, None))
 
-    def solve_all(steps: int) -> Callable:
+    def solve_all(steps: int) -> MultistartSolveFn:
         solve = jax.vmap(build_solve_fn(world, config, steps), in_axes=(0, 0, 0, None, 0))
 
-        def run(weights, tasks, states, start_time, inits):
+        def run(
+            weights: jax.Array, tasks: jax.Array, states: jax.Array, start_time: jax.Array, inits: jax.Array
+        ) -> tuple[jax.Array, jax.Array]:
             pairs, starts = inits.shape[:2]
 
-            def flat(x):  # (C, ...) -> (C * K, ...), each pair repeated once per start
+            def flat(x: jax.Array) -> jax.Array:  # (C, ...) -> (C * K, ...), each pair repeated once per start
                 return jnp.repeat(x, starts, axis=0)
 
             flat_inits = inits.reshape((pairs * starts, *inits.shape[2:]))
@@ -191,10 +211,13 @@ def build_multistart_solve_fn(world: World, config: PlannerConfig, num_steps: in
     else:
         finish = solve_all(total_steps)
 
-    def multistart(weights, tasks, states, start_time, inits):
+    def multistart(
+        weights: jax.Array, tasks: jax.Array, states: jax.Array, start_time: jax.Array, inits: jax.Array
+    ) -> tuple[jax.Array, jax.Array]:
         if screening:  # with keep_starts >= K every start survives and still gets all its steps
             screened, rewards = screen(weights, tasks, states, start_time, inits)
-            _, survivors = jax.lax.top_k(rewards, min(config.keep_starts, inits.shape[1]))  # (C, K')
+            keep_starts = cast(int, config.keep_starts)  # screening implies it is set
+            _, survivors = jax.lax.top_k(rewards, min(keep_starts, inits.shape[1]))  # (C, K')
             inits = jnp.take_along_axis(screened, survivors[:, :, None, None], axis=1)
         plans, rewards = finish(weights, tasks, states, start_time, inits)
         best = jnp.argmax(rewards, axis=1)
@@ -203,7 +226,7 @@ def build_multistart_solve_fn(world: World, config: PlannerConfig, num_steps: in
     return multistart
 
 
-def starting_sequences(world: World, config: PlannerConfig, dtype=jnp.float32) -> jax.Array:
+def starting_sequences(world: World, config: PlannerConfig, dtype: DTypeLike = jnp.float32) -> jax.Array:
     """The starts every solve uses: the constant `init_control`, then the named world guesses.
 
     Returns:
@@ -216,7 +239,7 @@ def starting_sequences(world: World, config: PlannerConfig, dtype=jnp.float32) -
     return jnp.concatenate([constant, guesses], axis=0)
 
 
-def build_trajectory_fn(world: World, config: PlannerConfig) -> Callable:
+def build_trajectory_fn(world: World, config: PlannerConfig) -> TrajectoryFn:
     """The model-predictive trajectories of a batch of (weights, task) pairs.
 
     Returns:
@@ -231,13 +254,13 @@ def build_trajectory_fn(world: World, config: PlannerConfig) -> Callable:
     initial_states = jax.vmap(world.initial_state)
     rollouts = jax.vmap(partial(rollout, world))
 
-    def trajectory(weights, tasks):
+    def trajectory(weights: jax.Array, tasks: jax.Array) -> tuple[jax.Array, jax.Array]:
         states = initial_states(tasks)
         pairs, dtype = states.shape[0], states.dtype
         guesses = starting_sequences(world, config, dtype)
         starts = jnp.broadcast_to(guesses, (pairs, *guesses.shape))
-        executed = []
-        plans = None
+        executed: list[jax.Array] = []
+        plans: jax.Array | None = None
         for start in range(0, horizon, execute):
             inits = starts
             if config.warm_start and plans is not None:
@@ -256,11 +279,11 @@ def build_trajectory_fn(world: World, config: PlannerConfig) -> Callable:
 
 
 @partial(jax.jit, static_argnums=(0, 1))
-def plan_chunk(world: World, config: PlannerConfig, weights: jax.Array, tasks: jax.Array):
+def plan_chunk(world: World, config: PlannerConfig, weights: jax.Array, tasks: jax.Array) -> ChunkArrays:
     """Batched planning of one chunk: weights (C, F), tasks (C, task_dim), C a bucket size."""
     controls, states = build_trajectory_fn(world, config)(weights, tasks)
 
-    def measured(task, states, controls):
+    def measured(task: jax.Array, states: jax.Array, controls: jax.Array) -> tuple[jax.Array, jax.Array]:
         return summed_features(world, task, states, controls), violation_counts(world, task, states, controls)
 
     features, violations = jax.vmap(measured)(tasks, states, controls)
@@ -269,4 +292,6 @@ def plan_chunk(world: World, config: PlannerConfig, weights: jax.Array, tasks: j
 
 def compiled_chunk_count() -> int:
     """How many (world, config, bucket) variants of the MPC chunk planner have been compiled so far."""
-    return plan_chunk._cache_size()
+    # `_cache_size` is jax's private count, absent from the `JitWrapped` type.
+    count: int = cast(Any, plan_chunk)._cache_size()
+    return count

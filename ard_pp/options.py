@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from argparse import ArgumentParser
 
-def add_executor_arguments(parser) -> None:
+
+def add_executor_arguments(parser: ArgumentParser) -> None:
     """The `--executor`, `--ray-address` and `--workers` options of the command-line tools."""
     group = parser.add_argument_group("where planning runs")
     group.add_argument("--executor", default="local", choices=["local", "ray"], help="planning executor")

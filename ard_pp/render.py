@@ -9,24 +9,26 @@ from __future__ import annotations
 
 import io
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
+from numpy.typing import ArrayLike, NDArray
 
-from ard_pp.env.base import World, can_draw
+from ard_pp.env.base import DrawingWorld, World, can_draw
 
 TRAJECTORY_COLOURS = ("tab:blue", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
 DEFAULT_FIGURE_SIZE = (6.0, 6.0)
 
 
-def _world(world: World | None) -> World:
+def _world(world: World | None) -> DrawingWorld:
     if world is None:
         from ard_pp.env import default_world
 
         world = default_world()
-    if not can_draw(world):
-        raise ValueError(f"world {world.name!r} cannot draw environments (it has no draw method)")
-    return world
+    if can_draw(world):
+        return world
+    raise ValueError(f"world {world.name!r} cannot draw environments (it has no draw method)")
 
 
 def figure_size(world: World) -> tuple[float, float]:
@@ -35,12 +37,12 @@ def figure_size(world: World) -> tuple[float, float]:
 
 
 def draw_environment(
-    task: np.ndarray,
-    trajectories: Mapping[str, np.ndarray] | Sequence[np.ndarray] = (),
-    ax=None,
+    task: ArrayLike,
+    trajectories: Mapping[str, NDArray[Any]] | Sequence[NDArray[Any]] = (),
+    ax: Any = None,
     title: str | None = None,
     world: World | None = None,
-):
+) -> Any:
     """Draw one environment and trajectories over it on a matplotlib axis.
 
     Args:
@@ -65,8 +67,8 @@ def draw_environment(
 
 
 def render_environment_png(
-    task: np.ndarray,
-    trajectories: Mapping[str, np.ndarray] | Sequence[np.ndarray] = (),
+    task: ArrayLike,
+    trajectories: Mapping[str, NDArray[Any]] | Sequence[NDArray[Any]] = (),
     title: str | None = None,
     path: str | None = None,
     world: World | None = None,

@@ -6,12 +6,16 @@ request never turns into a silent NaN deep inside a jitted function.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:  # the world contract imports JAX; these checks need only NumPy
+    from ard_pp.env.base import World
 
 
-def as_finite_matrix(name: str, value: Any, num_columns: int, column_label: str) -> np.ndarray:
+def as_finite_matrix(name: str, value: Any, num_columns: int, column_label: str) -> NDArray[np.float32]:
     """`value` as a float32 (N, num_columns) array; a single row (num_columns,) is promoted.
 
     Raises:
@@ -37,19 +41,19 @@ def as_finite_matrix(name: str, value: Any, num_columns: int, column_label: str)
     return array
 
 
-def check_tasks(world, tasks: Any, name: str = "tasks") -> np.ndarray:
+def check_tasks(world: World, tasks: Any, name: str = "tasks") -> NDArray[np.float32]:
     """Tasks as float32 (B, task_dim), finite, and valid environments of `world` (`World.check_tasks`)."""
     array = as_finite_matrix(name, tasks, world.task_dim, "task field")
     world.check_tasks(array)
     return array
 
 
-def check_weights(world, weights: Any) -> np.ndarray:
+def check_weights(world: World, weights: Any) -> NDArray[np.float32]:
     """Reward weights as float32 (B, num_features), finite, one column per active feature."""
     return as_finite_matrix("weights", weights, len(world.features), f"feature {list(world.features)}")
 
 
-def check_controls(world, controls: Any, num_rows: int) -> np.ndarray:
+def check_controls(world: World, controls: Any, num_rows: int) -> NDArray[np.float32]:
     """Control sequences as float32 (num_rows, horizon, control_dim), finite."""
     array = np.asarray(controls, dtype=np.float32)
     if array.ndim == 2:
@@ -62,15 +66,15 @@ def check_controls(world, controls: Any, num_rows: int) -> np.ndarray:
     return array
 
 
-def check_same_batch(**arrays: np.ndarray) -> int:
+def check_same_batch(**arrays: NDArray[Any]) -> int:
     """The common leading size of the given arrays; ValueError naming them if they differ."""
-    sizes = {name: array.shape[0] for name, array in arrays.items()}
+    sizes: dict[str, int] = {name: array.shape[0] for name, array in arrays.items()}
     if len(set(sizes.values())) != 1:
         raise ValueError(f"batch sizes differ: {sizes}")
     return next(iter(sizes.values()))
 
 
-def weights_by_name(world, weights: dict[str, float]) -> np.ndarray:
+def weights_by_name(world: World, weights: dict[str, float]) -> NDArray[np.float32]:
     """A feature→weight mapping as a (num_features,) vector in the world's feature order."""
     unknown = sorted(set(weights) - set(world.features))
     if unknown:

@@ -15,8 +15,8 @@ the world's defaults) and returns a world. Nothing is imported until a world is 
 from __future__ import annotations
 
 from collections.abc import Callable
-from importlib.metadata import entry_points
-from typing import Any
+from importlib.metadata import EntryPoint, entry_points
+from typing import TYPE_CHECKING
 
 from ard_pp.env.base import (
     DynamicsWorld,
@@ -34,8 +34,11 @@ from ard_pp.env.base import (
 )
 from ard_pp.names import DEFAULT_WORLD, ENTRY_POINT_GROUP  # noqa: E402
 
+if TYPE_CHECKING:
+    from ard_pp.env.highway import HighwayWorld
 
-def installed_worlds() -> dict[str, Any]:
+
+def installed_worlds() -> dict[str, EntryPoint]:
     """name -> entry point of every installed world (built-ins included), sorted by name."""
     found = {point.name: point for point in entry_points(group=ENTRY_POINT_GROUP)}
     return dict(sorted(found.items()))
@@ -52,9 +55,10 @@ def world_factory(name: str) -> Callable[..., World]:
         shown = name if len(name) <= 80 else name[:77] + "..."
         raise ValueError(f"unknown world {shown!r}; installed worlds: {sorted(worlds)}")
     try:
-        return worlds[name].load()
+        factory: Callable[..., World] = worlds[name].load()  # a plug-in's object: checked by make_world
     except Exception as error:  # a broken plug-in must say which one
         raise ValueError(f"world {name!r} is installed but failed to load ({worlds[name].value}): {error}") from error
+    return factory
 
 
 def make_world(name: str = DEFAULT_WORLD, features: tuple[str, ...] | list[str] | None = None) -> World:
@@ -75,7 +79,7 @@ def default_world() -> World:
     return make_world(DEFAULT_WORLD)
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> type[HighwayWorld]:
     # Backwards-compatible lazy export; importing the highway module here eagerly would make
     # `ard_pp.env` import the MPC planner, which itself imports `ard_pp.env.base`.
     if name == "HighwayWorld":

@@ -21,17 +21,21 @@ The rollout helpers at the bottom serve worlds with dynamics (`DynamicsWorld`): 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Iterable, Mapping
 from functools import partial
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, TypeGuard, runtime_checkable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
+# A batch handed to or returned by a world: a NumPy array on the host or a JAX array (the
+# executors pass NumPy chunks, or JAX arrays already sharded over devices).
+HostOrDeviceArray = jax.Array | NDArray[Any]
 # What a world's `plan_chunk` returns for C pairs: controls (C, H, control_dim), states
 # (C, H + 1, state_dim), feature sums (C, F), violation counts (C, V); NumPy or JAX arrays.
-ChunkOutputs = tuple[Any, Any, Any, Any]
+ChunkOutputs = tuple[HostOrDeviceArray, HostOrDeviceArray, HostOrDeviceArray, HostOrDeviceArray]
 
 
 @runtime_checkable
@@ -53,13 +57,27 @@ class World(Protocol):
       reward_min: R_min(w*), the denominator's floor of relative regret.
     """
 
-    name: str
-    features: tuple[str, ...]
-    violation_names: tuple[str, ...]
-    task_dim: int
-    horizon: int
-    control_dim: int
-    state_dim: int
+    # Read-only in the contract: worlds are frozen dataclasses (fields) or compute them (properties).
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def features(self) -> tuple[str, ...]: ...
+
+    @property
+    def violation_names(self) -> tuple[str, ...]: ...
+
+    @property
+    def task_dim(self) -> int: ...
+
+    @property
+    def horizon(self) -> int: ...
+
+    @property
+    def control_dim(self) -> int: ...
+
+    @property
+    def state_dim(self) -> int: ...
 
     @property
     def extra_features(self) -> tuple[str, ...]: ...
@@ -83,23 +101,23 @@ class World(Protocol):
         """The same world with feature `name` appended (ValueError if unknown or already active)."""
         ...
 
-    def plan_chunk(self, planner: Any, weights: jax.Array, tasks: jax.Array) -> ChunkOutputs:
+    def plan_chunk(self, planner: Any, weights: HostOrDeviceArray, tasks: HostOrDeviceArray) -> ChunkOutputs:
         """Plan a fixed-size batch: weights (C, F), tasks (C, D) -> ChunkOutputs (see above)."""
         ...
 
-    def check_tasks(self, tasks: np.ndarray) -> None:
+    def check_tasks(self, tasks: NDArray[np.float32]) -> None:
         """ValueError naming the first environment (N, D) that is not valid in this world."""
         ...
 
-    def initial_tasks(self) -> np.ndarray:
+    def initial_tasks(self) -> NDArray[np.float32]:
         """The designer's starting environments (N0, D)."""
         ...
 
-    def devel_tasks(self) -> np.ndarray:
+    def devel_tasks(self) -> NDArray[np.float32]:
         """The candidate environments (N, D) that proposals are drawn from."""
         ...
 
-    def deploy_tasks(self) -> np.ndarray:
+    def deploy_tasks(self) -> NDArray[np.float32]:
         """The held-out environments (N, D) used for evaluation."""
         ...
 
@@ -124,12 +142,29 @@ class DynamicsWorld(World, Protocol):
         """Per-step violation flags (num_violations,) as 0/1 floats, in `violation_names` order."""
         ...
 
-    def control_guesses(self, names: tuple[str, ...]) -> np.ndarray:
+    def control_guesses(self, names: tuple[str, ...]) -> NDArray[np.float32]:
         """Named starting control sequences (len(names), horizon, control_dim) for multi-start planning."""
         ...
 
 
-def check_feature_names(features, known) -> tuple[str, ...]:
+class DrawingWorld(World, Protocol):
+    """A world with the optional `draw` (pictures: Render, figures); `can_draw` tells them apart."""
+
+    def draw(self, ax: Any, task: NDArray[Any], trajectories: Mapping[str, NDArray[Any]]) -> Any:
+        """Draw environment `task` (task_dim,) and trajectories (label -> states (H + 1, state_dim))
+        on the matplotlib axis `ax` (untyped matplotlib: Any); returns the axis."""
+        ...
+
+
+class RescoringWorld(World, Protocol):
+    """A world with the optional `rescore` (feature augmentation); `can_rescore` tells them apart."""
+
+    def rescore(self, tasks: ArrayLike, controls: ArrayLike) -> NDArray[np.float32]:
+        """Feature sums (B, F) of given controls (B, H, control_dim) on tasks (B, task_dim)."""
+        ...
+
+
+def check_feature_names(features: Iterable[str], known: Collection[str]) -> tuple[str, ...]:
     """`features` as a tuple of distinct names from `known` (a world's constructor check).
 
     Raises:
@@ -152,7 +187,7 @@ def check_chunk_sizes(chunk_sizes: tuple[int, ...]) -> None:
         raise ValueError(f"chunk_sizes must be ascending positive integers, got {chunk_sizes}")
 
 
-def true_weight_vector(world: World, true_weights: Mapping[str, float] | None = None) -> np.ndarray:
+def true_weight_vector(world: World, true_weights: Mapping[str, float] | None = None) -> NDArray[np.float32]:
     """w* in the world's feature order (F,), zero on active features the true reward does not use.
 
     Raises:
@@ -167,7 +202,7 @@ def true_weight_vector(world: World, true_weights: Mapping[str, float] | None = 
     return np.array([true_weights.get(f, 0.0) for f in world.features], dtype=np.float32)
 
 
-def difficulty_of(world: World, tasks: np.ndarray) -> np.ndarray:
+def difficulty_of(world: World, tasks: ArrayLike) -> NDArray[np.float64]:
     """The world's difficulty score of each environment (N,).
 
     Raises:
@@ -182,12 +217,12 @@ def difficulty_of(world: World, tasks: np.ndarray) -> np.ndarray:
     return np.asarray(score_fn(np.asarray(tasks, np.float32)), dtype=np.float64)
 
 
-def can_draw(world: World) -> bool:
+def can_draw(world: World) -> TypeGuard[DrawingWorld]:
     """Whether the world can draw an environment with trajectories (Render, figures)."""
     return callable(getattr(world, "draw", None))
 
 
-def can_rescore(world: World) -> bool:
+def can_rescore(world: World) -> TypeGuard[RescoringWorld]:
     """Whether the world can score given trajectories (needed to add a feature mid-design)."""
     return callable(getattr(world, "rescore", None))
 
@@ -229,7 +264,7 @@ def rollout(world: DynamicsWorld, state: jax.Array, controls: jax.Array) -> jax.
       states (H + 1, state_dim), `state` first.
     """
 
-    def step(current, control):
+    def step(current: jax.Array, control: jax.Array) -> tuple[jax.Array, jax.Array]:
         following = world.dynamics(current, control)
         return following, following
 
@@ -283,7 +318,7 @@ def rollout_reward(
       reward ().
     """
 
-    def step(current, inputs):
+    def step(current: jax.Array, inputs: tuple[jax.Array, jax.Array]) -> tuple[jax.Array, jax.Array]:
         control, time = inputs
         reward = jnp.dot(weights, world.step_features(current, control, task, time))
         return world.dynamics(current, control), reward
@@ -320,7 +355,7 @@ def _batched_feature_sums(world: DynamicsWorld, tasks: jax.Array, controls: jax.
     return jax.vmap(_trajectory_feature_sums, in_axes=(None, 0, 0))(world, tasks, controls)
 
 
-def batched_feature_sums(world: DynamicsWorld, tasks, controls) -> np.ndarray:
+def batched_feature_sums(world: DynamicsWorld, tasks: ArrayLike, controls: ArrayLike) -> NDArray[np.float32]:
     """Summed features of given control sequences, each rolled out from its task's start.
 
     Args:

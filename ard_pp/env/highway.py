@@ -10,15 +10,17 @@ Features carry the paper's sign (higher is better), so the true weights are posi
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from ard_pp import mpc
-from ard_pp.env.base import batched_feature_sums, check_feature_names
+from ard_pp.env.base import HostOrDeviceArray, batched_feature_sums, check_feature_names
 
 # --- geometry (SPEC §1) -------------------------------------------------------------------------
 LANE_WIDTH = 0.13
@@ -131,50 +133,50 @@ def cone_positions(task: jax.Array) -> jax.Array:
 FeatureFn = Callable[[jax.Array, jax.Array, jax.Array, jax.Array], jax.Array]
 
 
-def _dist_cars(state, control, task, time):
+def _dist_cars(state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
     cars = other_car_positions(task, time)
     return -jnp.sum(_gauss2(cars[:, 0] - state[0], cars[:, 1] - state[1], CAR_SIGMA))
 
 
-def _dist_lanes(state, control, task, time):
+def _dist_lanes(state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
     return _gauss1(jnp.abs(state[0] - LANE_CENTRES[GOAL_LANE]), LANE_SIGMA)
 
 
-def _dist_far_lanes(state, control, task, time):
+def _dist_far_lanes(state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
     return _gauss1(jnp.abs(state[0] - LANE_CENTRES[FAR_LANE]), LANE_SIGMA)
 
 
-def _dist_fences(state, control, task, time):
+def _dist_fences(state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
     crossings = jnp.stack([-FENCE_OFFSET - state[0], state[0] - FENCE_OFFSET])
     return -jnp.sum(jnp.clip(crossings, 0.0, FENCE_CAP))
 
 
-def _dist_objects(state, control, task, time):
+def _dist_objects(state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
     cones = cone_positions(task)
     return -jnp.sum(_gauss2(state[0] - cones[:, 0], state[1] - cones[:, 1], CONE_SIGMA))
 
 
-def _speed(state, control, task, time):
+def _speed(state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
     return -(jnp.minimum(state[3] - TARGET_SPEED, SPEED_CAP) ** 2)
 
 
-def _control(state, control, task, time):
+def _control(state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
     return -(jnp.minimum(control[0], STEER_CAP) ** 2 + jnp.minimum(control[1], ACCEL_CAP) ** 2)
 
 
-def _speed_over(state, control, task, time):
+def _speed_over(state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
     return -(jnp.maximum(state[3] - TARGET_SPEED, 0.0) ** 2)
 
 
-def _speed_under(state, control, task, time):
+def _speed_under(state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
     return -(jnp.maximum(TARGET_SPEED - state[3], 0.0) ** 2)
 
 
-def _control_brake(state, control, task, time):
+def _control_brake(state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
     return -(jnp.minimum(control[1], 0.0) ** 2)
 
 
-def _bias(state, control, task, time):
+def _bias(state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
     return jnp.ones((), dtype=state.dtype)
 
 
@@ -193,7 +195,7 @@ FEATURE_FUNCTIONS: dict[str, FeatureFn] = {
 }
 
 
-def _guess(horizon: int, steer: tuple[float, ...] = (), accel: float | tuple[float, ...] = 0.0) -> np.ndarray:
+def _guess(horizon: int, steer: tuple[float, ...] = (), accel: float | tuple[float, ...] = 0.0) -> NDArray[np.float32]:
     """A control sequence (horizon, 2): the given steer profile (then 0) and a constant accel or an
     accel profile (then 0)."""
     controls = np.zeros((horizon, 2), dtype=np.float32)
@@ -208,7 +210,7 @@ def _guess(horizon: int, steer: tuple[float, ...] = (), accel: float | tuple[flo
 # Steering +θ̇ turns the ego car left (towards -x, the goal lane) when heading +y.
 _MERGE = (0.4, 0.4, 0.4, -0.4, -0.4, -0.4)
 _SHARP_MERGE = (2.2, -0.4, -0.7, -0.5, -0.3, -0.2, -0.1)
-CONTROL_GUESSES: dict[str, Callable[[int], np.ndarray]] = {
+CONTROL_GUESSES: dict[str, Callable[[int], NDArray[np.float32]]] = {
     "brake": lambda h: _guess(h, accel=-0.4),
     "accelerate": lambda h: _guess(h, accel=0.5),
     "merge_left": lambda h: _guess(h, _MERGE),
@@ -282,26 +284,29 @@ class HighwayWorld:
     def reward_min(self) -> float:
         return REWARD_MIN
 
-    def plan_chunk(self, planner: mpc.PlannerConfig, weights: jax.Array, tasks: jax.Array):
+    def plan_chunk(
+        self, planner: mpc.PlannerConfig, weights: HostOrDeviceArray, tasks: HostOrDeviceArray
+    ) -> mpc.ChunkArrays:
         """The MPC of SPEC §3 on a fixed-size batch (see `ard_pp.mpc.plan_chunk`)."""
-        return mpc.plan_chunk(self, planner, weights, tasks)
+        outputs: mpc.ChunkArrays = mpc.plan_chunk(self, planner, weights, tasks)  # jitted: untyped result
+        return outputs
 
-    def rescore(self, tasks, controls) -> np.ndarray:
+    def rescore(self, tasks: ArrayLike, controls: ArrayLike) -> NDArray[np.float32]:
         """Feature sums (B, F) of executed controls (B, H, 2) rolled out on tasks (B, 6)."""
         return batched_feature_sums(self, tasks, controls)
 
-    def check_tasks(self, tasks: np.ndarray) -> None:
+    def check_tasks(self, tasks: NDArray[np.float32]) -> None:
         """Every finite 6-vector is a valid highway environment."""
 
-    def initial_tasks(self) -> np.ndarray:
+    def initial_tasks(self) -> NDArray[np.float32]:
         """The paper's two initial environments T1, T2 (2, 6)."""
         return INITIAL_TASKS.copy()
 
-    def difficulty(self, tasks: np.ndarray) -> np.ndarray:
+    def difficulty(self, tasks: ArrayLike) -> NDArray[np.float64]:
         """SPEC §1's difficulty (N,): mean inverse distance from the ego start to the objects."""
         return difficulty(tasks)
 
-    def draw(self, ax, task: np.ndarray, trajectories):
+    def draw(self, ax: Any, task: NDArray[Any], trajectories: Mapping[str, NDArray[Any]]) -> Any:
         """Draw the road, the cars, the cones and trajectories (label -> states) on `ax`."""
         from ard_pp.env.highway_drawing import draw_highway
 
@@ -324,11 +329,11 @@ class HighwayWorld:
             ]
         )
 
-    def step_features(self, state, control, task, time) -> jax.Array:
+    def step_features(self, state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
         """Active features (num_features,) of one step."""
         return jnp.stack([FEATURE_FUNCTIONS[f](state, control, task, time) for f in self.features])
 
-    def step_violations(self, state, control, task, time) -> jax.Array:
+    def step_violations(self, state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
         """Violation flags (7,) of one step, in `VIOLATIONS` order, as 0/1 floats."""
         x, speed = state[0], state[3]
         steer, accel = control[0], control[1]
@@ -353,7 +358,7 @@ class HighwayWorld:
         )
         return flags.astype(state.dtype)
 
-    def control_guesses(self, names: tuple[str, ...]) -> np.ndarray:
+    def control_guesses(self, names: tuple[str, ...]) -> NDArray[np.float32]:
         """Named starting control sequences (len(names), horizon, 2) for multi-start planning.
 
         They seed the optimiser in the basins it rarely finds from rest: slowing behind a car,
@@ -364,23 +369,23 @@ class HighwayWorld:
             raise ValueError(f"unknown control guess(es) {unknown}; known: {sorted(CONTROL_GUESSES)}")
         return np.stack([CONTROL_GUESSES[n](self.horizon) for n in names]).astype(np.float32)
 
-    def devel_tasks(self) -> np.ndarray:
+    def devel_tasks(self) -> NDArray[np.float32]:
         """The filtered devel (candidate) grid, (274400, 6) float32."""
         return filtered_grid(DEVEL_GRID)
 
-    def deploy_tasks(self) -> np.ndarray:
+    def deploy_tasks(self) -> NDArray[np.float32]:
         """The filtered deploy (held-out) grid, (91476, 6) float32."""
         return filtered_grid(DEPLOY_GRID)
 
 
-def grid(spec: tuple[tuple[float, float, float], ...]) -> np.ndarray:
+def grid(spec: tuple[tuple[float, float, float], ...]) -> NDArray[np.float64]:
     """Cartesian product (N, len(spec)) of arange-style axes, first axis slowest, in float64."""
     axes = [np.arange(start, stop, step) for start, stop, step in spec]
     mesh = np.meshgrid(*axes, indexing="ij")
     return np.stack([m.reshape(-1) for m in mesh], axis=-1)
 
 
-def start_is_clear(tasks: np.ndarray) -> np.ndarray:
+def start_is_clear(tasks: NDArray[np.floating[Any]]) -> NDArray[np.bool_]:
     """Which tasks (N, 6) pass the start-state filter of SPEC §1; returns (N,) bool.
 
     A car too close to the ego start (inside its box in x AND y) drops a task; a cone drops it
@@ -394,19 +399,19 @@ def start_is_clear(tasks: np.ndarray) -> np.ndarray:
         dy = tasks[:, car] - ego_y
         blocked |= (abs(dx) < FILTER_HALF_WIDTH) & (low < dy) & (dy < high)
     for cone in range(2):
-        dx = ego_x - tasks[:, 2 + 2 * cone]
+        cone_dx = ego_x - tasks[:, 2 + 2 * cone]  # an array, where the cars' dx is a number
         dy = ego_y - tasks[:, 3 + 2 * cone]
-        blocked |= (np.abs(dx) < FILTER_HALF_WIDTH) | ((low < dy) & (dy < high))
+        blocked |= (np.abs(cone_dx) < FILTER_HALF_WIDTH) | ((low < dy) & (dy < high))
     return ~blocked
 
 
-def filtered_grid(spec: tuple[tuple[float, float, float], ...]) -> np.ndarray:
+def filtered_grid(spec: tuple[tuple[float, float, float], ...]) -> NDArray[np.float32]:
     """The grid of `spec` with the start-state filter applied, as float32 (N, 6)."""
     tasks = grid(spec)
     return tasks[start_is_clear(tasks)].astype(np.float32)
 
 
-def difficulty(tasks: np.ndarray) -> np.ndarray:
+def difficulty(tasks: ArrayLike) -> NDArray[np.float64]:
     """The 'difficult' baseline's score (N,): mean of 1/distance from the ego start to each object."""
     tasks = np.asarray(tasks, dtype=np.float64)
     ego_x, ego_y = EGO_START[0], EGO_START[1]
@@ -418,7 +423,7 @@ def difficulty(tasks: np.ndarray) -> np.ndarray:
     return np.mean(inverse_distances, axis=0)
 
 
-def feature_sums(tasks, controls, world: HighwayWorld | None = None) -> np.ndarray:
+def feature_sums(tasks: ArrayLike, controls: ArrayLike, world: HighwayWorld | None = None) -> NDArray[np.float32]:
     """Summed features (B, F) of control sequences (B, T, 2) rolled out on tasks (B, 6).
 
     Uses the six core features unless `world` names others.

@@ -49,8 +49,8 @@ class BoundedHighwayWorld(HighwayWorld):
     def dynamics(self, state: jax.Array, control: jax.Array) -> jax.Array:
         return super().dynamics(state, applied_control(control))
 
-    def step_features(self, state, control, task, time) -> jax.Array:
+    def step_features(self, state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
         return super().step_features(state, applied_control(control), task, time)
 
-    def step_violations(self, state, control, task, time) -> jax.Array:
+    def step_violations(self, state: jax.Array, control: jax.Array, task: jax.Array, time: jax.Array) -> jax.Array:
         return super().step_violations(state, applied_control(control), task, time)

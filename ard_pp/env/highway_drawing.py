@@ -9,9 +9,11 @@ outlined at its final state. Only `HighwayWorld.draw` imports this module.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from matplotlib.patches import Polygon, Rectangle
+from numpy.typing import NDArray
 
 from ard_pp.env import highway
 
@@ -21,7 +23,9 @@ FIGURE_SIZE = (11, 3.2)
 TRAJECTORY_COLOURS = ("tab:blue", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
 
 
-def _car(ax, y: float, x: float, colour: str, alpha: float = 1.0, heading: float = np.pi / 2, fill=True):
+def _car(
+    ax: Any, y: float, x: float, colour: str, alpha: float = 1.0, heading: float = np.pi / 2, fill: bool = True
+) -> None:
     """Draw a car centred at world (x, y) with the given heading (radians from +x)."""
     length, width = highway.CAR_LENGTH, highway.CAR_WIDTH
     # Screen coordinates: (y, -x); heading pi/2 is along the screen's +horizontal.
@@ -36,13 +40,13 @@ def _car(ax, y: float, x: float, colour: str, alpha: float = 1.0, heading: float
     )
 
 
-def _cone(ax, x: float, y: float):
+def _cone(ax: Any, x: float, y: float) -> None:
     ax.add_patch(
         Polygon([[y - 0.03, -x - 0.025], [y - 0.03, -x + 0.025], [y + 0.03, -x]], closed=True, color="darkorange")
     )
 
 
-def draw_highway(ax, task: np.ndarray, trajectories: Mapping[str, np.ndarray]):
+def draw_highway(ax: Any, task: NDArray[Any], trajectories: Mapping[str, NDArray[Any]]) -> Any:
     """Draw one highway environment and trajectories over it on a matplotlib axis.
 
     Args:

@@ -20,12 +20,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property, partial
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
-from ard_pp.env.base import check_chunk_sizes, check_feature_names
+from ard_pp.env.base import HostOrDeviceArray, check_chunk_sizes, check_feature_names
 
 DIRT, GRASS, LAVA, TARGET = 0, 1, 2, 3
 TERRAINS = ("dirt", "grass", "lava", "target")
@@ -58,6 +60,10 @@ LAVA_SIDES = (1, 3)
 # count, 18-29 three lava rectangles, 30 the target, 31 the start. Every map uses all 32 draws.
 NUM_DRAWS = 32
 
+# What planning a walk gives: controls (H, 1) (action indices), states (H + 1, 2) (cells, start
+# first), feature sums (F,), violation counts (2,); batched with a leading axis C.
+WalkArrays = tuple[jax.Array, jax.Array, jax.Array, jax.Array]
+
 
 @dataclass(frozen=True)
 class ExactPlanner:
@@ -83,7 +89,7 @@ EXACT = ExactPlanner()
 # --- the portable map generator ----------------------------------------------------------------
 
 
-def hash32(values: np.ndarray) -> np.ndarray:
+def hash32(values: ArrayLike) -> NDArray[np.uint32]:
     """A 32-bit integer hash (C. Wellons' "lowbias32"), elementwise on uint32 (wrapping arithmetic)."""
     x = np.asarray(values, dtype=np.uint32)
     x = x ^ (x >> np.uint32(16))
@@ -93,7 +99,7 @@ def hash32(values: np.ndarray) -> np.ndarray:
     return x ^ (x >> np.uint32(16))
 
 
-def map_draws(seeds: np.ndarray, count: int = NUM_DRAWS) -> np.ndarray:
+def map_draws(seeds: ArrayLike, count: int = NUM_DRAWS) -> NDArray[np.uint32]:
     """The random draws of maps with the given seeds: draw k of seed s is
     hash32(hash32(s + 0x9E3779B9) + k), all arithmetic modulo 2^32.
 
@@ -105,13 +111,23 @@ def map_draws(seeds: np.ndarray, count: int = NUM_DRAWS) -> np.ndarray:
         return hash32(base[:, None] + np.arange(count, dtype=np.uint32)[None, :])
 
 
-def _uniform(draws: np.ndarray, low: int, high: np.ndarray | int) -> np.ndarray:
+def _uniform(draws: NDArray[np.uint32], low: int, high: NDArray[np.integer[Any]] | int) -> NDArray[np.int64]:
     """Integers in [low, high] (inclusive) from uint32 draws, by modulo."""
     span = np.asarray(high, dtype=np.int64) - low + 1
     return low + (draws.astype(np.int64) % span)
 
 
-def _paint_rectangles(codes, draws, first_draw, count, sides, number, terrain) -> None:
+def _paint_rectangles(
+    codes: NDArray[np.int64],
+    draws: NDArray[np.uint32],
+    first_draw: int,
+    count: NDArray[np.int64],
+    sides: tuple[int, int],
+    number: int,
+    terrain: int,
+) -> None:
+    """Paint `number` rectangles of `terrain` into `codes` (M, S, S) in place, from draws
+    first_draw.. of `draws` (M, NUM_DRAWS); map m keeps only its first `count[m]` of them."""
     size = codes.shape[1]
     rows = np.arange(size)
     low, high = sides[0], min(sides[1], size)
@@ -127,12 +143,12 @@ def _paint_rectangles(codes, draws, first_draw, count, sides, number, terrain) -
         codes[mask] = terrain
 
 
-def _kth_true(mask: np.ndarray, k: np.ndarray) -> np.ndarray:
+def _kth_true(mask: NDArray[np.bool_], k: NDArray[np.int64]) -> NDArray[np.intp]:
     """Index of the k-th (0-based) True entry of each row of `mask` (M, N)."""
     return np.argmax(np.cumsum(mask, axis=1) > k[:, None], axis=1)
 
 
-def generate_maps(seeds, size: int = SIZE, allow_lava: bool = True) -> np.ndarray:
+def generate_maps(seeds: ArrayLike, size: int = SIZE, allow_lava: bool = True) -> NDArray[np.float32]:
     """Maps from seeds, as task vectors (M, size² + 2) float32.
 
     Dirt everywhere, then 2-4 grass rectangles (sides 2-5), then (with `allow_lava`) 0-3 lava
@@ -162,14 +178,14 @@ def generate_maps(seeds, size: int = SIZE, allow_lava: bool = True) -> np.ndarra
 # --- difficulty ----------------------------------------------------------------------------------
 
 
-def _split(tasks: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+def _split(tasks: ArrayLike, size: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     tasks = np.asarray(tasks)
     codes = np.rint(tasks[:, : size * size]).astype(np.int64).reshape(-1, size, size)
     start = np.rint(tasks[:, size * size :]).astype(np.int64)
     return codes, start
 
 
-def _shift(grid: np.ndarray, d_row: int, d_col: int, fill) -> np.ndarray:
+def _shift(grid: NDArray[Any], d_row: int, d_col: int, fill: bool | int) -> NDArray[Any]:
     """out[r, c] = grid[r + d_row, c + d_col] (fill outside), over the last two axes."""
     out = np.full_like(grid, fill)
     size = grid.shape[-1]
@@ -181,7 +197,7 @@ def _shift(grid: np.ndarray, d_row: int, d_col: int, fill) -> np.ndarray:
     return out
 
 
-def lava_free_distances(codes: np.ndarray) -> np.ndarray:
+def lava_free_distances(codes: NDArray[np.int64]) -> NDArray[np.int64]:
     """Steps from every cell to the target avoiding lava (4-neighbour BFS); large where unreachable.
 
     Args:
@@ -204,7 +220,9 @@ def lava_free_distances(codes: np.ndarray) -> np.ndarray:
     return distance
 
 
-def shortest_safe_path(codes: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def shortest_safe_path(
+    codes: NDArray[np.int64], start: NDArray[np.int64]
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """A shortest start-to-target path avoiding lava, as a cell mask, for each map.
 
     From the start, each step goes to the first neighbour in action order (up, down, left, right)
@@ -239,7 +257,7 @@ def shortest_safe_path(codes: np.ndarray, start: np.ndarray) -> tuple[np.ndarray
     return path, reachable
 
 
-def manhattan_dilation(mask: np.ndarray, radius: int) -> np.ndarray:
+def manhattan_dilation(mask: NDArray[np.bool_], radius: int) -> NDArray[np.bool_]:
     """Cells within Manhattan distance `radius` of a True cell, over the last two axes."""
     out = np.zeros_like(mask, dtype=bool)
     for d_row in range(-radius, radius + 1):
@@ -248,7 +266,7 @@ def manhattan_dilation(mask: np.ndarray, radius: int) -> np.ndarray:
     return out
 
 
-def difficulty(tasks: np.ndarray, size: int = SIZE) -> np.ndarray:
+def difficulty(tasks: ArrayLike, size: int = SIZE) -> NDArray[np.float64]:
     """WORLDS.md's difficulty (N,): lava cells within Manhattan distance 2 of a shortest lava-free
     start-to-target path (`shortest_safe_path`); every lava cell counts where no such path exists."""
     codes, start = _split(np.atleast_2d(tasks), size)
@@ -258,7 +276,7 @@ def difficulty(tasks: np.ndarray, size: int = SIZE) -> np.ndarray:
     return np.where(reachable, near, lava.sum(axis=(1, 2))).astype(np.float64)
 
 
-def lava_near_path(tasks: np.ndarray, paths: np.ndarray, size: int = SIZE, radius: int = 2) -> np.ndarray:
+def lava_near_path(tasks: ArrayLike, paths: ArrayLike, size: int = SIZE, radius: int = 2) -> NDArray[np.bool_]:
     """Whether lava lies within Manhattan distance `radius` of a planned path, per map.
 
     Args:
@@ -314,14 +332,14 @@ def _walk(world: LavalandWorld, start: jax.Array, actions: jax.Array) -> jax.Arr
     """Cells (H, 2) entered by taking `actions` (H,) int from `start` (2,)."""
     moves = jnp.asarray(MOVES)
 
-    def step(cell, action):
+    def step(cell: jax.Array, action: jax.Array) -> tuple[jax.Array, jax.Array]:
         following = jnp.clip(cell + moves[action], 0, world.size - 1)
         return following, following
 
     return jax.lax.scan(step, start, actions)[1]
 
 
-def _measure(world: LavalandWorld, codes, start, actions):
+def _measure(world: LavalandWorld, codes: jax.Array, start: jax.Array, actions: jax.Array) -> WalkArrays:
     """controls (H, 1), states (H + 1, 2), feature sums (F,), violation counts (2,) of a walk."""
     cells = _walk(world, start, actions)
     phi = cell_features(codes, world.features)
@@ -334,7 +352,7 @@ def _measure(world: LavalandWorld, codes, start, actions):
     return controls, states, features, jnp.stack([lava_steps, missed_target]).astype(jnp.int32)
 
 
-def plan_one(world: LavalandWorld, weights: jax.Array, task: jax.Array):
+def plan_one(world: LavalandWorld, weights: jax.Array, task: jax.Array) -> WalkArrays:
     """The exactly optimal walk of one (weights (F,), map (D,)) pair.
 
     Backward value iteration: Q_t(s, a) = r(s') + V_{t+1}(s'), s' the cell `a` lands in, V_H = 0;
@@ -348,14 +366,14 @@ def plan_one(world: LavalandWorld, weights: jax.Array, task: jax.Array):
     codes, start = _decode(world, task)
     reward = cell_features(codes, world.features) @ weights  # (S, S)
 
-    def backward(value, _):
+    def backward(value: jax.Array, _: None) -> tuple[jax.Array, jax.Array]:
         returns = _landing_values(reward + value)  # (5, S, S)
         return jnp.max(returns, axis=0), jnp.argmax(returns, axis=0).astype(jnp.int32)
 
     _, policies = jax.lax.scan(backward, jnp.zeros_like(reward), None, length=world.horizon)
     policies = policies[::-1]  # policies[t] acts at step t
 
-    def forward(cell, policy):
+    def forward(cell: jax.Array, policy: jax.Array) -> tuple[jax.Array, jax.Array]:
         action = policy[cell[0], cell[1]]
         return jnp.clip(cell + jnp.asarray(MOVES)[action], 0, world.size - 1), action
 
@@ -364,13 +382,13 @@ def plan_one(world: LavalandWorld, weights: jax.Array, task: jax.Array):
 
 
 @partial(jax.jit, static_argnums=0)
-def _plan_chunk(world: LavalandWorld, weights: jax.Array, tasks: jax.Array):
+def _plan_chunk(world: LavalandWorld, weights: jax.Array, tasks: jax.Array) -> WalkArrays:
     return jax.vmap(partial(plan_one, world))(weights, tasks)
 
 
 @partial(jax.jit, static_argnums=0)
-def _rescore(world: LavalandWorld, tasks: jax.Array, controls: jax.Array):
-    def one(task, actions):
+def _rescore(world: LavalandWorld, tasks: jax.Array, controls: jax.Array) -> jax.Array:
+    def one(task: jax.Array, actions: jax.Array) -> jax.Array:
         codes, start = _decode(world, task)
         return _measure(world, codes, start, jnp.round(actions[:, 0]).astype(jnp.int32))[2]
 
@@ -408,7 +426,7 @@ class LavalandWorld:
         if self.size < 2 or self.horizon < 1:
             raise ValueError(f"size must be >= 2 and horizon >= 1, got size={self.size}, horizon={self.horizon}")
 
-    def __getstate__(self) -> dict:
+    def __getstate__(self) -> dict[str, Any]:
         # The generated map sets are caches: rebuilt where needed, never shipped to Ray workers.
         return {k: v for k, v in self.__dict__.items() if not k.startswith("_sets")}
 
@@ -450,11 +468,12 @@ class LavalandWorld:
         one_step = [TRUE_WEIGHTS["target"]] + [-TRUE_WEIGHTS[t] for t in ("dirt", "grass", "lava")]
         return float(self.horizon * min(one_step))
 
-    def plan_chunk(self, planner, weights: jax.Array, tasks: jax.Array):
+    def plan_chunk(self, planner: Any, weights: HostOrDeviceArray, tasks: HostOrDeviceArray) -> WalkArrays:
         """Exact planning of a fixed-size batch (the planner settings only chunk; see `plan_one`)."""
-        return _plan_chunk(self, jnp.asarray(weights, jnp.float32), jnp.asarray(tasks, jnp.float32))
+        outputs: WalkArrays = _plan_chunk(self, jnp.asarray(weights, jnp.float32), jnp.asarray(tasks, jnp.float32))
+        return outputs  # (jitted: its result is untyped)
 
-    def rescore(self, tasks, controls) -> np.ndarray:
+    def rescore(self, tasks: ArrayLike, controls: ArrayLike) -> NDArray[np.float32]:
         """Feature sums (B, F) of given walks: controls (B, H, 1) action indices on maps (B, D)."""
         from ard_pp.validation import check_controls, check_tasks
 
@@ -462,7 +481,7 @@ class LavalandWorld:
         controls = check_controls(self, controls, num_rows=tasks.shape[0])
         return np.asarray(_rescore(self, jnp.asarray(tasks), jnp.asarray(controls)))
 
-    def check_tasks(self, tasks: np.ndarray) -> None:
+    def check_tasks(self, tasks: NDArray[np.float32]) -> None:
         """ValueError naming the first map that is not a valid Lavaland environment."""
         tasks = np.asarray(tasks)
         cells = self.size * self.size
@@ -489,40 +508,40 @@ class LavalandWorld:
             )
 
     @cached_property
-    def _sets_devel(self) -> np.ndarray:
+    def _sets_devel(self) -> NDArray[np.float32]:
         return generate_maps(DEVEL_SEED_BASE + np.arange(NUM_DEVEL), self.size, allow_lava=True)
 
     @cached_property
-    def _sets_deploy(self) -> np.ndarray:
+    def _sets_deploy(self) -> NDArray[np.float32]:
         return generate_maps(DEPLOY_SEED_BASE + np.arange(NUM_DEPLOY), self.size, allow_lava=True)
 
     @cached_property
-    def _sets_initial(self) -> np.ndarray:
+    def _sets_initial(self) -> NDArray[np.float32]:
         return generate_maps(INITIAL_SEED_BASE + np.arange(NUM_INITIAL), self.size, allow_lava=False)
 
-    def initial_tasks(self) -> np.ndarray:
+    def initial_tasks(self) -> NDArray[np.float32]:
         """Two maps without lava (2, D): the designer tunes the proxy where lava never shows."""
         return self._sets_initial.copy()
 
-    def devel_tasks(self) -> np.ndarray:
+    def devel_tasks(self) -> NDArray[np.float32]:
         """The 20,000 candidate maps (lava allowed), seeds 0..19,999."""
         return self._sets_devel
 
-    def deploy_tasks(self) -> np.ndarray:
+    def deploy_tasks(self) -> NDArray[np.float32]:
         """The 5,000 held-out maps (lava allowed), seeds 1,000,000..1,004,999."""
         return self._sets_deploy
 
     @cached_property
-    def _sets_devel_difficulty(self) -> np.ndarray:
+    def _sets_devel_difficulty(self) -> NDArray[np.float64]:
         return difficulty(self._sets_devel, self.size)
 
-    def difficulty(self, tasks: np.ndarray) -> np.ndarray:
+    def difficulty(self, tasks: ArrayLike) -> NDArray[np.float64]:
         """Lava cells near a shortest lava-free path (N,) (`difficulty`); cached for the devel set."""
         if tasks is self._sets_devel:
             return self._sets_devel_difficulty
         return difficulty(tasks, self.size)
 
-    def draw(self, ax, task: np.ndarray, trajectories: Mapping[str, np.ndarray]):
+    def draw(self, ax: Any, task: NDArray[Any], trajectories: Mapping[str, NDArray[Any]]) -> Any:
         """Draw the terrain, the start, the target and walks (label -> cells (H + 1, 2)) on `ax`."""
         from ard_pp.env.lavaland_drawing import draw_lavaland
 

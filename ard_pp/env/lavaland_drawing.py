@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from matplotlib.colors import ListedColormap
 from matplotlib.patches import Patch
+from numpy.typing import NDArray
 
 from ard_pp.env.lavaland import TERRAINS
 
@@ -14,7 +16,7 @@ TERRAIN_COLOURS = ("#c8a165", "#6cbf4a", "#e2452b", "#f5c518")  # dirt, grass, l
 PATH_COLOURS = ("tab:blue", "black", "tab:purple", "tab:cyan", "tab:brown", "tab:pink", "tab:olive")
 
 
-def draw_lavaland(ax, task: np.ndarray, trajectories: Mapping[str, np.ndarray], size: int):
+def draw_lavaland(ax: Any, task: NDArray[Any], trajectories: Mapping[str, NDArray[Any]], size: int) -> Any:
     """Draw one map and walks on `ax`.
 
     Args:
