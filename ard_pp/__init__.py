@@ -2,7 +2,9 @@
 
 The library is pure JAX: worlds found by name (`ard_pp.env`, `make_world`), batched planning on
 any world (`ard_pp.plan`), the observation model, inference, acquisition, evaluation and the
-design loop. It performs no I/O at import.
+design loop. It performs no I/O at import and changes no JAX setting: `enable_compilation_cache()`
+turns JAX's persistent compilation cache on when an application asks. Long calls report progress
+to the `ard_pp` loggers at INFO (`logging.basicConfig(level=logging.INFO)` shows it).
 """
 
 from importlib import import_module
@@ -17,6 +19,7 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 # Exported lazily (PEP 562), so that `import ard_pp.cli` (and `ard --help`) need not import JAX.
 _EXPORTS = {
     "DEFAULT_WORLD": "ard_pp.names",
+    "enable_compilation_cache": "ard_pp.compilation_cache",
     "World": "ard_pp.env",
     "installed_worlds": "ard_pp.env",
     "make_world": "ard_pp.env",
@@ -43,6 +46,7 @@ __all__ = [
     "PlanResult",
     "PlannerConfig",
     "World",
+    "enable_compilation_cache",
     "installed_worlds",
     "make_world",
     "plan_trajectories",

@@ -10,10 +10,15 @@ entropies of log w, and the discrete entropy of the particle weights.
 Baselines: random (uniform over the candidate pool), difficult (uniform among the most difficult
 pool tasks, by the world's difficulty score; refused on a world without one) and violations (most
 violations by the posterior mean's plan). Everything here works on any world.
+
+Scoring is logged to the `ard_pp.acquire` logger at INFO (what is planned, then the time and the
+best score); the plans run on the `executor` given (a fresh `LocalExecutor()` when omitted).
 """
 
 from __future__ import annotations
 
+import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
@@ -24,12 +29,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from ard_pp.env.base import World, difficulty_of
+from ard_pp.executors import Executor
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import ModelConfig
 from ard_pp.names import ACQUISITIONS  # noqa: E402
 from ard_pp.plan import plan_product, plan_trajectories
 
 ENTROPIES = ("histogram", "weights")
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -167,8 +174,11 @@ def propose(
     settings: AcquisitionSettings | None = None,
     top_k: int = 1,
     progress: Callable[[int, int], None] | None = None,
+    executor: Executor | None = None,
 ) -> Proposal:
     """Score candidates drawn from `pool` (N, task_dim) and return the top-k.
+
+    `progress(done, total)` follows the planning; `executor` runs it (`ard_pp.executors`).
 
     Raises:
       ValueError: unknown acquisition, N_cand or top_k out of range, no posterior yet (every
@@ -199,17 +209,31 @@ def propose(
     if posterior.features != tuple(world.features):
         raise ValueError(f"posterior features {posterior.features} differ from the world's {world.features}")
 
+    started = time.perf_counter()
     if acquisition == "violations":
+        log.info("scoring %d candidate environments by the violations of the posterior mean's plan", len(candidates))
         mean_weights = np.exp(posterior.mean())
-        plans = plan_trajectories(np.tile(mean_weights, (len(candidates), 1)), candidates, planner, world, progress)
+        plans = plan_trajectories(
+            np.tile(mean_weights, (len(candidates), 1)), candidates, planner, world, progress, executor
+        )
         counts = np.sum([plans.violations[name] for name in world.violation_names], axis=0).astype(float)
-        return _top(acquisition, candidates, counts, np.zeros(len(candidates)), top_k)
+        proposal = _top(acquisition, candidates, counts, np.zeros(len(candidates)), top_k)
+        _log_scored(proposal, started)
+        return proposal
 
     particles = posterior.resample(key_particles, settings.num_particles)  # equal weights
     num = len(particles)
     # Resampling repeats particles: plan each distinct one once per candidate, then scatter back.
     distinct, inverse = np.unique(particles, axis=0, return_inverse=True)
-    plans = plan_product(np.exp(distinct), candidates, planner, world, progress)  # rows c * P + p
+    log.info(
+        "scoring %d candidate environments by %s with %d posterior particles (%d distinct): %d plans",
+        len(candidates),
+        acquisition,
+        num,
+        len(distinct),
+        len(distinct) * len(candidates),
+    )
+    plans = plan_product(np.exp(distinct), candidates, planner, world, progress, executor)  # rows c * P + p
     features = plans.features.reshape(len(candidates), len(distinct), -1)[:, inverse.reshape(-1)]
     scores, errors = information_gain(
         jnp.asarray(particles),
@@ -220,4 +244,17 @@ def propose(
         kind=settings.entropy,
         num_bins=settings.num_bins,
     )
-    return _top(acquisition, candidates, np.asarray(scores, np.float64), np.asarray(errors, np.float64), top_k)
+    proposal = _top(acquisition, candidates, np.asarray(scores, np.float64), np.asarray(errors, np.float64), top_k)
+    _log_scored(proposal, started)
+    return proposal
+
+
+def _log_scored(proposal: Proposal, started: float) -> None:
+    log.info(
+        "scored %d candidates by %s in %.1f s: best %.3g ± %.2g",
+        len(proposal.candidate_tasks),
+        proposal.acquisition,
+        time.perf_counter() - started,
+        proposal.scores[0],
+        proposal.standard_errors[0],
+    )

@@ -16,7 +16,15 @@ import sys
 import time
 
 
-def _initial(args: argparse.Namespace) -> int:
+def _executor(args: argparse.Namespace):
+    """The executor the `--executor`, `--ray-address` and `--workers` options ask for (a
+    LocalExecutor where the command has none)."""
+    from ard_pp.executors import LocalExecutor, executor_from_args
+
+    return executor_from_args(args) if hasattr(args, "executor") else LocalExecutor()
+
+
+def _initial(args: argparse.Namespace, executor=None) -> int:
     """Plan and render the world's initial environments with w* and a proxy blind to one feature."""
     import numpy as np
 
@@ -47,7 +55,7 @@ def _initial(args: argparse.Namespace) -> int:
         flush=True,
     )
     started = time.perf_counter()
-    result = plan_trajectories(weights, all_tasks, planner, world)
+    result = plan_trajectories(weights, all_tasks, planner, world, executor=executor or _executor(args))
     print(f"  done in {time.perf_counter() - started:.1f} s")
 
     true_rewards = result.rewards(true_weights)
@@ -99,7 +107,8 @@ def _demo(args: argparse.Namespace) -> int:
     world = make_world(args.world)
     preset = _preset(args)
     preset.planner_config(world)  # an unknown planner fails here, before any planning
-    _initial(args)
+    executor = _executor(args)  # passed to everything that plans
+    _initial(args, executor)
     specs = [RunSpec(seed=args.seed, acquisition=a, mode=args.mode) for a in args.acquisitions.split(",")]
     path = os.path.join(args.out, "demo_runs.json")
     print(
@@ -120,7 +129,7 @@ def _demo(args: argparse.Namespace) -> int:
             tqdm.write(message)
 
     try:
-        record = run_experiment(specs, preset, path, resume=not args.fresh, log=log, world=world)
+        record = run_experiment(specs, preset, path, resume=not args.fresh, log=log, world=world, executor=executor)
     except ValueError as error:  # a saved run with other sizes
         bar.close()
         print(f"error: {error} (or pass --fresh to start over)", file=sys.stderr)
@@ -146,7 +155,8 @@ def _demo(args: argparse.Namespace) -> int:
     if can_draw(world):
         for spec in specs:
             picture = os.path.join(args.out, f"proposals_{spec.acquisition}.png")
-            figures.plot_proposals(record.runs[spec.key], preset.planner_config(world), picture, world=world)
+            planner = preset.planner_config(world)
+            figures.plot_proposals(record.runs[spec.key], planner, picture, world=world, executor=executor)
     print(f"\nwrote {args.out}/regret.png, edge_case_ratio.png and proposals_*.png")
     return 0
 
@@ -255,10 +265,6 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     check_args(parser, args)
-    if getattr(args, "executor", "local") != "local" or getattr(args, "workers", None):
-        from ard_pp.executors import configure_from_args
-
-        configure_from_args(args)
     return args.handler(args)
 
 

@@ -7,7 +7,9 @@
 
 Every random draw comes from `jax.random.fold_in(key(seed), step)`, so a session rebuilt from its
 observations proposes exactly what the original would have. A step that fails raises and leaves
-the session it was given untouched.
+the session it was given untouched. Every step that plans takes `executor=` (where the planning
+chunks run, `ard_pp.executors`; a fresh `LocalExecutor()` when omitted): an executor is a runtime
+resource, not part of the session, so it is neither stored nor compared.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from ard_pp import acquire, evidence
 from ard_pp.env import default_world
 from ard_pp.env.base import World
 from ard_pp.evaluate import DeployReference, Evaluation, evaluate_weights, true_weights_for
+from ard_pp.executors import Executor
 from ard_pp.infer import Posterior, default_settings, infer
 from ard_pp.model import ModelConfig
 
@@ -130,15 +133,19 @@ def _log_evidence_increment(posterior: Posterior, previous: Posterior | None) ->
 
 
 def update(
-    session: DesignSession, proxy, new_tasks, progress: Callable[[int, int], None] | None = None
+    session: DesignSession,
+    proxy,
+    new_tasks,
+    progress: Callable[[int, int], None] | None = None,
+    executor: Executor | None = None,
 ) -> DesignSession:
     """The session after the designer gave `proxy` (F,) tuned on `new_tasks` (M, task_dim).
 
     The environment set follows the mode (independent: `new_tasks`; joint: every environment so far
-    plus `new_tasks`).
+    plus `new_tasks`). `progress(done, total)` follows the normalisers' planning; `executor` runs it.
     """
     environments = evidence.environment_set(session.evidence, new_tasks)
-    gathered = evidence.observe(session.evidence, proxy, environments, progress=progress)
+    gathered = evidence.observe(session.evidence, proxy, environments, progress=progress, executor=executor)
     return _reinfer(session, gathered, proxy=np.asarray(proxy, np.float32), tasks=environments)
 
 
@@ -163,7 +170,11 @@ def _reinfer(session: DesignSession, gathered: evidence.Evidence, proxy, tasks) 
 
 
 def add_feature(
-    session: DesignSession, name: str, reinfer: bool = True, progress: Callable[[int, int], None] | None = None
+    session: DesignSession,
+    name: str,
+    reinfer: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+    executor: Executor | None = None,
 ) -> DesignSession:
     """Feature augmentation: the world gains `name`, old observations are re-scored, normalisers
     redrawn and re-planned. With `reinfer`, the posterior is inferred afresh over F + 1 features (a
@@ -172,7 +183,9 @@ def add_feature(
         world = session.world.with_feature(name)
         fresh = start_session(replace(session.config, world=world), session.seed)
         return replace(fresh, history=session.history)
-    gathered = evidence.add_feature(session.key(_NORMALISERS), session.evidence, name, progress=progress)
+    gathered = evidence.add_feature(
+        session.key(_NORMALISERS), session.evidence, name, progress=progress, executor=executor
+    )
     if not reinfer:
         return replace(session, evidence=gathered, posterior=None)
     last = session.history[-1]
@@ -180,14 +193,18 @@ def add_feature(
 
 
 def simulated_update(
-    session: DesignSession, new_tasks, true_weights: np.ndarray | None = None, beta: float = 0.1
+    session: DesignSession,
+    new_tasks,
+    true_weights: np.ndarray | None = None,
+    beta: float = 0.1,
+    executor: Executor | None = None,
 ) -> DesignSession:
     """An update with the simulated designer of SPEC §4 choosing the proxy."""
     true_weights = true_weights_for(session.world) if true_weights is None else true_weights
     environments = evidence.environment_set(session.evidence, new_tasks)
-    planned = evidence.plan_normalisers(session.evidence, environments)
+    planned = evidence.plan_normalisers(session.evidence, environments, executor=executor)
     proxy = evidence.simulated_proxy(session.key(_DESIGNER), planned, environments, true_weights, beta)
-    return update(replace(session, evidence=planned), proxy, new_tasks)
+    return update(replace(session, evidence=planned), proxy, new_tasks, executor=executor)
 
 
 def propose(
@@ -198,6 +215,7 @@ def propose(
     seed: int | None = None,
     pool: np.ndarray | None = None,
     progress: Callable[[int, int], None] | None = None,
+    executor: Executor | None = None,
 ) -> acquire.Proposal:
     """The top-k next environments under the current posterior.
 
@@ -223,6 +241,7 @@ def propose(
         settings,
         top_k,
         progress,
+        executor,
     )
 
 
@@ -238,10 +257,11 @@ def evaluate(
     reference: DeployReference,
     num_samples: int = 64,
     progress: Callable[[int, int], None] | None = None,
+    executor: Executor | None = None,
 ) -> dict[str, Evaluation]:
     """Regret and violations of `num_samples` posterior draws and of the latest proxy."""
     samples = posterior_weight_samples(session, num_samples)
     world, planner = session.world, session.config.planner
-    report = {"posterior": evaluate_weights(samples, reference, world, planner, progress)}
-    report["proxy"] = evaluate_weights(session.history[-1].proxy[None], reference, world, planner)
+    report = {"posterior": evaluate_weights(samples, reference, world, planner, progress, executor)}
+    report["proxy"] = evaluate_weights(session.history[-1].proxy[None], reference, world, planner, executor=executor)
     return report

@@ -4,7 +4,8 @@ Relative regret of weights w on environment M:
     (R_{w*}(ξ*) − R_{w*}(ξ_w)) / (R_{w*}(ξ*) − R_min),
 where ξ* is the plan of the true weights w* and R_min the world's regret floor (`World.reward_min`,
 the highway's worst one-step reward under w*). Works on any world with true weights. The w* plans
-on the deploy sample are computed once (`build_deploy_reference`) and reused.
+on the deploy sample are computed once (`build_deploy_reference`) and reused. Every function
+that plans takes `executor=` (`ard_pp.executors`; a fresh `LocalExecutor()` when omitted).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import jax
 import numpy as np
 
 from ard_pp.env.base import World, true_weight_vector
+from ard_pp.executors import Executor
 from ard_pp.plan import plan_product, plan_trajectories
 
 DEPLOY_SAMPLE_SEED = 6  # the fixed key of the 500-task deploy sample: the same for every run
@@ -78,12 +80,13 @@ def build_deploy_reference(
     seed: int = DEPLOY_SAMPLE_SEED,
     tasks: np.ndarray | None = None,
     progress: Callable[[int, int], None] | None = None,
+    executor: Executor | None = None,
 ) -> DeployReference:
     """Plan w* once on the deploy sample (or on `tasks`) with the world's planner settings `planner`
     (None: the world's default)."""
     tasks = deploy_sample(world, num_tasks, seed) if tasks is None else np.asarray(tasks, np.float32)
     true_weights = true_weights_for(world)
-    plans = plan_trajectories(np.tile(true_weights, (len(tasks), 1)), tasks, planner, world, progress)
+    plans = plan_trajectories(np.tile(true_weights, (len(tasks), 1)), tasks, planner, world, progress, executor)
     return DeployReference(tasks, plans.rewards(true_weights), plans.violations, float(world.reward_min))
 
 
@@ -93,11 +96,12 @@ def evaluate_weights(
     world: World,
     planner: Any,
     progress: Callable[[int, int], None] | None = None,
+    executor: Executor | None = None,
 ) -> Evaluation:
     """Plan each of `weights` (S, F) (linear, positive) on every reference task and score the plans."""
     weights = np.atleast_2d(np.asarray(weights, dtype=np.float32))
     num_weights, num_tasks = len(weights), len(reference.tasks)
-    plans = plan_product(weights, reference.tasks, planner, world, progress, task_major=False)  # rows s * T + t
+    plans = plan_product(weights, reference.tasks, planner, world, progress, executor, task_major=False)  # s * T + t
     true_rewards = plans.rewards(true_weights_for(world)).reshape(num_weights, num_tasks)
     denominator = reference.true_rewards - reference.reward_min
     regret = (reference.true_rewards - true_rewards) / denominator
@@ -106,9 +110,15 @@ def evaluate_weights(
 
 
 def edge_case_ratio(
-    weights: np.ndarray, task: np.ndarray, deploy_evaluation: Evaluation, world: World, planner: Any
+    weights: np.ndarray,
+    task: np.ndarray,
+    deploy_evaluation: Evaluation,
+    world: World,
+    planner: Any,
+    executor: Executor | None = None,
 ) -> float:
     """Mean regret of `weights` on `task` over their mean regret on the deploy sample."""
-    reference = build_deploy_reference(world, planner, tasks=np.asarray(task, np.float32).reshape(1, -1))
-    on_task = evaluate_weights(weights, reference, world, planner)
+    task = np.asarray(task, np.float32).reshape(1, -1)
+    reference = build_deploy_reference(world, planner, tasks=task, executor=executor)
+    on_task = evaluate_weights(weights, reference, world, planner, executor=executor)
     return float(on_task.mean_regret / max(deploy_evaluation.mean_regret, 1e-12))

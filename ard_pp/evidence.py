@@ -5,10 +5,16 @@ trajectories the observation model needs (SPEC §4).
 ŵ_k and a per-environment cache of their planned feature sums, so each environment is planned once
 however many observations mention it. Proxies keep their executed controls, so a feature added
 mid-design can be scored on the very same trajectories.
+
+Planning the normalisers on new environments (K × M plans: the long part of an update) is logged
+to the `ard_pp.evidence` logger at INFO; every planning function takes `executor=` (where the
+chunks run, `ard_pp.executors`; a fresh `LocalExecutor()` when omitted).
 """
 
 from __future__ import annotations
 
+import logging
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -17,9 +23,12 @@ import jax
 import numpy as np
 
 from ard_pp.env.base import World, can_rescore
+from ard_pp.executors import Executor
 from ard_pp.model import ModelConfig, ObservationData, sample_prior
 from ard_pp.plan import plan_product, plan_trajectories
 from ard_pp.validation import check_tasks
+
+log = logging.getLogger(__name__)
 
 
 def task_key(task: np.ndarray) -> bytes:
@@ -143,8 +152,13 @@ def new_evidence(rng_key: jax.Array, world: World, model: ModelConfig, planner: 
     return Evidence(world=world, model=model, planner=planner, normaliser_log_weights=log_weights)
 
 
-def plan_normalisers(evidence: Evidence, tasks: np.ndarray, progress=None) -> Evidence:
-    """Evidence whose cache also holds the normalisers' plans on `tasks` (only missing ones are planned)."""
+def plan_normalisers(
+    evidence: Evidence, tasks: np.ndarray, progress=None, executor: Executor | None = None
+) -> Evidence:
+    """Evidence whose cache also holds the normalisers' plans on `tasks` (only missing ones are planned).
+
+    `progress(done, total)` is called as the K × M plans finish; `executor` runs them.
+    """
     new = {}
     for task in tasks:
         key = task_key(task)
@@ -155,7 +169,18 @@ def plan_normalisers(evidence: Evidence, tasks: np.ndarray, progress=None) -> Ev
     num_normalisers = len(evidence.normaliser_log_weights)
     pending = np.array(list(new.values()), dtype=np.float32)
     weights = np.exp(evidence.normaliser_log_weights)
-    result = plan_product(weights, pending, evidence.planner, evidence.world, progress=progress)  # task-major
+    started = time.perf_counter()
+    log.info(
+        "planning the %d normalisers on %d new environment(s) of %s: %d plans",
+        num_normalisers,
+        len(pending),
+        evidence.world.name,
+        num_normalisers * len(pending),
+    )
+    result = plan_product(
+        weights, pending, evidence.planner, evidence.world, progress=progress, executor=executor
+    )  # task-major
+    log.info("normalisers planned on %d environment(s) in %.1f s", len(pending), time.perf_counter() - started)
     features = result.features.reshape(len(pending), num_normalisers, -1)
     cache = dict(evidence.normaliser_features)
     for key, block in zip(new, features):
@@ -163,22 +188,26 @@ def plan_normalisers(evidence: Evidence, tasks: np.ndarray, progress=None) -> Ev
     return replace(evidence, normaliser_features=cache)
 
 
-def observe(evidence: Evidence, proxy_weights, tasks, progress=None) -> Evidence:
+def observe(evidence: Evidence, proxy_weights, tasks, progress=None, executor: Executor | None = None) -> Evidence:
     """Evidence with one more observation: the proxy is planned on its environments, and the
-    normalisers on any environment not yet seen.
+    normalisers on any environment not yet seen (`progress` and `executor`: as `plan_normalisers`).
 
     Raises:
       ValueError: on a malformed proxy or environment set. `evidence` itself is never changed.
     """
     proxy = check_proxy(evidence.world, proxy_weights)
     tasks = check_environment_set(evidence.world, tasks)
-    plans = plan_trajectories(np.tile(proxy, (len(tasks), 1)), tasks, evidence.planner, evidence.world)
-    evidence = plan_normalisers(evidence, tasks, progress=progress)
+    plans = plan_trajectories(
+        np.tile(proxy, (len(tasks), 1)), tasks, evidence.planner, evidence.world, executor=executor
+    )
+    evidence = plan_normalisers(evidence, tasks, progress=progress, executor=executor)
     observation = Observation(proxy, tasks, plans.features, plans.controls)
     return replace(evidence, observations=evidence.observations + (observation,))
 
 
-def add_feature(rng_key: jax.Array, evidence: Evidence, name: str, progress=None) -> Evidence:
+def add_feature(
+    rng_key: jax.Array, evidence: Evidence, name: str, progress=None, executor: Executor | None = None
+) -> Evidence:
     """Feature augmentation (SPEC §4): the world gains feature `name`.
 
     Old observations are re-scored with the new feature computed on their own trajectories (the old
@@ -197,7 +226,7 @@ def add_feature(rng_key: jax.Array, evidence: Evidence, name: str, progress=None
         weights = np.concatenate([o.proxy_weights, np.zeros(1, np.float32)])
         observations.append(Observation(weights, o.tasks, features, o.proxy_controls))
     fresh = new_evidence(rng_key, world, evidence.model, evidence.planner)
-    fresh = plan_normalisers(fresh, evidence.environments(), progress=progress)
+    fresh = plan_normalisers(fresh, evidence.environments(), progress=progress, executor=executor)
     return replace(fresh, observations=tuple(observations))
 
 

@@ -3,24 +3,30 @@
 `plan_trajectories` cuts a batch into fixed-size chunks (`ard_pp.plan.chunk_plan`) and hands them
 to an executor:
 
-- `LocalExecutor` (the default) runs chunks from a thread pool (compiled XLA code releases the
-  GIL); with several local JAX devices (GPUs, or host devices from
+- `LocalExecutor` (used when none is given) runs chunks from a thread pool (compiled XLA code
+  releases the GIL); with several local JAX devices (GPUs, or host devices from
   `XLA_FLAGS=--xla_force_host_platform_device_count=N`) each chunk's batch axis is sharded over
   all of them with `jax.sharding`, so the same code uses 1 CPU, 8 host devices or 8 GPUs.
 - `RayExecutor` (optional extra `ray`) fans the chunks out as Ray tasks. Each worker process keeps
   its jitted planners warm between tasks, and a task whose worker dies is retried.
 
-Every part of the project that plans (evidence normalisers, acquisition, evaluation) goes through
-`plan_trajectories`, on any world (each chunk is planned by `World.plan_chunk`), so
-`set_default_executor` or `using_executor` moves all of it at once.
+An executor is a value passed explicitly: every function that plans (`plan_trajectories`,
+`plan_product`, evidence normalisers, acquisition, evaluation, the `ard_pp.design` steps and the
+experiment runner) takes `executor=`; without one, a fresh `LocalExecutor()` plans. Nothing here
+is process-wide: `set_default_executor` and `using_executor` are deprecated shims (one release)
+that store into a `contextvars.ContextVar`, which new threads do not inherit.
+
+This module does not import `ard_pp.plan`; `ard_pp.plan` imports it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import hashlib
 import os
 import threading
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Protocol
@@ -29,7 +35,6 @@ import jax
 import numpy as np
 
 from ard_pp.env.base import World
-from ard_pp.options import add_executor_arguments  # noqa: F401  (re-exported)
 
 # One chunk: rows start:stop of the batch, run padded to `bucket` rows.
 Chunk = tuple[int, int, int]
@@ -156,16 +161,8 @@ _WORKER_PLANNERS: dict[str, tuple] = {}
 _WORKER_LOCK = threading.Lock()
 
 
-def _plan_chunk_on_worker(digest: str, definition: bytes, weights, tasks, rows: int, crash_marker: str | None):
-    """The Ray task: plan one padded chunk in a worker process.
-
-    `crash_marker` is for tests of fault tolerance: when given and the file does not exist yet,
-    the worker creates it and dies, so the first attempt of this chunk is lost and Ray retries it.
-    """
-    if crash_marker is not None and not os.path.exists(crash_marker):
-        with open(crash_marker, "w") as marker:
-            marker.write(str(os.getpid()))
-        os._exit(1)
+def _plan_chunk_on_worker(digest: str, definition: bytes, weights, tasks, rows: int):
+    """The Ray task: plan one padded chunk in a worker process."""
     with _WORKER_LOCK:
         if digest not in _WORKER_PLANNERS:
             from ray import cloudpickle
@@ -195,8 +192,6 @@ class RayExecutor:
       num_workers: chunks in flight at once; None = the cluster's CPU count.
       max_retries: how often a chunk whose worker died is retried.
       init_kwargs: more keyword arguments for `ray.init` (e.g. num_cpus for a local cluster).
-      crash_first_attempt_dir: fault injection for tests: the first attempt of chunk 0 kills its
-        worker (a marker file in this folder records that it happened).
     """
 
     name = "ray"
@@ -207,7 +202,6 @@ class RayExecutor:
         num_workers: int | None = None,
         max_retries: int = 3,
         init_kwargs: dict | None = None,
-        crash_first_attempt_dir: str | None = None,
     ):
         ray = import_ray()
         self._ray = ray
@@ -220,7 +214,6 @@ class RayExecutor:
         self.num_workers = num_workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
         self._task = ray.remote(num_cpus=1, max_retries=max_retries)(_plan_chunk_on_worker)
         self._definitions: dict[tuple, tuple[str, object]] = {}
-        self.crash_first_attempt_dir = crash_first_attempt_dir
 
     @property
     def parallelism(self) -> int:
@@ -242,21 +235,16 @@ class RayExecutor:
     def map_chunks(self, world, config, weights, tasks, chunks, on_chunk_done=None):
         ray = self._ray
         digest, definition = self._definition(world, config)
-        refs = []
-        for index, (start, stop, bucket) in enumerate(chunks):
-            marker = None
-            if self.crash_first_attempt_dir is not None and index == 0:
-                marker = os.path.join(self.crash_first_attempt_dir, f"crashed-{digest[:12]}-{start}")
-            refs.append(
-                self._task.remote(
-                    digest,
-                    definition,
-                    padded_rows(weights, start, stop, bucket),
-                    padded_rows(tasks, start, stop, bucket),
-                    stop - start,
-                    marker,
-                )
+        refs = [
+            self._task.remote(
+                digest,
+                definition,
+                padded_rows(weights, start, stop, bucket),
+                padded_rows(tasks, start, stop, bucket),
+                stop - start,
             )
+            for start, stop, bucket in chunks
+        ]
         index_of = {ref: index for index, ref in enumerate(refs)}
         pending = list(refs)
         try:
@@ -276,35 +264,61 @@ class RayExecutor:
             self._ray.shutdown()
 
 
-# --- the process-wide default --------------------------------------------------------------------
+# --- choosing the executor ----------------------------------------------------------------------
 
-_default: Executor | None = None
+# Only the deprecated shims below write this; `resolve_executor` reads it when no executor is
+# passed. A ContextVar, not a module global: each thread and asyncio task sees its own value, and
+# a new thread (a thread pool's worker, a server's compute thread) starts from the default (None)
+# unless the work is submitted with `contextvars.copy_context().run`.
+_DEPRECATED_DEFAULT: contextvars.ContextVar[Executor | None] = contextvars.ContextVar(
+    "ard_pp_deprecated_default_executor", default=None
+)
+
+_SHIM_WARNING = (
+    "{name} is deprecated and will be removed in the next release: pass executor=... to the planning "
+    "functions (plan_trajectories, design.update/propose/evaluate, run_experiment, ...) instead. It only "
+    "affects the current thread or asyncio task (a contextvars.ContextVar), not threads started elsewhere."
+)
+
+
+def resolve_executor(executor: Executor | None = None) -> Executor:
+    """The executor a planning call uses: `executor` when given; else the one a deprecated
+    `set_default_executor` / `using_executor` set in this context; else a fresh `LocalExecutor()`."""
+    if executor is not None:
+        return executor
+    deprecated = _DEPRECATED_DEFAULT.get()
+    return deprecated if deprecated is not None else LocalExecutor()
 
 
 def default_executor() -> Executor:
-    """The executor `plan_trajectories` uses when none is passed (a LocalExecutor until set)."""
-    global _default
-    if _default is None:
-        _default = LocalExecutor()
-    return _default
+    """Deprecated: what `plan_trajectories` uses without `executor=` (see `resolve_executor`)."""
+    warnings.warn(_SHIM_WARNING.format(name="default_executor"), DeprecationWarning, stacklevel=2)
+    return resolve_executor(None)
 
 
 def set_default_executor(executor: Executor | None) -> None:
-    """Route all planning in this process through `executor` (None: back to a LocalExecutor)."""
-    global _default
-    _default = executor
+    """Deprecated: plan through `executor` when no executor is passed, in this context only.
+
+    Stores into a `contextvars.ContextVar`: threads started afterwards (thread pools, a server's
+    compute threads) do not see it. Pass `executor=` explicitly instead.
+    """
+    warnings.warn(_SHIM_WARNING.format(name="set_default_executor"), DeprecationWarning, stacklevel=2)
+    _DEPRECATED_DEFAULT.set(executor)
 
 
 @contextlib.contextmanager
 def using_executor(executor: Executor) -> Iterator[Executor]:
-    """Plan through `executor` inside the block, then restore the previous default."""
-    global _default
-    previous = _default
-    _default = executor
+    """Deprecated: plan through `executor` inside the block when no executor is passed.
+
+    Same ContextVar caveat as `set_default_executor`: work handed to other threads inside the
+    block does not see it. Pass `executor=` explicitly instead.
+    """
+    warnings.warn(_SHIM_WARNING.format(name="using_executor"), DeprecationWarning, stacklevel=3)
+    token = _DEPRECATED_DEFAULT.set(executor)
     try:
         yield executor
     finally:
-        _default = previous
+        _DEPRECATED_DEFAULT.reset(token)
 
 
 def make_executor(name: str, ray_address: str | None = None, num_workers: int | None = None) -> Executor:
@@ -316,8 +330,15 @@ def make_executor(name: str, ray_address: str | None = None, num_workers: int | 
     raise ValueError(f"unknown executor {name!r}; known: local, ray")
 
 
+def executor_from_args(args) -> Executor:
+    """The executor the `--executor`, `--ray-address` and `--workers` options ask for
+    (`ard_pp.options.add_executor_arguments`); pass it on explicitly."""
+    return make_executor(args.executor, args.ray_address, args.workers)
+
+
 def configure_from_args(args) -> Executor:
-    """Build the executor the options ask for and make it the process default."""
-    executor = make_executor(args.executor, args.ray_address, args.workers)
-    set_default_executor(executor)
+    """Deprecated: `executor_from_args`, also stored as the (context-local) default."""
+    warnings.warn(_SHIM_WARNING.format(name="configure_from_args"), DeprecationWarning, stacklevel=2)
+    executor = executor_from_args(args)
+    _DEPRECATED_DEFAULT.set(executor)
     return executor

@@ -4,7 +4,8 @@ A *run* is one (seed, acquisition, mode) on one world: proxies on the world's in
 environments, then at each iteration an evaluation on the deploy sample, a proposal, its edge-case
 ratio, and the designer's proxy on the proposed environment. Runs are written to a JSON file after every iteration; an
 interrupted file is resumed by replaying the recorded environments (the simulated designer is
-seeded, so the replayed session is the one that was interrupted) and carrying on.
+seeded, so the replayed session is the one that was interrupted) and carrying on. All planning
+runs on the `executor` given (`ard_pp.executors`; a fresh `LocalExecutor()` when omitted).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from ard_pp.acquire import AcquisitionSettings
 from ard_pp.env import default_world
 from ard_pp.env.base import World
 from ard_pp.evaluate import DeployReference, build_deploy_reference, evaluate_weights
+from ard_pp.executors import Executor
 from ard_pp.infer import SIRSettings
 from ard_pp.model import ModelConfig
 
@@ -121,8 +123,10 @@ def design_config(preset: ExperimentPreset, mode: str, world: World | None = Non
     )
 
 
-def _evaluate(session: design.DesignSession, reference: DeployReference, preset: ExperimentPreset) -> dict:
-    report = design.evaluate(session, reference, num_samples=preset.num_eval_samples)
+def _evaluate(
+    session: design.DesignSession, reference: DeployReference, preset: ExperimentPreset, executor: Executor | None
+) -> dict:
+    report = design.evaluate(session, reference, num_samples=preset.num_eval_samples, executor=executor)
     return {
         "regret_posterior": report["posterior"].mean_regret,
         "regret_proxy": report["proxy"].mean_regret,
@@ -131,11 +135,11 @@ def _evaluate(session: design.DesignSession, reference: DeployReference, preset:
     }
 
 
-def _edge_case_ratio(session, task, deploy_regret: float, preset: ExperimentPreset) -> float:
+def _edge_case_ratio(session, task, deploy_regret: float, preset: ExperimentPreset, executor: Executor | None) -> float:
     samples = design.posterior_weight_samples(session, preset.num_eval_samples)
     world, planner = session.world, session.config.planner
-    on_task = build_deploy_reference(world, planner, tasks=task[None])
-    regret = evaluate_weights(samples, on_task, world, planner).mean_regret
+    on_task = build_deploy_reference(world, planner, tasks=task[None], executor=executor)
+    regret = evaluate_weights(samples, on_task, world, planner, executor=executor).mean_regret
     return float(regret / max(deploy_regret, 1e-12))
 
 
@@ -146,9 +150,10 @@ def run_one(
     previous: dict | None = None,
     on_iteration: Callable[[dict], None] | None = None,
     world: World | None = None,
+    executor: Executor | None = None,
 ) -> dict:
     """One run on `world` (the default world when None), continuing `previous` (a partial record
-    of the same run) when given.
+    of the same run) when given, planning on `executor`.
 
     Returns:
       {"spec": ..., "iterations": [...], "complete": bool}; `on_iteration` gets it after each step.
@@ -158,29 +163,30 @@ def run_one(
     config = design_config(preset, spec.mode, world)
     session = design.start_session(config, seed=spec.seed)
     for task in config.world.initial_tasks():
-        session = design.simulated_update(session, task[None])
+        session = design.simulated_update(session, task[None], executor=executor)
     record = previous or {"spec": dataclasses.asdict(spec), "iterations": [], "complete": False}
     # Replay what was recorded: the proposals' environments, answered by the seeded designer.
     for iteration in record["iterations"]:
-        session = design.simulated_update(session, np.asarray(iteration["proposed_task"], np.float32)[None])
+        proposed = np.asarray(iteration["proposed_task"], np.float32)[None]
+        session = design.simulated_update(session, proposed, executor=executor)
     for index in range(len(record["iterations"]), preset.num_iterations):
         started = time.perf_counter()
-        row = {"iteration": index, **_evaluate(session, reference, preset)}
+        row = {"iteration": index, **_evaluate(session, reference, preset, executor)}
         row["posterior_mean_log_weights"] = session.posterior.mean().tolist()
         row["posterior_sd_log_weights"] = session.posterior.sd().tolist()
         row["proxy"] = session.history[-1].proxy.tolist()
-        proposal = design.propose(session, spec.acquisition)
+        proposal = design.propose(session, spec.acquisition, executor=executor)
         task = proposal.tasks[0]
         row["proposed_task"] = task.tolist()
         row["proposal_score"] = float(proposal.scores[0])
         row["proposal_standard_error"] = float(proposal.standard_errors[0])
-        row["edge_case_ratio"] = _edge_case_ratio(session, task, row["regret_posterior"], preset)
-        session = design.simulated_update(session, task[None])
+        row["edge_case_ratio"] = _edge_case_ratio(session, task, row["regret_posterior"], preset, executor)
+        session = design.simulated_update(session, task[None], executor=executor)
         row["seconds"] = time.perf_counter() - started
         record["iterations"].append(row)
         if on_iteration is not None:
             on_iteration(record)
-    final = _evaluate(session, reference, preset)
+    final = _evaluate(session, reference, preset, executor)
     final["posterior_mean_log_weights"] = session.posterior.mean().tolist()
     final["posterior_sd_log_weights"] = session.posterior.sd().tolist()
     record["final"] = final
@@ -197,9 +203,10 @@ def run_experiment(
     resume: bool = True,
     log: Callable[[str], None] = print,
     world: World | None = None,
+    executor: Executor | None = None,
 ) -> ExperimentRecord:
-    """Run every spec on `world` (the default world when None), writing `path` (JSON) after each
-    iteration; resume from it when it exists."""
+    """Run every spec on `world` (the default world when None), planning on `executor`, writing
+    `path` (JSON) after each iteration; resume from it when it exists."""
     world = world if world is not None else default_world()
     record = ExperimentRecord(preset=dataclasses.asdict(preset), world=world.name)
     if resume and os.path.exists(path):
@@ -219,7 +226,9 @@ def run_experiment(
         os.replace(temporary, path)  # atomic: an interruption never leaves half a file
 
     log(f"planning w* on {preset.num_deploy_tasks} deploy tasks of world {world.name!r} ...")
-    reference = build_deploy_reference(world, preset.planner_config(world), num_tasks=preset.num_deploy_tasks)
+    reference = build_deploy_reference(
+        world, preset.planner_config(world), num_tasks=preset.num_deploy_tasks, executor=executor
+    )
     for number, spec in enumerate(specs, 1):
         previous = record.runs.get(spec.key)
         if previous is not None and previous.get("complete"):
@@ -237,6 +246,6 @@ def run_experiment(
                 )
 
         log(f"run {number}/{len(specs)}: {spec.key}")
-        run_one(spec, preset, reference, previous, on_iteration=progress, world=world)
+        run_one(spec, preset, reference, previous, on_iteration=progress, world=world, executor=executor)
         log(f"  done in {time.perf_counter() - started:.0f} s")
     return record

@@ -13,6 +13,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from ard_pp.env.base import World, true_weight_vector
+from ard_pp.executors import Executor
 from ard_pp.plan import plan_trajectories
 from ard_pp.render import draw_environment, figure_size
 
@@ -82,9 +83,17 @@ def plot_edge_case_ratio(runs: dict[str, dict[str, Any]], modes: list[str], path
     fig.savefig(path, dpi=110)
 
 
-def plot_proposals(run: dict[str, Any], planner: Any, path: str, max_rows: int = 6, world: World | None = None) -> None:
+def plot_proposals(
+    run: dict[str, Any],
+    planner: Any,
+    path: str,
+    max_rows: int = 6,
+    world: World | None = None,
+    executor: Executor | None = None,
+) -> None:
     """The proposed environments of a run with the plans of the posterior mean, the designer's
-    proxy (where recorded) and w*, on `world` (the default world when None).
+    proxy (where recorded) and w*, on `world` (the default world when None), planned on `executor`
+    (a fresh `LocalExecutor()` when None).
 
     Environments of worlds that draw wide (the highway) stack in one column; square ones (Lavaland)
     sit side by side, three to a row.
@@ -101,7 +110,11 @@ def plot_proposals(run: dict[str, Any], planner: Any, path: str, max_rows: int =
         plans_of["proxy"] = np.array([row["proxy"] for row in rows], np.float32)
     plans_of["true reward w*"] = np.tile(true_weight_vector(world), (len(rows), 1))
     plans = plan_trajectories(
-        np.concatenate(list(plans_of.values())), np.concatenate([tasks] * len(plans_of)), planner, world
+        np.concatenate(list(plans_of.values())),
+        np.concatenate([tasks] * len(plans_of)),
+        planner,
+        world,
+        executor=executor,
     )
     width, height = figure_size(world)
     columns = 1 if width > 1.8 * height else min(3, len(rows))

@@ -2,8 +2,14 @@
 
 `plan_trajectories` cuts a batch of any size into the fixed-size chunks the world's planner is
 compiled for (`chunk_plan`) and hands them to an executor (`ard_pp.executors`: threads and local
-devices, or Ray). Each chunk is planned by the world itself (`World.plan_chunk`): the highway with
-the MPC of `ard_pp.mpc`, Lavaland exactly by dynamic programming, a remote world over gRPC.
+devices, or Ray), passed explicitly as `executor=` (a fresh `LocalExecutor()` without one). Each
+chunk is planned by the world itself (`World.plan_chunk`): the highway with the MPC of
+`ard_pp.mpc`, Lavaland exactly by dynamic programming, a remote world over gRPC.
+
+Progress goes to the `ard_pp.plan` logger at INFO (never printed): a line when a batch starts, a
+line each time another 1/`PROGRESS_STEPS` of it is done, and one with the total time (at most
+`PROGRESS_STEPS` + 1 lines a call). The library adds no handler;
+`logging.basicConfig(level=logging.INFO)` shows them.
 
 The MPC's settings and presets (`PlannerConfig`, `PAPER`, `DEFAULT`, ...) are re-exported here
 for the highway, whose planner they configure.
@@ -11,12 +17,15 @@ for the highway, whose planner they configure.
 
 from __future__ import annotations
 
+import logging
+import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from ard_pp.env.base import World
+from ard_pp.executors import Executor, resolve_executor
 from ard_pp.mpc import (
     DEFAULT,
     MULTISTART_4,
@@ -33,6 +42,9 @@ from ard_pp.mpc import (
     starting_sequences,
 )
 from ard_pp.validation import check_same_batch, check_tasks, check_weights
+
+log = logging.getLogger(__name__)
+PROGRESS_STEPS = 8  # a planning call logs its progress in eighths: at most 7 lines between start and end
 
 
 class PlanResult(NamedTuple):
@@ -82,7 +94,7 @@ def plan_trajectories(
     config: Any = None,
     world: World | None = None,
     progress: Callable[[int, int], None] | None = None,
-    executor=None,
+    executor: Executor | None = None,
 ) -> PlanResult:
     """Plan one trajectory per (weights[i], tasks[i]) pair on `world`.
 
@@ -91,9 +103,10 @@ def plan_trajectories(
       tasks: environments (B, task_dim) (or (task_dim,)).
       config: the world's planner settings; `world.default_planner` when omitted.
       world: the world; the default world (`ard_pp.env.DEFAULT_WORLD`) when omitted.
-      progress: optional callback(done, total) called as chunks finish.
-      executor: where the chunks run (`ard_pp.executors`); the process default when omitted
-        (threads over the local devices unless `set_default_executor` chose another).
+      progress: optional callback(done, total) called as chunks finish (it may raise to cancel).
+        Progress is also logged to the `ard_pp.plan` logger at INFO.
+      executor: where the chunks run (`ard_pp.executors`); a fresh `LocalExecutor()` (threads
+        over the local devices) when omitted.
 
     Returns:
       PlanResult with NumPy arrays of batch size B.
@@ -116,27 +129,61 @@ def _world_and_planner(world: World | None, config: Any) -> tuple[World, Any]:
     return world, (config if config is not None else world.default_planner)
 
 
-def _plan_checked(weights: np.ndarray, tasks: np.ndarray, config, world: World, progress, executor) -> PlanResult:
+def build_progress_fn(
+    world: World, total: int, progress: Callable[[int, int], None] | None = None, num_chunks: int | None = None
+) -> tuple[Callable[[int, int], None], Callable[[], None]]:
+    """Logging for one planning call of `total` pairs on `world`: logs its start line at once and
+    returns (on_progress(done, total), finish()).
+
+    `on_progress` logs a line when `done` passes the next 1/`PROGRESS_STEPS` of the batch (not at
+    the end: `finish` has that line, with the total time), then calls `progress`.
+    """
+    started = time.perf_counter()
+    chunks = f" in {num_chunks} chunk{'s' if num_chunks != 1 else ''}" if num_chunks is not None else ""
+    log.info("planning %d pairs on %s%s", total, world.name, chunks)
+    reported = 0
+
+    def on_progress(done: int, of: int) -> None:
+        nonlocal reported
+        step = done * PROGRESS_STEPS // max(of, 1)
+        if step > reported and done < of:
+            reported = step
+            log.info("planning %d pairs on %s: %d/%d", of, world.name, done, of)
+        if progress is not None:
+            progress(done, of)
+
+    def finish() -> None:
+        log.info("planned %d pairs on %s in %.1f s", total, world.name, time.perf_counter() - started)
+
+    return on_progress, finish
+
+
+def _plan_checked(
+    weights: np.ndarray, tasks: np.ndarray, config, world: World, progress, executor: Executor | None
+) -> PlanResult:
     """`plan_trajectories` on arrays already checked against the world (no second validation)."""
+    batch_size = len(weights)
     if callable(getattr(world, "plan_batch", None)):
         # A world that cuts batches itself (a remote world: into messages).
-        return _result(world, world.plan_batch(config, weights, tasks, progress))
-    from ard_pp.executors import default_executor
-
-    executor = executor or default_executor()
-    batch_size = len(weights)
+        on_progress, finish = build_progress_fn(world, batch_size, progress)
+        result = _result(world, world.plan_batch(config, weights, tasks, on_progress))
+        finish()
+        return result
+    executor = resolve_executor(executor)
     chunks = chunk_plan(batch_size, tuple(config.chunk_sizes), executor.pieces_for(config))
+    on_progress, finish = build_progress_fn(world, batch_size, progress, len(chunks))
     done_rows = 0
 
     def on_chunk_done(index: int) -> None:
         nonlocal done_rows
         start, stop, _ = chunks[index]
         done_rows += stop - start
-        if progress is not None:
-            progress(done_rows, batch_size)
+        on_progress(done_rows, batch_size)
 
     parts = executor.map_chunks(world, config, weights, tasks, chunks, on_chunk_done)
-    return _result(world, [np.concatenate(column) for column in zip(*parts)])
+    result = _result(world, [np.concatenate(column) for column in zip(*parts)])
+    finish()
+    return result
 
 
 def _result(world: World, outputs) -> PlanResult:
@@ -151,7 +198,7 @@ def plan_product(
     config: Any = None,
     world: World | None = None,
     progress: Callable[[int, int], None] | None = None,
-    executor=None,
+    executor: Executor | None = None,
     task_major: bool = True,
 ) -> PlanResult:
     """Plan every (weights p, environment c) pair of P weight vectors and C environments.
@@ -171,7 +218,9 @@ def plan_product(
     tasks = check_tasks(world, tasks)
     num_weights, num_tasks = len(weights), len(tasks)
     if callable(getattr(world, "plan_product", None)):
-        outputs = [np.asarray(x) for x in world.plan_product(config, weights, tasks, progress)]
+        on_progress, finish = build_progress_fn(world, num_weights * num_tasks, progress)
+        outputs = [np.asarray(x) for x in world.plan_product(config, weights, tasks, on_progress)]
+        finish()
         if not task_major:
             order = (np.arange(num_tasks)[None, :] * num_weights + np.arange(num_weights)[:, None]).reshape(-1)
             outputs = [x[order] for x in outputs]
@@ -190,11 +239,13 @@ __all__ = [
     "MULTISTART_7",
     "PAPER",
     "PRESETS",
+    "PROGRESS_STEPS",
     "SCREENED",
     "SCREENED_FAST",
     "PlanResult",
     "PlannerConfig",
     "build_multistart_solve_fn",
+    "build_progress_fn",
     "build_solve_fn",
     "build_trajectory_fn",
     "chunk_plan",

@@ -28,7 +28,7 @@ import time
 
 import jax
 import numpy as np
-from common import add_planner_arguments, emit, planner_from_args, world_from_args
+from common import add_planner_arguments, emit, executor_from_args, planner_from_args, world_from_args
 
 from ard_pp import diagnostics
 from ard_pp.env import true_weight_vector
@@ -144,7 +144,7 @@ def effective_size(posterior) -> float:
     return float(np.min(diagnostics.ess_bulk(posterior)))
 
 
-def gather_evidence(world, model, planner, num_observations: int, progress: bool):
+def gather_evidence(world, model, planner, num_observations: int, progress: bool, executor=None):
     """Evidence snapshots after each simulated observation (independent mode: newest env only)."""
     devel = world.devel_tasks()
     rng = np.random.default_rng(SEED)
@@ -153,16 +153,16 @@ def gather_evidence(world, model, planner, num_observations: int, progress: bool
     snapshots = []
     for i in range(num_observations):
         environments = environment_set(evidence, tasks[i : i + 1])
-        evidence = plan_normalisers(evidence, environments)
+        evidence = plan_normalisers(evidence, environments, executor=executor)
         proxy = simulated_proxy(jax.random.key(SEED + i), evidence, environments, true_weight_vector(world))
-        evidence = observe(evidence, proxy, environments)
+        evidence = observe(evidence, proxy, environments, executor=executor)
         snapshots.append(evidence)
         if progress:
             print(f"  observation {i + 1}/{num_observations} gathered", file=sys.stderr, flush=True)
     return snapshots, tasks
 
 
-def update_time(snapshots, tasks, backend: str, settings, model, features) -> dict:
+def update_time(snapshots, tasks, backend: str, settings, model, features, executor=None) -> dict:
     """Seconds to take in the next observation: plan its environment for the normalisers and the
     proxy, then update the belief (SIR from the previous posterior, SMC from scratch)."""
     base = snapshots[1]
@@ -171,9 +171,9 @@ def update_time(snapshots, tasks, backend: str, settings, model, features) -> di
     infer(backend, jax.random.key(1), snapshots[2].data(), model, features, settings, previous)
     started = time.perf_counter()
     environments = environment_set(base, tasks[5:6])
-    evidence = plan_normalisers(base, environments)
+    evidence = plan_normalisers(base, environments, executor=executor)
     proxy = simulated_proxy(jax.random.key(99), evidence, environments, true_weight_vector(base.world))
-    evidence = observe(evidence, proxy, environments)
+    evidence = observe(evidence, proxy, environments, executor=executor)
     planned = time.perf_counter() - started
     infer(backend, jax.random.key(2), evidence.data(), model, features, settings, previous)
     total = time.perf_counter() - started
@@ -193,6 +193,7 @@ def main() -> int:
     args = parser.parse_args()
     world = world_from_args(args)
     planner = planner_from_args(args, world)
+    executor = executor_from_args(args)
     checkpoints = [int(c) for c in args.checkpoints.split(",")]
 
     model = ModelConfig(num_normalisers=args.normalisers)
@@ -203,7 +204,7 @@ def main() -> int:
     num_gathered = max(checkpoints + [4])
     log(f"gathering {num_gathered} simulated observations (K = {args.normalisers}) ...")
     started = time.perf_counter()
-    snapshots, tasks = gather_evidence(world, model, planner, num_gathered, progress=True)
+    snapshots, tasks = gather_evidence(world, model, planner, num_gathered, progress=True, executor=executor)
     gathering_s = time.perf_counter() - started
 
     repeats = args.repeats or (2 if args.quick else 3)
@@ -253,7 +254,7 @@ def main() -> int:
 
     log("belief-update time of a new observation ...")
     updates = {
-        name: update_time(snapshots, tasks, backend, settings, model, features)
+        name: update_time(snapshots, tasks, backend, settings, model, features, executor)
         for name, (backend, settings) in backends(args.quick).items()
         if backend in ("sir", "smc")  # the sequential rows are SIR updates too
     }

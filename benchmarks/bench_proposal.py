@@ -16,7 +16,7 @@ import time
 
 import jax
 import numpy as np
-from common import add_planner_arguments, emit, planner_from_args, world_from_args
+from common import add_planner_arguments, emit, executor_from_args, planner_from_args, world_from_args
 
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
@@ -38,6 +38,7 @@ def main() -> int:
     args = parser.parse_args()
     world = world_from_args(args)
     planner = planner_from_args(args, world)
+    executor = executor_from_args(args)
 
     config = design.DesignConfig(
         world=world,
@@ -49,15 +50,15 @@ def main() -> int:
     )
     session = design.start_session(config, seed=0)
     for task in world.initial_tasks():
-        session = design.simulated_update(session, task[None])
+        session = design.simulated_update(session, task[None], executor=executor)
 
     started = time.perf_counter()
-    design.propose(session, "max_info", seed=0)
+    design.propose(session, "max_info", seed=0, executor=executor)
     first = time.perf_counter() - started
     times = []
     for repeat in range(args.repeats):
         started = time.perf_counter()
-        proposal = design.propose(session, "max_info", seed=repeat + 1)
+        proposal = design.propose(session, "max_info", seed=repeat + 1, executor=executor)
         times.append(time.perf_counter() - started)
     seconds = float(np.median(times))
     distinct = int(len(np.unique(session.posterior.resample(jax.random.key(0), args.particles), axis=0)))

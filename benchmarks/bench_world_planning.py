@@ -15,7 +15,7 @@ import time
 
 import jax
 import numpy as np
-from common import add_planner_arguments, emit, planner_from_args, world_from_args
+from common import add_planner_arguments, emit, executor_from_args, planner_from_args, world_from_args
 
 from ard_pp.model import ModelConfig, sample_prior
 from ard_pp.plan import plan_trajectories
@@ -45,17 +45,18 @@ def main() -> int:
     args = parser.parse_args()
     world = world_from_args(args)
     planner = planner_from_args(args, world)
+    executor = executor_from_args(args)
 
     rng = np.random.default_rng(0)
     devel = world.devel_tasks()
     tasks = devel[rng.choice(len(devel), args.batch, replace=len(devel) < args.batch)]
     weights = np.exp(np.asarray(sample_prior(jax.random.key(0), args.batch, len(world.features), ModelConfig())))
 
-    first, batched = timed(lambda: plan_trajectories(weights, tasks, planner, world), args.repeats)
+    first, batched = timed(lambda: plan_trajectories(weights, tasks, planner, world, executor=executor), args.repeats)
 
     def singles():
         for i in range(args.singles):
-            plan_trajectories(weights[i], tasks[i], planner, world)
+            plan_trajectories(weights[i], tasks[i], planner, world, executor=executor)
 
     first_single, single = timed(singles, 1)
     report = {

@@ -20,9 +20,9 @@ def emit(report: dict, out: str | None, as_json: bool, table: Callable[[], None]
 
 def add_planner_arguments(parser) -> None:
     """`--world`, `--planner` (one of the world's presets), `--chunk-sizes` (e.g. 1,256,4096 for a
-    GPU) and the executor options."""
+    GPU) and the executor options (`executor_from_args` builds the executor they ask for)."""
     from ard_pp.env import DEFAULT_WORLD
-    from ard_pp.executors import add_executor_arguments
+    from ard_pp.options import add_executor_arguments
 
     parser.add_argument("--world", default=DEFAULT_WORLD, help="an installed world (`ard worlds`)")
     parser.add_argument("--planner", default=None, help="one of the world's planner presets (default: its default)")
@@ -48,15 +48,19 @@ def world_from_args(args):
     return make_world(args.world)
 
 
+def executor_from_args(args):
+    """The executor `--executor`, `--ray-address` and `--workers` ask for: pass it to every planning call."""
+    from ard_pp.executors import executor_from_args as build
+
+    return build(args)
+
+
 def planner_from_args(args, world=None):
     """The planner preset the options name on the world (`--world` unless given), with their
-    buckets; also sets up the executor they ask for."""
-    from ard_pp.executors import configure_from_args
-
+    buckets (the executor is `executor_from_args`, passed explicitly)."""
     world = world if world is not None else world_from_args(args)
     presets = world.planner_presets
     if args.planner is not None and args.planner not in presets:
         raise SystemExit(f"unknown planner {args.planner!r} on world {world.name!r}; known: {sorted(presets)}")
-    configure_from_args(args)
     planner = presets[args.planner] if args.planner is not None else world.default_planner
     return with_chunk_sizes(planner, args.chunk_sizes)

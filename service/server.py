@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import os
 import signal
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -27,16 +26,14 @@ log = logging.getLogger("ard.service")
 def use_compilation_cache(directory: str | None) -> None:
     """Keep JAX's compiled functions in `directory` across restarts (None: no persistent cache).
 
-    A server process owns its JAX settings, so it may set them (the library never does).
+    A server process owns its JAX settings, so it may set them (the library never does on its own:
+    `ard_pp.enable_compilation_cache` is called explicitly, here).
     """
     if not directory:
         return
-    import jax
+    from ard_pp.compilation_cache import enable_compilation_cache
 
-    os.makedirs(directory, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", directory)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    enable_compilation_cache(directory)
 
 
 async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, Storage, asyncio.Future | None]:
@@ -47,10 +44,11 @@ async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, 
         ("grpc.max_send_message_length", max(settings.max_message_bytes, 64 * 1024 * 1024)),
         ("grpc.so_reuseport", 0),  # a port in use is an error, not a second server sharing it
     ]
-    if settings.planner_executor != "local":
-        from ard_pp.executors import make_executor, set_default_executor
+    from ard_pp.executors import make_executor
 
-        set_default_executor(make_executor(settings.planner_executor, settings.ray_address))
+    # Where planning runs, handed to the session manager and from it to every planning call made on
+    # the compute threads (explicitly: nothing process-wide is set).
+    planning_executor = make_executor(settings.planner_executor, settings.ray_address)
     server = grpc.aio.server(options=options)
     storage = Storage(settings.db)
     executor = ThreadPoolExecutor(max_workers=settings.workers, thread_name_prefix="ard-compute")
@@ -59,7 +57,7 @@ async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, 
         with open(settings.world_tls_ca, "rb") as handle:
             root_certificates = handle.read()
     worlds = WorldCatalog(tuple(settings.allowed_world_endpoints), settings.world_token, root_certificates)
-    manager = SessionManager(storage, executor, worlds)
+    manager = SessionManager(storage, executor, worlds, planning_executor=planning_executor)
     ard_pb2_grpc.add_RewardDesignServiceServicer_to_server(
         RewardDesignServicer(manager, Authenticator(settings.tokens)), server
     )
@@ -78,7 +76,7 @@ async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, 
     await health_servicer.set("", health_pb2.HealthCheckResponse.SERVING)
     if settings.warmup:
         await health_servicer.set(SERVICE_NAME, health_pb2.HealthCheckResponse.NOT_SERVING)
-        warming = asyncio.get_running_loop().run_in_executor(executor, _warm_up)
+        warming = asyncio.get_running_loop().run_in_executor(executor, _warm_up, planning_executor)
 
         async def ready() -> None:
             try:
@@ -92,7 +90,7 @@ async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, 
     return server, port, storage, None
 
 
-def _warm_up() -> None:
+def _warm_up(planning_executor) -> None:
     import numpy as np
 
     from ard_pp.env import default_world, true_weight_vector
@@ -100,7 +98,8 @@ def _warm_up() -> None:
 
     world = default_world()
     tasks = world.initial_tasks()
-    plan_trajectories(np.tile(true_weight_vector(world), (len(tasks), 1)), tasks, None, world)
+    weights = np.tile(true_weight_vector(world), (len(tasks), 1))
+    plan_trajectories(weights, tasks, None, world, executor=planning_executor)
 
 
 async def serve(settings: ServerSettings) -> None:

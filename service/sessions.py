@@ -6,7 +6,8 @@ dropped to bound memory (`max_states`), it comes back from that snapshot, or, wh
 read, by replaying the stored updates: every random draw derives from the session seed and
 version, so either way it is the session that was acknowledged, and proposes the same
 environments. Updates of one session are serialised by its lock; different sessions run
-concurrently.
+concurrently. Every planning call on the compute threads is given the manager's planning executor
+(`ard_pp.executors`) explicitly.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ from ard_pp import design
 from ard_pp.env import can_draw
 from ard_pp.evaluate import DeployReference, build_deploy_reference, evaluate_weights
 from ard_pp.evidence import task_key
+from ard_pp.executors import Executor as PlanningExecutor
+from ard_pp.executors import LocalExecutor
 from ard_pp.infer import Posterior
 from ard_pp.plan import plan_trajectories
 from ard_pp.render import render_environment_png
@@ -98,13 +101,20 @@ def request_hash(spec: UpdateSpec) -> str:
 
 
 class SessionManager:
-    """Every session of this server, backed by `storage`, computing on `executor`."""
+    """Every session of this server, backed by `storage`, computing on the threads of `executor`,
+    planning through `planning_executor` (`ard_pp.executors`; a LocalExecutor when None)."""
 
     def __init__(
-        self, storage: Storage, executor: Executor, worlds: WorldCatalog | None = None, max_states: int = 64
+        self,
+        storage: Storage,
+        executor: Executor,
+        worlds: WorldCatalog | None = None,
+        max_states: int = 64,
+        planning_executor: PlanningExecutor | None = None,
     ) -> None:
         self.storage = storage
         self.executor = executor
+        self.planning_executor = planning_executor if planning_executor is not None else LocalExecutor()
         self.worlds = worlds if worlds is not None else WorldCatalog()
         self.max_states = max_states
         self._recent: OrderedDict[str, LiveSession] = OrderedDict()
@@ -218,12 +228,12 @@ class SessionManager:
             state = self._apply(state, UpdateSpec(**stored.request))
         return state
 
-    @staticmethod
-    def _apply(state: design.DesignSession, spec: UpdateSpec) -> design.DesignSession:
+    def _apply(self, state: design.DesignSession, spec: UpdateSpec) -> design.DesignSession:
+        executor = self.planning_executor
         if spec.add_feature:
-            state = design.add_feature(state, spec.add_feature, reinfer=False)
+            state = design.add_feature(state, spec.add_feature, reinfer=False, executor=executor)
         proxy = weights_by_name(state.world, spec.proxy)
-        return design.update(state, proxy, np.array(spec.tasks, np.float32))
+        return design.update(state, proxy, np.array(spec.tasks, np.float32), executor=executor)
 
     # --- updates ----------------------------------------------------------------------------------
 
@@ -315,7 +325,13 @@ class SessionManager:
 
             proposal = await self._run(
                 lambda: design.propose(
-                    state, spec.acquisition, spec.top_k, spec.num_candidates, spec.seed, progress=progress
+                    state,
+                    spec.acquisition,
+                    spec.top_k,
+                    spec.num_candidates,
+                    spec.seed,
+                    progress=progress,
+                    executor=self.planning_executor,
                 )
             )
             new = live.register(proposal.tasks)
@@ -339,7 +355,9 @@ class SessionManager:
         with self._references_lock:
             if key not in self._references:
                 world = self.worlds.resolve(world_name)
-                self._references[key] = build_deploy_reference(world, world.default_planner, num_tasks=num_tasks)
+                self._references[key] = build_deploy_reference(
+                    world, world.default_planner, num_tasks=num_tasks, executor=self.planning_executor
+                )
             return self._references[key]
 
     async def evaluate(self, owner: str, session_id: str, spec: EvaluateSpec):
@@ -348,16 +366,19 @@ class SessionManager:
             state = await self.materialise(live)
 
         def compute():
-            world, planner = state.world, state.config.planner
+            world, planner, executor = state.world, state.config.planner, self.planning_executor
             vectors = [(label, weights_by_name(world, weights)) for label, weights in spec.weights]
             if spec.tasks:
-                reference = build_deploy_reference(world, planner, tasks=np.array(spec.tasks, np.float32))
+                tasks = np.array(spec.tasks, np.float32)
+                reference = build_deploy_reference(world, planner, tasks=tasks, executor=executor)
             else:
                 reference = self.reference(world.name, spec.num_deploy_tasks)
-            results = [(label, evaluate_weights(v[None], reference, world, planner)) for label, v in vectors]
+            results = [
+                (label, evaluate_weights(v[None], reference, world, planner, executor=executor)) for label, v in vectors
+            ]
             if spec.num_posterior_samples:
                 samples = design.posterior_weight_samples(state, spec.num_posterior_samples)
-                results.append(("posterior", evaluate_weights(samples, reference, world, planner)))
+                results.append(("posterior", evaluate_weights(samples, reference, world, planner, executor=executor)))
             return results, len(reference.tasks)
 
         if spec.num_posterior_samples and state.posterior is None:
@@ -393,7 +414,11 @@ class SessionManager:
             trajectories = {}
             if vectors:
                 plans = plan_trajectories(
-                    np.array(vectors), np.tile(np.asarray(task, np.float32), (len(vectors), 1)), None, world
+                    np.array(vectors),
+                    np.tile(np.asarray(task, np.float32), (len(vectors), 1)),
+                    None,
+                    world,
+                    executor=self.planning_executor,
                 )
                 trajectories = {label or f"weights {i}": plans.states[i] for i, (label, _) in enumerate(weights)}
             return render_environment_png(np.asarray(task, np.float32), trajectories, title=title or None, world=world)

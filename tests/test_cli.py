@@ -45,6 +45,26 @@ def test_demo_on_lavaland(tmp_path, capsys):
     assert "assisted design on 'lavaland'" in capsys.readouterr().out
 
 
+def test_demo_plans_everything_on_the_executor_its_flags_ask_for(tmp_path, monkeypatch):
+    """`--workers 2` builds one LocalExecutor(num_threads=2), passed explicitly to every planning
+    call of the demo (initial environments, deploy reference, updates, proposals, evaluation,
+    pictures): no other executor plans anything."""
+    from ard_pp.executors import LocalExecutor
+
+    used = []
+    original = LocalExecutor.map_chunks
+
+    def recording(self, *args, **kwargs):
+        used.append(self)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(LocalExecutor, "map_chunks", recording)
+    argv = ["demo", "--world", "lavaland", "--preset", "tiny", "--iterations", "1", "--acquisitions", "random"]
+    assert main([*argv, "--workers", "2", "--out", str(tmp_path)]) == 0
+    assert len(used) > 10 and len({id(executor) for executor in used}) == 1
+    assert used[0].num_threads == 2
+
+
 def test_demo_refuses_a_planner_the_world_does_not_have(tmp_path):
     import pytest
 

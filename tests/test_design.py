@@ -93,3 +93,39 @@ def test_feature_augmentation_in_a_session(loop):
     assert augmented.evidence.normaliser_log_weights.shape == (300, 7)
     assert augmented.evidence.num_observations == 4
     assert design.propose(augmented).tasks.shape == (1, 6)
+
+
+def test_an_update_and_a_proposal_report_their_progress_through_logging(caplog):
+    """The long parts of a session (the normalisers' planning, the proposal's scoring) say what they
+    plan and how long it took on the ard_pp loggers at INFO; nothing is printed."""
+    import logging
+    import re
+
+    from ard_pp.env.lavaland import LavalandWorld
+
+    world = LavalandWorld()
+    config = design.DesignConfig(
+        world=world,
+        model=ModelConfig(num_normalisers=40),
+        backend_settings=SIRSettings(num_particles=300, rejuvenation_steps=1),
+        acquisition=AcquisitionSettings(num_candidates=4, num_particles=8),
+    )
+    caplog.set_level(logging.INFO, logger="ard_pp")
+    session = design.update(design.start_session(config, seed=0), np.ones(4, np.float32), world.initial_tasks()[:1])
+    design.propose(session, "max_info")
+    lines = {(r.name, r.getMessage()) for r in caplog.records}
+    assert ("ard_pp.evidence", "planning the 40 normalisers on 1 new environment(s) of lavaland: 40 plans") in lines
+    assert any(
+        name == "ard_pp.evidence" and re.fullmatch(r"normalisers planned on 1 environment\(s\) in \d+\.\d s", m)
+        for name, m in lines
+    )
+    scoring = [m for name, m in lines if name == "ard_pp.acquire"]
+    assert any(
+        re.fullmatch(
+            r"scoring 4 candidate environments by max_info with 8 posterior particles \(\d+ distinct\): \d+ plans", m
+        )
+        for m in scoring
+    ), scoring
+    assert any(re.fullmatch(r"scored 4 candidates by max_info in \d+\.\d s: best .+ ± .+", m) for m in scoring), scoring
+    # ... and the planning underneath reports its own lines: the normalisers' 40 pairs among them.
+    assert any(name == "ard_pp.plan" and m.startswith("planning 40 pairs on lavaland in ") for name, m in lines)

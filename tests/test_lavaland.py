@@ -192,6 +192,6 @@ def test_planning_under_jit_compiles_once_per_bucket():
     world = LavalandWorld()
     tasks = world.devel_tasks()[:20]
     plan_trajectories(np.ones((20, 4), np.float32), tasks, world=world)
-    before = lv._plan_chunk._cache_size()
+    before = lv.compiled_chunk_count()
     plan_trajectories(np.ones((13, 4), np.float32) * 2, tasks[:13], world=world)
-    assert lv._plan_chunk._cache_size() == before
+    assert lv.compiled_chunk_count() == before

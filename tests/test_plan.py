@@ -1,6 +1,8 @@
 """The batched MPC planner of SPEC §3: structure, batching, compilation, quality and bad input."""
 
 import dataclasses
+import logging
+import re
 
 import jax
 import jax.numpy as jnp
@@ -130,6 +132,63 @@ def test_progress_reports_reach_the_total(pairs):
     plan_trajectories(*pairs, PAPER, progress=lambda done, total: seen.append((done, total)))
     assert seen[-1] == (5, 5)
     assert [d for d, _ in seen] == sorted(d for d, _ in seen)
+
+
+def plan_records(caplog) -> list[str]:
+    return [r.getMessage() for r in caplog.records if r.name == "ard_pp.plan" and r.levelno == logging.INFO]
+
+
+def test_planning_logs_its_start_its_progress_and_its_time(caplog):
+    """40 pairs in 5 chunks of 8 on one thread: a start line, a line each time another eighth of
+    the batch is done (8, 16, 24, 32 of 40; the end has its own line), the total time; the
+    progress callback still hears every chunk."""
+    from ard_pp.env.lavaland import ExactPlanner, LavalandWorld
+    from ard_pp.executors import LocalExecutor
+
+    world = LavalandWorld()
+    tasks = world.devel_tasks()[:40]
+    seen = []
+    caplog.set_level(logging.INFO, logger="ard_pp")
+    plan_trajectories(
+        np.ones((40, 4), np.float32),
+        tasks,
+        ExactPlanner(chunk_sizes=(1, 8)),
+        world,
+        progress=lambda done, total: seen.append(done),
+        executor=LocalExecutor(num_threads=1),
+    )
+    lines = plan_records(caplog)
+    assert lines[0] == "planning 40 pairs on lavaland in 5 chunks"
+    assert lines[1:-1] == [f"planning 40 pairs on lavaland: {done}/40" for done in (8, 16, 24, 32)]
+    assert re.fullmatch(r"planned 40 pairs on lavaland in \d+\.\d s", lines[-1]), lines[-1]
+    assert seen == [8, 16, 24, 32, 40]
+
+
+def test_a_planning_call_logs_at_most_ten_lines_however_many_chunks(caplog):
+    from ard_pp.env.lavaland import ExactPlanner, LavalandWorld
+    from ard_pp.plan import PROGRESS_STEPS
+
+    world = LavalandWorld()
+    tasks = world.devel_tasks()[:300]
+    caplog.set_level(logging.INFO, logger="ard_pp")
+    plan_trajectories(np.ones((300, 4), np.float32), tasks, ExactPlanner(chunk_sizes=(1,)), world)
+    lines = plan_records(caplog)
+    progress = [line for line in lines if line.startswith("planning 300 pairs on lavaland: ")]
+    assert len(lines) <= 10 and len(progress) == PROGRESS_STEPS - 1, lines
+    done = [int(line.rsplit(" ", 1)[1].split("/")[0]) for line in progress]
+    assert done == sorted(done) and all(d < 300 for d in done)
+
+
+def test_planning_logs_nothing_unless_asked(caplog):
+    """Library loggers only: at the default WARNING level nothing of planning is emitted."""
+    from ard_pp.env.lavaland import LavalandWorld
+
+    world = LavalandWorld()
+    caplog.set_level(logging.WARNING)
+    plan_trajectories(np.ones((3, 4), np.float32), world.devel_tasks()[:3], world=world)
+    assert not [r for r in caplog.records if r.name.startswith("ard_pp")]
+    for name in ("ard_pp", "ard_pp.plan", "ard_pp.evidence", "ard_pp.acquire"):  # no handler, no level set
+        assert not logging.getLogger(name).handlers and logging.getLogger(name).level == logging.NOTSET
 
 
 @pytest.mark.parametrize(

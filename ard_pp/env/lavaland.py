@@ -20,7 +20,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property, partial
-from typing import Any
+from typing import Any, cast
 
 import jax
 import jax.numpy as jnp
@@ -384,6 +384,13 @@ def plan_one(world: LavalandWorld, weights: jax.Array, task: jax.Array) -> WalkA
 @partial(jax.jit, static_argnums=0)
 def _plan_chunk(world: LavalandWorld, weights: jax.Array, tasks: jax.Array) -> WalkArrays:
     return jax.vmap(partial(plan_one, world))(weights, tasks)
+
+
+def compiled_chunk_count() -> int:
+    """How many (world, bucket) variants of Lavaland's exact chunk planner have been compiled so far."""
+    # `_cache_size` is jax's private count, absent from the `JitWrapped` type.
+    count: int = cast(Any, _plan_chunk)._cache_size()
+    return count
 
 
 @partial(jax.jit, static_argnums=0)
