@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow bench lint clean protos protos-check serve
+.PHONY: demo test test-slow bench lint typecheck clean protos protos-check serve
 
 $(STAMP): pyproject.toml constraints.txt
 	@PY=$$(./scripts/find-python) || exit 1; \
@@ -23,8 +23,10 @@ $(NODE_STAMP): clients/node/package.json clients/node/package-lock.json
 	cd clients/node && npm ci --no-audit --no-fund --loglevel=error
 	@touch $(NODE_STAMP)
 
-# Two workers, one test file each at a time (files share their compiled functions and servers).
+# The type check first; then two workers, one test file each at a time (files share their compiled
+# functions and servers).
 test: $(STAMP) $(NODE_STAMP)
+	./scripts/typecheck
 	$(BIN)/python -m pytest -m "not slow" -q -n 2 --dist loadfile
 
 test-slow: $(STAMP)
@@ -35,6 +37,10 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+
+# mypy: strict on ard_pp, and on ard_pp_service (service/) but for its generated code (pyproject.toml).
+typecheck: $(STAMP)
+	./scripts/typecheck
 
 serve: $(STAMP)
 	$(BIN)/ard serve

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ard_pp.env import World
 from ard_pp.validation import check_tasks, weights_by_name
 from ard_pp_service.errors import InvalidArgument, invalid_input
 from ard_pp_service.schemas import ProposeSpec, UpdateSpec
 
 
-def check_update(world, spec: UpdateSpec) -> None:
+def check_update(world: World, spec: UpdateSpec) -> None:
     """InvalidArgument unless the proxy and environments fit the session's world (after add_feature)."""
     with invalid_input():
         if spec.add_feature:
@@ -20,7 +21,7 @@ def check_update(world, spec: UpdateSpec) -> None:
         check_tasks(world, np.array(spec.tasks, np.float32), "environments")
 
 
-def check_proposal(world, spec: ProposeSpec) -> None:
+def check_proposal(world: World, spec: ProposeSpec) -> None:
     """InvalidArgument where the session's world cannot serve the proposal asked for."""
     if spec.acquisition == "difficult" and not callable(getattr(world, "difficulty", None)):
         raise InvalidArgument(

@@ -10,7 +10,8 @@ with ArdClient("127.0.0.1:50051") as client:
 from __future__ import annotations
 
 import uuid
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from typing import Any, Protocol
 
 import grpc
 from grpc_health.v1 import health_pb2, health_pb2_grpc
@@ -20,6 +21,16 @@ from ard_pp_service.ard.v1 import ard_pb2_grpc
 from ard_pp_service.enums import ACQUISITIONS, BACKENDS, MODES, to_wire
 
 
+class ProposalStream(Protocol):
+    """The ProposeEnvironment call: its events, and `cancel()` (grpc ships no type information)."""
+
+    def __iter__(self) -> Iterator[pb.ProposeEnvironmentResponse]: ...
+
+    def __next__(self) -> pb.ProposeEnvironmentResponse: ...
+
+    def cancel(self) -> bool: ...
+
+
 def field_violations(error: grpc.RpcError) -> list[tuple[str, str]]:
     """The (field, description) pairs of an INVALID_ARGUMENT's google.rpc.BadRequest ([] if none)."""
     from google.rpc import error_details_pb2, status_pb2
@@ -27,7 +38,7 @@ def field_violations(error: grpc.RpcError) -> list[tuple[str, str]]:
     for key, value in error.trailing_metadata() or ():
         if key == "grpc-status-details-bin":
             status = status_pb2.Status.FromString(value)
-            rows = []
+            rows: list[tuple[str, str]] = []
             for detail in status.details:
                 bad_request = error_details_pb2.BadRequest()
                 if detail.Unpack(bad_request):
@@ -69,7 +80,7 @@ class ArdClient:
     def __enter__(self) -> ArdClient:
         return self
 
-    def __exit__(self, *_) -> None:
+    def __exit__(self, *_: object) -> None:
         self.close()
 
     def close(self) -> None:
@@ -79,9 +90,9 @@ class ArdClient:
         response = health_pb2_grpc.HealthStub(self.channel).Check(
             health_pb2.HealthCheckRequest(service=""), timeout=timeout
         )
-        return response.status == health_pb2.HealthCheckResponse.SERVING
+        return bool(response.status == health_pb2.HealthCheckResponse.SERVING)
 
-    def create_session(self, timeout: float | None = None, **config) -> pb.Session:
+    def create_session(self, timeout: float | None = None, **config: Any) -> pb.Session:
         """Create a session; `config` holds SessionConfig fields (backend and mode also as names:
         backend="smc", mode="joint")."""
         environments = [pb.Environment(task=list(t)) for t in config.pop("initial_environments", [])]
@@ -90,19 +101,22 @@ class ArdClient:
         if "mode" in config:
             config["mode"] = to_wire(MODES, config["mode"], "mode")
         request = pb.CreateSessionRequest(config=pb.SessionConfig(initial_environments=environments, **config))
-        return self.stub.CreateSession(request, metadata=self.metadata, timeout=timeout).session
+        response: pb.CreateSessionResponse = self.stub.CreateSession(request, metadata=self.metadata, timeout=timeout)
+        return response.session
 
     def get_session(self, session_id: str, timeout: float | None = None) -> pb.Session:
-        return self.stub.GetSession(
+        response: pb.GetSessionResponse = self.stub.GetSession(
             pb.GetSessionRequest(session_id=session_id), metadata=self.metadata, timeout=timeout
-        ).session
+        )
+        return response.session
 
     def list_sessions(self, timeout: float | None = None, page_size: int = 0) -> list[pb.Session]:
         """Every session visible to this client's token (all pages)."""
-        sessions, token = [], ""
+        sessions: list[pb.Session] = []
+        token = ""
         while True:
             request = pb.ListSessionsRequest(page_size=page_size, page_token=token)
-            page = self.stub.ListSessions(request, metadata=self.metadata, timeout=timeout)
+            page: pb.ListSessionsResponse = self.stub.ListSessions(request, metadata=self.metadata, timeout=timeout)
             sessions.extend(page.sessions)
             token = page.next_page_token
             if not token:
@@ -130,7 +144,8 @@ class ArdClient:
         )
         if expected_version is not None:
             request.expected_version = expected_version
-        return self.stub.UpdateBelief(request, metadata=self.metadata, timeout=timeout)
+        response: pb.UpdateBeliefResponse = self.stub.UpdateBelief(request, metadata=self.metadata, timeout=timeout)
+        return response
 
     def propose_environment_stream(
         self,
@@ -140,7 +155,7 @@ class ArdClient:
         top_k: int = 1,
         seed: int | None = None,
         timeout: float | None = None,
-    ):
+    ) -> ProposalStream:
         """The raw event stream (a cancellable grpc call: `.cancel()`)."""
         request = pb.ProposeEnvironmentRequest(
             session_id=session_id,
@@ -150,7 +165,8 @@ class ArdClient:
         )
         if seed is not None:
             request.seed = seed
-        return self.stub.ProposeEnvironment(request, metadata=self.metadata, timeout=timeout)
+        stream: ProposalStream = self.stub.ProposeEnvironment(request, metadata=self.metadata, timeout=timeout)
+        return stream
 
     def propose_environment(
         self,
@@ -169,9 +185,12 @@ class ArdClient:
                 return event.result
         raise RuntimeError("the proposal stream ended without a result")
 
-    def get_posterior(self, session_id: str, include_netcdf: bool = False, timeout: float | None = None):
+    def get_posterior(
+        self, session_id: str, include_netcdf: bool = False, timeout: float | None = None
+    ) -> pb.GetPosteriorResponse:
         request = pb.GetPosteriorRequest(session_id=session_id, include_netcdf=include_netcdf)
-        return self.stub.GetPosterior(request, metadata=self.metadata, timeout=timeout)
+        response: pb.GetPosteriorResponse = self.stub.GetPosterior(request, metadata=self.metadata, timeout=timeout)
+        return response
 
     def evaluate(
         self,
@@ -187,7 +206,8 @@ class ArdClient:
             num_posterior_samples=num_posterior_samples,
             num_deploy_tasks=num_deploy_tasks,
         )
-        return self.stub.Evaluate(request, metadata=self.metadata, timeout=timeout)
+        response: pb.EvaluateResponse = self.stub.Evaluate(request, metadata=self.metadata, timeout=timeout)
+        return response
 
     def render(
         self,
@@ -203,4 +223,5 @@ class ArdClient:
             weights=[pb.Weights(label=label, weights=dict(w)) for label, w in (weights or {}).items()],
             title=title,
         )
-        return self.stub.Render(request, metadata=self.metadata, timeout=timeout).png
+        response: pb.RenderResponse = self.stub.Render(request, metadata=self.metadata, timeout=timeout)
+        return response.png

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
 from ard_pp.infer import NUTSSettings, RWMSettings, SIRSettings, SMCSettings
@@ -15,7 +13,7 @@ from ard_pp_service.worlds import WorldCatalog
 def design_config(spec: SessionSpec, worlds: WorldCatalog | None = None) -> design.DesignConfig:
     """The library configuration of a session spec (remote worlds resolved through `worlds`)."""
     if spec.backend == "sir":
-        settings: Any = SIRSettings(
+        settings: SIRSettings | SMCSettings | NUTSSettings | RWMSettings = SIRSettings(
             num_particles=spec.num_particles or 4000, rejuvenation_steps=spec.rejuvenation_steps
         )
     elif spec.backend == "smc":

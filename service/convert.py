@@ -4,22 +4,40 @@ that knows all three."""
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
+from typing import Any, TypedDict
 
 import numpy as np
 from google.protobuf.timestamp_pb2 import Timestamp
+from numpy.typing import NDArray
 
-from ard_pp import diagnostics
+from ard_pp import design, diagnostics
+from ard_pp.acquire import Proposal
+from ard_pp.evaluate import Evaluation
 from ard_pp.infer import Posterior
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.enums import ACQUISITIONS, BACKENDS, MODES, from_wire, to_wire
 from ard_pp_service.errors import InvalidArgument
 from ard_pp_service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec
-from ard_pp_service.sessions import LiveSession
+from ard_pp_service.sessions import EnvironmentRef, LiveSession
+
+
+class FeatureRow(TypedDict):
+    """One feature's posterior summary: the fields of a pb.FeatureSummary."""
+
+    feature: str
+    mean: float
+    sd: float
+    interval_low: float
+    interval_high: float
+    ess: float
+    rhat: float
+    weight_mean: float
 
 
 def session_spec(config: pb.SessionConfig) -> SessionSpec:
     """A SessionConfig with unset fields (zero sizes, UNSPECIFIED enums) replaced by defaults, validated."""
-    given = {
+    given: dict[str, Any] = {  # values of several types, validated by the schema
         "world": config.world or None,
         "features": tuple(config.features) or None,
         "prior_low": config.prior_low if config.HasField("prior_low") else None,
@@ -73,12 +91,12 @@ def timestamp(rfc3339: str) -> Timestamp:
     return stamp
 
 
-def known_environments(rows) -> list[pb.KnownEnvironment]:
+def known_environments(rows: Iterable[tuple[str | None, Iterable[float]]]) -> list[pb.KnownEnvironment]:
     return [pb.KnownEnvironment(environment_id=i, environment=pb.Environment(task=list(t))) for i, t in rows]
 
 
-def environment_refs(refs) -> list[tuple[str, object]]:
-    out = []
+def environment_refs(refs: Iterable[pb.EnvironmentRef]) -> list[EnvironmentRef]:
+    out: list[EnvironmentRef] = []
     for ref in refs:
         kind = ref.WhichOneof("ref")
         if kind == "environment_id":
@@ -90,12 +108,15 @@ def environment_refs(refs) -> list[tuple[str, object]]:
     return out
 
 
-def update_spec(request: pb.UpdateBeliefRequest, tasks) -> UpdateSpec:
+def update_spec(request: pb.UpdateBeliefRequest, tasks: tuple[tuple[float, ...], ...]) -> UpdateSpec:
     return UpdateSpec(proxy=dict(request.proxy), tasks=tasks, add_feature=request.add_feature)
 
 
-def update_response(live: LiveSession, state, environment_set, version: int) -> pb.UpdateBeliefResponse:
+def update_response(
+    live: LiveSession, state: design.DesignSession, environment_set: NDArray[Any], version: int
+) -> pb.UpdateBeliefResponse:
     posterior = state.posterior
+    assert posterior is not None  # an update always infers one
     rows, warnings = summary_rows(posterior)
     summary = pb.PosteriorSummary(
         features=[pb.FeatureSummary(**row) for row in rows],
@@ -123,7 +144,7 @@ def propose_spec(request: pb.ProposeEnvironmentRequest, live: LiveSession) -> Pr
     )
 
 
-def propose_result(live: LiveSession, proposal, version: int) -> pb.ProposeEnvironmentResult:
+def propose_result(live: LiveSession, proposal: Proposal, version: int) -> pb.ProposeEnvironmentResult:
     return pb.ProposeEnvironmentResult(
         proposals=[
             pb.Proposal(
@@ -139,7 +160,7 @@ def propose_result(live: LiveSession, proposal, version: int) -> pb.ProposeEnvir
     )
 
 
-def posterior_response(live: LiveSession, posterior, netcdf: bytes) -> pb.GetPosteriorResponse:
+def posterior_response(live: LiveSession, posterior: Posterior, netcdf: bytes) -> pb.GetPosteriorResponse:
     return pb.GetPosteriorResponse(
         features=list(posterior.features),
         num_chains=posterior.log_reward_weights.shape[0],
@@ -154,7 +175,7 @@ def posterior_response(live: LiveSession, posterior, netcdf: bytes) -> pb.GetPos
 
 def evaluate_spec(request: pb.EvaluateRequest) -> EvaluateSpec:
     weights = tuple((w.label or f"weights {i}", dict(w.weights)) for i, w in enumerate(request.weights))
-    given = {
+    given: dict[str, Any] = {  # values of several types, validated by the schema
         "weights": weights,
         "num_posterior_samples": request.num_posterior_samples,
         "num_deploy_tasks": request.num_deploy_tasks or None,
@@ -163,7 +184,7 @@ def evaluate_spec(request: pb.EvaluateRequest) -> EvaluateSpec:
     return EvaluateSpec(**{k: v for k, v in given.items() if v is not None})
 
 
-def evaluate_response(results, num_tasks: int) -> pb.EvaluateResponse:
+def evaluate_response(results: Sequence[tuple[str, Evaluation]], num_tasks: int) -> pb.EvaluateResponse:
     return pb.EvaluateResponse(
         evaluations=[
             pb.Evaluation(label=label, mean_regret=e.mean_regret, violations=e.violations) for label, e in results
@@ -176,12 +197,12 @@ def finite_or_nan(value: float) -> float:
     return value if math.isfinite(value) else float("nan")
 
 
-def summary_rows(posterior: Posterior) -> tuple[list[dict], list[str]]:
+def summary_rows(posterior: Posterior) -> tuple[list[FeatureRow], list[str]]:
     """Per-feature summary rows and warnings for the wire."""
     table = diagnostics.summary(posterior, ci_prob=0.9)
     draws, p = posterior.flat()
     weight_means = p @ np.exp(draws)
-    rows = []
+    rows: list[FeatureRow] = []
     for i, feature in enumerate(posterior.features):
         row = table.loc[feature]
         rows.append(

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import cast
+
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.errors import InvalidArgument
 
@@ -15,20 +18,21 @@ ACQUISITIONS = {
 }
 
 
-def to_wire(table: dict[str, int], value: str | int, what: str) -> int:
+def to_wire[E: int](table: Mapping[str, E], value: str | int, what: str) -> E:
     """The enum number of a name (or a number passed through).
 
     Raises:
       InvalidArgument: an unknown name, listing the known ones.
     """
     if isinstance(value, int):
-        return value
+        # Proto3 enums are open: any number is a wire value of the enum (the receiver checks it).
+        return cast(E, value)
     if value not in table:
         raise InvalidArgument(f"unknown {what} {str(value)[:100]!r}; known: {list(table)}")
     return table[value]
 
 
-def from_wire(table: dict[str, int], value: int, what: str) -> str | None:
+def from_wire(table: Mapping[str, int], value: int, what: str) -> str | None:
     """The name of an enum number; None for 0 (UNSPECIFIED: the default).
 
     Raises:

@@ -10,11 +10,15 @@ import hmac
 import logging
 import math
 import threading
+from collections.abc import Awaitable, Callable
+from typing import NoReturn
 
 import grpc
 from google.rpc import error_details_pb2, status_pb2
 from pydantic import ValidationError
 
+from ard_pp import design
+from ard_pp.acquire import Proposal
 from ard_pp.env import DEFAULT_WORLD
 from ard_pp_service import convert
 from ard_pp_service.ard.v1 import ard_pb2 as pb
@@ -32,10 +36,12 @@ from ard_pp_service.errors import (
 )
 from ard_pp_service.remote_world import WorldDeadlineExceeded, WorldReplyError, WorldUnavailable, planning_deadline
 from ard_pp_service.schemas import MAX_WEIGHT_VECTORS
-from ard_pp_service.sessions import SessionManager
+from ard_pp_service.sessions import LiveSession, SessionManager
 from ard_pp_service.worlds import EndpointNotAllowed
 
 log = logging.getLogger("ard.service")
+# Trailing metadata of a call: (key, value) pairs; values of "-bin" keys are bytes.
+Metadata = tuple[tuple[str, str | bytes], ...]
 
 ERRORS = (
     (EndpointNotAllowed, grpc.StatusCode.PERMISSION_DENIED),
@@ -84,7 +90,7 @@ def field_violations(error: Exception, prefix: str = "") -> list[tuple[str, str]
     return []
 
 
-def error_trailer(error: Exception, code: grpc.StatusCode, message: str, prefix: str = "") -> tuple:
+def error_trailer(error: Exception, code: grpc.StatusCode, message: str, prefix: str = "") -> Metadata:
     """The `grpc-status-details-bin` trailer of an INVALID_ARGUMENT: a google.rpc.Status holding a
     google.rpc.BadRequest with one violation per offending field (empty for other codes)."""
     violations = field_violations(error, prefix) if code == grpc.StatusCode.INVALID_ARGUMENT else []
@@ -126,14 +132,31 @@ class Authenticator:
         return hashlib.sha256(token.encode()).hexdigest()
 
 
-def unary(method):
+async def abort(
+    context: grpc.aio.ServicerContext, code: grpc.StatusCode, message: str, trailing_metadata: Metadata = ()
+) -> NoReturn:
+    """End the call with `code` and `message`: `context.abort`, which always raises (AbortError; grpc
+    ships no type information to say so)."""
+    await context.abort(code, message, trailing_metadata=trailing_metadata)
+    raise AssertionError("ServicerContext.abort returned")
+
+
+async def authenticate(auth: Authenticator, context: grpc.aio.ServicerContext) -> str:
+    """The caller's owner id; ends the call as UNAUTHENTICATED when authentication fails."""
+    owner = auth.owner(context)
+    if owner is None:
+        await abort(context, grpc.StatusCode.UNAUTHENTICATED, "missing or invalid token (authorization: Bearer ...)")
+    return owner
+
+
+def unary[Request, Response](
+    method: Callable[[RewardDesignServicer, Request, grpc.aio.ServicerContext, str], Awaitable[Response]],
+) -> Callable[[RewardDesignServicer, Request, grpc.aio.ServicerContext], Awaitable[Response]]:
     """Authenticate, run, and map exceptions to status codes with their messages."""
 
     @functools.wraps(method)
-    async def wrapper(self, request, context):
-        owner = self.auth.owner(context)
-        if owner is None:
-            await context.abort(grpc.StatusCode.UNAUTHENTICATED, "missing or invalid token (authorization: Bearer ...)")
+    async def wrapper(self: RewardDesignServicer, request: Request, context: grpc.aio.ServicerContext) -> Response:
+        owner = await authenticate(self.auth, context)
         try:
             # Work for this call (planning on a remote world included) ends with the call's deadline.
             with planning_deadline(context.time_remaining()):
@@ -143,7 +166,7 @@ def unary(method):
         except Exception as error:  # translated, never leaked as a stack trace
             code, message = status_of(error)
             prefix = "config." if method.__name__ == "CreateSession" else ""
-            await context.abort(code, message, trailing_metadata=error_trailer(error, code, message, prefix))
+            await abort(context, code, message, error_trailer(error, code, message, prefix))
 
     return wrapper
 
@@ -154,54 +177,67 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServiceServicer):
         self.auth = auth
 
     @unary
-    async def CreateSession(self, request, context, owner):
+    async def CreateSession(
+        self, request: pb.CreateSessionRequest, context: grpc.aio.ServicerContext, owner: str
+    ) -> pb.CreateSessionResponse:
         live = await self.manager.create(owner, convert.session_spec(request.config))
         return pb.CreateSessionResponse(session=convert.session_message(live))
 
     @unary
-    async def GetSession(self, request, context, owner):
+    async def GetSession(
+        self, request: pb.GetSessionRequest, context: grpc.aio.ServicerContext, owner: str
+    ) -> pb.GetSessionResponse:
         live = await self.manager.get(owner, request.session_id)
         return pb.GetSessionResponse(session=convert.session_message(live))
 
     @unary
-    async def ListSessions(self, request, context, owner):
+    async def ListSessions(
+        self, request: pb.ListSessionsRequest, context: grpc.aio.ServicerContext, owner: str
+    ) -> pb.ListSessionsResponse:
         sessions, next_token = await self.manager.list(owner, request.page_size, request.page_token)
         return pb.ListSessionsResponse(
             sessions=[convert.session_message(s) for s in sessions], next_page_token=next_token
         )
 
     @unary
-    async def DeleteSession(self, request, context, owner):
+    async def DeleteSession(
+        self, request: pb.DeleteSessionRequest, context: grpc.aio.ServicerContext, owner: str
+    ) -> pb.DeleteSessionResponse:
         await self.manager.delete(owner, request.session_id)
         return pb.DeleteSessionResponse()
 
     @unary
-    async def UpdateBelief(self, request, context, owner):
+    async def UpdateBelief(
+        self, request: pb.UpdateBeliefRequest, context: grpc.aio.ServicerContext, owner: str
+    ) -> pb.UpdateBeliefResponse:
         live = await self.manager.get(owner, request.session_id)
         tasks = self.manager.resolve(live, convert.environment_refs(request.environments))
         spec = convert.update_spec(request, tasks)
         expected = request.expected_version if request.HasField("expected_version") else None
 
-        def build(live, state, _new):
-            return convert.update_response(live, state, state.history[-1].tasks, live.version + 1).SerializeToString()
+        def build(live: LiveSession, state: design.DesignSession, _new: list[tuple[str, list[float]]]) -> bytes:
+            response = convert.update_response(live, state, state.history[-1].tasks, live.version + 1)
+            data: bytes = response.SerializeToString()  # protobuf ships no type information
+            return data
 
         data, seconds = await self.manager.update(owner, request.session_id, spec, request.request_id, expected, build)
         # The library's compute time, so clients (and bench_service.py) can see the service's overhead.
         context.set_trailing_metadata((("ard-compute-ms", f"{seconds * 1000:.3f}"),))
-        return pb.UpdateBeliefResponse.FromString(data)
+        reply: pb.UpdateBeliefResponse = pb.UpdateBeliefResponse.FromString(data)
+        return reply
 
-    async def ProposeEnvironment(self, request, context):
-        owner = self.auth.owner(context)
-        if owner is None:
-            await context.abort(grpc.StatusCode.UNAUTHENTICATED, "missing or invalid token (authorization: Bearer ...)")
+    async def ProposeEnvironment(
+        self, request: pb.ProposeEnvironmentRequest, context: grpc.aio.ServicerContext
+    ) -> None:
+        owner = await authenticate(self.auth, context)
         loop = asyncio.get_running_loop()
-        events: asyncio.Queue = asyncio.Queue()
+        events: asyncio.Queue[tuple[str, int, int]] = asyncio.Queue()
         cancel = threading.Event()
 
         def on_progress(done: int, total: int) -> None:
             loop.call_soon_threadsafe(events.put_nowait, ("progress", done, total))
 
-        async def compute():
+        async def compute() -> tuple[LiveSession, design.DesignSession, Proposal]:
             live = await self.manager.get(owner, request.session_id)
             spec = convert.propose_spec(request, live)
             return await self.manager.propose(owner, request.session_id, spec, on_progress, cancel)
@@ -209,7 +245,7 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServiceServicer):
         with planning_deadline(context.time_remaining()):
             task = asyncio.ensure_future(compute())  # the task copies the context, deadline included
 
-        def finished(done_task: asyncio.Task) -> None:
+        def finished(done_task: asyncio.Task[object]) -> None:
             # Retrieve the outcome even when the client has gone (no "exception was never retrieved").
             if not done_task.cancelled():
                 done_task.exception()
@@ -234,10 +270,12 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServiceServicer):
             raise
         except Exception as error:
             code, message = status_of(error)
-            await context.abort(code, message, trailing_metadata=error_trailer(error, code, message))
+            await abort(context, code, message, error_trailer(error, code, message))
 
     @unary
-    async def GetPosterior(self, request, context, owner):
+    async def GetPosterior(
+        self, request: pb.GetPosteriorRequest, context: grpc.aio.ServicerContext, owner: str
+    ) -> pb.GetPosteriorResponse:
         live, posterior = await self.manager.posterior(owner, request.session_id)
         netcdf = b""
         if request.include_netcdf:
@@ -247,13 +285,17 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServiceServicer):
         return convert.posterior_response(live, posterior, netcdf)
 
     @unary
-    async def Evaluate(self, request, context, owner):
+    async def Evaluate(
+        self, request: pb.EvaluateRequest, context: grpc.aio.ServicerContext, owner: str
+    ) -> pb.EvaluateResponse:
         spec = convert.evaluate_spec(request)
         results, num_tasks = await self.manager.evaluate(owner, request.session_id, spec)
         return convert.evaluate_response(results, num_tasks)
 
     @unary
-    async def Render(self, request, context, owner):
+    async def Render(
+        self, request: pb.RenderRequest, context: grpc.aio.ServicerContext, owner: str
+    ) -> pb.RenderResponse:
         features, world_name = None, DEFAULT_WORLD
         if request.session_id:
             live = await self.manager.get(owner, request.session_id)

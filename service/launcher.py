@@ -24,11 +24,11 @@ SMALL_SESSION = {
 
 @dataclass
 class RunningServer:
-    process: subprocess.Popen
+    process: subprocess.Popen[str]
     address: str
     db: str
     args: list[str]
-    output: collections.deque = field(default_factory=lambda: collections.deque(maxlen=5000))
+    output: collections.deque[str] = field(default_factory=lambda: collections.deque(maxlen=5000))
 
     def log(self) -> str:
         """What the process printed so far (its last 5,000 lines)."""
@@ -49,21 +49,23 @@ class RunningServer:
 
 def start_process(
     args: list[str], cwd: str | None = None, what: str = "server"
-) -> tuple[subprocess.Popen, str, collections.deque]:
+) -> tuple[subprocess.Popen[str], str, collections.deque[str]]:
     """Start a process that prints a 'serving on HOST:PORT' line; returns it, "127.0.0.1:PORT" and
     the deque its output keeps going to."""
     process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=cwd)
+    stdout = process.stdout
+    assert stdout is not None  # stdout=PIPE
     deadline = time.time() + 120
-    lines: collections.deque = collections.deque(maxlen=5000)
+    lines: collections.deque[str] = collections.deque(maxlen=5000)
     while time.time() < deadline:
-        line = process.stdout.readline()
+        line = stdout.readline()
         if not line and process.poll() is not None:
             raise RuntimeError(f"{what} exited with {process.returncode}: {''.join(list(lines)[-20:])}")
         lines.append(line)
         match = re.search(r"serving on ([\w.\[\]:-]+):(\d+)", line)
         if match:
             # Keep draining the output so the server never blocks on a full pipe.
-            threading.Thread(target=lambda: lines.extend(process.stdout), daemon=True).start()
+            threading.Thread(target=lambda: lines.extend(stdout), daemon=True).start()
             return process, f"127.0.0.1:{match.group(2)}", lines
     process.kill()
     raise RuntimeError(f"{what} did not start within 120 s")

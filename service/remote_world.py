@@ -23,14 +23,17 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
+from typing import Any, Protocol, TypedDict, TypeGuard, Unpack
 
 import grpc
 import numpy as np
+from google.protobuf.message import Message
+from numpy.typing import ArrayLike, NDArray
 
-from ard_pp.env.base import check_chunk_sizes, check_feature_names
+from ard_pp.env.base import World, check_chunk_sizes, check_feature_names
 from ard_pp_service.ard.v1 import world_pb2 as wpb
 from ard_pp_service.ard.v1 import world_pb2_grpc
 from ard_pp_service.errors import InvalidArgument, PreconditionFailed
@@ -46,6 +49,35 @@ SETS = {
     "candidate": wpb.ENVIRONMENT_SET_CANDIDATE,
     "deploy": wpb.ENVIRONMENT_SET_DEPLOY,
 }
+
+
+# A plan's outputs for B pairs: controls (B, 1, n_all), states (B, 1, 0), feature sums Φ (B, F),
+# violation counts (B, V) (the world contract's ChunkOutputs, as NumPy arrays).
+PlanOutputs = tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32], NDArray[np.int32]]
+# One Plan request to send: (make the request for rows start:stop, (start, stop), rows it answers).
+PlanJob = tuple[Callable[[int, int], wpb.PlanRequest], tuple[int, int], int]
+
+
+class ConnectionOptions(TypedDict, total=False):
+    """`WorldConnection`'s keyword options (`RemoteWorld.connect`)."""
+
+    token: str | None
+    root_certificates: bytes | None
+    max_message_bytes: int
+
+
+class SelfRenderingWorld(World, Protocol):
+    """A world that draws its own pictures (a remote one), where installed worlds have `draw`."""
+
+    @property
+    def can_render(self) -> bool: ...
+
+    def render_png(self, task: ArrayLike, weights: list[tuple[str, Mapping[str, float]]], title: str = "") -> bytes: ...
+
+
+def renders_itself(world: World) -> TypeGuard[SelfRenderingWorld]:
+    """Whether the world draws its own pictures (`render_png`)."""
+    return callable(getattr(world, "render_png", None))
 
 
 class WorldUnavailable(Exception):
@@ -134,8 +166,8 @@ class WorldDescription:
         return self.features + self.extra_features
 
 
-def _distinct(label: str, names, allow_empty: bool = False) -> tuple[str, ...]:
-    names = tuple(names)
+def _distinct(label: str, given: Iterable[str], allow_empty: bool = False) -> tuple[str, ...]:
+    names = tuple(given)
     if not names and not allow_empty:
         raise WorldReplyError(f"DescribeWorld gave no {label}")
     if len(set(names)) != len(names) or any(not n or len(n) > 200 for n in names):
@@ -219,12 +251,12 @@ class WorldConnection:
             self._channel = grpc.insecure_channel(endpoint, options=options)
         self.stub = world_pb2_grpc.WorldServiceStub(self._channel)
         self._lock = threading.Lock()
-        self._sets: dict[str, np.ndarray] = {}
-        self._difficulty: np.ndarray | None = None
+        self._sets: dict[str, NDArray[np.float32]] = {}
+        self._difficulty: NDArray[np.float64] | None = None
         self._index: dict[str, dict[bytes, int]] = {}
         self._description: WorldDescription | None = None
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[Callable[..., WorldConnection], tuple[str, str | None, bytes | None, int]]:
         return (
             _reconnect,
             (self.endpoint, self._token, self._root_certificates, self._max_message_bytes),
@@ -261,8 +293,9 @@ class WorldConnection:
             return InvalidArgument(f"{where} rejected the request ({method}): {details}")
         return WorldReplyError(f"{where} failed {method}: {code.name}: {details}")
 
-    def call(self, method: str, request, limit: float = 30.0, retries: int = 4):
-        """A unary call with retries on UNAVAILABLE (every WorldService call is idempotent)."""
+    def call(self, method: str, request: Message, limit: float = 30.0, retries: int = 4) -> Any:
+        """A unary call with retries on UNAVAILABLE (every WorldService call is idempotent); the reply
+        of the stub's method named `method` (Any: the method is picked by name)."""
         for attempt in range(retries + 1):
             try:
                 return getattr(self.stub, method)(request, timeout=self.timeout(limit), metadata=self.metadata)
@@ -278,7 +311,7 @@ class WorldConnection:
                 self._description = describe_reply(self.call("DescribeWorld", wpb.DescribeWorldRequest()))
             return self._description
 
-    def environments(self, name: str) -> np.ndarray:
+    def environments(self, name: str) -> NDArray[np.float32]:
         """One of the world's sets (N, D) float32, fetched page by page once and cached."""
         description = self.description
         with self._lock:
@@ -289,14 +322,17 @@ class WorldConnection:
                 self._index[name] = {_key(row): i for i, row in enumerate(self._sets[name])}
             return self._sets[name]
 
-    def _fetch(self, name: str, description: WorldDescription) -> tuple[np.ndarray, np.ndarray | None]:
+    def _fetch(
+        self, name: str, description: WorldDescription
+    ) -> tuple[NDArray[np.float32], NDArray[np.float64] | None]:
         size = dict(description.set_sizes)[name]
         width = len(description.environment_fields)
-        rows, scores = [], []
+        rows: list[NDArray[np.float32]] = []
+        scores: list[NDArray[np.float64]] = []
         while sum(len(r) for r in rows) < size:
             offset = sum(len(r) for r in rows)
             request = wpb.GetEnvironmentsRequest(environment_set=SETS[name], offset=offset, limit=PAGE_SIZE)
-            page = self.call("GetEnvironments", request)
+            page: wpb.GetEnvironmentsResponse = self.call("GetEnvironments", request)
             if page.offset != offset or not 1 <= page.count <= size - offset or len(page.values) != page.count * width:
                 raise WorldReplyError(
                     f"world endpoint {self.endpoint} sent a malformed page of its {name} set at offset {offset} "
@@ -312,13 +348,15 @@ class WorldConnection:
                 scores.append(np.asarray(page.difficulty, np.float64))
         return np.concatenate(rows), (np.concatenate(scores) if scores else None)
 
-    def difficulty_of(self, tasks: np.ndarray) -> np.ndarray:
+    def difficulty_of(self, tasks: np.ndarray) -> NDArray[np.float64]:
         self.environments("candidate")  # fetched (with the scores) on first use
         index = self._index["candidate"]
         missing = [i for i, row in enumerate(tasks) if _key(row) not in index]
         if missing:
             raise InvalidArgument(f"environment {missing[0]} is not one of the world's candidates: no difficulty score")
-        return self._difficulty[[index[_key(row)] for row in tasks]]
+        scores = self._difficulty
+        assert scores is not None  # fetched with the candidates (`difficulty` is None without them)
+        return scores[[index[_key(row)] for row in tasks]]
 
     def environment_source(self, tasks: np.ndarray) -> wpb.PlanEnvironments:
         """Environments as indices into a set of the world's already fetched sets, else by value."""
@@ -333,7 +371,9 @@ class WorldConnection:
         return wpb.PlanEnvironments(values=wpb.EnvironmentValues(values=np.asarray(tasks, np.float64).ravel()))
 
 
-def _reconnect(endpoint, token, root_certificates, max_message_bytes) -> WorldConnection:
+def _reconnect(
+    endpoint: str, token: str | None, root_certificates: bytes | None, max_message_bytes: int
+) -> WorldConnection:
     return WorldConnection(
         endpoint, token=token, root_certificates=root_certificates, max_message_bytes=max_message_bytes
     )
@@ -389,7 +429,9 @@ def _plan_rows(
     raise AssertionError("unreachable")
 
 
-def check_block(endpoint, block, done: int, num_rows: int, features: tuple[str, ...], num_violations: int) -> None:
+def check_block(
+    endpoint: str, block: wpb.PlanResponse, done: int, num_rows: int, features: tuple[str, ...], num_violations: int
+) -> None:
     """WorldReplyError unless a PlanResponse block continues the reply with well-formed arrays."""
     where = f"world endpoint {endpoint}"
     if tuple(block.features) != features:
@@ -428,7 +470,9 @@ class RemoteWorld:
         object.__setattr__(self, "features", check_feature_names(self.features, known))
 
     @classmethod
-    def connect(cls, endpoint: str, features=None, **connection_options) -> RemoteWorld:
+    def connect(
+        cls, endpoint: str, features: Iterable[str] | None = None, **connection_options: Unpack[ConnectionOptions]
+    ) -> RemoteWorld:
         """Dial `endpoint` ("host:port") and describe its world (WorldUnavailable if it does not answer)."""
         connection = WorldConnection(endpoint, **connection_options)
         return cls(endpoint, tuple(features or connection.description.features), connection)
@@ -491,42 +535,48 @@ class RemoteWorld:
 
     # --- environments ------------------------------------------------------------------------------
 
-    def check_tasks(self, tasks: np.ndarray) -> None:
+    def check_tasks(self, tasks: ArrayLike) -> None:
         """Shapes and finiteness only: what else makes an environment valid is the world's to say
         (it answers INVALID_ARGUMENT to Plan)."""
-        tasks = np.asarray(tasks)
-        if tasks.ndim != 2 or tasks.shape[1] != self.task_dim:
-            raise InvalidArgument(f"environments of {self.name} have {self.task_dim} numbers, got shape {tasks.shape}")
+        array = np.asarray(tasks)
+        if array.ndim != 2 or array.shape[1] != self.task_dim:
+            raise InvalidArgument(f"environments of {self.name} have {self.task_dim} numbers, got shape {array.shape}")
 
-    def initial_tasks(self) -> np.ndarray:
+    def initial_tasks(self) -> NDArray[np.float32]:
         return self.connection.environments("initial").copy()
 
-    def devel_tasks(self) -> np.ndarray:
+    def devel_tasks(self) -> NDArray[np.float32]:
         return self.connection.environments("candidate")
 
-    def deploy_tasks(self) -> np.ndarray:
+    def deploy_tasks(self) -> NDArray[np.float32]:
         if dict(self.description.set_sizes)["deploy"] < 1:
             raise PreconditionFailed(f"world {self.name} has no deploy environments: it cannot be evaluated")
         return self.connection.environments("deploy")
 
     @property
-    def difficulty(self) -> Callable[[np.ndarray], np.ndarray] | None:
+    def difficulty(self) -> Callable[[np.ndarray], NDArray[np.float64]] | None:
         """The world's difficulty of candidates (None where the world has none: no `difficult` baseline)."""
         return self.connection.difficulty_of if self.description.has_difficulty else None
 
     # --- planning ----------------------------------------------------------------------------------
 
-    def plan_chunk(self, planner, weights, tasks):
+    def plan_chunk(self, planner: RemotePlanner | None, weights: ArrayLike, tasks: ArrayLike) -> PlanOutputs:
         """The contract's fixed-size batch (any size works: a remote world plans whole batches)."""
         return self.plan_batch(planner, weights, tasks)
 
-    def plan_batch(self, planner, weights, tasks, progress=None):
+    def plan_batch(
+        self,
+        planner: RemotePlanner | None,
+        weights: ArrayLike,
+        tasks: ArrayLike,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> PlanOutputs:
         """Plan (weights (B, F), tasks (B, D)) pairs: controls (B, 1, n_all), states (B, 1, 0), Φ, counts."""
         weights, tasks = np.asarray(weights, np.float64), np.asarray(tasks, np.float32)
         size = (planner or self.planner).max_pairs_per_request
         blocks = [(start, min(start + size, len(tasks))) for start in range(0, len(tasks), size)]
 
-        def request(start, stop):
+        def request(start: int, stop: int) -> wpb.PlanRequest:
             return wpb.PlanRequest(
                 features=self.description.all_features,
                 weights=self._all_feature_weights(weights[start:stop]).ravel(),
@@ -534,10 +584,17 @@ class RemoteWorld:
                 layout=wpb.PLAN_LAYOUT_PAIRS,
             )
 
-        sums, counts = self._run(planner, [(request, b, b[1] - b[0]) for b in blocks], len(tasks), progress)
+        jobs: list[PlanJob] = [(request, b, b[1] - b[0]) for b in blocks]
+        sums, counts = self._run(planner, jobs, len(tasks), progress)
         return self._outputs(sums, counts)
 
-    def plan_product(self, planner, weights, tasks, progress=None):
+    def plan_product(
+        self,
+        planner: RemotePlanner | None,
+        weights: ArrayLike,
+        tasks: ArrayLike,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> PlanOutputs:
         """Plan every (weights p, environment c) of weights (P, F) x tasks (C, D); rows c * P + p."""
         weights, tasks = np.asarray(weights, np.float64), np.asarray(tasks, np.float32)
         num_weights = len(weights)
@@ -545,7 +602,7 @@ class RemoteWorld:
         all_weights = self._all_feature_weights(weights).ravel()
         blocks = [(start, min(start + per_request, len(tasks))) for start in range(0, len(tasks), per_request)]
 
-        def request(start, stop):
+        def request(start: int, stop: int) -> wpb.PlanRequest:
             return wpb.PlanRequest(
                 features=self.description.all_features,
                 weights=all_weights,
@@ -553,25 +610,31 @@ class RemoteWorld:
                 layout=wpb.PLAN_LAYOUT_PRODUCT,
             )
 
-        jobs = [(request, b, (b[1] - b[0]) * num_weights) for b in blocks]
+        jobs: list[PlanJob] = [(request, b, (b[1] - b[0]) * num_weights) for b in blocks]
         sums, counts = self._run(planner, jobs, len(tasks) * num_weights, progress)
         return self._outputs(sums, counts)
 
-    def _all_feature_weights(self, weights: np.ndarray) -> np.ndarray:
+    def _all_feature_weights(self, weights: np.ndarray) -> NDArray[np.float64]:
         # The world is asked for every feature's sum; inactive features get weight 0 in the reward.
         full = np.zeros((len(weights), len(self.description.all_features)))
         columns = [self.description.all_features.index(f) for f in self.features]
         full[:, columns] = weights
         return full
 
-    def _run(self, planner, jobs, total_rows: int, progress):
+    def _run(
+        self,
+        planner: RemotePlanner | None,
+        jobs: list[PlanJob],
+        total_rows: int,
+        progress: Callable[[int, int], None] | None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         planner = planner or self.planner
         num_violations = len(self.violation_names)
         context = contextvars.copy_context()  # the deadline reaches the request threads
         done = 0
         lock = threading.Lock()
 
-        def run(job):
+        def run(job: PlanJob) -> tuple[np.ndarray, np.ndarray]:
             nonlocal done
             make, (start, stop), rows = job
             result = _plan_rows(self.connection, planner, make(start, stop), rows, num_violations)
@@ -593,18 +656,19 @@ class RemoteWorld:
         counts = np.concatenate([p[1] for p in parts])
         return sums, counts
 
-    def _outputs(self, sums: np.ndarray, counts: np.ndarray):
+    def _outputs(self, sums: np.ndarray, counts: np.ndarray) -> PlanOutputs:
         columns = [self.description.all_features.index(f) for f in self.features]
         features = sums[:, columns].astype(np.float32)
         controls = sums.astype(np.float32)[:, None, :]
         states = np.zeros((len(sums), 1, 0), np.float32)
         return controls, states, features, counts.astype(np.int32)
 
-    def rescore(self, tasks, controls) -> np.ndarray:
+    def rescore(self, tasks: ArrayLike, controls: ArrayLike) -> NDArray[np.float32]:
         """Feature sums (B, F) of planned trajectories (their all-feature sums, kept as controls)."""
         controls = np.asarray(controls, np.float32)
         columns = [self.description.all_features.index(f) for f in self.features]
-        return controls[:, 0, columns]
+        sums: NDArray[np.float32] = controls[:, 0, columns]
+        return sums
 
     # --- pictures ----------------------------------------------------------------------------------
 
@@ -612,11 +676,12 @@ class RemoteWorld:
     def can_render(self) -> bool:
         return self.description.can_render
 
-    def render_png(self, task, weights: list[tuple[str, Mapping[str, float]]], title: str = "") -> bytes:
+    def render_png(self, task: ArrayLike, weights: list[tuple[str, Mapping[str, float]]], title: str = "") -> bytes:
         """The world's own picture of `task` with the behaviour of each labelled weight set."""
         request = wpb.RenderEnvironmentRequest(
             environment=np.asarray(task, np.float64).ravel(),
             weights=[wpb.LabelledWeights(weights=dict(w), label=label) for label, w in weights],
             title=title,
         )
-        return self.connection.call("RenderEnvironment", request, limit=60.0).png
+        reply: wpb.RenderEnvironmentResponse = self.connection.call("RenderEnvironment", request, limit=60.0)
+        return reply.png

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from ard_pp.env import DEFAULT_WORLD, make_world
+from ard_pp.env import DEFAULT_WORLD, World, make_world
 from ard_pp_service.remote_world import endpoint_of
+
+if TYPE_CHECKING:
+    from ard_pp_service.worlds import WorldCatalog
 
 BACKENDS = ("sir", "smc", "mcmc", "rwm")
 MODES = ("independent", "joint")
@@ -47,7 +51,7 @@ class SessionSpec(BaseModel):
 
     @model_validator(mode="before")
     @classmethod
-    def _world_and_features(cls, values):
+    def _world_and_features(cls, values: Any) -> Any:  # the raw input, before validation
         """An installed world must exist and know the features (empty: the world's own defaults).
 
         A remote world ("grpc://HOST:PORT") is checked here for its form only: the session manager
@@ -101,7 +105,7 @@ class SessionSpec(BaseModel):
     def is_remote(self) -> bool:
         return endpoint_of(self.world) is not None
 
-    def make_world(self, worlds=None):
+    def make_world(self, worlds: WorldCatalog | None = None) -> World:
         """The library world of this session (its active features included); remote worlds need
         the server's `WorldCatalog`."""
         if worlds is not None:
@@ -117,7 +121,7 @@ class SessionSpec(BaseModel):
         return self
 
 
-def check_features(features: tuple[str, ...], world) -> None:
+def check_features(features: tuple[str, ...], world: World) -> None:
     """ValueError unless `features` are distinct names the world knows (empty is fine: its defaults)."""
     if not features:
         return
@@ -129,7 +133,7 @@ def check_features(features: tuple[str, ...], world) -> None:
         raise ValueError(f"features must be distinct, got {list(features)[:20]}")
 
 
-def check_initial_environments(spec: SessionSpec, world) -> None:
+def check_initial_environments(spec: SessionSpec, world: World) -> None:
     """ValueError naming the first initial environment that is not one of `world`'s."""
     for i, task in enumerate(spec.initial_environments):
         if len(task) != world.task_dim or not all(math.isfinite(x) for x in task):
@@ -140,7 +144,7 @@ def check_initial_environments(spec: SessionSpec, world) -> None:
     world.check_tasks(np.array(spec.initial_environments, np.float32))
 
 
-def check_against_world(spec: SessionSpec, world) -> SessionSpec:
+def check_against_world(spec: SessionSpec, world: World) -> SessionSpec:
     """A remote session's spec checked against its (now dialled) world, its features filled in."""
     check_features(spec.features, world)
     if spec.initial_environments:
@@ -169,7 +173,7 @@ class UpdateSpec(BaseModel):
 
     @field_validator("tasks")
     @classmethod
-    def _environments(cls, value):
+    def _environments(cls, value: tuple[tuple[float, ...], ...]) -> tuple[tuple[float, ...], ...]:
         # Their length and content are the world's to check (World.check_tasks, in the session).
         if not value:
             raise ValueError("the environment set is empty: a proxy must come with at least one environment")

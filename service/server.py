@@ -7,6 +7,7 @@ import logging
 import signal
 import sys
 from concurrent.futures import ThreadPoolExecutor
+from typing import TYPE_CHECKING
 
 import grpc
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
@@ -18,6 +19,9 @@ from ard_pp_service.handlers import Authenticator, RewardDesignServicer
 from ard_pp_service.sessions import SessionManager
 from ard_pp_service.storage import Storage
 from ard_pp_service.worlds import WorldCatalog
+
+if TYPE_CHECKING:
+    from ard_pp.executors import Executor as PlanningExecutor
 
 SERVICE_NAME = ard_pb2.DESCRIPTOR.services_by_name["RewardDesignService"].full_name
 log = logging.getLogger("ard.service")
@@ -36,7 +40,9 @@ def use_compilation_cache(directory: str | None) -> None:
     enable_compilation_cache(directory)
 
 
-async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, Storage, asyncio.Future | None]:
+async def build_server(
+    settings: ServerSettings,
+) -> tuple[grpc.aio.Server, int, Storage, asyncio.Future[None] | None]:
     """The server with the RewardDesign service, health checking and reflection; returns it, its
     port, its storage and the warm-up's readiness task (None without warm-up)."""
     options = [
@@ -90,7 +96,7 @@ async def build_server(settings: ServerSettings) -> tuple[grpc.aio.Server, int, 
     return server, port, storage, None
 
 
-def _warm_up(planning_executor) -> None:
+def _warm_up(planning_executor: PlanningExecutor) -> None:
     import numpy as np
 
     from ard_pp.env import default_world, true_weight_vector

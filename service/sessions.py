@@ -13,6 +13,7 @@ concurrently. Every planning call on the compute threads is given the manager's 
 from __future__ import annotations
 
 import asyncio
+import builtins
 import contextvars
 import hashlib
 import json
@@ -20,16 +21,18 @@ import threading
 import time
 import uuid
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Literal
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from ard_pp import design
+from ard_pp.acquire import Proposal
 from ard_pp.env import can_draw
-from ard_pp.evaluate import DeployReference, build_deploy_reference, evaluate_weights
+from ard_pp.evaluate import DeployReference, Evaluation, build_deploy_reference, evaluate_weights
 from ard_pp.evidence import task_key
 from ard_pp.executors import Executor as PlanningExecutor
 from ard_pp.executors import LocalExecutor
@@ -49,6 +52,7 @@ from ard_pp_service.errors import (
     echo,
     invalid_input,
 )
+from ard_pp_service.remote_world import renders_itself
 from ard_pp_service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec, check_against_world
 from ard_pp_service.snapshots import state_from_bytes, state_to_bytes
 from ard_pp_service.storage import Storage, StoredUpdate
@@ -57,6 +61,8 @@ from ard_pp_service.worlds import WorldCatalog
 MAX_ID_LENGTH = 128  # session and request ids
 DEFAULT_PAGE_SIZE = 50
 MAX_PAGE_SIZE = 500
+# A request's reference to an environment: ("id", "env-3") or ("task", [numbers]).
+EnvironmentRef = tuple[Literal["id"], str] | tuple[Literal["task"], list[float]]
 
 
 @dataclass
@@ -72,16 +78,16 @@ class LiveSession:
     state: design.DesignSession | None = None
     lock: asyncio.Lock = field(default_factory=asyncio.Lock)
 
-    def environment_id(self, task) -> str | None:
+    def environment_id(self, task: ArrayLike) -> str | None:
         key = task_key(np.asarray(task, np.float32))
         for env_id, known in self.environments:
             if task_key(np.asarray(known, np.float32)) == key:
                 return env_id
         return None
 
-    def register(self, tasks) -> list[tuple[str, list[float]]]:
+    def register(self, tasks: Iterable[Sequence[float] | NDArray[np.floating]]) -> list[tuple[str, list[float]]]:
         """Ids for `tasks`, adding unknown ones to the catalogue; returns the new (id, task) rows."""
-        new = []
+        new: list[tuple[str, list[float]]] = []
         for task in tasks:
             if self.environment_id(task) is None:
                 row = (f"env-{len(self.environments)}", [float(x) for x in task])
@@ -92,6 +98,10 @@ class LiveSession:
     @property
     def features(self) -> tuple[str, ...]:
         return self.state.world.features if self.state is not None else tuple(self.spec.features)
+
+
+# An update's reply from (the session, its new state, the environments the update added): stored, then sent.
+BuildResponse = Callable[[LiveSession, design.DesignSession, list[tuple[str, list[float]]]], bytes]
 
 
 def request_hash(spec: UpdateSpec) -> str:
@@ -124,10 +134,10 @@ class SessionManager:
         self._references: dict[tuple[str, int], DeployReference] = {}
         self._references_lock = threading.Lock()
 
-    async def _io(self, fn: Callable, *args):
+    async def _io[*Ts, R](self, fn: Callable[[*Ts], R], *args: *Ts) -> R:
         return await asyncio.get_running_loop().run_in_executor(self._storage_thread, fn, *args)
 
-    async def _run(self, fn: Callable, *args):
+    async def _run[*Ts, R](self, fn: Callable[[*Ts], R], *args: *Ts) -> R:
         # The caller's context (its planning deadline) goes with the work to the compute thread.
         context = contextvars.copy_context()
         return await asyncio.get_running_loop().run_in_executor(self.executor, context.run, fn, *args)
@@ -237,17 +247,20 @@ class SessionManager:
 
     # --- updates ----------------------------------------------------------------------------------
 
-    def resolve(self, live: LiveSession, refs: list[tuple[str, Any]]) -> tuple[tuple[float, ...], ...]:
+    def resolve(self, live: LiveSession, refs: Iterable[EnvironmentRef]) -> tuple[tuple[float, ...], ...]:
         """Environment references ("id", "env-3") or ("task", [...]) as task tuples."""
-        tasks = []
-        for kind, value in refs:
-            if kind == "id":
-                found = dict(live.environments).get(value)
+        tasks: list[tuple[float, ...]] = []
+        for ref in refs:
+            if ref[0] == "id":
+                environment_id = ref[1]
+                found = dict(live.environments).get(environment_id)
                 if found is None:
-                    raise InvalidArgument(f"unknown environment id {echo(value)} in this session", "environments")
+                    raise InvalidArgument(
+                        f"unknown environment id {echo(environment_id)} in this session", "environments"
+                    )
                 tasks.append(tuple(found))
             else:
-                tasks.append(tuple(value))
+                tasks.append(tuple(ref[1]))
         return tuple(tasks)
 
     async def update(
@@ -257,7 +270,7 @@ class SessionManager:
         spec: UpdateSpec,
         request_id: str,
         expected_version: int | None,
-        build_response: Callable[[LiveSession, design.DesignSession, list[tuple[str, list[float]]]], bytes],
+        build_response: BuildResponse,
     ) -> tuple[bytes, float]:
         """Apply one update; returns the stored reply and the library's compute seconds (0 for a retry)."""
         if len(request_id) > MAX_ID_LENGTH:
@@ -308,7 +321,7 @@ class SessionManager:
         spec: ProposeSpec,
         on_progress: Callable[[int, int], None],
         cancel: threading.Event,
-    ):
+    ) -> tuple[LiveSession, design.DesignSession, Proposal]:
         live = await self.get(owner, session_id)
         async with live.lock:
             state = await self.materialise(live)
@@ -360,12 +373,14 @@ class SessionManager:
                 )
             return self._references[key]
 
-    async def evaluate(self, owner: str, session_id: str, spec: EvaluateSpec):
+    async def evaluate(
+        self, owner: str, session_id: str, spec: EvaluateSpec
+    ) -> tuple[builtins.list[tuple[str, Evaluation]], int]:
         live = await self.get(owner, session_id)
         async with live.lock:
             state = await self.materialise(live)
 
-        def compute():
+        def compute() -> tuple[list[tuple[str, Evaluation]], int]:
             world, planner, executor = state.world, state.config.planner, self.planning_executor
             vectors = [(label, weights_by_name(world, weights)) for label, weights in spec.weights]
             if spec.tasks:
@@ -392,11 +407,18 @@ class SessionManager:
                 check_tasks(state.world, np.array(spec.tasks, np.float32), "environments")
         return await self._run(compute)
 
-    async def render(self, world_name: str, world_features: tuple[str, ...], task, weights, title: str) -> bytes:
+    async def render(
+        self,
+        world_name: str,
+        world_features: tuple[str, ...],
+        task: Sequence[float],
+        weights: Sequence[tuple[str, dict[str, float]]],
+        title: str,
+    ) -> bytes:
         self.worlds.check_allowed(world_name)
         world = await self._run(self.worlds.resolve, world_name, world_features)
-        remote = callable(getattr(world, "render_png", None))
-        if not (world.can_render if remote else can_draw(world)):
+        remote = world if renders_itself(world) else None  # a world that draws its own pictures
+        if not (remote.can_render if remote is not None else can_draw(world)):
             raise PreconditionFailed(f"world {world.name!r} cannot draw environments")
         vectors = [weights_by_name(world, w) for _, w in weights]  # ValueError before any planning
         if len(task) != world.task_dim:
@@ -405,13 +427,13 @@ class SessionManager:
             )
         world.check_tasks(np.asarray(task, np.float32).reshape(1, -1))
 
-        def compute():
-            if remote:
-                labelled = [
+        def compute() -> bytes:
+            if remote is not None:
+                labelled: list[tuple[str, Mapping[str, float]]] = [
                     (label, dict(zip(world.features, map(float, v)))) for (label, _), v in zip(weights, vectors)
                 ]
-                return world.render_png(task, labelled, title)
-            trajectories = {}
+                return remote.render_png(task, labelled, title)
+            trajectories: dict[str, np.ndarray] = {}
             if vectors:
                 plans = plan_trajectories(
                     np.array(vectors),

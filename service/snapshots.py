@@ -14,19 +14,26 @@ import io
 import logging
 import pickle
 import zlib
+from collections.abc import Callable
+from typing import IO
 
 from ard_pp import design
+from ard_pp.env import World
 
 log = logging.getLogger("ard.service.snapshots")
 TAG = b"ard-design-state-v1\n"
+# A world reference: ("world" or "planner", world name, active features).
+Reference = tuple[str, str, tuple[str, ...]]
+# (name, features) -> the world, as the server resolves session worlds.
+ResolveWorld = Callable[[str, tuple[str, ...]], World]
 
 
 class _Pickler(pickle.Pickler):
-    def __init__(self, file, world) -> None:
+    def __init__(self, file: IO[bytes], world: World) -> None:
         super().__init__(file, protocol=pickle.HIGHEST_PROTOCOL)
         self.world = world
 
-    def persistent_id(self, obj):
+    def persistent_id(self, obj: object) -> Reference | None:
         if obj is self.world:
             return ("world", obj.name, tuple(obj.features))
         if obj is self.world.default_planner:  # planner settings may hold closures (optax)
@@ -35,11 +42,11 @@ class _Pickler(pickle.Pickler):
 
 
 class _Unpickler(pickle.Unpickler):
-    def __init__(self, file, resolve_world) -> None:
+    def __init__(self, file: IO[bytes], resolve_world: ResolveWorld) -> None:
         super().__init__(file)
         self.resolve_world = resolve_world
 
-    def persistent_load(self, pid):
+    def persistent_load(self, pid: Reference) -> object:
         kind, name, features = pid
         if kind == "world":
             return self.resolve_world(name, features)
@@ -55,7 +62,7 @@ def state_to_bytes(state: design.DesignSession) -> bytes:
     return TAG + zlib.compress(buffer.getvalue(), 3)
 
 
-def state_from_bytes(blob: bytes, resolve_world, version: int) -> design.DesignSession | None:
+def state_from_bytes(blob: bytes, resolve_world: ResolveWorld, version: int) -> design.DesignSession | None:
     """The state of a snapshot at `version`, or None where it cannot be used (then: replay).
 
     Args:

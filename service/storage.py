@@ -9,6 +9,7 @@ import json
 import sqlite3
 import threading
 from dataclasses import dataclass
+from typing import Any
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS sessions (
@@ -47,7 +48,7 @@ class StoredUpdate:
     version: int
     request_id: str
     request_hash: str
-    request: dict
+    request: dict[str, Any]  # the update's JSON
     response: bytes
 
 
@@ -66,7 +67,14 @@ class Storage:
         with self._lock:
             self._db.close()
 
-    def create_session(self, session_id: str, owner: str, config: dict, create_time: str, environments: list) -> None:
+    def create_session(
+        self,
+        session_id: str,
+        owner: str,
+        config: dict[str, Any],
+        create_time: str,
+        environments: list[tuple[str, list[float]]],
+    ) -> None:
         with self._lock, self._db:
             self._db.execute("BEGIN IMMEDIATE")
             self._db.execute(
@@ -77,7 +85,7 @@ class Storage:
                 [(session_id, env_id, json.dumps(task)) for env_id, task in environments],
             )
 
-    def session(self, session_id: str) -> tuple[str, dict, str] | None:
+    def session(self, session_id: str) -> tuple[str, dict[str, Any], str] | None:
         with self._lock:
             row = self._db.execute(
                 "SELECT owner, config, create_time FROM sessions WHERE session_id = ?", (session_id,)

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Iterator
 from concurrent import futures
 from functools import lru_cache
 
 import grpc
 import numpy as np
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
+from numpy.typing import NDArray
 
 from ard_pp.env import World, can_draw, difficulty_of, make_world
 from ard_pp.plan import plan_product, plan_trajectories
@@ -55,11 +57,13 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
                 return self.world.deploy_tasks()
         raise InvalidRequest(f"unknown environment set {environment_set}")
 
-    def _authorise(self, context) -> None:
+    def _authorise(self, context: grpc.ServicerContext) -> None:
         if self.auth.owner(context) is None:
             context.abort(grpc.StatusCode.UNAUTHENTICATED, "missing or invalid token (authorization: Bearer ...)")
 
-    def DescribeWorld(self, request, context):
+    def DescribeWorld(
+        self, request: wpb.DescribeWorldRequest, context: grpc.ServicerContext
+    ) -> wpb.DescribeWorldResponse:
         self._authorise(context)
         world = self.world
         true_weights = world.true_weights or {}
@@ -78,7 +82,9 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
             can_render=can_draw(world),
         )
 
-    def GetEnvironments(self, request, context):
+    def GetEnvironments(
+        self, request: wpb.GetEnvironmentsRequest, context: grpc.ServicerContext
+    ) -> wpb.GetEnvironmentsResponse:
         self._authorise(context)
         try:
             tasks = self.sets(request.environment_set)
@@ -86,7 +92,7 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
             context.abort(grpc.StatusCode.INVALID_ARGUMENT, str(error))
         stop = min(len(tasks), request.offset + max(1, min(request.limit or MAX_PAGE, MAX_PAGE)))
         page = tasks[request.offset : stop]
-        difficulty = []
+        difficulty: list[float] | NDArray[np.float64] = []
         if request.environment_set == wpb.ENVIRONMENT_SET_CANDIDATE and callable(
             getattr(self.world, "difficulty", None)
         ):
@@ -110,7 +116,7 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
             return tasks[index]
         raise InvalidRequest("the request names no environments")
 
-    def _plan(self, request: wpb.PlanRequest):
+    def _plan(self, request: wpb.PlanRequest) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
         features = tuple(request.features)
         unknown = [f for f in features if f not in self.all_features]
         if not features or unknown or len(set(features)) != len(features):
@@ -137,7 +143,7 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
         counts = np.stack([result.violations[name] for name in world.violation_names], axis=1)
         return features, result.features, counts
 
-    def Plan(self, request, context):
+    def Plan(self, request: wpb.PlanRequest, context: grpc.ServicerContext) -> Iterator[wpb.PlanResponse]:
         self._authorise(context)
         try:
             features, sums, counts = self._plan(request)
@@ -153,7 +159,9 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
                 violation_counts=counts[start:stop].ravel().astype(np.float64),
             )
 
-    def RenderEnvironment(self, request, context):
+    def RenderEnvironment(
+        self, request: wpb.RenderEnvironmentRequest, context: grpc.ServicerContext
+    ) -> wpb.RenderEnvironmentResponse:
         self._authorise(context)
         if not can_draw(self.world):
             context.abort(grpc.StatusCode.UNIMPLEMENTED, f"world {self.world.name!r} cannot draw")
@@ -163,7 +171,7 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
         try:
             task = check_tasks(self.world, np.asarray(request.environment, np.float32).reshape(1, -1), "environment")
             vectors = [weights_by_name(self.world, dict(w.weights)) for w in request.weights]
-            trajectories = {}
+            trajectories: dict[str, np.ndarray] = {}
             if vectors:
                 plans = plan_trajectories(np.array(vectors), np.repeat(task, len(vectors), 0), None, self.world)
                 labels = [w.label or f"weights {i}" for i, w in enumerate(request.weights)]
@@ -174,7 +182,14 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
         return wpb.RenderEnvironmentResponse(png=png)
 
 
-def build_world_server(servicer: WorldServicer, host: str, port: int, tls_cert=None, tls_key=None, workers: int = 4):
+def build_world_server(
+    servicer: WorldServicer,
+    host: str,
+    port: int,
+    tls_cert: str | None = None,
+    tls_key: str | None = None,
+    workers: int = 4,
+) -> tuple[grpc.Server, int]:
     """A gRPC server of `servicer` with health checking, not yet started; returns (server, bound port)."""
     options = [
         ("grpc.max_receive_message_length", 64 * 1024 * 1024),

@@ -50,7 +50,7 @@ class WorldCatalog:
             )
         return endpoint
 
-    def resolve(self, name: str, features=None) -> World:
+    def resolve(self, name: str, features: tuple[str, ...] | None = None) -> World:
         """The world `name` with active `features` (the world's defaults when empty)."""
         endpoint = self.check_allowed(name)
         if endpoint is None:
