@@ -27,6 +27,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from ard_pp.env.base import World, difficulty_of
 from ard_pp.executors import Executor
@@ -77,12 +78,12 @@ class Proposal(NamedTuple):
     """
 
     acquisition: str
-    tasks: np.ndarray
-    scores: np.ndarray
-    standard_errors: np.ndarray
-    candidate_tasks: np.ndarray
-    candidate_scores: np.ndarray
-    candidate_standard_errors: np.ndarray
+    tasks: NDArray[Any]
+    scores: NDArray[Any]
+    standard_errors: NDArray[Any]
+    candidate_tasks: NDArray[Any]
+    candidate_scores: NDArray[Any]
+    candidate_standard_errors: NDArray[Any]
 
 
 def _entropy(probabilities: jax.Array, bins: jax.Array, kind: str, num_bins: int) -> jax.Array:
@@ -129,7 +130,7 @@ def information_gain(
     pi = jnp.exp(log_pi)
     prior_entropy = _entropy(pi[:, None], bins, kind, num_bins)[0]
 
-    def per_candidate(phi):
+    def per_candidate(phi: jax.Array) -> tuple[jax.Array, jax.Array]:
         rewards = beta * weights @ phi.T  # [i, k] = β w_i · Φ_k
         log_z = jax.nn.logsumexp(rewards, axis=1) - jnp.log(num)  # Z(w_i) from the particles' own plans
         log_q = log_pi[:, None] + rewards - log_z[:, None]  # hypothesis j in column j
@@ -139,10 +140,11 @@ def information_gain(
         variance = pi @ (gains - mean) ** 2
         return mean, jnp.sqrt(variance / num)
 
-    return jax.lax.map(per_candidate, features)
+    scores_and_errors: tuple[jax.Array, jax.Array] = jax.lax.map(per_candidate, features)
+    return scores_and_errors
 
 
-def histogram_bins(log_weights: np.ndarray, model: ModelConfig, num_bins: int) -> np.ndarray:
+def histogram_bins(log_weights: ArrayLike, model: ModelConfig, num_bins: int) -> NDArray[np.int32]:
     """Bin index (F, N) of each particle's θ_f on `num_bins` equal bins over the prior box."""
     unit = (np.asarray(log_weights) - model.prior_low) / (model.prior_high - model.prior_low)
     return np.clip(np.floor(unit * num_bins), 0, num_bins - 1).astype(np.int32).T
@@ -158,7 +160,9 @@ def check_request(acquisition: str, num_candidates: int, top_k: int, pool_size: 
         raise ValueError(f"top_k must be in [1, num_candidates={num_candidates}], got {top_k}")
 
 
-def _top(acquisition, candidates, scores, errors, top_k) -> Proposal:
+def _top(
+    acquisition: str, candidates: NDArray[Any], scores: NDArray[Any], errors: NDArray[Any], top_k: int
+) -> Proposal:
     order = np.argsort(-scores, kind="stable")[:top_k]
     return Proposal(acquisition, candidates[order], scores[order], errors[order], candidates, scores, errors)
 
@@ -170,7 +174,7 @@ def propose(
     world: World,
     planner: Any,
     model: ModelConfig,
-    pool: np.ndarray,
+    pool: NDArray[Any],
     settings: AcquisitionSettings | None = None,
     top_k: int = 1,
     progress: Callable[[int, int], None] | None = None,

@@ -14,9 +14,15 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # imported where used at run time: `ard --help` answers without JAX
+    from ard_pp.executors import Executor
+    from ard_pp.experiment import ExperimentPreset
 
 
-def _executor(args: argparse.Namespace):
+def _executor(args: argparse.Namespace) -> Executor:
     """The executor the `--executor`, `--ray-address` and `--workers` options ask for (a
     LocalExecutor where the command has none)."""
     from ard_pp.executors import LocalExecutor, executor_from_args
@@ -24,7 +30,7 @@ def _executor(args: argparse.Namespace):
     return executor_from_args(args) if hasattr(args, "executor") else LocalExecutor()
 
 
-def _initial(args: argparse.Namespace, executor=None) -> int:
+def _initial(args: argparse.Namespace, executor: Executor | None = None) -> int:
     """Plan and render the world's initial environments with w* and a proxy blind to one feature."""
     import numpy as np
 
@@ -80,7 +86,7 @@ def _initial(args: argparse.Namespace, executor=None) -> int:
     return 0
 
 
-def _preset(args: argparse.Namespace):
+def _preset(args: argparse.Namespace) -> ExperimentPreset:
     import dataclasses
 
     from ard_pp.experiment import PRESETS_BY_NAME
@@ -98,7 +104,7 @@ def _preset(args: argparse.Namespace):
 
 def _demo(args: argparse.Namespace) -> int:
     """An assisted design session with the simulated designer: max-info against random."""
-    from tqdm import tqdm
+    from tqdm import tqdm  # type: ignore[import-untyped]  # tqdm ships no type information (no types-tqdm here)
 
     from ard_pp import figures
     from ard_pp.env import can_draw, make_world
@@ -254,18 +260,23 @@ def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Non
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["serve"]:
-        # The service is a separate package (ard_pp itself knows nothing of grpc).
-        from ard_pp_service.app import main as serve_main
-
-        return serve_main(argv[1:])
+        return _service_main("ard_pp_service.app")(argv[1:])
     if argv[:2] == ["world", "serve"]:
-        from ard_pp_service.world_cli import main as world_serve_main
-
-        return world_serve_main(argv[2:])
+        return _service_main("ard_pp_service.world_cli")(argv[2:])
     parser = build_parser()
     args = parser.parse_args(argv)
     check_args(parser, args)
-    return args.handler(args)
+    handler: Callable[[argparse.Namespace], int] = args.handler  # set_defaults(handler=...) in build_parser
+    return handler(args)
+
+
+def _service_main(module: str) -> Callable[[list[str]], int]:
+    """`main(argv) -> exit status` of a module of the service, a separate package (ard_pp itself knows
+    nothing of grpc): imported by name, so ard_pp imports and type-checks without it."""
+    import importlib
+
+    service_main: Callable[[list[str]], int] = importlib.import_module(module).main
+    return service_main
 
 
 if __name__ == "__main__":

@@ -10,6 +10,8 @@ load the compiled code from disk instead:
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
+from typing import Any
 
 
 def default_cache_dir() -> str:
@@ -18,7 +20,7 @@ def default_cache_dir() -> str:
     return os.path.join(base, "ard-pp", "jax")
 
 
-def enable_compilation_cache(path: str | os.PathLike | None = None, min_compile_seconds: float = 0.2) -> str:
+def enable_compilation_cache(path: str | os.PathLike[str] | None = None, min_compile_seconds: float = 0.2) -> str:
     """Keep JAX's compiled functions in `path` across processes; returns the folder used.
 
     This changes JAX's process-wide configuration (`jax_compilation_cache_dir` and the thresholds
@@ -37,7 +39,9 @@ def enable_compilation_cache(path: str | os.PathLike | None = None, min_compile_
 
     folder = os.path.abspath(os.path.expanduser(os.fspath(path))) if path is not None else default_cache_dir()
     os.makedirs(folder, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", folder)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_seconds))
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    # JAX's `config.update` is unannotated: (option name, value) -> None.
+    update: Callable[[str, Any], None] = jax.config.update
+    update("jax_compilation_cache_dir", folder)
+    update("jax_persistent_cache_min_compile_time_secs", float(min_compile_seconds))
+    update("jax_persistent_cache_min_entry_size_bytes", 0)
     return folder

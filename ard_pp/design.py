@@ -20,6 +20,7 @@ from typing import Any, NamedTuple
 
 import jax
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from ard_pp import acquire, evidence
 from ard_pp.env import default_world
@@ -83,10 +84,10 @@ class DesignConfig:
 class UpdateRecord(NamedTuple):
     """What one update did: the proxy, its environment set, and the belief afterwards."""
 
-    proxy: np.ndarray
-    tasks: np.ndarray
-    posterior_mean: np.ndarray
-    posterior_sd: np.ndarray
+    proxy: NDArray[Any]
+    tasks: NDArray[Any]
+    posterior_mean: NDArray[Any]
+    posterior_sd: NDArray[Any]
     log_evidence_increment: float
 
 
@@ -134,8 +135,8 @@ def _log_evidence_increment(posterior: Posterior, previous: Posterior | None) ->
 
 def update(
     session: DesignSession,
-    proxy,
-    new_tasks,
+    proxy: ArrayLike,
+    new_tasks: ArrayLike,
     progress: Callable[[int, int], None] | None = None,
     executor: Executor | None = None,
 ) -> DesignSession:
@@ -149,7 +150,9 @@ def update(
     return _reinfer(session, gathered, proxy=np.asarray(proxy, np.float32), tasks=environments)
 
 
-def _reinfer(session: DesignSession, gathered: evidence.Evidence, proxy, tasks) -> DesignSession:
+def _reinfer(
+    session: DesignSession, gathered: evidence.Evidence, proxy: NDArray[Any], tasks: NDArray[Any]
+) -> DesignSession:
     config = session.config
     previous = (
         session.posterior
@@ -194,8 +197,8 @@ def add_feature(
 
 def simulated_update(
     session: DesignSession,
-    new_tasks,
-    true_weights: np.ndarray | None = None,
+    new_tasks: ArrayLike,
+    true_weights: ArrayLike | None = None,
     beta: float = 0.1,
     executor: Executor | None = None,
 ) -> DesignSession:
@@ -213,7 +216,7 @@ def propose(
     top_k: int = 1,
     num_candidates: int | None = None,
     seed: int | None = None,
-    pool: np.ndarray | None = None,
+    pool: NDArray[np.float32] | None = None,
     progress: Callable[[int, int], None] | None = None,
     executor: Executor | None = None,
 ) -> acquire.Proposal:
@@ -245,7 +248,7 @@ def propose(
     )
 
 
-def posterior_weight_samples(session: DesignSession, num_samples: int) -> np.ndarray:
+def posterior_weight_samples(session: DesignSession, num_samples: int) -> NDArray[Any]:
     """Equal-weight draws of w (linear) from the posterior (num_samples, F)."""
     if session.posterior is None:
         raise ValueError("no posterior yet: update the session with at least one observation first")

@@ -10,11 +10,12 @@ that plans takes `executor=` (`ard_pp.executors`; a fresh `LocalExecutor()` when
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
 import jax
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from ard_pp.env.base import World, true_weight_vector
 from ard_pp.executors import Executor
@@ -23,7 +24,7 @@ from ard_pp.plan import plan_product, plan_trajectories
 DEPLOY_SAMPLE_SEED = 6  # the fixed key of the 500-task deploy sample: the same for every run
 
 
-def true_weights_for(world: World, true_weights: dict[str, float] | None = None) -> np.ndarray:
+def true_weights_for(world: World, true_weights: Mapping[str, float] | None = None) -> NDArray[np.float32]:
     """w* in the world's feature order (F,), zero on features the true reward does not use.
 
     Raises:
@@ -42,9 +43,9 @@ class DeployReference(NamedTuple):
       reward_min: R_min of the regret's denominator.
     """
 
-    tasks: np.ndarray
-    true_rewards: np.ndarray
-    true_violations: dict[str, np.ndarray]
+    tasks: NDArray[Any]
+    true_rewards: NDArray[Any]
+    true_violations: dict[str, NDArray[Any]]
     reward_min: float
 
 
@@ -58,19 +59,20 @@ class Evaluation(NamedTuple):
       true_rewards: R_{w*} of the weights' plans (S, M).
     """
 
-    regret: np.ndarray
+    regret: NDArray[Any]
     mean_regret: float
     violations: dict[str, float]
-    true_rewards: np.ndarray
+    true_rewards: NDArray[Any]
 
 
-def deploy_sample(world: World, num_tasks: int = 500, seed: int = DEPLOY_SAMPLE_SEED) -> np.ndarray:
+def deploy_sample(world: World, num_tasks: int = 500, seed: int = DEPLOY_SAMPLE_SEED) -> NDArray[np.float32]:
     """`num_tasks` deploy environments drawn without replacement with a fixed key."""
     deploy = world.deploy_tasks()
     if not 1 <= num_tasks <= len(deploy):
         raise ValueError(f"num_tasks must be in [1, {len(deploy)}], got {num_tasks}")
     index = np.asarray(jax.random.choice(jax.random.key(seed), len(deploy), (num_tasks,), replace=False))
-    return deploy[np.sort(index)]
+    sample: NDArray[np.float32] = deploy[np.sort(index)]
+    return sample
 
 
 def build_deploy_reference(
@@ -78,7 +80,7 @@ def build_deploy_reference(
     planner: Any,
     num_tasks: int = 500,
     seed: int = DEPLOY_SAMPLE_SEED,
-    tasks: np.ndarray | None = None,
+    tasks: ArrayLike | None = None,
     progress: Callable[[int, int], None] | None = None,
     executor: Executor | None = None,
 ) -> DeployReference:
@@ -91,7 +93,7 @@ def build_deploy_reference(
 
 
 def evaluate_weights(
-    weights: np.ndarray,
+    weights: ArrayLike,
     reference: DeployReference,
     world: World,
     planner: Any,
@@ -110,8 +112,8 @@ def evaluate_weights(
 
 
 def edge_case_ratio(
-    weights: np.ndarray,
-    task: np.ndarray,
+    weights: ArrayLike,
+    task: ArrayLike,
     deploy_evaluation: Evaluation,
     world: World,
     planner: Any,

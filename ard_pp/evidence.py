@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import jax
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from ard_pp.env.base import World, can_rescore
 from ard_pp.executors import Executor
@@ -31,7 +32,7 @@ from ard_pp.validation import check_tasks
 log = logging.getLogger(__name__)
 
 
-def task_key(task: np.ndarray) -> bytes:
+def task_key(task: ArrayLike) -> bytes:
     """A hashable key of one environment (its float32 bytes)."""
     return np.ascontiguousarray(task, dtype=np.float32).tobytes()
 
@@ -47,13 +48,13 @@ class Observation:
       proxy_controls: the executed controls of those plans (M, H, control_dim).
     """
 
-    proxy_weights: np.ndarray
-    tasks: np.ndarray
-    proxy_features: np.ndarray
-    proxy_controls: np.ndarray
+    proxy_weights: NDArray[np.float32]
+    tasks: NDArray[np.float32]
+    proxy_features: NDArray[Any]
+    proxy_controls: NDArray[Any]
 
 
-def check_proxy(world: World, proxy_weights) -> np.ndarray:
+def check_proxy(world: World, proxy_weights: ArrayLike) -> NDArray[np.float32]:
     """A proxy as a positive, finite (F,) float32 vector; ValueError otherwise."""
     proxy = np.asarray(proxy_weights, dtype=np.float32)
     if proxy.shape != (len(world.features),):
@@ -68,7 +69,7 @@ def check_proxy(world: World, proxy_weights) -> np.ndarray:
     return proxy
 
 
-def check_environment_set(world: World, tasks) -> np.ndarray:
+def check_environment_set(world: World, tasks: ArrayLike | None) -> NDArray[np.float32]:
     """An environment set as a finite (M >= 1, task_dim) float32 array of valid environments of
     `world`; ValueError otherwise."""
     if tasks is None or np.size(tasks) == 0:
@@ -92,8 +93,8 @@ class Evidence:
     world: World
     model: ModelConfig
     planner: Any
-    normaliser_log_weights: np.ndarray
-    normaliser_features: Mapping[bytes, np.ndarray] = field(default_factory=dict)
+    normaliser_log_weights: NDArray[np.float32]
+    normaliser_features: Mapping[bytes, NDArray[Any]] = field(default_factory=dict)
     observations: tuple[Observation, ...] = ()
 
     @property
@@ -104,20 +105,21 @@ class Evidence:
     def num_observations(self) -> int:
         return len(self.observations)
 
-    def environments(self) -> np.ndarray:
+    def environments(self) -> NDArray[np.float32]:
         """Every distinct environment seen so far, in order of first appearance (E, task_dim)."""
-        seen: dict[bytes, np.ndarray] = {}
+        seen: dict[bytes, NDArray[np.float32]] = {}
         for observation in self.observations:
             for task in observation.tasks:
                 seen.setdefault(task_key(task), task)
         return np.array(list(seen.values()), dtype=np.float32).reshape(-1, self.world.task_dim)
 
-    def normaliser_features_on(self, tasks: np.ndarray) -> np.ndarray:
+    def normaliser_features_on(self, tasks: NDArray[np.float32]) -> NDArray[Any]:
         """Mean over `tasks` (M, task_dim) of the normalisers' feature sums: φ̄(ŵ_k) (K, F)."""
         missing = [i for i, task in enumerate(tasks) if task_key(task) not in self.normaliser_features]
         if missing:
             raise KeyError(f"environments {missing} have not been planned for the normalisers")
-        return np.mean([self.normaliser_features[task_key(task)] for task in tasks], axis=0)
+        mean: NDArray[Any] = np.mean([self.normaliser_features[task_key(task)] for task in tasks], axis=0)
+        return mean
 
     def data(self) -> ObservationData:
         """The observations reduced for the likelihood (unpadded)."""
@@ -132,7 +134,7 @@ class Evidence:
         )
 
 
-def environment_set(evidence: Evidence, new_tasks) -> np.ndarray:
+def environment_set(evidence: Evidence, new_tasks: ArrayLike) -> NDArray[np.float32]:
     """The environments a new proxy counts as evidence about (SPEC §4).
 
     Independent mode: only the new environments. Joint mode: every environment seen so far, then
@@ -153,13 +155,16 @@ def new_evidence(rng_key: jax.Array, world: World, model: ModelConfig, planner: 
 
 
 def plan_normalisers(
-    evidence: Evidence, tasks: np.ndarray, progress=None, executor: Executor | None = None
+    evidence: Evidence,
+    tasks: NDArray[np.float32],
+    progress: Callable[[int, int], None] | None = None,
+    executor: Executor | None = None,
 ) -> Evidence:
     """Evidence whose cache also holds the normalisers' plans on `tasks` (only missing ones are planned).
 
     `progress(done, total)` is called as the K × M plans finish; `executor` runs them.
     """
-    new = {}
+    new: dict[bytes, NDArray[np.float32]] = {}
     for task in tasks:
         key = task_key(task)
         if key not in evidence.normaliser_features and key not in new:
@@ -188,7 +193,13 @@ def plan_normalisers(
     return replace(evidence, normaliser_features=cache)
 
 
-def observe(evidence: Evidence, proxy_weights, tasks, progress=None, executor: Executor | None = None) -> Evidence:
+def observe(
+    evidence: Evidence,
+    proxy_weights: ArrayLike,
+    tasks: ArrayLike,
+    progress: Callable[[int, int], None] | None = None,
+    executor: Executor | None = None,
+) -> Evidence:
     """Evidence with one more observation: the proxy is planned on its environments, and the
     normalisers on any environment not yet seen (`progress` and `executor`: as `plan_normalisers`).
 
@@ -206,7 +217,11 @@ def observe(evidence: Evidence, proxy_weights, tasks, progress=None, executor: E
 
 
 def add_feature(
-    rng_key: jax.Array, evidence: Evidence, name: str, progress=None, executor: Executor | None = None
+    rng_key: jax.Array,
+    evidence: Evidence,
+    name: str,
+    progress: Callable[[int, int], None] | None = None,
+    executor: Executor | None = None,
 ) -> Evidence:
     """Feature augmentation (SPEC §4): the world gains feature `name`.
 
@@ -218,21 +233,22 @@ def add_feature(
       ValueError: the world cannot score given trajectories (`World.rescore`), or `name` is unknown.
     """
     world = evidence.world.with_feature(name)
-    if evidence.observations and not can_rescore(world):
-        raise ValueError(f"world {world.name!r} cannot re-score past trajectories, so features cannot be added")
-    observations = []
-    for o in evidence.observations:
-        features = world.rescore(o.tasks, o.proxy_controls)
-        weights = np.concatenate([o.proxy_weights, np.zeros(1, np.float32)])
-        observations.append(Observation(weights, o.tasks, features, o.proxy_controls))
+    observations: list[Observation] = []
+    if evidence.observations:
+        if not can_rescore(world):
+            raise ValueError(f"world {world.name!r} cannot re-score past trajectories, so features cannot be added")
+        for o in evidence.observations:
+            features = world.rescore(o.tasks, o.proxy_controls)
+            weights = np.concatenate([o.proxy_weights, np.zeros(1, np.float32)])
+            observations.append(Observation(weights, o.tasks, features, o.proxy_controls))
     fresh = new_evidence(rng_key, world, evidence.model, evidence.planner)
     fresh = plan_normalisers(fresh, evidence.environments(), progress=progress, executor=executor)
     return replace(fresh, observations=tuple(observations))
 
 
 def simulated_proxy(
-    rng_key: jax.Array, evidence: Evidence, tasks: np.ndarray, true_weights: np.ndarray, beta: float = 0.1
-) -> np.ndarray:
+    rng_key: jax.Array, evidence: Evidence, tasks: ArrayLike, true_weights: ArrayLike, beta: float = 0.1
+) -> NDArray[np.float32]:
     """The simulated designer of SPEC §4: a proxy drawn from the normalisers with probability
     softmax(β · mean_{M∈𝓜} R_{w*}(ξ_{ŵ_k, M})).
 
@@ -241,4 +257,5 @@ def simulated_proxy(
     features = evidence.normaliser_features_on(np.asarray(tasks, dtype=np.float32))  # (K, F)
     logits = beta * features @ np.asarray(true_weights, dtype=np.float32)
     index = int(jax.random.categorical(rng_key, jax.numpy.asarray(logits)))
-    return np.exp(evidence.normaliser_log_weights[index]).astype(np.float32)
+    proxy: NDArray[np.float32] = np.exp(evidence.normaliser_log_weights[index]).astype(np.float32)
+    return proxy

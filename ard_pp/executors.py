@@ -21,6 +21,7 @@ This module does not import `ard_pp.plan`; `ard_pp.plan` imports it.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import contextvars
 import hashlib
@@ -29,16 +30,17 @@ import threading
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from typing import Protocol
+from typing import Any, Protocol
 
 import jax
 import numpy as np
+from numpy.typing import NDArray
 
-from ard_pp.env.base import World
+from ard_pp.env.base import HostOrDeviceArray, World
 
 # One chunk: rows start:stop of the batch, run padded to `bucket` rows.
 Chunk = tuple[int, int, int]
-ChunkOutputs = list[np.ndarray]  # controls, states, features, violation counts; rows start:stop only
+ChunkOutputs = list[NDArray[Any]]  # controls, states, features, violation counts; rows start:stop only
 
 
 class Executor(Protocol):
@@ -51,16 +53,16 @@ class Executor(Protocol):
         """How many chunks run at once: the batch is split into this many pieces first."""
         ...
 
-    def pieces_for(self, config) -> int:
+    def pieces_for(self, config: Any) -> int:
         """How many pieces a batch planned with planner settings `config` is split into first."""
         ...
 
     def map_chunks(
         self,
         world: World,
-        config,
-        weights: np.ndarray,
-        tasks: np.ndarray,
+        config: Any,
+        weights: NDArray[Any],
+        tasks: NDArray[Any],
         chunks: Sequence[Chunk],
         on_chunk_done: Callable[[int], None] | None = None,
     ) -> list[ChunkOutputs]:
@@ -68,14 +70,21 @@ class Executor(Protocol):
         ...
 
 
-def padded_rows(array: np.ndarray, start: int, stop: int, bucket: int) -> np.ndarray:
+def padded_rows(array: NDArray[Any], start: int, stop: int, bucket: int) -> NDArray[Any]:
     """Rows start:stop of `array`, padded to `bucket` rows by repeating the last real row."""
     rows = array[start:stop]
     pad = np.repeat(array[stop - 1 : stop], bucket - (stop - start), axis=0)
     return np.concatenate([rows, pad])
 
 
-def run_chunk(world: World, config, weights: np.ndarray, tasks: np.ndarray, rows: int, sharding=None) -> ChunkOutputs:
+def run_chunk(
+    world: World,
+    config: Any,
+    weights: HostOrDeviceArray,
+    tasks: HostOrDeviceArray,
+    rows: int,
+    sharding: jax.sharding.Sharding | None = None,
+) -> ChunkOutputs:
     """Plan one padded chunk (C rows) with the world's planner and return its first `rows` rows."""
     if sharding is not None:
         weights, tasks = jax.device_put(weights, sharding), jax.device_put(tasks, sharding)
@@ -108,23 +117,34 @@ class LocalExecutor:
     def parallelism(self) -> int:
         return self.num_threads or os.cpu_count() or 1
 
-    def pieces_for(self, config) -> int:
+    def pieces_for(self, config: Any) -> int:
         # A planner's own thread count wins: it is how the highway presets were measured.
-        return getattr(config, "num_threads", None) or self.parallelism
+        pieces: int = getattr(config, "num_threads", None) or self.parallelism
+        return pieces
 
-    def sharding(self):
+    def sharding(self) -> jax.sharding.NamedSharding | None:
         """The batch-axis sharding over all devices, or None with a single device."""
         if len(self.devices) == 1:
             return None
         mesh = jax.sharding.Mesh(np.array(self.devices), ("batch",))
-        return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+        # PartitionSpec's constructor is unannotated in JAX; this is the part of its signature used here.
+        partition_spec: Callable[[str], jax.sharding.PartitionSpec] = jax.sharding.PartitionSpec
+        return jax.sharding.NamedSharding(mesh, partition_spec("batch"))
 
     def shard_bucket(self, bucket: int) -> int:
         """A bucket rounded up to a multiple of the device count (each device gets equal rows)."""
         count = len(self.devices)
         return -(-bucket // count) * count
 
-    def map_chunks(self, world, config, weights, tasks, chunks, on_chunk_done=None):
+    def map_chunks(
+        self,
+        world: World,
+        config: Any,
+        weights: NDArray[Any],
+        tasks: NDArray[Any],
+        chunks: Sequence[Chunk],
+        on_chunk_done: Callable[[int], None] | None = None,
+    ) -> list[ChunkOutputs]:
         sharding = self.sharding()
         threads = min(self.num_threads or getattr(config, "num_threads", None) or self.parallelism, len(chunks))
 
@@ -143,7 +163,7 @@ class LocalExecutor:
         pool = ThreadPoolExecutor(max_workers=max(1, threads))
         try:
             futures = [pool.submit(run, index) for index in range(len(chunks))]
-            outputs = []
+            outputs: list[ChunkOutputs] = []
             for index, future in enumerate(futures):
                 outputs.append(future.result())
                 if on_chunk_done is not None:
@@ -157,11 +177,13 @@ class LocalExecutor:
 
 # Planner definitions unpickled in this (worker) process, by digest: the same object is reused for
 # every task, so the jitted planner (keyed on the world and config objects) compiles once per worker.
-_WORKER_PLANNERS: dict[str, tuple] = {}
+_WORKER_PLANNERS: dict[str, tuple[World, Any]] = {}
 _WORKER_LOCK = threading.Lock()
 
 
-def _plan_chunk_on_worker(digest: str, definition: bytes, weights, tasks, rows: int):
+def _plan_chunk_on_worker(
+    digest: str, definition: bytes, weights: NDArray[Any], tasks: NDArray[Any], rows: int
+) -> ChunkOutputs:
     """The Ray task: plan one padded chunk in a worker process."""
     with _WORKER_LOCK:
         if digest not in _WORKER_PLANNERS:
@@ -172,7 +194,7 @@ def _plan_chunk_on_worker(digest: str, definition: bytes, weights, tasks, rows: 
     return run_chunk(world, config, weights, tasks, rows)
 
 
-def import_ray():
+def import_ray() -> Any:
     """The `ray` module, or an ImportError that says how to install it."""
     try:
         import ray
@@ -201,7 +223,7 @@ class RayExecutor:
         address: str | None = None,
         num_workers: int | None = None,
         max_retries: int = 3,
-        init_kwargs: dict | None = None,
+        init_kwargs: dict[str, Any] | None = None,
     ):
         ray = import_ray()
         self._ray = ray
@@ -213,26 +235,36 @@ class RayExecutor:
         self.address = address
         self.num_workers = num_workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
         self._task = ray.remote(num_cpus=1, max_retries=max_retries)(_plan_chunk_on_worker)
-        self._definitions: dict[tuple, tuple[str, object]] = {}
+        self._definitions: dict[tuple[World, Any], tuple[str, object]] = {}
 
     @property
     def parallelism(self) -> int:
         return self.num_workers
 
-    def pieces_for(self, config) -> int:
+    def pieces_for(self, config: Any) -> int:
         return self.num_workers
 
-    def _definition(self, world, config) -> tuple[str, object]:
+    def _definition(self, world: World, config: Any) -> tuple[str, object]:
         """(digest, object ref) of the pickled (world, config), put in the object store once."""
         key = (world, config)
         if key not in self._definitions:
             from ray import cloudpickle
 
-            blob = cloudpickle.dumps((world, config))
+            # Ray's vendored cloudpickle is unannotated; `dumps` returns the pickle's bytes.
+            dumps: Callable[[object], bytes] = cloudpickle.dumps
+            blob = dumps((world, config))
             self._definitions[key] = (hashlib.sha256(blob).hexdigest(), self._ray.put(blob))
         return self._definitions[key]
 
-    def map_chunks(self, world, config, weights, tasks, chunks, on_chunk_done=None):
+    def map_chunks(
+        self,
+        world: World,
+        config: Any,
+        weights: NDArray[Any],
+        tasks: NDArray[Any],
+        chunks: Sequence[Chunk],
+        on_chunk_done: Callable[[int], None] | None = None,
+    ) -> list[ChunkOutputs]:
         ray = self._ray
         digest, definition = self._definition(world, config)
         refs = [
@@ -256,7 +288,8 @@ class RayExecutor:
             for ref in pending:
                 ray.cancel(ref)
             raise
-        return ray.get(refs)
+        outputs: list[ChunkOutputs] = ray.get(refs)
+        return outputs
 
     def shutdown(self) -> None:
         """Leave the cluster (and stop it if this executor started it)."""
@@ -330,13 +363,13 @@ def make_executor(name: str, ray_address: str | None = None, num_workers: int | 
     raise ValueError(f"unknown executor {name!r}; known: local, ray")
 
 
-def executor_from_args(args) -> Executor:
+def executor_from_args(args: argparse.Namespace) -> Executor:
     """The executor the `--executor`, `--ray-address` and `--workers` options ask for
     (`ard_pp.options.add_executor_arguments`); pass it on explicitly."""
     return make_executor(args.executor, args.ray_address, args.workers)
 
 
-def configure_from_args(args) -> Executor:
+def configure_from_args(args: argparse.Namespace) -> Executor:
     """Deprecated: `executor_from_args`, also stored as the (context-local) default."""
     warnings.warn(_SHIM_WARNING.format(name="configure_from_args"), DeprecationWarning, stacklevel=2)
     executor = executor_from_args(args)

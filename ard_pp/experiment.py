@@ -16,8 +16,10 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
@@ -55,7 +57,7 @@ class ExperimentPreset:
     rejuvenation_steps: int = 10
     planner: str | None = None
 
-    def planner_config(self, world: World | None = None):
+    def planner_config(self, world: World | None = None) -> Any:
         """The planner settings this preset names on `world` (the default world when None)."""
         world = world if world is not None else default_world()
         if self.planner is None:
@@ -95,8 +97,8 @@ class RunSpec:
 class ExperimentRecord:
     """Everything recorded so far; serialisable to JSON."""
 
-    preset: dict
-    runs: dict[str, dict] = field(default_factory=dict)
+    preset: dict[str, Any]
+    runs: dict[str, dict[str, Any]] = field(default_factory=dict)
     world: str = "highway"  # files written before worlds were pluggable are highway runs
 
     def to_json(self) -> str:
@@ -125,7 +127,7 @@ def design_config(preset: ExperimentPreset, mode: str, world: World | None = Non
 
 def _evaluate(
     session: design.DesignSession, reference: DeployReference, preset: ExperimentPreset, executor: Executor | None
-) -> dict:
+) -> dict[str, Any]:
     report = design.evaluate(session, reference, num_samples=preset.num_eval_samples, executor=executor)
     return {
         "regret_posterior": report["posterior"].mean_regret,
@@ -135,7 +137,13 @@ def _evaluate(
     }
 
 
-def _edge_case_ratio(session, task, deploy_regret: float, preset: ExperimentPreset, executor: Executor | None) -> float:
+def _edge_case_ratio(
+    session: design.DesignSession,
+    task: NDArray[np.float32],
+    deploy_regret: float,
+    preset: ExperimentPreset,
+    executor: Executor | None,
+) -> float:
     samples = design.posterior_weight_samples(session, preset.num_eval_samples)
     world, planner = session.world, session.config.planner
     on_task = build_deploy_reference(world, planner, tasks=task[None], executor=executor)
@@ -143,15 +151,25 @@ def _edge_case_ratio(session, task, deploy_regret: float, preset: ExperimentPres
     return float(regret / max(deploy_regret, 1e-12))
 
 
+def _posterior_summary(session: design.DesignSession) -> dict[str, list[float]]:
+    """The posterior's mean and sd of log w, as recorded per iteration."""
+    if session.posterior is None:  # unreachable in a run: it starts with updates on the initial environments
+        raise ValueError("no posterior yet: the world has no initial environments to start a run from")
+    return {
+        "posterior_mean_log_weights": session.posterior.mean().tolist(),
+        "posterior_sd_log_weights": session.posterior.sd().tolist(),
+    }
+
+
 def run_one(
     spec: RunSpec,
     preset: ExperimentPreset,
     reference: DeployReference,
-    previous: dict | None = None,
-    on_iteration: Callable[[dict], None] | None = None,
+    previous: dict[str, Any] | None = None,
+    on_iteration: Callable[[dict[str, Any]], None] | None = None,
     world: World | None = None,
     executor: Executor | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """One run on `world` (the default world when None), continuing `previous` (a partial record
     of the same run) when given, planning on `executor`.
 
@@ -164,16 +182,14 @@ def run_one(
     session = design.start_session(config, seed=spec.seed)
     for task in config.world.initial_tasks():
         session = design.simulated_update(session, task[None], executor=executor)
-    record = previous or {"spec": dataclasses.asdict(spec), "iterations": [], "complete": False}
+    record: dict[str, Any] = previous or {"spec": dataclasses.asdict(spec), "iterations": [], "complete": False}
     # Replay what was recorded: the proposals' environments, answered by the seeded designer.
     for iteration in record["iterations"]:
         proposed = np.asarray(iteration["proposed_task"], np.float32)[None]
         session = design.simulated_update(session, proposed, executor=executor)
     for index in range(len(record["iterations"]), preset.num_iterations):
         started = time.perf_counter()
-        row = {"iteration": index, **_evaluate(session, reference, preset, executor)}
-        row["posterior_mean_log_weights"] = session.posterior.mean().tolist()
-        row["posterior_sd_log_weights"] = session.posterior.sd().tolist()
+        row = {"iteration": index, **_evaluate(session, reference, preset, executor), **_posterior_summary(session)}
         row["proxy"] = session.history[-1].proxy.tolist()
         proposal = design.propose(session, spec.acquisition, executor=executor)
         task = proposal.tasks[0]
@@ -186,9 +202,7 @@ def run_one(
         record["iterations"].append(row)
         if on_iteration is not None:
             on_iteration(record)
-    final = _evaluate(session, reference, preset, executor)
-    final["posterior_mean_log_weights"] = session.posterior.mean().tolist()
-    final["posterior_sd_log_weights"] = session.posterior.sd().tolist()
+    final = {**_evaluate(session, reference, preset, executor), **_posterior_summary(session)}
     record["final"] = final
     record["complete"] = True
     if on_iteration is not None:
@@ -218,7 +232,7 @@ def run_experiment(
         done = sum(1 for r in record.runs.values() if r.get("complete"))
         log(f"resuming {path}: {done} complete run(s), {len(record.runs) - done} partial")
 
-    def save(run: dict) -> None:
+    def save(run: dict[str, Any]) -> None:
         record.runs[RunSpec(**run["spec"]).key] = run
         temporary = path + ".tmp"
         with open(temporary, "w") as handle:
@@ -235,7 +249,7 @@ def run_experiment(
             continue
         started = time.perf_counter()
 
-        def progress(run: dict, spec=spec) -> None:
+        def progress(run: dict[str, Any], spec: RunSpec = spec) -> None:
             save(run)
             if run["iterations"] and not run.get("final"):
                 last = run["iterations"][-1]

@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
-from typing import Any, NamedTuple
+from collections.abc import Callable, Iterable
+from typing import Any, NamedTuple, Protocol, TypeGuard
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
-from ard_pp.env.base import World
+from ard_pp.env.base import ChunkOutputs, HostOrDeviceArray, World
 from ard_pp.executors import Executor, resolve_executor
 from ard_pp.mpc import (
     DEFAULT,
@@ -57,14 +58,55 @@ class PlanResult(NamedTuple):
       violations: violation name -> per-trajectory step counts (B,) int32.
     """
 
-    controls: np.ndarray
-    states: np.ndarray
-    features: np.ndarray
-    violations: dict[str, np.ndarray]
+    controls: NDArray[Any]
+    states: NDArray[Any]
+    features: NDArray[Any]
+    violations: dict[str, NDArray[Any]]
 
-    def rewards(self, weights) -> np.ndarray:
+    def rewards(self, weights: ArrayLike) -> NDArray[Any]:
         """Rewards w·Φ (B,) of these trajectories under `weights` (num_features,) or (B, num_features)."""
-        return np.sum(np.asarray(weights, dtype=np.float32) * self.features, axis=-1)
+        rewards: NDArray[Any] = np.sum(np.asarray(weights, dtype=np.float32) * self.features, axis=-1)
+        return rewards
+
+
+class BatchPlanningWorld(World, Protocol):
+    """A world that cuts planning batches itself (a remote world: into messages); `plans_batches`
+    tells it apart. The executors are not used for it."""
+
+    def plan_batch(
+        self,
+        planner: Any,
+        weights: NDArray[np.float32],
+        tasks: NDArray[np.float32],
+        progress: Callable[[int, int], None] | None = None,
+    ) -> ChunkOutputs:
+        """Plan (weights (B, F), tasks (B, D)) pairs of any batch size B; `progress(done, total)`."""
+        ...
+
+
+class ProductPlanningWorld(World, Protocol):
+    """A world that plans a product of weights and environments as such (a remote world: each
+    environment is sent once); `plans_products` tells it apart."""
+
+    def plan_product(
+        self,
+        planner: Any,
+        weights: NDArray[np.float32],
+        tasks: NDArray[np.float32],
+        progress: Callable[[int, int], None] | None = None,
+    ) -> ChunkOutputs:
+        """Plan every pair of weights (P, F) x tasks (C, D), rows c * P + p; `progress(done, total)`."""
+        ...
+
+
+def plans_batches(world: World) -> TypeGuard[BatchPlanningWorld]:
+    """Whether the world plans whole batches itself (`BatchPlanningWorld.plan_batch`)."""
+    return callable(getattr(world, "plan_batch", None))
+
+
+def plans_products(world: World) -> TypeGuard[ProductPlanningWorld]:
+    """Whether the world plans weight x environment products itself (`ProductPlanningWorld.plan_product`)."""
+    return callable(getattr(world, "plan_product", None))
 
 
 def chunk_plan(batch_size: int, chunk_sizes: tuple[int, ...], num_pieces: int = 1) -> list[tuple[int, int, int]]:
@@ -75,7 +117,7 @@ def chunk_plan(batch_size: int, chunk_sizes: tuple[int, ...], num_pieces: int = 
     Each chunk runs padded to its bucket.
     """
     piece = -(-batch_size // max(1, min(num_pieces, batch_size)))
-    chunks = []
+    chunks: list[tuple[int, int, int]] = []
     for piece_start in range(0, batch_size, piece):
         piece_stop = min(piece_start + piece, batch_size)
         start = piece_start
@@ -89,8 +131,8 @@ def chunk_plan(batch_size: int, chunk_sizes: tuple[int, ...], num_pieces: int = 
 
 
 def plan_trajectories(
-    weights,
-    tasks,
+    weights: ArrayLike,
+    tasks: ArrayLike,
     config: Any = None,
     world: World | None = None,
     progress: Callable[[int, int], None] | None = None,
@@ -159,11 +201,16 @@ def build_progress_fn(
 
 
 def _plan_checked(
-    weights: np.ndarray, tasks: np.ndarray, config, world: World, progress, executor: Executor | None
+    weights: NDArray[np.float32],
+    tasks: NDArray[np.float32],
+    config: Any,
+    world: World,
+    progress: Callable[[int, int], None] | None,
+    executor: Executor | None,
 ) -> PlanResult:
     """`plan_trajectories` on arrays already checked against the world (no second validation)."""
     batch_size = len(weights)
-    if callable(getattr(world, "plan_batch", None)):
+    if plans_batches(world):
         # A world that cuts batches itself (a remote world: into messages).
         on_progress, finish = build_progress_fn(world, batch_size, progress)
         result = _result(world, world.plan_batch(config, weights, tasks, on_progress))
@@ -186,15 +233,15 @@ def _plan_checked(
     return result
 
 
-def _result(world: World, outputs) -> PlanResult:
+def _result(world: World, outputs: Iterable[HostOrDeviceArray]) -> PlanResult:
     controls, states, features, counts = (np.asarray(x) for x in outputs)
     violations = {name: counts[:, i] for i, name in enumerate(world.violation_names)}
     return PlanResult(controls=controls, states=states, features=features, violations=violations)
 
 
 def plan_product(
-    weights,
-    tasks,
+    weights: ArrayLike,
+    tasks: ArrayLike,
     config: Any = None,
     world: World | None = None,
     progress: Callable[[int, int], None] | None = None,
@@ -217,7 +264,7 @@ def plan_product(
     weights = check_weights(world, weights)
     tasks = check_tasks(world, tasks)
     num_weights, num_tasks = len(weights), len(tasks)
-    if callable(getattr(world, "plan_product", None)):
+    if plans_products(world):
         on_progress, finish = build_progress_fn(world, num_weights * num_tasks, progress)
         outputs = [np.asarray(x) for x in world.plan_product(config, weights, tasks, on_progress)]
         finish()
@@ -242,8 +289,10 @@ __all__ = [
     "PROGRESS_STEPS",
     "SCREENED",
     "SCREENED_FAST",
+    "BatchPlanningWorld",
     "PlanResult",
     "PlannerConfig",
+    "ProductPlanningWorld",
     "build_multistart_solve_fn",
     "build_progress_fn",
     "build_solve_fn",
@@ -252,5 +301,7 @@ __all__ = [
     "compiled_chunk_count",
     "plan_product",
     "plan_trajectories",
+    "plans_batches",
+    "plans_products",
     "starting_sequences",
 ]
