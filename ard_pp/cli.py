@@ -104,7 +104,7 @@ def _preset(args: argparse.Namespace) -> ExperimentPreset:
 
 def _demo(args: argparse.Namespace) -> int:
     """An assisted design session with the simulated designer: max-info against random."""
-    from tqdm import tqdm  # type: ignore[import-untyped]  # tqdm ships no type information (no types-tqdm here)
+    from tqdm import tqdm
 
     from ard_pp import figures
     from ard_pp.env import can_draw, make_world

@@ -33,7 +33,7 @@ from common import add_planner_arguments, emit, executor_from_args, planner_from
 from ard_pp import diagnostics
 from ard_pp.env import true_weight_vector
 from ard_pp.evidence import environment_set, new_evidence, observe, plan_normalisers, simulated_proxy
-from ard_pp.infer import NUTSSettings, RWMSettings, SIRSettings, SMCSettings, infer
+from ard_pp.infer import HMC, NUTSSettings, RandomWalk, RWMSettings, SIRSettings, SMCSettings, StudentTIMH, infer
 from ard_pp.model import ModelConfig
 
 SEED = 2021
@@ -46,7 +46,7 @@ def backends(quick: bool) -> dict[str, tuple[str, object]]:
         "sir+rejuvenation": ("sir", SIRSettings(num_particles=int(4000 * scale), rejuvenation_steps=5)),
         "sir+rmh-rejuvenation": (
             "sir",
-            SIRSettings(num_particles=int(4000 * scale), rejuvenation_steps=20, rejuvenation_kernel="rmh"),
+            SIRSettings(num_particles=int(4000 * scale), rejuvenation_steps=20, rejuvenation=RandomWalk()),
         ),
         # SIR as the design loop uses it: one update per observation, each from the last posterior.
         "sir sequential": ("sir-sequential", SIRSettings(num_particles=int(8000 * scale))),
@@ -55,9 +55,9 @@ def backends(quick: bool) -> dict[str, tuple[str, object]]:
             SIRSettings(num_particles=int(4000 * scale), rejuvenation_steps=5),
         ),
         "smc (default)": ("smc", SMCSettings()),
-        "smc-rmh": ("smc", SMCSettings(kernel="rmh", num_particles=int(4000 * scale), num_mcmc_steps=10)),
-        "smc-imh": ("smc", SMCSettings(kernel="imh", num_particles=int(4000 * scale), num_mcmc_steps=5)),
-        "smc-hmc": ("smc", SMCSettings(kernel="hmc", num_particles=int(2000 * scale), num_mcmc_steps=5)),
+        "smc-rmh": ("smc", SMCSettings(kernel=RandomWalk(), num_particles=int(4000 * scale), num_mcmc_steps=10)),
+        "smc-imh": ("smc", SMCSettings(kernel=StudentTIMH(), num_particles=int(4000 * scale), num_mcmc_steps=5)),
+        "smc-hmc": ("smc", SMCSettings(kernel=HMC(), num_particles=int(2000 * scale), num_mcmc_steps=5)),
         "nuts": ("mcmc", NUTSSettings(num_chains=4, num_warmup=400, num_draws=int(1000 * scale))),
         "rwm-original": ("rwm", RWMSettings()),
     }
