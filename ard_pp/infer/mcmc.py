@@ -1,46 +1,86 @@
-"""MCMC backends: BlackJAX NUTS with window adaptation on several chains, and the original code's
-random-walk Metropolis on log weights (SPEC §4: proposal variance 3·0.7^(n−1), 200 warm-up,
-40,000 draws, one chain) as the baseline.
+"""MCMC backends: BlackJAX NUTS with window adaptation on several chains, run until a target bulk
+ESS (`NUTSSettings`), and the original code's random-walk Metropolis on log weights (SPEC §4:
+proposal variance 3·0.7^(n−1), 200 warm-up, 40,000 draws, one chain) as the baseline.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from functools import partial
+from typing import Any, NamedTuple
 
 import blackjax
 import jax
 import jax.numpy as jnp
 import numpy as np
+import scipy.fft
+import scipy.special
+import scipy.stats
 
 from ard_pp.infer.common import check_positive, padded, prior_draws_unconstrained
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import ModelConfig, ObservationData, log_posterior, log_posterior_unconstrained, to_log_weights
 
+CHAIN_METHODS = ("auto", "vectorized", "sequential")
+
 
 @dataclass(frozen=True)
 class NUTSSettings:
-    """Attributes:
-    num_chains: independent chains (R-hat needs at least 2).
-    num_warmup: window-adaptation steps per chain.
-    num_draws: kept draws per chain.
-    target_acceptance: the step-size adaptation's target.
-    num_init_candidates: prior draws scored to pick each chain's start (the best one).
-    dense_mass: adapt a dense mass matrix instead of a diagonal one.
-    max_num_doublings: the bound on NUTS's tree depth (trajectories of at most 2^this - 1 steps).
+    """NUTS on several chains, run until every posterior mean is measured to a known precision.
+
+    Each chain starts at the best of `num_init_candidates` prior draws, adapts its step size and
+    mass matrix over `num_warmup` steps of window adaptation, then draws blocks of `num_draws`:
+    blocks are added until the smallest bulk ESS over the features reaches `min_ess` (a posterior
+    mean's Monte Carlo error is then at most sd/√min_ess, 0.032 sd for 1000), or until another
+    block would take the chains past `max_draws` each (the run then stops short of the target,
+    and `diagnostics.warnings` reports a low ESS). `min_ess=0` gives one block: a fixed length.
+
+    The defaults, measured (benchmarks/nuts_defaults_study.py, results in
+    benchmarks/results/nuts_defaults_study.json): on the highway world after feature augmentation
+    (7 features, 3 observations, K = 1000 normalisers; 4 simulated designers × 8 seeds) against
+    importance sampling from the prior with 2^22 draws, the worst error of a posterior mean was
+    0.078 reference sd (sd within 4.1%), with 1 divergent transition in the 32 runs, after
+    1500-3000 draws per chain: 7.5-23 s a run (median 14 s) on 2 shared CPU cores. The defaults
+    of ard-pp <= 0.1 (1000 draws, target acceptance 0.8, vmapped chains) were up to 0.124 sd off,
+    diverged in 27 of the 32 runs (up to 136 times) with bulk ESS down to 212, in 10-17 s (median
+    14 s). The posterior's sharp upper edge in log weights (the likelihood falls like exp(θ))
+    needs small steps, hence the 0.95 target; ESS per draw is then ~0.1, hence the ESS target
+    rather than a fixed length.
+
+    Attributes:
+      num_chains: independent chains (R-hat needs at least 2).
+      num_warmup: window-adaptation steps per chain.
+      num_draws: draws per chain in each block (the least a run keeps).
+      target_acceptance: the step-size adaptation's target.
+      num_init_candidates: prior draws scored to pick each chain's start (the best one).
+      dense_mass: adapt a dense mass matrix instead of a diagonal one.
+      max_num_doublings: the bound on NUTS's tree depth (trajectories of at most 2^this - 1 steps).
+      min_ess: the smallest bulk ESS over the features to stop at (0: one block, fixed length).
+      max_draws: the most draws per chain (never fewer than num_draws).
+      chain_method: "vectorized" (vmap: every chain waits for the longest trajectory of any),
+        "sequential" (`lax.map`, one chain after another), or "auto": sequential on a CPU (in the
+        study above 2.9x faster than vmap for the old settings' 4 chains), vectorized elsewhere.
     """
 
     num_chains: int = 4
     num_warmup: int = 400
-    num_draws: int = 1000
-    target_acceptance: float = 0.8
+    num_draws: int = 500
+    target_acceptance: float = 0.95
     num_init_candidates: int = 256
     dense_mass: bool = False
     max_num_doublings: int = 10
+    min_ess: float = 1000.0
+    max_draws: int = 5000
+    chain_method: str = "auto"
 
     def __post_init__(self) -> None:
-        for name in ("num_chains", "num_warmup", "num_draws", "num_init_candidates"):
+        for name in ("num_chains", "num_warmup", "num_draws", "num_init_candidates", "max_draws"):
             check_positive(name, getattr(self, name))
+        if not self.min_ess >= 0:
+            raise ValueError(f"min_ess must be >= 0, got {self.min_ess}")
+        if self.chain_method not in CHAIN_METHODS:
+            raise ValueError(f"chain_method must be one of {CHAIN_METHODS}, got {self.chain_method!r}")
 
 
 @dataclass(frozen=True)
@@ -66,7 +106,13 @@ class RWMSettings:
             check_positive(name, getattr(self, name))
 
 
-def _best_starts(rng_key, logdensity, num_chains: int, num_candidates: int, num_features: int):
+def _best_starts(
+    rng_key: jax.Array,
+    logdensity: Callable[[jax.Array], jax.Array],
+    num_chains: int,
+    num_candidates: int,
+    num_features: int,
+) -> jax.Array:
     """Each chain starts at the best of `num_candidates` prior draws (z-space) by log density."""
     candidates = prior_draws_unconstrained(rng_key, num_chains * num_candidates, num_features)
     scores = jax.vmap(logdensity)(candidates).reshape(num_chains, num_candidates)
@@ -74,15 +120,34 @@ def _best_starts(rng_key, logdensity, num_chains: int, num_candidates: int, num_
     return candidates.reshape(num_chains, num_candidates, num_features)[jnp.arange(num_chains), best]
 
 
+def _over_chains(settings: NUTSSettings, chain_fn: Callable[..., Any], *args: Any) -> Any:
+    """`chain_fn` applied to each chain's slice of `args` (leading axis: chains), vectorised with
+    vmap or one chain after another with `lax.map` (see `NUTSSettings.chain_method`)."""
+    method = settings.chain_method
+    if method == "auto":
+        method = "sequential" if jax.default_backend() == "cpu" else "vectorized"
+    if method == "vectorized":
+        return jax.vmap(chain_fn)(*args)
+    return jax.lax.map(lambda chain_args: chain_fn(*chain_args), args)
+
+
+class _Adapted(NamedTuple):
+    """What window adaptation leaves each chain with (leading axis: chains)."""
+
+    state: blackjax.mcmc.hmc.HMCState
+    step_size: jax.Array  # (C,)
+    inverse_mass_matrix: jax.Array  # (C, F), or (C, F, F) with a dense mass
+
+
 @partial(jax.jit, static_argnums=(0, 1))
-def _nuts(model: ModelConfig, settings: NUTSSettings, rng_key, data: ObservationData):
+def _warmup(model: ModelConfig, settings: NUTSSettings, rng_key: jax.Array, data: ObservationData) -> _Adapted:
+    """Window adaptation of every chain from its best-of-candidates start."""
     num_features = data.proxy_features.shape[-1]
     logdensity = lambda z: log_posterior_unconstrained(z, data, model)  # noqa: E731
     key_init, key_chains = jax.random.split(rng_key)
     starts = _best_starts(key_init, logdensity, settings.num_chains, settings.num_init_candidates, num_features)
 
-    def chain(key, start):
-        key_warmup, key_sample = jax.random.split(key)
+    def chain(key: jax.Array, start: jax.Array) -> _Adapted:
         warmup = blackjax.window_adaptation(
             blackjax.nuts,
             logdensity,
@@ -90,19 +155,113 @@ def _nuts(model: ModelConfig, settings: NUTSSettings, rng_key, data: Observation
             target_acceptance_rate=settings.target_acceptance,
             max_num_doublings=settings.max_num_doublings,
         )
-        (state, parameters), _ = warmup.run(key_warmup, start, num_steps=settings.num_warmup)
-        sampler = blackjax.nuts(logdensity, **parameters)  # parameters carry max_num_doublings
+        (state, parameters), _ = warmup.run(key, start, num_steps=settings.num_warmup)
+        return _Adapted(state, parameters["step_size"], parameters["inverse_mass_matrix"])
 
-        def one(state, key):
+    adapted: _Adapted = _over_chains(settings, chain, jax.random.split(key_chains, settings.num_chains), starts)
+    return adapted
+
+
+@partial(jax.jit, static_argnums=(0, 1))
+def _draw_block(
+    model: ModelConfig, settings: NUTSSettings, rng_key: jax.Array, data: ObservationData, adapted: _Adapted
+) -> tuple[_Adapted, tuple[jax.Array, ...]]:
+    """`settings.num_draws` NUTS draws per chain from `adapted`.
+
+    Returns:
+      (the chains where they stopped, (z (C, num_draws, F), acceptance, divergent, integration steps,
+      each (C, num_draws))).
+    """
+    logdensity = lambda z: log_posterior_unconstrained(z, data, model)  # noqa: E731
+
+    def chain(key: jax.Array, chain_state: _Adapted) -> tuple[_Adapted, tuple[jax.Array, ...]]:
+        sampler = blackjax.nuts(
+            logdensity,
+            step_size=chain_state.step_size,
+            inverse_mass_matrix=chain_state.inverse_mass_matrix,
+            max_num_doublings=settings.max_num_doublings,
+        )
+
+        def one(state: Any, key: jax.Array) -> tuple[Any, tuple[jax.Array, ...]]:
             state, info = sampler.step(key, state)
             return state, (state.position, info.acceptance_rate, info.is_divergent, info.num_integration_steps)
 
-        _, (positions, acceptance, divergent, steps) = jax.lax.scan(
-            one, state, jax.random.split(key_sample, settings.num_draws)
-        )
-        return positions, acceptance, divergent, steps, parameters["step_size"]
+        state, outputs = jax.lax.scan(one, chain_state.state, jax.random.split(key, settings.num_draws))
+        return chain_state._replace(state=state), outputs
 
-    return jax.vmap(chain)(jax.random.split(key_chains, settings.num_chains), starts)
+    drawn: tuple[_Adapted, tuple[jax.Array, ...]] = _over_chains(
+        settings, chain, jax.random.split(rng_key, settings.num_chains), adapted
+    )
+    return drawn
+
+
+def _bulk_ess(draws: np.ndarray) -> np.ndarray:
+    """Bulk ESS (F,) of draws (C, S, F): rank-normalised split chains (Vehtari et al. 2021) and
+    Geyer's initial monotone sequence, the estimator of `blackjax.diagnostics.ess_bulk`.
+
+    In NumPy because the stopping rule asks it of a sample that grows by a block at a time: a
+    jitted estimator compiles again for every length (2-6 s each on a CPU), this takes ~10 ms.
+    """
+    half = draws.shape[1] // 2
+    split = np.concatenate([draws[:, :half], draws[:, half : 2 * half]], axis=0).astype(np.float64)
+    num_chains, num_samples, num_features = split.shape
+    ranks = scipy.stats.rankdata(split.reshape(-1, num_features), axis=0)  # ties get their mean rank
+    z = scipy.special.ndtri((ranks - 0.375) / (ranks.shape[0] + 0.25)).reshape(split.shape)
+    chain_means = z.mean(axis=1, keepdims=True)
+    size = scipy.fft.next_fast_len(2 * num_samples)
+    spectrum = np.fft.rfft(z - chain_means, n=size, axis=1)
+    autocov = np.fft.irfft(spectrum * np.conj(spectrum), n=size, axis=1)[:, :num_samples] / num_samples
+    mean_autocov = autocov.mean(axis=0)  # (S, F)
+    within = mean_autocov[0] * num_samples / (num_samples - 1.0)
+    degenerate = ~(within > 0)
+    pooled = within * (num_samples - 1.0) / num_samples + chain_means[:, 0].var(axis=0, ddof=1)
+    pooled = np.where(degenerate, 1.0, pooled)
+    even = num_samples - num_samples % 2
+    rho = np.concatenate([np.ones((1, num_features)), 1.0 - (within - mean_autocov[1:even]) / pooled])
+    rho_even, rho_odd = rho[0::2], rho[1::2]  # (E, F) each
+    columns = np.arange(num_features)
+    # Geyer's initial positive sequence: the pairs ρ_2t + ρ_2t+1 up to the first non-positive one,
+    # and the even lag after them when positive.
+    kept = np.cumprod(rho_even + rho_odd > 0, axis=0).astype(bool)
+    after = np.maximum(kept.sum(axis=0) - 1, 0) + 1  # the index after the last kept pair
+    kept_even = kept.copy()
+    inside = after < len(rho_even)
+    kept_even[after[inside], columns[inside]] = rho_even[after[inside], columns[inside]] > 0
+    rho_even, rho_odd = np.where(kept_even, rho_even, 0.0), np.where(kept, rho_odd, 0.0)
+    # ... made monotone (a pair larger than an earlier one is lowered to it, split evenly).
+    pairs = rho_even + rho_odd
+    lowest = np.minimum.accumulate(pairs, axis=0)
+    lowered = lowest < pairs
+    rho_even, rho_odd = np.where(lowered, lowest / 2, rho_even), np.where(lowered, lowest / 2, rho_odd)
+    last_even = rho_even[np.minimum(after, len(rho_even) - 1), columns]
+    tau = -1.0 + 2.0 * np.sum(rho_even + rho_odd, axis=0) - last_even
+    tau = np.maximum(tau, 1.0 / np.log10(num_chains * num_samples))
+    return np.where(degenerate, 0.0, num_chains * num_samples / tau)
+
+
+def _nuts(model: ModelConfig, settings: NUTSSettings, rng_key: jax.Array, data: ObservationData) -> Any:
+    """Warm up, then draw blocks of `num_draws` per chain until the smallest bulk ESS over the
+    features reaches `min_ess` or another block would take the chains past `max_draws` each.
+
+    The loop runs on the host between two compiled functions of fixed shapes, so a longer run never
+    recompiles. Bulk ESS is rank-based: the same in z as in θ.
+    """
+    cap = max(settings.max_draws, settings.num_draws)
+    # The stopping rule's fields do not change the compiled code: leave them out of the jit key.
+    compiled = replace(settings, min_ess=0.0, max_draws=1)
+    key_warmup, key_draws = jax.random.split(rng_key)
+    adapted = _warmup(model, compiled, key_warmup, data)
+    blocks: list[tuple[np.ndarray, ...]] = []
+    while True:
+        adapted, outputs = _draw_block(model, compiled, jax.random.fold_in(key_draws, len(blocks)), data, adapted)
+        blocks.append(tuple(np.asarray(x) for x in outputs))
+        z = np.concatenate([block[0] for block in blocks], axis=1)
+        if settings.min_ess == 0 or (len(blocks) + 1) * settings.num_draws > cap:
+            break
+        if z.shape[1] >= 4 and float(np.min(_bulk_ess(z))) >= settings.min_ess:  # split chains need 2 draws
+            break
+    acceptance, divergent, steps = (np.concatenate([block[i] for block in blocks], axis=1) for i in (1, 2, 3))
+    return z, acceptance, divergent, steps, np.asarray(adapted.step_size)
 
 
 def run_nuts(
@@ -113,7 +272,8 @@ def run_nuts(
     features: tuple[str, ...],
     previous: Posterior | None = None,
 ) -> Posterior:
-    """NUTS draws (num_chains, num_draws, F) of θ given every observation in `data`."""
+    """NUTS draws (num_chains, S, F) of θ given every observation in `data`: S is a multiple of
+    `settings.num_draws`, at most `settings.max_draws` (see `NUTSSettings`)."""
     z, acceptance, divergent, steps, step_size = _nuts(model, settings, rng_key, padded(data))
     log_weights = np.asarray(to_log_weights(z, model))
     num = log_weights.shape[0] * log_weights.shape[1]
@@ -133,15 +293,17 @@ def run_nuts(
 
 
 @partial(jax.jit, static_argnums=(0, 1))
-def _rwm(model: ModelConfig, settings: RWMSettings, rng_key, data: ObservationData, sigma):
+def _rwm(
+    model: ModelConfig, settings: RWMSettings, rng_key: jax.Array, data: ObservationData, sigma: jax.Array
+) -> tuple[jax.Array, jax.Array]:
     num_features = data.proxy_features.shape[-1]
     logdensity = lambda theta: log_posterior(theta, data, model)  # noqa: E731
     key_init, key_chains = jax.random.split(rng_key)
     starts = to_log_weights(prior_draws_unconstrained(key_init, settings.num_chains, num_features), model)
     sampler = blackjax.additive_step_random_walk.normal_random_walk(logdensity, sigma * jnp.ones(num_features))
 
-    def chain(key, start):
-        def one(state, key):
+    def chain(key: jax.Array, start: jax.Array) -> tuple[jax.Array, jax.Array]:
+        def one(state: Any, key: jax.Array) -> tuple[Any, tuple[jax.Array, jax.Array]]:
             state, info = sampler.step(key, state)
             return state, (state.position, info.is_accepted)
 
@@ -150,7 +312,8 @@ def _rwm(model: ModelConfig, settings: RWMSettings, rng_key, data: ObservationDa
         )
         return positions[settings.num_warmup :], accepted[settings.num_warmup :]
 
-    return jax.vmap(chain)(jax.random.split(key_chains, settings.num_chains), starts)
+    drawn: tuple[jax.Array, jax.Array] = jax.vmap(chain)(jax.random.split(key_chains, settings.num_chains), starts)
+    return drawn
 
 
 def run_rwm(
