@@ -47,7 +47,8 @@ def test_a_restart_restores_the_snapshot_and_it_equals_a_replay(tmp_path):
     assert restored.world.features == replayed.world.features == acknowledged.world.features
     for state in (restored, replayed):
         np.testing.assert_array_equal(state.posterior.log_reward_weights, acknowledged.posterior.log_reward_weights)
-        np.testing.assert_array_equal(state.posterior.log_importance_weights, acknowledged.posterior.log_importance_weights)
+        expected = acknowledged.posterior.log_importance_weights
+        np.testing.assert_array_equal(state.posterior.log_importance_weights, expected)
         keys = sorted(state.evidence.normaliser_features)
         assert keys == sorted(acknowledged.evidence.normaliser_features)
         for key in keys:
