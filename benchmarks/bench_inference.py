@@ -243,7 +243,7 @@ def main() -> int:
                 "reference_mean": ref_mean.tolist(),
                 "nuts_cross_check": {
                     "chains": nuts_settings.num_chains,
-                    "draws_per_chain": nuts_settings.num_draws,
+                    "draws_per_chain": nuts_reference.num_draws,  # blocks added until the ESS target
                     "seconds": nuts_s,
                     "max_rhat": float(np.nanmax(diagnostics.rhat(nuts_reference))),
                     "max_mean_difference_sd": float(nuts_error.max()),

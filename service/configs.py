@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
+from ard_pp.env import World
 from ard_pp.infer import NUTSSettings, RWMSettings, SIRSettings, SMCSettings
 from ard_pp.model import ModelConfig
 from ard_pp_service.schemas import SessionSpec
-from ard_pp_service.worlds import WorldCatalog
 
 
-def design_config(spec: SessionSpec, worlds: WorldCatalog | None = None) -> design.DesignConfig:
-    """The library configuration of a session spec (remote worlds resolved through `worlds`)."""
+def design_config(spec: SessionSpec, world: World) -> design.DesignConfig:
+    """The library configuration of a session spec on its resolved `world` (`spec.make_world`)."""
     if spec.backend == "sir":
         settings: SIRSettings | SMCSettings | NUTSSettings | RWMSettings = SIRSettings(
             num_particles=spec.num_particles or 4000, rejuvenation_steps=spec.rejuvenation_steps
@@ -23,7 +23,7 @@ def design_config(spec: SessionSpec, worlds: WorldCatalog | None = None) -> desi
     else:
         settings = RWMSettings(num_draws=spec.num_particles or 40_000)
     return design.DesignConfig(
-        world=spec.make_world(worlds),
+        world=world,
         model=ModelConfig(
             beta=spec.beta,
             prior_low=spec.prior_low,

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import asyncio
 import functools
-import hashlib
-import hmac
 import logging
 import math
 import threading
@@ -23,6 +21,7 @@ from ard_pp.env import DEFAULT_WORLD
 from ard_pp_service import convert
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.ard.v1 import ard_pb2_grpc
+from ard_pp_service.auth import Authenticator
 from ard_pp_service.errors import (
     MAX_ECHO,
     MAX_MESSAGE,
@@ -110,26 +109,6 @@ def error_trailer(error: Exception, code: grpc.StatusCode, message: str, prefix:
 def clipped(message: str) -> str:
     """A message cut to MAX_MESSAGE characters (status messages travel in metadata, 16 KiB at most)."""
     return message if len(message) <= MAX_MESSAGE else message[: MAX_MESSAGE - 20] + " ... (cut)"
-
-
-class Authenticator:
-    """Bearer tokens from the `authorization` metadata; the owner of a session is its token's hash."""
-
-    def __init__(self, tokens: list[str]) -> None:
-        self.tokens = [t for t in tokens if t]
-
-    def owner(self, context: grpc.aio.ServicerContext) -> str | None:
-        """The caller's owner id, or None when authentication fails."""
-        if not self.tokens:
-            return ""
-        metadata = dict(context.invocation_metadata() or ())
-        header = metadata.get("authorization", "")
-        if not header.startswith("Bearer "):
-            return None  # the scheme is required (RFC 6750)
-        token = header.removeprefix("Bearer ").strip()
-        if not token or not any(hmac.compare_digest(token, t) for t in self.tokens):
-            return None
-        return hashlib.sha256(token.encode()).hexdigest()
 
 
 async def abort(

@@ -296,13 +296,24 @@ class WorldConnection:
     def call(self, method: str, request: Message, limit: float = 30.0, retries: int = 4) -> Any:
         """A unary call with retries on UNAVAILABLE (every WorldService call is idempotent); the reply
         of the stub's method named `method` (Any: the method is picked by name)."""
-        for attempt in range(retries + 1):
+        return self.retrying(
+            method,
+            retries,
+            lambda: getattr(self.stub, method)(request, timeout=self.timeout(limit), metadata=self.metadata),
+        )
+
+    def retrying[R](self, method: str, retries: int, attempt: Callable[[], R]) -> R:
+        """`attempt()`, tried again (with `backoff`) up to `retries` times while the world answers
+        UNAVAILABLE; any other failure, or the last, raised as the library exception of `method`."""
+        for number in range(retries + 1):
             try:
-                return getattr(self.stub, method)(request, timeout=self.timeout(limit), metadata=self.metadata)
+                return attempt()
             except grpc.RpcError as error:
-                if error.code() != grpc.StatusCode.UNAVAILABLE or attempt == retries:
+                if error.code() != grpc.StatusCode.UNAVAILABLE or number == retries:
                     raise self.failure(error, method) from None
-                backoff(attempt)
+                log.warning("world endpoint %s unavailable, retrying %s (%d)", self.endpoint, method, number + 1)
+                backoff(number)
+        raise AssertionError("unreachable")
 
     @property
     def description(self) -> WorldDescription:
@@ -397,36 +408,33 @@ def _plan_rows(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Send one Plan request and gather its streamed blocks: (sums (R, F), violation counts (R, V))."""
     num_features = len(request.features)
-    for attempt in range(planner.retries + 1):
+
+    def gather() -> tuple[np.ndarray, np.ndarray, int]:
         sums = np.empty((num_rows, num_features))
         counts = np.empty((num_rows, num_violations))
         done = 0
-        try:
-            stream = connection.stub.Plan(
-                request, timeout=connection.timeout(planner.timeout_s), metadata=connection.metadata
-            )
-            for block in stream:
-                check_block(connection.endpoint, block, done, num_rows, tuple(request.features), num_violations)
-                rows = slice(done, done + block.num_rows)
-                sums[rows] = np.asarray(block.feature_sums).reshape(block.num_rows, num_features)
-                counts[rows] = np.asarray(block.violation_counts).reshape(block.num_rows, num_violations)
-                done += block.num_rows
-        except grpc.RpcError as error:
-            if error.code() != grpc.StatusCode.UNAVAILABLE or attempt == planner.retries:
-                raise connection.failure(error, "Plan") from None
-            log.warning("world endpoint %s unavailable, retrying Plan (%d)", connection.endpoint, attempt + 1)
-            backoff(attempt)
-            continue
-        if done != num_rows:
-            raise WorldReplyError(f"world endpoint {connection.endpoint} answered {done} of {num_rows} planned rows")
-        bad = ~np.isfinite(sums)
-        if bad.any() or not np.isfinite(counts).all():
-            row = int(np.argwhere(bad)[0][0]) if bad.any() else 0
-            raise WorldReplyError(f"world endpoint {connection.endpoint} answered non-finite numbers (row {row})")
-        if (counts < 0).any():
-            raise WorldReplyError(f"world endpoint {connection.endpoint} answered negative violation counts")
-        return sums, counts
-    raise AssertionError("unreachable")
+        stream = connection.stub.Plan(
+            request, timeout=connection.timeout(planner.timeout_s), metadata=connection.metadata
+        )
+        for block in stream:
+            check_block(connection.endpoint, block, done, num_rows, tuple(request.features), num_violations)
+            rows = slice(done, done + block.num_rows)
+            sums[rows] = np.asarray(block.feature_sums).reshape(block.num_rows, num_features)
+            counts[rows] = np.asarray(block.violation_counts).reshape(block.num_rows, num_violations)
+            done += block.num_rows
+        return sums, counts, done
+
+    # A stream cut short by UNAVAILABLE is planned again from its first row (Plan is idempotent).
+    sums, counts, done = connection.retrying("Plan", planner.retries, gather)
+    if done != num_rows:
+        raise WorldReplyError(f"world endpoint {connection.endpoint} answered {done} of {num_rows} planned rows")
+    bad = ~np.isfinite(sums)
+    if bad.any() or not np.isfinite(counts).all():
+        row = int(np.argwhere(bad)[0][0]) if bad.any() else 0
+        raise WorldReplyError(f"world endpoint {connection.endpoint} answered non-finite numbers (row {row})")
+    if (counts < 0).any():
+        raise WorldReplyError(f"world endpoint {connection.endpoint} answered negative violation counts")
+    return sums, counts
 
 
 def check_block(

@@ -15,7 +15,8 @@ from grpc_reflection.v1alpha import reflection
 
 from ard_pp_service.app import ServerSettings
 from ard_pp_service.ard.v1 import ard_pb2, ard_pb2_grpc
-from ard_pp_service.handlers import Authenticator, RewardDesignServicer
+from ard_pp_service.auth import Authenticator
+from ard_pp_service.handlers import RewardDesignServicer
 from ard_pp_service.sessions import SessionManager
 from ard_pp_service.storage import Storage
 from ard_pp_service.worlds import WorldCatalog

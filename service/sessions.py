@@ -156,7 +156,7 @@ class SessionManager:
         # A session that names no initial environments starts from the world's own.
         live.register(spec.initial_environments or (await self._run(world.initial_tasks)).tolist())
         # Drawing the normalisers is cheap; planning them waits for the first update.
-        live.state = await self._run(design.start_session, design_config(spec, self.worlds), spec.seed)
+        live.state = await self._run(design.start_session, design_config(spec, world), spec.seed)
         await self._io(
             self.storage.create_session, session_id, owner, spec.model_dump(mode="json"), create_time, live.environments
         )
@@ -233,7 +233,7 @@ class SessionManager:
             oldest.state = None
 
     def _replay(self, live: LiveSession) -> design.DesignSession:
-        state = design.start_session(design_config(live.spec, self.worlds), live.spec.seed)
+        state = design.start_session(design_config(live.spec, live.spec.make_world(self.worlds)), live.spec.seed)
         for stored in self.storage.updates(live.session_id):
             state = self._apply(state, UpdateSpec(**stored.request))
         return state

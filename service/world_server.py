@@ -22,7 +22,7 @@ from ard_pp.env import World, can_draw, difficulty_of, make_world
 from ard_pp.plan import plan_product, plan_trajectories
 from ard_pp_service.ard.v1 import world_pb2 as wpb
 from ard_pp_service.ard.v1 import world_pb2_grpc
-from ard_pp_service.handlers import Authenticator
+from ard_pp_service.auth import Authenticator
 
 log = logging.getLogger("ard.world_server")
 SERVICE_NAME = wpb.DESCRIPTOR.services_by_name["WorldService"].full_name

@@ -117,7 +117,7 @@ ARVIZ_CASES = {
     "sir-rejuvenated": SIRSettings(num_particles=3000, rejuvenation_steps=5),
     "smc": SMCSettings(num_particles=3000),
     "smc-weighted": SMCSettings(num_particles=3000, final_mcmc_steps=0),  # ends on weighted particles
-    "mcmc": NUTSSettings(num_chains=4, num_warmup=300, num_draws=800),
+    "mcmc": NUTSSettings(num_chains=4, num_warmup=300, num_draws=800, min_ess=0.0),  # the export, not the sampler
     "rwm": RWMSettings(num_chains=2, num_draws=8000),
 }
 

@@ -20,7 +20,7 @@ WORLDS = ["highway", "lavaland"]
 BACKENDS = {
     "sir": SIRSettings(num_particles=1000, rejuvenation_steps=2),
     "smc": SMCSettings(num_particles=500),
-    "mcmc": NUTSSettings(num_chains=2, num_warmup=100, num_draws=100),
+    "mcmc": NUTSSettings(num_chains=2, num_warmup=100, num_draws=100, min_ess=0.0),  # plumbing: fixed length
     "rwm": RWMSettings(num_draws=2000),
 }
 

@@ -264,3 +264,34 @@ def test_a_world_slower_than_the_deadline_is_no_longer_asked(fault_server, tmp_p
             assert client.get_session(sid).version == 0
     finally:
         world.stop()
+
+
+def test_a_world_that_comes_up_during_the_retries_answers_and_one_that_never_does_is_unavailable(caplog):
+    """Unary calls and Plan share one retry loop: UNAVAILABLE is retried with backoff (logged), then
+    raised as WorldUnavailable. The world here is served in this process, started 0.5 s late."""
+    from ard_pp.env import make_world
+    from ard_pp_service.ard.v1 import world_pb2 as wpb
+    from ard_pp_service.remote_world import WorldConnection, WorldUnavailable
+    from ard_pp_service.world_server import WorldServicer, build_world_server
+
+    port = free_port()
+    server, _ = build_world_server(WorldServicer(make_world("lavaland")), "127.0.0.1", port)
+    late_start = threading.Timer(0.5, server.start)
+    late_start.start()
+    connection = WorldConnection(f"127.0.0.1:{port}")
+    try:
+        with caplog.at_level("WARNING", logger="ard.ard_pp_service.remote_world"):
+            reply = connection.call("DescribeWorld", wpb.DescribeWorldRequest(), limit=5.0, retries=6)
+        assert reply.name == "lavaland"
+        assert any("retrying DescribeWorld" in record.getMessage() for record in caplog.records)
+    finally:
+        late_start.join()
+        connection.close()
+        server.stop(None)
+
+    nobody = WorldConnection(f"127.0.0.1:{free_port()}")
+    try:
+        with pytest.raises(WorldUnavailable, match="unavailable \\(DescribeWorld\\)"):
+            nobody.call("DescribeWorld", wpb.DescribeWorldRequest(), limit=2.0, retries=1)
+    finally:
+        nobody.close()
