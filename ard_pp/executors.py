@@ -24,6 +24,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import contextvars
+import dataclasses
+import functools
 import hashlib
 import os
 import threading
@@ -175,22 +177,35 @@ class LocalExecutor:
 
 # --- Ray ---------------------------------------------------------------------------------------
 
-# Planner definitions unpickled in this (worker) process, by digest: the same object is reused for
-# every task, so the jitted planner (keyed on the world and config objects) compiles once per worker.
-_WORKER_PLANNERS: dict[str, tuple[World, Any]] = {}
-_WORKER_LOCK = threading.Lock()
+
+@dataclasses.dataclass(frozen=True)
+class _Definition:
+    """A pickled (world, planner config), equal to another of the same digest (the blob is not hashed)."""
+
+    digest: str
+    blob: bytes = dataclasses.field(compare=False, repr=False)
+
+
+@functools.lru_cache(maxsize=16)
+def _unpickled(definition: _Definition) -> tuple[World, Any]:
+    """The planner definition of this digest, unpickled once per (worker) process: the same objects
+    serve every task, so the jitted planner (keyed on the world and config) compiles once per worker.
+    Bounded, so a long-lived worker serving many worlds does not keep them all."""
+    from ray import cloudpickle
+
+    loaded: tuple[World, Any] = cloudpickle.loads(definition.blob)
+    return loaded
+
+
+_UNPICKLE_LOCK = threading.Lock()  # two threads of one worker unpickle a new definition once, not twice
 
 
 def _plan_chunk_on_worker(
     digest: str, definition: bytes, weights: NDArray[Any], tasks: NDArray[Any], rows: int
 ) -> ChunkOutputs:
     """The Ray task: plan one padded chunk in a worker process."""
-    with _WORKER_LOCK:
-        if digest not in _WORKER_PLANNERS:
-            from ray import cloudpickle
-
-            _WORKER_PLANNERS[digest] = cloudpickle.loads(definition)
-        world, config = _WORKER_PLANNERS[digest]
+    with _UNPICKLE_LOCK:
+        world, config = _unpickled(_Definition(digest, definition))
     return run_chunk(world, config, weights, tasks, rows)
 
 
