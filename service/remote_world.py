@@ -4,8 +4,8 @@
 `RemotePlanner.max_pairs_per_request` rows (a few requests in flight), environments the world
 owns travel as indices into its sets, and cross products (P weights x C environments) are sent
 once per environment, not once per pair. Every reply is validated (shapes, finite numbers,
-names) before anything above it sees a number; `Plan` is retried with backoff while the world is
-UNAVAILABLE (Plan is idempotent by contract).
+names) before anything above it sees a number; every call (`Plan` and the unary ones) is retried
+with backoff while the world is UNAVAILABLE (all WorldService calls are idempotent by contract).
 
 A remote world's "trajectory" is what the service can know of it: the feature sums over *all* of
 the world's features (active and extra). They are kept as the plan's controls (B, 1, n_all), so
