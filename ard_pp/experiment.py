@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import platform
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -161,6 +162,18 @@ def _posterior_summary(session: design.DesignSession) -> dict[str, list[float]]:
     }
 
 
+def recording_machine() -> dict[str, Any]:
+    """The device and CPU a run was recorded on (stored with each complete run: its seconds mean
+    nothing without them)."""
+    import jax
+
+    return {
+        "device": str(jax.devices()[0]),
+        "cpu_count": os.cpu_count(),
+        "processor": platform.processor() or platform.machine(),
+    }
+
+
 def run_one(
     spec: RunSpec,
     preset: ExperimentPreset,
@@ -174,9 +187,10 @@ def run_one(
     of the same run) when given, planning on `executor`.
 
     Returns:
-      {"spec": ..., "iterations": [...], "complete": bool}; `on_iteration` gets it after each step.
-      Each iteration row holds the regrets, violations, the posterior's mean and sd of log w, the
-      designer's latest proxy, the proposal and its edge-case ratio.
+      {"spec": ..., "iterations": [...], "complete": bool, and once complete "final" and "machine"};
+      `on_iteration` gets it after each step. Each iteration row holds the regrets, violations, the
+      posterior's mean and sd of log w, the designer's latest proxy, the proposal, its edge-case
+      ratio and its seconds.
     """
     config = design_config(preset, spec.mode, world)
     session = design.start_session(config, seed=spec.seed)
@@ -204,6 +218,7 @@ def run_one(
             on_iteration(record)
     final = {**_evaluate(session, reference, preset, executor), **_posterior_summary(session)}
     record["final"] = final
+    record["machine"] = recording_machine()
     record["complete"] = True
     if on_iteration is not None:
         on_iteration(record)

@@ -32,12 +32,19 @@ def regret_series(runs: dict[str, dict[str, Any]], mode: str) -> dict[str, tuple
     return {a: (np.array([p for p, _ in rows]), np.array([q for _, q in rows])) for a, rows in grouped.items()}
 
 
+def _say_no_runs_yet(ax: Any) -> None:
+    ax.text(0.5, 0.5, "no complete runs yet", ha="center", va="center", transform=ax.transAxes, color="0.4")
+
+
 def plot_regret(runs: dict[str, dict[str, Any]], modes: list[str], path: str, title: str = "") -> None:
     """Mean regret and its 5–95 % band over seeds per acquisition; proxies dashed."""
     fig = Figure(figsize=(5.5 * len(modes), 4))
     axes = fig.subplots(1, len(modes), squeeze=False)
     for ax, mode in zip(axes[0], modes):
-        for acquisition, (posterior, proxy) in sorted(regret_series(runs, mode).items()):
+        series = regret_series(runs, mode)
+        if not series:
+            _say_no_runs_yet(ax)
+        for acquisition, (posterior, proxy) in sorted(series.items()):
             colour = COLOURS.get(acquisition, None)
             steps = np.arange(posterior.shape[1])
             ax.plot(steps, posterior.mean(axis=0), "-o", ms=3, color=colour, label=f"{acquisition} (posterior)")
@@ -50,7 +57,8 @@ def plot_regret(runs: dict[str, dict[str, Any]], modes: list[str], path: str, ti
         ax.set_xlabel("iteration (after the initial environments)")
         ax.set_ylabel("relative regret on the deploy sample")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        if series:
+            ax.legend(fontsize=7)
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
@@ -58,14 +66,16 @@ def plot_regret(runs: dict[str, dict[str, Any]], modes: list[str], path: str, ti
 
 
 def plot_edge_case_ratio(runs: dict[str, dict[str, Any]], modes: list[str], path: str) -> None:
-    """Mean edge-case ratio of the proposed environments per iteration and acquisition."""
+    """Mean edge-case ratio of the proposed environments per iteration and acquisition (complete runs)."""
     fig = Figure(figsize=(5.5 * len(modes), 3.6))
     axes = fig.subplots(1, len(modes), squeeze=False)
     for ax, mode in zip(axes[0], modes):
         grouped = defaultdict(list)
         for run in runs.values():
-            if run["spec"]["mode"] == mode and run["iterations"]:
+            if run["spec"]["mode"] == mode and run.get("complete") and run["iterations"]:
                 grouped[run["spec"]["acquisition"]].append([row["edge_case_ratio"] for row in run["iterations"]])
+        if not grouped:
+            _say_no_runs_yet(ax)
         for acquisition, rows in sorted(grouped.items()):
             length = min(len(r) for r in rows)
             values = np.array([r[:length] for r in rows])
@@ -78,7 +88,8 @@ def plot_edge_case_ratio(runs: dict[str, dict[str, Any]], modes: list[str], path
         ax.set_title(f"{mode} mode")
         ax.set_xlabel("iteration")
         ax.set_ylabel("edge-case ratio (regret there / on deploy)")
-        ax.legend(fontsize=7)
+        if grouped:
+            ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 

@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import shutil
 import subprocess
 import sys
 import time
 
 import numpy as np
-from common import emit
+from common import emit, provenance
 
 COMMANDS = {
     "python -c pass": [sys.executable, "-c", "pass"],
@@ -47,9 +46,7 @@ def main() -> int:
         "median_seconds": seconds,
         "repeats": args.repeats,
         "target_help_seconds": 0.5,
-        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform()},
-        "versions": {"python": platform.python_version()},
-        "date": time.strftime("%Y-%m-%d"),
+        **provenance(),
     }
     emit(report, args.out, args.json, lambda: [print(f"{k:24s} {v * 1000:6.0f} ms") for k, v in seconds.items()])
     return 0

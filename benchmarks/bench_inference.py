@@ -21,14 +21,12 @@ backends – while a 16-chain, 4000-draw one agreed with the importance sample t
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import time
 
 import jax
 import numpy as np
-from common import add_planner_arguments, emit, executor_from_args, planner_from_args, world_from_args
+from common import add_planner_arguments, emit, executor_from_args, planner_from_args, provenance, world_from_args
 
 from ard_pp import diagnostics
 from ard_pp.env import true_weight_vector
@@ -289,9 +287,7 @@ def main() -> int:
         "rows": rows,
         "update_seconds": updates,
         "accurate_vs_rwm": ratios,
-        "machine": {"device": str(jax.devices()[0]), "cpu_count": os.cpu_count()},
-        "versions": {"python": platform.python_version(), "jax": jax.__version__},
-        "date": time.strftime("%Y-%m-%d"),
+        **provenance(),
     }
     if args.plot:
         plot(rows, checkpoints, args.plot)

@@ -12,14 +12,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
-import platform
 import sys
 import time
 
-import jax
 import numpy as np
-from common import emit, with_chunk_sizes
+from common import emit, provenance, with_chunk_sizes
 
 from ard_pp.env.highway import CONTROL_GUESSES, TRUE_WEIGHTS, HighwayWorld
 from ard_pp.plan import DEFAULT, PRESETS, PlannerConfig, plan_trajectories
@@ -138,14 +135,7 @@ def main() -> int:
             "mean_true_reward": float(reference_rewards.mean()),
         },
         "shapes": {"batch": args.batch, "quality_tasks": args.num_tasks, "horizon": world.horizon},
-        "machine": {
-            "device": str(jax.devices()[0]),
-            "platform": jax.default_backend(),
-            "cpu_count": os.cpu_count(),
-            "processor": platform.processor() or platform.machine(),
-        },
-        "versions": {"python": platform.python_version(), "jax": jax.__version__, "numpy": np.__version__},
-        "date": time.strftime("%Y-%m-%d"),
+        **provenance(),
     }
 
     def table() -> None:

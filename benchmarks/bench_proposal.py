@@ -9,14 +9,12 @@ on the world's initial environments (K normalisers).
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import time
 
 import jax
 import numpy as np
-from common import add_planner_arguments, emit, executor_from_args, planner_from_args, world_from_args
+from common import add_planner_arguments, emit, executor_from_args, planner_from_args, provenance, world_from_args
 
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
@@ -78,9 +76,7 @@ def main() -> int:
         "paper_seconds": PAPER_SECONDS,
         "speedup_vs_paper": PAPER_SECONDS / seconds,
         "best_score": float(proposal.scores[0]),
-        "machine": {"device": str(jax.devices()[0]), "cpu_count": os.cpu_count()},
-        "versions": {"python": platform.python_version(), "jax": jax.__version__},
-        "date": time.strftime("%Y-%m-%d"),
+        **provenance(),
     }
     emit(
         report,

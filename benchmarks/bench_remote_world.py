@@ -13,13 +13,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import sys
 import time
 
-import jax
 import numpy as np
-from common import emit
+from common import emit, provenance
 
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
@@ -113,9 +111,7 @@ def main() -> int:
         },
         "num_particles": args.particles,
         "num_candidates": args.candidates,
-        "machine": {"device": str(jax.devices()[0]), "cpu_count": os.cpu_count()},
-        "versions": {"python": platform.python_version(), "jax": jax.__version__},
-        "date": time.strftime("%Y-%m-%d"),
+        **provenance(),
     }
 
     def table() -> None:

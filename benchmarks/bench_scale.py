@@ -17,13 +17,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
 
 import numpy as np
-from common import emit, with_chunk_sizes
+from common import emit, provenance, with_chunk_sizes
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -170,8 +169,7 @@ def main() -> int:
         "planner": args.planner,
         "batch": args.batch,
         "rows": rows,
-        "machine": {"cpu_count": cores, "processor": platform.processor() or platform.machine()},
-        "date": time.strftime("%Y-%m-%d"),
+        **provenance(),
     }
     if args.plot:
         plot(rows, args.plot)

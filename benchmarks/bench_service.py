@@ -13,14 +13,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import tempfile
 import threading
 import time
 
 import numpy as np
-from common import emit
+from common import emit, provenance
 
 from ard_pp.env import make_world
 from ard_pp_service.client import ArdClient
@@ -48,8 +47,7 @@ def main() -> int:
     args = parser.parse_args()
     if args.only_restart:
         report = {"benchmark": "service-restart", **restart_rows(args), "session_sizes": SMALL_SESSION}
-        report.update(machine={"cpu_count": os.cpu_count(), "python": platform.python_version()})
-        report["date"] = time.strftime("%Y-%m-%d")
+        report.update(provenance())
         emit(report, args.out, args.json, lambda: print(json.dumps(report, indent=2)))
         return 0
 
@@ -116,8 +114,7 @@ def main() -> int:
             "errors": errors,
         },
         "session_sizes": SMALL_SESSION,
-        "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version()},
-        "date": time.strftime("%Y-%m-%d"),
+        **provenance(),
     }
 
     def table() -> None:

@@ -8,14 +8,12 @@ the normalisers and the particles of a proposal are; environments come from the 
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import time
 
 import jax
 import numpy as np
-from common import add_planner_arguments, emit, executor_from_args, planner_from_args, world_from_args
+from common import add_planner_arguments, emit, executor_from_args, planner_from_args, provenance, world_from_args
 
 from ard_pp.model import ModelConfig, sample_prior
 from ard_pp.plan import plan_trajectories
@@ -69,9 +67,7 @@ def main() -> int:
         "compile_s": max(first - batched, 0.0),
         "pairs_per_s_one_at_a_time": args.singles / single,
         "batching_speedup": (args.batch / batched) / (args.singles / single),
-        "machine": {"device": str(jax.devices()[0]), "cpu_count": os.cpu_count(), "processor": platform.machine()},
-        "versions": {"python": platform.python_version(), "jax": jax.__version__},
-        "date": time.strftime("%Y-%m-%d"),
+        **provenance(),
     }
     emit(
         report,

@@ -1,9 +1,31 @@
-"""What every benchmark script does with its report: write it to --out, print JSON or a table."""
+"""What every benchmark script does with its report: say where it ran, write it to --out, print
+JSON or a table."""
 
 from __future__ import annotations
 
 import json
+import os
+import platform
+import time
 from collections.abc import Callable
+from typing import Any
+
+
+def provenance() -> dict[str, Any]:
+    """Where and when a benchmark ran: {"machine": {...}, "versions": {...}, "date": "YYYY-MM-DD"}."""
+    import jax
+    import numpy as np
+
+    return {
+        "machine": {
+            "device": str(jax.devices()[0]),
+            "cpu_count": os.cpu_count(),
+            "processor": platform.processor() or platform.machine(),
+            "platform": platform.platform(),
+        },
+        "versions": {"python": platform.python_version(), "jax": jax.__version__, "numpy": np.__version__},
+        "date": time.strftime("%Y-%m-%d"),
+    }
 
 
 def emit(report: dict, out: str | None, as_json: bool, table: Callable[[], None]) -> None:

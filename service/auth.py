@@ -7,6 +7,9 @@ import hmac
 
 import grpc
 
+# The details of every UNAUTHENTICATED answer, from either server.
+UNAUTHENTICATED_DETAILS = "missing or invalid token (authorization: Bearer ...)"
+
 
 class Authenticator:
     """Bearer tokens from the `authorization` metadata; the owner of a session is its token's hash."""

@@ -21,7 +21,7 @@ from ard_pp.env import DEFAULT_WORLD
 from ard_pp_service import convert
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.ard.v1 import ard_pb2_grpc
-from ard_pp_service.auth import Authenticator
+from ard_pp_service.auth import UNAUTHENTICATED_DETAILS, Authenticator
 from ard_pp_service.errors import (
     MAX_ECHO,
     MAX_MESSAGE,
@@ -124,7 +124,7 @@ async def authenticate(auth: Authenticator, context: grpc.aio.ServicerContext) -
     """The caller's owner id; ends the call as UNAUTHENTICATED when authentication fails."""
     owner = auth.owner(context)
     if owner is None:
-        await abort(context, grpc.StatusCode.UNAUTHENTICATED, "missing or invalid token (authorization: Bearer ...)")
+        await abort(context, grpc.StatusCode.UNAUTHENTICATED, UNAUTHENTICATED_DETAILS)
     return owner
 
 

@@ -22,7 +22,7 @@ from ard_pp.env import World, can_draw, difficulty_of, make_world
 from ard_pp.plan import plan_product, plan_trajectories
 from ard_pp_service.ard.v1 import world_pb2 as wpb
 from ard_pp_service.ard.v1 import world_pb2_grpc
-from ard_pp_service.auth import Authenticator
+from ard_pp_service.auth import UNAUTHENTICATED_DETAILS, Authenticator
 
 log = logging.getLogger("ard.world_server")
 SERVICE_NAME = wpb.DESCRIPTOR.services_by_name["WorldService"].full_name
@@ -59,7 +59,7 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
 
     def _authorise(self, context: grpc.ServicerContext) -> None:
         if self.auth.owner(context) is None:
-            context.abort(grpc.StatusCode.UNAUTHENTICATED, "missing or invalid token (authorization: Bearer ...)")
+            context.abort(grpc.StatusCode.UNAUTHENTICATED, UNAUTHENTICATED_DETAILS)
 
     def DescribeWorld(
         self, request: wpb.DescribeWorldRequest, context: grpc.ServicerContext

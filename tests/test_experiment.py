@@ -25,6 +25,7 @@ def test_runs_are_recorded_per_iteration(finished):
     row = run["iterations"][0]
     assert {"regret_posterior", "regret_proxy", "proposal_score", "edge_case_ratio", "proposed_task"} <= set(row)
     assert 0 <= row["regret_posterior"] and row["edge_case_ratio"] > 0
+    assert row["seconds"] > 0 and run["machine"]["cpu_count"] >= 1 and run["machine"]["device"]
 
 
 def test_an_interrupted_run_resumes_to_the_same_result(finished, tmp_path):
@@ -46,6 +47,33 @@ def test_an_interrupted_run_resumes_to_the_same_result(finished, tmp_path):
         assert a["proposed_task"] == b["proposed_task"]
         assert a["regret_posterior"] == pytest.approx(b["regret_posterior"], rel=1e-4)
     assert ExperimentRecord.load(str(cut)).runs["joint/max_info/seed0"]["complete"]
+
+
+def test_the_experiment_script_reports_on_a_recorded_file_without_running(finished, tmp_path, capsys):
+    import os
+    import shutil
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+    import paper_experiment
+
+    path, _ = finished
+    arguments = ["--preset", "tiny", "--modes", "joint", "--out", str(tmp_path), "--report"]
+    with pytest.raises(SystemExit, match="no .*runs.json to report on"):
+        paper_experiment.main(arguments)
+    shutil.copy(path, tmp_path / "runs.json")
+    before = (tmp_path / "runs.json").read_text()
+    assert paper_experiment.main(arguments) == 0
+    assert (tmp_path / "runs.json").read_text() == before  # nothing ran
+    for name in ("regret.png", "edge_case_ratio.png"):
+        assert (tmp_path / name).stat().st_size > 1000, name
+    assert "| joint | max_info | " in (tmp_path / "results.md").read_text()
+    timing = json.loads((tmp_path / "timing.json").read_text())
+    assert timing["seconds"]["complete_runs"]["count"] == 1 and timing["seconds"]["complete_runs"]["mean"] > 0
+    assert timing["seconds_this_invocation"] is None
+    assert timing["runs_recorded_on"][0]["cpu_count"] >= 1 and timing["written_on"]["versions"]["jax"]
+    with pytest.raises(SystemExit, match="holds world 'highway', preset 'tiny'"):
+        paper_experiment.main(["--preset", "reduced", "--out", str(tmp_path), "--report"])
 
 
 def test_a_file_from_other_sizes_is_refused(finished):

@@ -8,6 +8,7 @@ import pytest
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
 
 import inference_table  # noqa: E402
+import paper_claim_figure  # noqa: E402
 import paper_claim_table  # noqa: E402
 import readme_block  # noqa: E402
 
@@ -37,3 +38,26 @@ def test_the_inference_table_marks_only_runs_within_the_accuracy_in_every_repeat
     assert "| NUTS | **0.08 / 12.3** |" in text
     assert "| SIR | 0.08 / 0.50 |" in text
     assert "| SMC-HMC | – |" in text
+
+
+def test_the_claim_figure_draws_every_recorded_experiment(tmp_path):
+    out = tmp_path / "claim.png"
+    drawn = paper_claim_figure.draw(str(out))
+    recorded = [
+        label
+        for label, folder in paper_claim_table.EXPERIMENTS
+        if os.path.exists(os.path.join(paper_claim_table.HERE, "results", folder, "runs.json"))
+    ]
+    assert drawn == [label.replace("`", "") for label in recorded] and len(drawn) == 4
+    assert out.stat().st_size > 20_000
+
+
+def test_the_figure_band_is_the_t_interval_and_vanishes_for_one_seed():
+    import numpy as np
+
+    values = np.array([[0.1, 0.2], [0.3, 0.2], [0.2, 0.5]])
+    mean, low, high = paper_claim_figure.band(values)
+    assert np.allclose(mean, [0.2, 0.3]) and np.all(low < mean) and np.all(high > mean)
+    assert np.allclose(high - mean, 4.303 * values.std(axis=0, ddof=1) / np.sqrt(3), rtol=1e-3)
+    one = paper_claim_figure.band(values[:1])
+    assert np.array_equal(one[1], one[0]) and np.array_equal(one[2], one[0])
