@@ -1,12 +1,45 @@
-"""Shared fixtures: one world and one planner preset per session, so jitted code is compiled once."""
+"""Shared fixtures: one world and one planner preset per session, so jitted code is compiled once.
+
+Compiled code is also shared between processes: the run's controller makes one JAX compilation
+cache folder and hands it, through the environment, to both xdist workers and to every process the
+tests start (`ard` subprocesses, servers, Ray workers), so a function compiled by one is loaded by
+the others (18 min 13 s -> 15 min 34 s for `make test` here). The folder is new per run, so a run
+here times what a clean CI checkout does.
+"""
+
+import os
+import shutil
+import tempfile
 
 import jax
 import numpy as np
 import pytest
 
+import ard_pp
 from ard_pp.env.highway import HighwayWorld
 
 jax.config.update("jax_platforms", "cpu")
+
+CACHE_VARIABLES = ("JAX_COMPILATION_CACHE_DIR", "ARD_COMPILATION_CACHE")  # JAX's own; `ard serve`'s
+CACHE_KEY = pytest.StashKey[str]()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if not hasattr(config, "workerinput") and "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+        folder = tempfile.mkdtemp(prefix="ard-pp-tests-jax-")
+        config.stash[CACHE_KEY] = folder  # the controller removes it at the end
+        for name in CACHE_VARIABLES:
+            os.environ.setdefault(name, folder)
+    # Stored from 0.1 s on: the planner's buckets and the inference kernels compile in about that.
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+    ard_pp.enable_compilation_cache(os.environ["JAX_COMPILATION_CACHE_DIR"], min_compile_seconds=0.1)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    folder = config.stash.get(CACHE_KEY, None)
+    if folder is not None:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

@@ -1,14 +1,11 @@
 """Fixtures that boot the real server (`ard serve`) on a free port and talk to it over real channels."""
 
-import os
-import tempfile
-
 import pytest
 from server_helpers import start_server
 
-# Every server the tests start shares one JAX compilation cache: a function compiled by one is
-# loaded by the next (what `ard serve` does across restarts by default, beside its database).
-os.environ.setdefault("ARD_COMPILATION_CACHE", os.path.join(tempfile.gettempdir(), "ard-pp-tests-jax-cache"))
+# Every server the tests start shares the run's JAX compilation cache (ARD_COMPILATION_CACHE, set by
+# tests/conftest.py): a function compiled by one is loaded by the next, as `ard serve` does across
+# restarts by default, beside its database.
 
 
 @pytest.fixture(scope="session")
