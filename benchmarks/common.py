@@ -4,7 +4,6 @@ JSON or a table."""
 from __future__ import annotations
 
 import json
-import os
 import platform
 import time
 from collections.abc import Callable
@@ -16,13 +15,10 @@ def provenance() -> dict[str, Any]:
     import jax
     import numpy as np
 
+    from ard_pp.experiment import recording_machine
+
     return {
-        "machine": {
-            "device": str(jax.devices()[0]),
-            "cpu_count": os.cpu_count(),
-            "processor": platform.processor() or platform.machine(),
-            "platform": platform.platform(),
-        },
+        "machine": {**recording_machine(), "platform": platform.platform()},
         "versions": {"python": platform.python_version(), "jax": jax.__version__, "numpy": np.__version__},
         "date": time.strftime("%Y-%m-%d"),
     }

@@ -14,8 +14,7 @@ import os
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
-from paper_claim_table import EXPERIMENTS, HERE, METHODS, MODES
-from scipy import stats
+from paper_claim_table import EXPERIMENTS, HERE, METHODS, MODES, half_width
 
 from ard_pp.figures import COLOURS, regret_series
 
@@ -27,7 +26,7 @@ def band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     mean = values.mean(axis=0)
     if len(values) < 2:
         return mean, mean, mean
-    half = stats.t.ppf(0.975, len(values) - 1) * values.std(axis=0, ddof=1) / np.sqrt(len(values))
+    half = half_width(values)
     return mean, mean - half, mean + half
 
 

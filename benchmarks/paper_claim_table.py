@@ -34,10 +34,15 @@ METHODS = ("max_info", "difficult", "random")
 MODES = ("independent", "joint")
 
 
+def half_width(values: np.ndarray) -> np.ndarray:
+    """Half the 95 % t interval of the mean over axis 0 (at least 2 values)."""
+    return stats.t.ppf(0.975, len(values) - 1) * np.std(values, axis=0, ddof=1) / np.sqrt(len(values))
+
+
 def interval(values: np.ndarray) -> str:
     if len(values) < 2:
         return "–"
-    half = stats.t.ppf(0.975, len(values) - 1) * np.std(values, ddof=1) / np.sqrt(len(values))
+    half = half_width(values)
     return f"[{np.mean(values) - half:+.3f}, {np.mean(values) + half:+.3f}]"
 
 

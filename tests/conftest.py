@@ -3,7 +3,7 @@
 Compiled code is also shared between processes: the run's controller makes one JAX compilation
 cache folder and hands it, through the environment, to both xdist workers and to every process the
 tests start (`ard` subprocesses, servers, Ray workers), so a function compiled by one is loaded by
-the others (18 min 13 s -> 15 min 34 s for `make test` here). The folder is new per run, so a run
+the others (18 min 13 s -> 15 min 25 s for `make test` here). The folder is new per run, so a run
 here times what a clean CI checkout does.
 """
 
@@ -22,6 +22,8 @@ jax.config.update("jax_platforms", "cpu")
 
 CACHE_VARIABLES = ("JAX_COMPILATION_CACHE_DIR", "ARD_COMPILATION_CACHE")  # JAX's own; `ard serve`'s
 CACHE_KEY = pytest.StashKey[str]()
+# Stored from 0.1 s on: the planner's buckets and the inference kernels compile in about that.
+MIN_COMPILE_SECONDS = 0.1
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -30,10 +32,10 @@ def pytest_configure(config: pytest.Config) -> None:
         config.stash[CACHE_KEY] = folder  # the controller removes it at the end
         for name in CACHE_VARIABLES:
             os.environ.setdefault(name, folder)
-    # Stored from 0.1 s on: the planner's buckets and the inference kernels compile in about that.
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")
+    # The same thresholds for the processes the tests start (JAX reads them from the environment).
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", str(MIN_COMPILE_SECONDS))
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
-    ard_pp.enable_compilation_cache(os.environ["JAX_COMPILATION_CACHE_DIR"], min_compile_seconds=0.1)
+    ard_pp.enable_compilation_cache(os.environ["JAX_COMPILATION_CACHE_DIR"], min_compile_seconds=MIN_COMPILE_SECONDS)
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:
