@@ -18,6 +18,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # imported where used at run time: `ard --help` answers without JAX
+    from ard_pp.env.base import World
     from ard_pp.executors import Executor
     from ard_pp.experiment import ExperimentPreset
 
@@ -30,11 +31,24 @@ def _executor(args: argparse.Namespace) -> Executor:
     return executor_from_args(args) if hasattr(args, "executor") else LocalExecutor()
 
 
+def planner_name(world: World, planner: object) -> str:
+    """The name `ard worlds` lists for `planner` on `world`: its key in `world.planner_presets`
+    (by its own `name`, else by equality), else its `name`, else "default"."""
+    presets = world.planner_presets
+    own = getattr(planner, "name", None)
+    if isinstance(own, str) and own in presets:
+        return own
+    for name, preset in presets.items():
+        if preset == planner:
+            return name
+    return own if isinstance(own, str) else "default"
+
+
 def _initial(args: argparse.Namespace, executor: Executor | None = None) -> int:
     """Plan and render the world's initial environments with w* and a proxy blind to one feature."""
     import numpy as np
 
-    from ard_pp.env import can_draw, make_world, true_weight_vector
+    from ard_pp.env import blind_spot_of, can_draw, make_world, true_weight_vector
     from ard_pp.plan import plan_trajectories
     from ard_pp.render import render_environment_png
 
@@ -44,11 +58,11 @@ def _initial(args: argparse.Namespace, executor: Executor | None = None) -> int:
     # Two reward designs: the true reward, and a proxy that forgot one feature (the world's
     # `blind_spot` where it names one - the highway's cones, Lavaland's lava - else the one w* weighs
     # most): the kind of mistake assisted reward design should surface.
-    blind_spot = getattr(world, "blind_spot", None)
-    forgotten = world.features.index(blind_spot) if blind_spot in world.features else int(np.argmax(true_weights))
+    blind_spot = blind_spot_of(world)
+    forgotten = world.features.index(blind_spot[0]) if blind_spot else int(np.argmax(true_weights))
     blind = true_weights.copy()
     blind[forgotten] *= 0.01
-    label = getattr(world, "blind_spot_label", None) or world.features[forgotten]
+    label = blind_spot[1] if blind_spot else world.features[forgotten]
     designs = {"true reward w*": true_weights, f"proxy ignoring {label}": blind}
     tasks = world.initial_tasks()
     weights = np.concatenate([np.tile(w, (len(tasks), 1)) for w in designs.values()])
@@ -56,7 +70,7 @@ def _initial(args: argparse.Namespace, executor: Executor | None = None) -> int:
 
     planner = world.default_planner
     print(
-        f"planning {len(weights)} trajectories on {world.name!r} ({getattr(planner, 'name', 'default')} planner; "
+        f"planning {len(weights)} trajectories on {world.name!r} ({planner_name(world, planner)} planner; "
         "the first call compiles)...",
         flush=True,
     )
@@ -112,7 +126,7 @@ def _demo(args: argparse.Namespace) -> int:
 
     world = make_world(args.world)
     preset = _preset(args)
-    preset.planner_config(world)  # an unknown planner fails here, before any planning
+    planner = preset.planner_config(world)  # an unknown planner fails here, before any planning
     executor = _executor(args)  # passed to everything that plans
     _initial(args, executor)
     specs = [RunSpec(seed=args.seed, acquisition=a, mode=args.mode) for a in args.acquisitions.split(",")]
@@ -120,7 +134,7 @@ def _demo(args: argparse.Namespace) -> int:
     print(
         f"\nassisted design on {world.name!r} ({args.mode} mode, seed {args.seed}, preset {preset.name!r}: "
         f"K={preset.num_normalisers}, N_p={preset.num_particles}, N_cand={preset.num_candidates}, "
-        f"{preset.num_iterations} iterations, planner {preset.planner or 'default'!r}); progress is saved to {path}"
+        f"{preset.num_iterations} iterations, planner {planner_name(world, planner)!r}); progress is saved to {path}"
     )
     bar = tqdm(total=len(specs) * preset.num_iterations, desc="design iterations", unit="it", leave=False)
     header = (
@@ -161,14 +175,18 @@ def _demo(args: argparse.Namespace) -> int:
     if can_draw(world):
         for spec in specs:
             picture = os.path.join(args.out, f"proposals_{spec.acquisition}.png")
-            planner = preset.planner_config(world)
             figures.plot_proposals(record.runs[spec.key], planner, picture, world=world, executor=executor)
     print(f"\nwrote {args.out}/regret.png, edge_case_ratio.png and proposals_*.png")
     return 0
 
 
 def _worlds(args: argparse.Namespace) -> int:
-    """List the installed worlds (entry points `ard_pp.worlds`) with what the stack knows of them."""
+    """List the installed worlds (entry points `ard_pp.worlds`) with what the stack knows of them.
+
+    A world is listed by its entry point's name, the name `make_world`, `ard demo --world` and
+    CreateSession take; a plug-in whose world names itself otherwise is listed as one that cannot
+    load (make_world refuses it), so every name shown can be used.
+    """
     from ard_pp.env import describe, installed_worlds, make_world
 
     rows = []
@@ -178,7 +196,7 @@ def _worlds(args: argparse.Namespace) -> int:
         except ValueError as error:
             rows.append({"name": name, "entry_point": point.value, "error": str(error)})
             continue
-        row = {"entry_point": point.value, **describe(world)}
+        row = {**describe(world), "name": name, "entry_point": point.value}  # make_world checked name == world.name
         row["num_devel"], row["num_deploy"] = len(world.devel_tasks()), len(world.deploy_tasks())
         rows.append(row)
     if args.json:
@@ -188,7 +206,8 @@ def _worlds(args: argparse.Namespace) -> int:
         if "error" in row:
             print(f"{row['name']}  ({row['entry_point']})\n  cannot load: {row['error']}\n")
             continue
-        optional = [k for k in ("difficulty", "can_draw") if row[k]] + (["true weights"] if row["true_weights"] else [])
+        parts = {"difficulty": "difficulty", "can_draw": "draw", "can_rescore": "rescore"}
+        optional = [shown for key, shown in parts.items() if row[key]] + (["true weights"] if row["true_weights"] else [])
         print(
             f"{row['name']}  ({row['entry_point']})\n"
             f"  features        {', '.join(row['features'])}\n"

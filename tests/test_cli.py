@@ -42,7 +42,12 @@ def test_demo_on_lavaland(tmp_path, capsys):
         assert (out / name).stat().st_size > 5_000, name
     runs = json.loads((out / "demo_runs.json").read_text())
     assert runs["world"] == "lavaland" and set(runs["runs"]) == {"joint/max_info/seed0", "joint/random/seed0"}
-    assert "assisted design on 'lavaland'" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "assisted design on 'lavaland'" in printed
+    # The planner is called by the name `ard worlds` lists for it, in both of the demo's parts.
+    assert "(exact planner;" in printed and "planner 'exact')" in printed
+    assert main(["worlds", "--json"]) == 0
+    assert {row["name"]: row for row in json.loads(capsys.readouterr().out)}["lavaland"]["planners"] == ["exact"]
 
 
 def test_demo_plans_everything_on_the_executor_its_flags_ask_for(tmp_path, monkeypatch):

@@ -1,4 +1,4 @@
-"""Lavaland against WORLDS.md: exact planning (brute force over all action sequences), batching,
+"""Lavaland against docs/lavaland.md: exact planning (brute force over all action sequences), batching,
 the seeded generator, validation, violations, difficulty, the regret floor and pictures."""
 
 import itertools
@@ -157,6 +157,92 @@ def test_difficulty_counts_lava_near_the_safe_path():
     walled[9, 9] = lv.TARGET
     walled[8, 8:] = walled[9, 8] = lv.LAVA
     assert lv.difficulty(np.concatenate([walled.reshape(-1), [0, 0]])[None])[0] == 3.0  # unreachable: all lava
+
+
+def map_of(size: int, start: tuple[int, int], target: tuple[int, int], lava: list[tuple[int, int]]) -> np.ndarray:
+    """A hand-made map (D,): dirt everywhere, lava and the target where given."""
+    codes = np.zeros((size, size))
+    for cell in lava:
+        codes[cell] = lv.LAVA
+    codes[target] = lv.TARGET
+    return np.concatenate([codes.reshape(-1), start]).astype(np.float32)
+
+
+def test_near_lava_counts_a_step_onto_lava_and_steps_next_to_it():
+    # docs/lavaland.md: a cell is near lava when lava lies within Manhattan distance 1 of it, the
+    # cell itself included, so an isolated lava cell is near lava like the cells beside it.
+    task = map_of(4, (0, 0), (3, 3), [(0, 1)])
+    phi = np.asarray(lv.cell_features(jnp.asarray(task[:16].reshape(4, 4).astype(int)), ("near_lava",)))[..., 0]
+    expected = np.zeros((4, 4))
+    expected[0, 0] = expected[0, 1] = expected[0, 2] = expected[1, 1] = -1  # the cell and its 4 neighbours
+    np.testing.assert_array_equal(phi, expected)
+    # A walk right onto the lava, right beside it, right, then down to the target.
+    right, down = lv.ACTIONS.index("right"), lv.ACTIONS.index("down")
+    controls = np.array([right, right, right, down, down, down], np.float32)[None, :, None]
+    sums = SMALL.rescore(task[None], controls)[0]
+    named = dict(zip(SMALL.features, sums.tolist()))
+    assert named == {"target": 1.0, "dirt": -4.0, "grass": 0.0, "lava": -1.0, "near_lava": -2.0}
+
+
+def test_difficulty_follows_the_first_shortest_safe_path_in_action_order():
+    # From (0, 0) to (2, 2) six shortest paths avoid lava. The one used goes first in the action
+    # order up, down, left, right at every step: down, down, right, right. Lava at (3, 0) and
+    # (4, 0) is within 2 of it; (0, 4) is within 2 only of the path along row 0. The union of all
+    # shortest paths would give 3, the path along row 0 gives 1, the path through (1, 1) gives 0.
+    task = map_of(10, (0, 0), (2, 2), [(3, 0), (4, 0), (0, 4)])
+    codes, start = lv._split(task[None], 10)
+    path, reachable = lv.shortest_safe_path(codes, start)
+    assert reachable[0] and {tuple(c) for c in np.argwhere(path[0])} == {(0, 0), (1, 0), (2, 0), (2, 1), (2, 2)}
+    assert lv.difficulty(task)[0] == 2.0
+    # The exact planner breaks ties by the same order: under w* it walks this very path here.
+    walk = plan_trajectories(np.array([1.0, 0.1, 0.4, 4.0], np.float32), task, world=LavalandWorld()).states[0]
+    assert [tuple(c) for c in walk[:5].astype(int)] == [(0, 0), (1, 0), (2, 0), (2, 1), (2, 2)]
+
+
+def test_difficulty_without_a_lava_free_path_counts_every_lava_cell():
+    # The target walled in by lava (4-neighbour moves), and lava far from everything: no walk
+    # reaches the target without stepping on lava, so every lava cell counts, the most any map
+    # with this lava can score.
+    walled_target = map_of(10, (0, 0), (9, 9), [(8, 9), (9, 8), (0, 5)])
+    walled_start = map_of(10, (0, 0), (5, 5), [(0, 1), (1, 0), (9, 9)])
+    reachable_variant = map_of(10, (0, 0), (9, 9), [(8, 9), (0, 5)])  # one wall cell fewer
+    tasks = np.stack([walled_target, walled_start, reachable_variant])
+    codes, start = lv._split(tasks, 10)
+    assert lv.shortest_safe_path(codes, start)[1].tolist() == [False, False, True]
+    np.testing.assert_array_equal(lv.difficulty(tasks), [3.0, 3.0, 1.0])
+
+
+def test_javascript_lavaland_has_the_same_cell_features():
+    """clients/node/lavaland.js scores every cell as this module does (all features, 50 maps)."""
+    import json
+    import os
+    import shutil
+    import subprocess
+
+    if shutil.which("node") is None:
+        pytest.skip("Node.js is not installed")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    tasks = lv.generate_maps(np.arange(50))
+    script = (
+        "const l = require(process.argv[1]);"
+        "const tasks = JSON.parse(require('fs').readFileSync(0, 'utf8'));"
+        "const names = [...l.FEATURES, ...l.EXTRA_FEATURES];"
+        "console.log(JSON.stringify(tasks.map((t) => l.cellFeatures(t.slice(0, 100), names))));"
+    )
+    result = subprocess.run(
+        ["node", "-e", script, os.path.join(root, "clients", "node", "lavaland.js")],
+        input=json.dumps(tasks.astype(int).tolist()),
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=60,
+    )
+    from_js = np.array(json.loads(result.stdout), np.float32)  # (50, 100, F)
+    ours = np.stack(
+        [np.asarray(lv.cell_features(jnp.asarray(t[:100].reshape(10, 10).astype(int)), lv.ALL_FEATURES)) for t in tasks]
+    )
+    np.testing.assert_array_equal(from_js, ours.reshape(50, 100, -1))
+    assert (ours[..., lv.ALL_FEATURES.index("near_lava")] < 0).any()
 
 
 def test_contract_values():

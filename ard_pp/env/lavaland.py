@@ -8,7 +8,7 @@ assisted reward design should find are maps where lava lies near the proxy's pat
   3 target), then the start cell (row, col).
 - Actions: up, down, left, right, stay (a move into the border stays); deterministic.
 - Per-step features of the cell entered after each step, in reward sign: target +1, dirt −1,
-  grass −1, lava −1, and the extra `near_lava` −1 (a lava cell among the 4 neighbours).
+  grass −1, lava −1, and the extra `near_lava` −1 (the cell is lava or one of its 4 neighbours is).
 - Planning is exact: backward value iteration over the horizon, then the greedy rollout from the
   start, ties broken by the action order above. Feature sums are integer counts.
 - Maps come from a seeded generator built on a portable 32-bit integer hash (`map_draws`), so a
@@ -301,7 +301,9 @@ def cell_features(codes: jax.Array, features: tuple[str, ...]) -> jax.Array:
     """Per-step features (S, S, F) of entering each cell of terrain `codes` (S, S) int."""
     lava = codes == LAVA
     padded = jnp.pad(lava, 1)
-    near_lava = padded[:-2, 1:-1] | padded[2:, 1:-1] | padded[1:-1, :-2] | padded[1:-1, 2:]
+    # Near lava: lava within Manhattan distance 1, the cell itself included (a step onto lava is
+    # as near as lava gets), the same "within distance r" sense as `difficulty` and `lava_near_path`.
+    near_lava = lava | padded[:-2, 1:-1] | padded[2:, 1:-1] | padded[1:-1, :-2] | padded[1:-1, 2:]
     table = {
         "target": (codes == TARGET).astype(jnp.float32),
         "dirt": -(codes == DIRT).astype(jnp.float32),

@@ -118,7 +118,8 @@ function cellFeatures(codes, features) {
     for (let c = 0; c < SIZE; c++) {
       const code = codes[r * SIZE + c];
       const isLava = (rr, cc) => rr >= 0 && rr < SIZE && cc >= 0 && cc < SIZE && codes[rr * SIZE + cc] === LAVA;
-      const nearLava = isLava(r - 1, c) || isLava(r + 1, c) || isLava(r, c - 1) || isLava(r, c + 1);
+      // Lava within Manhattan distance 1, the cell itself included (docs/lavaland.md).
+      const nearLava = isLava(r, c) || isLava(r - 1, c) || isLava(r + 1, c) || isLava(r, c - 1) || isLava(r, c + 1);
       const values = {
         target: code === TARGET ? 1 : 0,
         dirt: code === DIRT ? -1 : 0,
