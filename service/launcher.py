@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 # A session small enough that tests and service benchmarks measure the service, not the inference.
@@ -48,11 +49,14 @@ class RunningServer:
 
 
 def start_process(
-    args: list[str], cwd: str | None = None, what: str = "server"
+    args: list[str], cwd: str | None = None, what: str = "server", env: Mapping[str, str] | None = None
 ) -> tuple[subprocess.Popen[str], str, collections.deque[str]]:
     """Start a process that prints a 'serving on HOST:PORT' line; returns it, "127.0.0.1:PORT" and
-    the deque its output keeps going to."""
-    process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=cwd)
+    the deque its output keeps going to. `env`: the process's whole environment (default: ours)."""
+    environment = None if env is None else dict(env)
+    process = subprocess.Popen(
+        args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=cwd, env=environment
+    )
     stdout = process.stdout
     assert stdout is not None  # stdout=PIPE
     deadline = time.time() + 120
@@ -71,10 +75,12 @@ def start_process(
     raise RuntimeError(f"{what} did not start within 120 s")
 
 
-def start_server(db: str, *extra: str, port: int = 0, cwd: str | None = None) -> RunningServer:
+def start_server(
+    db: str, *extra: str, port: int = 0, cwd: str | None = None, env: Mapping[str, str] | None = None
+) -> RunningServer:
     """Start `ard serve` and wait for its 'serving on' line (which names the bound port)."""
     args = [sys.executable, "-m", "ard_pp.cli", "serve", "--port", str(port), "--db", db, *extra]
-    process, address, output = start_process(args, cwd, "ard serve")
+    process, address, output = start_process(args, cwd, "ard serve", env)
     return RunningServer(process, address, db, args, output)
 
 

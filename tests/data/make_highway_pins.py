@@ -17,12 +17,14 @@ import numpy as np
 
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
-from ard_pp.env.highway import INITIAL_TASKS, TRUE_WEIGHTS, HighwayWorld
-from ard_pp.infer import SIRSettings
+from ard_pp.env.highway import DEFAULT_PLANNER as DEFAULT
+from ard_pp.env.highway import INITIAL_TASKS, PAPER, TRUE_WEIGHTS, HighwayWorld
+from ard_pp.infer import SIRSettings, SMCSettings
 from ard_pp.model import ModelConfig
-from ard_pp.plan import DEFAULT, PAPER, plan_trajectories
+from ard_pp.plan import plan_trajectories
 
 FAST = dataclasses.replace(PAPER, num_steps=20, chunk_sizes=(1, 16, 64), name="test-fast")
+PARTICLES = {"sir": 500, "smc": 3000}  # 3000: SMCSettings' default, which wrote the pins
 
 
 def pins() -> dict:
@@ -39,7 +41,10 @@ def pins() -> dict:
             "controls": plans.controls.tolist(),
             "violations": {k: v.tolist() for k, v in plans.violations.items()},
         }
-    for backend, settings in (("sir", SIRSettings(num_particles=500, rejuvenation_steps=2)), ("smc", None)):
+    for backend, settings in (
+        ("sir", SIRSettings(num_particles=PARTICLES["sir"], rejuvenation_steps=2)),
+        ("smc", SMCSettings(num_particles=PARTICLES["smc"])),
+    ):
         config = design.DesignConfig(
             world=world,
             model=ModelConfig(num_normalisers=200, mode="joint"),

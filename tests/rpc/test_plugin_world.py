@@ -1,13 +1,15 @@
 """A world of one's own, as a user brings it: the example distribution in examples/point-mass-world is
-pip-installed into this environment, found through the entry-point group `ard_pp.worlds` by `ard
-worlds` and by a real `ard serve`, and used for a design loop through the Python client."""
+pip-installed (into a temporary folder on the path, never into the project's environment), found
+through the entry-point group `ard_pp.worlds` by `ard worlds` and by a real `ard serve`, and used for
+a design loop through the Python client."""
 
 import importlib
 import json
 import os
 import subprocess
 import sys
-from importlib.metadata import entry_points
+import sysconfig
+from importlib.metadata import distributions, entry_points
 from pathlib import Path
 
 import grpc
@@ -33,44 +35,69 @@ SESSION = {
 }
 
 
-def _installed_from_example() -> bool:
-    """Whether `point-mass` is registered by an install of EXAMPLE that matches its sources."""
-    point = next((p for p in entry_points(group="ard_pp.worlds") if p.name == WORLD), None)
-    if point is None or point.dist is None:
-        return False
-    direct_url = json.loads(point.dist.read_text("direct_url.json") or "{}")
-    if direct_url.get("url") != EXAMPLE.resolve().as_uri():
-        return False
-    if direct_url.get("dir_info", {}).get("editable"):
-        return True  # an editable install always runs the sources
-    # A regular install is a copy: reinstall when the sources changed since.
-    for source in (EXAMPLE / PACKAGE).glob("*.py"):
-        installed = Path(point.dist.locate_file(f"{PACKAGE}/{source.name}"))
-        if not installed.is_file() or installed.read_bytes() != source.read_bytes():
-            return False
-    return True
+@pytest.fixture(scope="module")
+def plugin_path(tmp_path_factory):
+    """The example pip-installed into a temporary folder, on `sys.path` for this module only.
+
+    Never into the project's environment: there it would stay behind and show up in `ard worlds`.
+    Yields the folder; subprocesses get it through PYTHONPATH (`plugin_env`)."""
+    target = tmp_path_factory.mktemp("plugin-site")
+    install = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--no-deps",
+            "--no-build-isolation",
+            "--target",
+            str(target),
+            str(EXAMPLE),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert install.returncode == 0, f"pip install {EXAMPLE} failed:\n{install.stdout}\n{install.stderr}"
+    sys.path.insert(0, str(target))
+    importlib.invalidate_caches()
+    try:
+        yield target
+    finally:
+        sys.path.remove(str(target))
+        for name in [name for name in sys.modules if name == PACKAGE or name.startswith(PACKAGE + ".")]:
+            del sys.modules[name]
+        importlib.invalidate_caches()
 
 
 @pytest.fixture(scope="module")
-def installed():
-    """The example installed into the running interpreter's environment (once; kept afterwards)."""
-    if not _installed_from_example():
-        install = subprocess.run(
-            [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", str(EXAMPLE)],
-            capture_output=True,
-            text=True,
-        )
-        assert install.returncode == 0, f"pip install {EXAMPLE} failed:\n{install.stdout}\n{install.stderr}"
-        importlib.invalidate_caches()
-    assert _installed_from_example()
+def plugin_env(plugin_path):
+    """Our environment with the temporary install first on PYTHONPATH, for `ard` subprocesses."""
+    paths = [str(plugin_path), *filter(None, [os.environ.get("PYTHONPATH")])]
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(paths)}
+
+
+@pytest.fixture(scope="module")
+def installed(plugin_path):
+    """The plug-in world, found through its entry point in the temporary install."""
+    point = next(p for p in entry_points(group="ard_pp.worlds") if p.name == WORLD)
+    assert point.dist is not None and Path(str(point.dist.locate_file(""))).resolve() == plugin_path.resolve()
     from ard_pp.env import make_world
 
     return make_world(WORLD)
 
 
+def test_the_suite_leaves_the_project_environment_alone(plugin_path):
+    """The example is registered by the temporary install only, not in the interpreter's own site."""
+    site = [sysconfig.get_paths()[key] for key in ("purelib", "platlib")]
+    in_site = {point.name for dist in distributions(path=site) for point in dist.entry_points}
+    assert WORLD not in in_site
+    assert WORLD in {point.name for point in entry_points(group="ard_pp.worlds")}
+
+
 @pytest.fixture(scope="module")
-def plugin_server(installed, tmp_path_factory):
-    running = start_server(str(tmp_path_factory.mktemp("plugin") / "ard.sqlite"))
+def plugin_server(installed, plugin_env, tmp_path_factory):
+    running = start_server(str(tmp_path_factory.mktemp("plugin") / "ard.sqlite"), env=plugin_env)
     yield running
     running.stop()
 
@@ -81,8 +108,10 @@ def plugin_client(plugin_server):
         yield connection
 
 
-def test_ard_worlds_lists_the_installed_world(installed):
-    listed = subprocess.run([ARD, "worlds", "--json"], check=True, capture_output=True, text=True, timeout=300)
+def test_ard_worlds_lists_the_installed_world(installed, plugin_env):
+    listed = subprocess.run(
+        [ARD, "worlds", "--json"], check=True, capture_output=True, text=True, timeout=300, env=plugin_env
+    )
     rows = {row["name"]: row for row in json.loads(listed.stdout)}
     assert {"highway", "lavaland", WORLD} <= set(rows)
     row = rows[WORLD]
