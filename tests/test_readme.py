@@ -7,15 +7,54 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-@pytest.mark.slow
-def test_the_readme_python_example_runs():
+def first_python_block() -> str:
     text = open(os.path.join(ROOT, "README.md")).read()
     start = text.index("```python\n") + len("```python\n")
-    code = text[start : text.index("```", start)]
+    return text[start : text.index("```", start)]
+
+
+def run_block(code: str, directory, capsys) -> tuple[dict, str]:
+    """Run README code as a script in `directory`; returns its namespace and what it printed."""
+    os.chdir(directory)
     namespace: dict = {}
     exec(compile(code, "README.md", "exec"), namespace)  # noqa: S102
+    return namespace, capsys.readouterr().out
+
+
+def check_printed_and_plotted(namespace: dict, printed: str, directory) -> None:
+    # Run as a script, the block shows what it computes: the regret, the summary, the warnings.
+    assert repr(namespace["report"]["posterior"].mean_regret) in printed
+    assert "eti90_lb" in printed and "mcse_mean" in printed
+    assert (directory / "posterior.png").stat().st_size > 5_000  # the ArviZ plot it saves
+
+
+@pytest.mark.slow
+def test_the_readme_python_example_runs(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(ROOT)
+    namespace, printed = run_block(first_python_block(), tmp_path, capsys)
     assert namespace["proposal"].tasks.shape == (3, 6)
     assert 0 <= namespace["report"]["posterior"].mean_regret
+    check_printed_and_plotted(namespace, printed, tmp_path)
+
+
+def test_the_readme_python_example_runs_small_on_lavaland(tmp_path, monkeypatch, capsys):
+    """The same block, every line of it, at small sizes on Lavaland (fast; the full one is slow)."""
+    monkeypatch.chdir(ROOT)
+    code = first_python_block()
+    for old, new in [
+        ('make_world("highway")', 'make_world("lavaland")'),
+        ("num_normalisers=3000", "num_normalisers=16"),
+        ("SIRSettings(rejuvenation_steps=10)", "SIRSettings(num_particles=500, rejuvenation_steps=2)"),
+        ('"max_info", top_k=3)', '"max_info", top_k=3, num_candidates=8)'),
+        ("config.planner, 100)", "config.planner, 4)"),
+        ('"speed_over"', '"near_lava"'),
+    ]:
+        assert code.count(old) == 1, old  # the README still says what this test shrinks
+        code = code.replace(old, new)
+    namespace, printed = run_block(code, tmp_path, capsys)
+    assert namespace["proposal"].tasks.shape == (3, 102)
+    assert namespace["session"].world.features[-1] == "near_lava"
+    check_printed_and_plotted(namespace, printed, tmp_path)
 
 
 def test_the_readme_vmapped_sir_example_runs():
