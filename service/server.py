@@ -63,9 +63,7 @@ async def build_server(
     if settings.world_tls_ca:
         with open(settings.world_tls_ca, "rb") as handle:
             root_certificates = handle.read()
-    worlds = WorldCatalog(
-        tuple(settings.allowed_world_endpoints), settings.world_token, root_certificates, settings.world_calls
-    )
+    worlds = WorldCatalog(tuple(settings.allowed_world_endpoints), settings.world_token, root_certificates)
     manager = SessionManager(storage, executor, worlds, planning_executor=planning_executor)
     ard_pb2_grpc.add_RewardDesignServiceServicer_to_server(
         RewardDesignServicer(manager, Authenticator(settings.tokens)), server
