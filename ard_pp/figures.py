@@ -54,7 +54,7 @@ def plot_regret(runs: dict[str, dict[str, Any]], modes: list[str], path: str, ti
             ax.plot(steps, proxy.mean(axis=0), "--", color=colour, alpha=0.8, label=f"{acquisition} (proxy)")
         ax.set_title(f"{mode} mode")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_xlabel("iteration (after the initial environments)")
+        ax.set_xlabel("proposals answered (iteration i's proposal is answered at i; 0: initial only)")
         ax.set_ylabel("relative regret on the deploy sample")
         ax.grid(alpha=0.3)
         if series:
@@ -66,7 +66,17 @@ def plot_regret(runs: dict[str, dict[str, Any]], modes: list[str], path: str, ti
 
 
 def plot_edge_case_ratio(runs: dict[str, dict[str, Any]], modes: list[str], path: str) -> None:
-    """Mean edge-case ratio of the proposed environments per iteration and acquisition (complete runs)."""
+    """`edge_case_ratio_figure` saved to `path`."""
+    edge_case_ratio_figure(runs, modes).savefig(path, dpi=110)
+
+
+def edge_case_ratio_figure(runs: dict[str, dict[str, Any]], modes: list[str]) -> Figure:
+    """Mean edge-case ratio of the proposed environments per iteration and acquisition (complete
+    runs), with the 5–95 % band over seeds; one panel per mode.
+
+    Iteration i (1..T) is the i-th proposal, as in the tables and the regret figure (where it is
+    answered at i). A linear axis, so that a ratio of 0 (no regret on the proposal) stays in view.
+    """
     fig = Figure(figsize=(5.5 * len(modes), 3.6))
     axes = fig.subplots(1, len(modes), squeeze=False)
     for ax, mode in zip(axes[0], modes):
@@ -78,20 +88,23 @@ def plot_edge_case_ratio(runs: dict[str, dict[str, Any]], modes: list[str], path
             _say_no_runs_yet(ax)
         for acquisition, rows in sorted(grouped.items()):
             length = min(len(r) for r in rows)
-            values = np.array([r[:length] for r in rows])
-            ax.plot(
-                np.arange(length), values.mean(axis=0), "-o", ms=3, color=COLOURS.get(acquisition), label=acquisition
-            )
+            values = np.array([r[:length] for r in rows], np.float64)
+            iterations = np.arange(1, length + 1)
+            colour = COLOURS.get(acquisition)
+            ax.plot(iterations, np.nanmean(values, axis=0), "-o", ms=3, color=colour, label=acquisition)
+            if len(values) > 1:
+                ax.fill_between(iterations, *np.nanpercentile(values, [5, 95], axis=0), color=colour, alpha=0.12)
         ax.axhline(1.0, color="k", lw=0.8, ls=":")
+        ax.set_ylim(bottom=0)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_yscale("log")
         ax.set_title(f"{mode} mode")
-        ax.set_xlabel("iteration")
+        ax.set_xlabel("iteration (proposal number)")
         ax.set_ylabel("edge-case ratio (regret there / on deploy)")
+        ax.grid(alpha=0.3)
         if grouped:
             ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    return fig
 
 
 def plot_proposals(

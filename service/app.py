@@ -15,6 +15,8 @@ import os
 import sys
 from dataclasses import dataclass, field
 
+from ard_pp_service.remote_settings import WorldCallPolicy, parse_endpoint
+
 
 @dataclass
 class ServerSettings:
@@ -32,6 +34,7 @@ class ServerSettings:
     allowed_world_endpoints: list[str] = field(default_factory=list)  # "host:port" of WorldServices
     world_token: str | None = None  # bearer token sent to the world endpoints
     world_tls_ca: str | None = None  # PEM roots for TLS to the world endpoints
+    world_calls: WorldCallPolicy = field(default_factory=WorldCallPolicy)  # timeouts, retries of world calls
     compilation_cache: str | None = None  # JAX's persistent cache; None: none
 
 
@@ -76,7 +79,8 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         action="append",
         default=None,
         metavar="HOST:PORT",
-        help="a WorldService that sessions may name as grpc://HOST:PORT (repeatable; default none; "
+        help="a WorldService that sessions may name as grpc://HOST:PORT; HOST:PORT or grpc://HOST:PORT "
+        "(repeatable; default none; "
         "or ARD_ALLOW_WORLD_ENDPOINTS, comma-separated)",
     )
     parser.add_argument(
@@ -85,14 +89,38 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         help="file holding the bearer token sent to world endpoints (or ARD_WORLD_TOKEN)",
     )
     parser.add_argument("--world-tls-ca", default=env.get("ARD_WORLD_TLS_CA"), help="PEM roots: TLS to world endpoints")
+    calls = WorldCallPolicy()
+    for flag, kind, default, what in (
+        ("retries", int, calls.retries, "further attempts of a world call while it is UNAVAILABLE"),
+        ("retry-backoff", float, calls.backoff_s, "seconds before the first retry (doubling after)"),
+        ("retry-max-backoff", float, calls.max_backoff_s, "longest pause between retries, seconds"),
+        ("call-timeout", float, calls.call_timeout_s, "seconds one DescribeWorld or GetEnvironments call may take"),
+        ("plan-timeout", float, calls.plan_timeout_s, "seconds one Plan request may take"),
+        ("render-timeout", float, calls.render_timeout_s, "seconds one RenderEnvironment call may take"),
+    ):
+        variable = "ARD_WORLD_" + flag.upper().replace("-", "_")
+        parser.add_argument(
+            f"--world-{flag}", type=kind, default=kind(env.get(variable, default)), help=f"{what} (default {default})"
+        )
     args = parser.parse_args(argv)
     allowed = args.allow_world_endpoint
     if allowed is None:
         allowed = [e for e in env.get("ARD_ALLOW_WORLD_ENDPOINTS", "").split(",") if e]
-    for endpoint in allowed:
-        host, _, port = endpoint.rpartition(":")
-        if not host or not port.isdigit():
-            parser.error(f"--allow-world-endpoint takes HOST:PORT, got {endpoint!r}")
+    try:  # HOST:PORT or grpc://HOST:PORT, kept as HOST:PORT (what a session's grpc:// name is matched with)
+        allowed = [parse_endpoint(endpoint) for endpoint in allowed]
+    except ValueError as error:
+        parser.error(f"--allow-world-endpoint: {error}")
+    try:
+        world_calls = WorldCallPolicy(
+            retries=args.world_retries,
+            backoff_s=args.world_retry_backoff,
+            max_backoff_s=args.world_retry_max_backoff,
+            call_timeout_s=args.world_call_timeout,
+            plan_timeout_s=args.world_plan_timeout,
+            render_timeout_s=args.world_render_timeout,
+        )
+    except ValueError as error:
+        parser.error(f"--world-*: {error}")
     world_token = env.get("ARD_WORLD_TOKEN")
     if args.world_token_file:
         world_token = read_text(parser, args.world_token_file).strip()
@@ -122,6 +150,7 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         allowed_world_endpoints=allowed,
         world_token=world_token,
         world_tls_ca=args.world_tls_ca,
+        world_calls=world_calls,
         compilation_cache=None if cache == "none" else cache,
     )
 

@@ -18,6 +18,7 @@ from pydantic import ValidationError
 from ard_pp import design
 from ard_pp.acquire import Proposal
 from ard_pp.env import DEFAULT_WORLD
+from ard_pp.errors import WorldError
 from ard_pp_service import convert
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.ard.v1 import ard_pb2_grpc
@@ -33,7 +34,7 @@ from ard_pp_service.errors import (
     VersionConflict,
     echo,
 )
-from ard_pp_service.remote_world import WorldDeadlineExceeded, WorldReplyError, WorldUnavailable, planning_deadline
+from ard_pp_service.remote_world import WorldDeadlineExceeded, planning_deadline
 from ard_pp_service.schemas import MAX_WEIGHT_VECTORS
 from ard_pp_service.sessions import LiveSession, SessionManager
 from ard_pp_service.worlds import EndpointNotAllowed
@@ -44,8 +45,6 @@ Metadata = tuple[tuple[str, str | bytes], ...]
 
 ERRORS = (
     (EndpointNotAllowed, grpc.StatusCode.PERMISSION_DENIED),
-    (WorldUnavailable, grpc.StatusCode.UNAVAILABLE),
-    (WorldReplyError, grpc.StatusCode.FAILED_PRECONDITION),
     (WorldDeadlineExceeded, grpc.StatusCode.DEADLINE_EXCEEDED),
     (NotFound, grpc.StatusCode.NOT_FOUND),
     (PreconditionFailed, grpc.StatusCode.FAILED_PRECONDITION),
@@ -72,6 +71,9 @@ def status_of(error: Exception) -> tuple[grpc.StatusCode, str]:
     for kind, code in ERRORS:
         if isinstance(error, kind):
             return code, clipped(str(error))
+    if isinstance(error, WorldError):  # docs/remote-worlds.md: down (may recover) or against the contract
+        code = grpc.StatusCode.UNAVAILABLE if error.retryable else grpc.StatusCode.FAILED_PRECONDITION
+        return code, clipped(str(error))
     log.error("internal error", exc_info=error)
     return grpc.StatusCode.INTERNAL, clipped(f"internal error ({type(error).__name__}); the server log has the details")
 

@@ -63,7 +63,9 @@ async def build_server(
     if settings.world_tls_ca:
         with open(settings.world_tls_ca, "rb") as handle:
             root_certificates = handle.read()
-    worlds = WorldCatalog(tuple(settings.allowed_world_endpoints), settings.world_token, root_certificates)
+    worlds = WorldCatalog(
+        tuple(settings.allowed_world_endpoints), settings.world_token, root_certificates, settings.world_calls
+    )
     manager = SessionManager(storage, executor, worlds, planning_executor=planning_executor)
     ard_pb2_grpc.add_RewardDesignServiceServicer_to_server(
         RewardDesignServicer(manager, Authenticator(settings.tokens)), server

@@ -122,9 +122,18 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
         if not features or unknown or len(set(features)) != len(features):
             raise InvalidRequest(f"features must be distinct names of {list(self.all_features)}, got {list(features)}")
         world = self.world_with(features)
-        weights = np.asarray(request.weights, np.float32)
+        weights = np.asarray(request.weights, np.float64)
         if len(weights) % len(features) or not len(weights):
             raise InvalidRequest(f"{len(weights)} weights are not rows of {len(features)} features")
+        # world.proto: finite and non-negative; 0 for a feature the session does not use.
+        bad = ~(np.isfinite(weights) & (weights >= 0))
+        if bad.any():
+            index = int(np.argmax(bad))
+            raise InvalidRequest(
+                f"weights must be finite and non-negative, got {weights[index]} "
+                f"(row {index // len(features)}, feature {features[index % len(features)]!r})"
+            )
+        weights = weights.astype(np.float32)
         weights = weights.reshape(-1, len(features))
         tasks = self._environments(request.environments)
         try:
