@@ -1,4 +1,4 @@
-"""Proposing the next environment (SPEC §5): maximal information and the paper's baselines.
+"""Proposing the next environment (docs/model.md, "Acquisition"): maximal information and the paper's baselines.
 
 Maximal information plans N_p posterior particles on N_cand candidate environments in one batched
 call. For candidate M and a hypothesised truth w_j (a particle), the next proxy is taken to be w_j

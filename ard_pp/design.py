@@ -202,7 +202,7 @@ def simulated_update(
     beta: float = 0.1,
     executor: Executor | None = None,
 ) -> DesignSession:
-    """An update with the simulated designer of SPEC §4 choosing the proxy."""
+    """An update with the simulated designer (docs/model.md, "The simulated designer") choosing the proxy."""
     true_weights = true_weights_for(session.world) if true_weights is None else true_weights
     environments = evidence.environment_set(session.evidence, new_tasks)
     planned = evidence.plan_normalisers(session.evidence, environments, executor=executor)

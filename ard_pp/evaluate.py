@@ -1,4 +1,4 @@
-"""Evaluating reward weights on held-out environments (SPEC §6).
+"""Evaluating reward weights on held-out environments (docs/model.md, "Evaluation").
 
 Relative regret of weights w on environment M:
     (R_{w*}(ξ*) − R_{w*}(ξ_w)) / (R_{w*}(ξ*) − R_min),

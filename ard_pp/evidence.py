@@ -1,5 +1,5 @@
 """The evidence a design session has gathered: proxies, their environments, and the planned
-trajectories the observation model needs (SPEC §4).
+trajectories the observation model needs (docs/model.md, "The designer model").
 
 `Evidence` is an immutable value: every step returns a new one. It owns the K normaliser samples
 ŵ_k and a per-environment cache of their planned feature sums, so each environment is planned once
@@ -135,7 +135,7 @@ class Evidence:
 
 
 def environment_set(evidence: Evidence, new_tasks: ArrayLike) -> NDArray[np.float32]:
-    """The environments a new proxy counts as evidence about (SPEC §4).
+    """The environments a new proxy counts as evidence about (docs/model.md, independent and joint mode).
 
     Independent mode: only the new environments. Joint mode: every environment seen so far, then
     the new ones (duplicates dropped).
@@ -223,7 +223,7 @@ def add_feature(
     progress: Callable[[int, int], None] | None = None,
     executor: Executor | None = None,
 ) -> Evidence:
-    """Feature augmentation (SPEC §4): the world gains feature `name`.
+    """Feature augmentation (docs/model.md, "Feature augmentation"): the world gains feature `name`.
 
     Old observations are re-scored with the new feature computed on their own trajectories (the old
     proxy's weight on it is 0); the normalisers are redrawn in F + 1 dimensions and re-planned on
@@ -249,7 +249,7 @@ def add_feature(
 def simulated_proxy(
     rng_key: jax.Array, evidence: Evidence, tasks: ArrayLike, true_weights: ArrayLike, beta: float = 0.1
 ) -> NDArray[np.float32]:
-    """The simulated designer of SPEC §4: a proxy drawn from the normalisers with probability
+    """The simulated designer (docs/model.md): a proxy drawn from the normalisers with probability
     softmax(β · mean_{M∈𝓜} R_{w*}(ξ_{ŵ_k, M})).
 
     `tasks` must already be planned for the normalisers (`plan_normalisers`). Returns w̃ (F,).

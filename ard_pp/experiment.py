@@ -1,4 +1,4 @@
-"""Assisted design runs with the simulated designer (SPEC §6), recorded iteration by iteration.
+"""Assisted design runs with the simulated designer (docs/model.md), recorded iteration by iteration.
 
 A *run* is one (seed, acquisition, mode) on one world: proxies on the world's initial
 environments, then at each iteration an evaluation on the deploy sample, a proposal, its edge-case

@@ -1,4 +1,4 @@
-"""The designer observation model of SPEC §4 (Inverse Reward Design), written once.
+"""The designer observation model (Inverse Reward Design; docs/model.md), written once.
 
 An observation is a proxy weight vector w̃ together with the environments 𝓜 it was tuned on.
 Given the feature sums of planned trajectories, the likelihood is linear algebra in w:

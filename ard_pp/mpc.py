@@ -1,4 +1,4 @@
-"""The model-predictive shooting planner of SPEC §3 for any world with differentiable dynamics.
+"""The model-predictive shooting planner (docs/highway.md, "The planner") for any world with differentiable dynamics.
 
 One *solve* optimises an open-loop control sequence over the world's horizon by gradient ascent
 on the reward w·Φ(ξ) with an optax optimiser. One *trajectory* executes the first `replan_every`

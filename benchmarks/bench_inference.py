@@ -1,6 +1,6 @@
 """SIR vs SMC vs MCMC on any world, against a long reference posterior (the highway by default).
 
-A simulated designer (SPEC §4) gives proxies on the world's initial environments (the highway's
+A simulated designer (docs/model.md) gives proxies on the world's initial environments (the highway's
 T1, T2; `--world lavaland` for Lavaland's two lava-free maps) and then fixed random devel ones.
 After 2, 5 and 10 observations every backend is run `--repeats` times (different seeds) and
 compared with a reference posterior: error of the posterior mean and sd per feature in units of

@@ -1,6 +1,6 @@
 """How long and how tight must the default NUTS run be for a posterior a user can trust?
 
-The case (issue 15): the highway world with feature augmentation – a simulated designer (SPEC §4)
+The case (issue 15): the highway world with feature augmentation – a simulated designer (docs/model.md)
 gives proxies on T1 and T2 over the 6 base features, the designer adds `speed_over` (old
 observations re-scored on their own trajectories, normalisers redrawn in 7 dimensions and
 re-planned), then gives a third proxy on a random devel environment: 7 features, 3 observations,

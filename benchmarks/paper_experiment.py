@@ -1,5 +1,6 @@
-"""The paper's experiment (SPEC §6): 2 initial environments, then proposals answered by the simulated
-designer; max-info vs difficult vs random, independent and joint modes, several seeds.
+"""The paper's experiment (README, "Does assisted reward design help?"): 2 initial environments, then
+proposals answered by the simulated designer; max-info vs difficult vs random, independent and joint
+modes, several seeds.
 
     python benchmarks/paper_experiment.py --preset reduced          # ~30 minutes or less here
     python benchmarks/paper_experiment.py --preset paper            # the paper's sizes

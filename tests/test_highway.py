@@ -1,4 +1,4 @@
-"""The highway world against SPEC §1–2: dynamics, features, violations, grids, filter, difficulty."""
+"""The highway world against docs/highway.md: dynamics, features, violations, grids, filter, difficulty."""
 
 import math
 
@@ -15,7 +15,7 @@ STATE = jnp.array([0.05, 0.1, math.pi / 2, 1.0])
 CONTROL = jnp.array([0.2, 2.0])
 TASK = jnp.array([0.3, -0.2, -0.1, 0.4, 0.1, -0.5])
 TIME = 2.0
-# Values worked out by hand from the SPEC §2 formulas (see the comments for the terms).
+# Values worked out by hand from the formulas of docs/highway.md (see the comments for the terms).
 EXPECTED_FEATURES = {
     # car0 at offset (-0.05, 0.45), car1 at (-0.18, -0.05): -(0.20890 + 0.00025)
     "dist_cars": -0.2091615616,
@@ -86,7 +86,7 @@ def test_speed_and_control_caps_apply_only_from_above():
 
 
 def test_worst_step_values_and_reward_min():
-    # The densities' peaks give the worst values of SPEC §2.
+    # The densities' peaks give the worst one-step values of docs/highway.md.
     world = HighwayWorld()
     on_top = jnp.array([0.0, 0.0, math.pi / 2, 0.3])
     task = jnp.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])

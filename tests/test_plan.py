@@ -1,4 +1,4 @@
-"""The batched MPC planner of SPEC §3: structure, batching, compilation, quality and bad input."""
+"""The batched MPC planner (docs/highway.md, "The planner"): structure, batching, compilation, quality and bad input."""
 
 import dataclasses
 import logging

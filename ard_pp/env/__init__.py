@@ -1,6 +1,6 @@
 """Worlds: the environments reward weights are designed for, found by name.
 
-A world is any object that follows the contract in `ard_pp.env.base` (WORLDS.md). Worlds are
+A world is any object that follows the contract in `ard_pp.env.base` (docs/worlds.md). Worlds are
 registered as Python entry points in the group `ard_pp.worlds`: the built-in `highway` (the paper's
 highway merge, MPC planning) and `lavaland` (IRD's gridworld, exact dynamic programming) register
 there exactly as a user's own package does:

@@ -1,4 +1,4 @@
-"""The simplified highway merge world of He & Dragan (CoRL 2021), as in SPEC §1–2.
+"""The simplified highway merge world of He & Dragan (CoRL 2021); reference: docs/highway.md.
 
 Three lanes along +y; the ego car starts in the middle lane and should merge into the left (goal)
 lane past another car in its own lane, a car in the goal lane and two static cones. A task vector
@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from ard_pp import mpc
 from ard_pp.env.base import HostOrDeviceArray, batched_feature_sums, check_feature_names
 
-# --- geometry (SPEC §1) -------------------------------------------------------------------------
+# --- geometry (docs/highway.md) -----------------------------------------------------------------
 LANE_WIDTH = 0.13
 LANE_CENTRES = (-0.13, 0.0, 0.13)  # lane 0 is the goal lane
 GOAL_LANE = 0
@@ -49,7 +49,7 @@ INITIAL_TASKS = np.array(
     dtype=np.float32,
 )
 
-# --- feature constants (SPEC §2) ----------------------------------------------------------------
+# --- feature constants (docs/highway.md, Features) ----------------------------------------------
 CAR_SIGMA = (0.0375, 0.16)
 CONE_SIGMA = (0.0375, 0.32)
 LANE_SIGMA = 0.16
@@ -74,7 +74,7 @@ WORST_STEP_FEATURES = {
 }
 REWARD_MIN = float(sum(w * WORST_STEP_FEATURES[f] for w, f in zip(TRUE_WEIGHTS, FEATURES)))  # -90.68
 
-# --- violation thresholds (SPEC §2, evaluation only) --------------------------------------------
+# --- violation thresholds (docs/highway.md, Violations; evaluation only) -------------------------
 VIOLATIONS = ("offtrack", "overspeed", "underspeed", "uncomfortable", "wronglane", "collision", "crash_objects")
 OFFTRACK_X = 0.1575
 OVERSPEED = 0.9
@@ -85,7 +85,7 @@ WRONG_LANE_X = 0.065
 COLLISION_HALF = (0.075, 0.16)
 CONE_CRASH_HALF = (0.0625, 0.12)
 
-# --- grids (SPEC §1): (start, stop, step) per task field, arange-style --------------------------
+# --- grids (docs/highway.md, Environment sets): (start, stop, step) per task field, arange-style -
 DEVEL_GRID = (
     (-2.0, 2.0, 0.25),
     (-2.0, 2.0, 0.25),
@@ -287,7 +287,7 @@ class HighwayWorld:
     def plan_chunk(
         self, planner: mpc.PlannerConfig, weights: HostOrDeviceArray, tasks: HostOrDeviceArray
     ) -> mpc.ChunkArrays:
-        """The MPC of SPEC §3 on a fixed-size batch (see `ard_pp.mpc.plan_chunk`)."""
+        """The MPC planner (docs/highway.md, "The planner") on a fixed-size batch (see `ard_pp.mpc.plan_chunk`)."""
         outputs: mpc.ChunkArrays = mpc.plan_chunk(self, planner, weights, tasks)  # jitted: untyped result
         return outputs
 
@@ -303,7 +303,7 @@ class HighwayWorld:
         return INITIAL_TASKS.copy()
 
     def difficulty(self, tasks: ArrayLike) -> NDArray[np.float64]:
-        """SPEC §1's difficulty (N,): mean inverse distance from the ego start to the objects."""
+        """The difficulty (N,) of docs/highway.md: mean inverse distance from the ego start to the objects."""
         return difficulty(tasks)
 
     def draw(self, ax: Any, task: NDArray[Any], trajectories: Mapping[str, NDArray[Any]]) -> Any:
@@ -386,7 +386,7 @@ def grid(spec: tuple[tuple[float, float, float], ...]) -> NDArray[np.float64]:
 
 
 def start_is_clear(tasks: NDArray[np.floating[Any]]) -> NDArray[np.bool_]:
-    """Which tasks (N, 6) pass the start-state filter of SPEC §1; returns (N,) bool.
+    """Which tasks (N, 6) pass the start-state filter (docs/highway.md); returns (N,) bool.
 
     A car too close to the ego start (inside its box in x AND y) drops a task; a cone drops it
     when it is close in x OR in y, as the original code did (that is what yields the paper's counts).

@@ -1,4 +1,4 @@
-"""Lavaland (Hadfield-Menell et al., "Inverse Reward Design", NeurIPS 2017), as in WORLDS.md.
+"""Lavaland (Hadfield-Menell et al., "Inverse Reward Design", NeurIPS 2017); reference: docs/lavaland.md.
 
 A robot walks a 10 × 10 grid of dirt, grass and lava towards one target cell. The designer tunes
 a proxy on maps without lava, so the proxy says nothing reliable about lava: the edge cases that
@@ -267,7 +267,7 @@ def manhattan_dilation(mask: NDArray[np.bool_], radius: int) -> NDArray[np.bool_
 
 
 def difficulty(tasks: ArrayLike, size: int = SIZE) -> NDArray[np.float64]:
-    """WORLDS.md's difficulty (N,): lava cells within Manhattan distance 2 of a shortest lava-free
+    """The difficulty (N,) of docs/lavaland.md: lava cells within Manhattan distance 2 of a shortest lava-free
     start-to-target path (`shortest_safe_path`); every lava cell counts where no such path exists."""
     codes, start = _split(np.atleast_2d(tasks), size)
     lava = codes == LAVA

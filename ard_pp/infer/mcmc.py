@@ -1,5 +1,5 @@
 """MCMC backends: BlackJAX NUTS with window adaptation on several chains, run until a target bulk
-ESS (`NUTSSettings`), and the original code's random-walk Metropolis on log weights (SPEC §4:
+ESS (`NUTSSettings`), and the original code's random-walk Metropolis on log weights (docs/model.md:
 proposal variance 3·0.7^(n−1), 200 warm-up, 40,000 draws, one chain) as the baseline.
 """
 

@@ -1,4 +1,4 @@
-"""Sequential importance resampling, the paper's stated method (SPEC §4).
+"""Sequential importance resampling, the paper's stated method (docs/model.md, "Inference").
 
 Particles start at the prior; each new observation reweights them by its likelihood, then they
 are resampled (BlackJAX systematic resampling) and optionally rejuvenated with MCMC moves on the

@@ -1,4 +1,4 @@
-// Lavaland (WORLDS.md) in plain JavaScript: the portable map generator and the exact planner.
+// Lavaland (docs/lavaland.md) in plain JavaScript: the portable map generator and the exact planner.
 //
 // The same maps as ard_pp/env/lavaland.py, from the same 32-bit hash; the same plans, because the
 // backward value iteration rounds every addition to float32 (Math.fround), as XLA does in the
