@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow bench lint typecheck clean protos protos-check serve
+.PHONY: demo test test-slow test-cpu-variants bench lint typecheck clean protos protos-check serve
 
 $(STAMP): pyproject.toml constraints.txt
 	@PY=$$(./scripts/find-python) || exit 1; \
@@ -28,6 +28,16 @@ $(NODE_STAMP): clients/node/package.json clients/node/package-lock.json
 test: $(STAMP) $(NODE_STAMP)
 	./scripts/typecheck
 	$(BIN)/python -m pytest -m "not slow" -q -n 2 --dist loadfile
+
+# The tests that compare with values computed elsewhere (pins from another machine, other processes,
+# Ray workers, the JavaScript world and client) once more under two other CPU configurations: XLA
+# limited to SSE4.2 (no AVX, no FMA: other reduction code), and one core (other thread partitions).
+# Each run makes a fresh compilation cache, so no code compiled for one configuration is reused.
+CROSS_MACHINE_TESTS := tests/test_highway_pinned.py tests/test_executors.py tests/test_lavaland.py tests/test_nuts_defaults.py \
+	tests/rpc/test_remote_world.py tests/rpc/test_lavaland_service.py tests/rpc/test_security_and_clients.py
+test-cpu-variants: $(STAMP) $(NODE_STAMP)
+	XLA_FLAGS=--xla_cpu_max_isa=SSE4_2 $(BIN)/python -m pytest -m "not slow" -q -n 2 --dist loadfile $(CROSS_MACHINE_TESTS)
+	taskset -c 0 $(BIN)/python -m pytest -m "not slow" -q -p no:xdist $(CROSS_MACHINE_TESTS)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow -q
