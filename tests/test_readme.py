@@ -1,6 +1,8 @@
 """The README's Python example runs as written (slow: full sizes; the pieces have fast tests)."""
 
 import os
+import re
+import subprocess
 
 import pytest
 
@@ -69,3 +71,27 @@ def test_the_readme_vmapped_sir_example_runs():
     # Eight different seeds: eight different particle sets, each a proper weighted set.
     assert len({float(z.sum()) for z in states.z}) == 8
     assert bool((info.acceptance_rate > 0.2).all())
+
+
+def test_no_tracked_file_refers_to_documents_outside_the_repository():
+    """The project's reference is docs/: no tracked file may send a reader to the design documents
+    kept outside the repository (names built in pieces so this file does not match itself)."""
+    outside = ["SP" + "EC", "WORLDS" + ".md", "DESIGN" + ".md", "STYLE" + ".md"]
+    pattern = re.compile("|".join(rf"\b{re.escape(name)}\b" for name in outside))
+    try:
+        listed = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("not a git checkout")
+    offending = []
+    for path in listed.decode().split("\0"):
+        full = os.path.join(ROOT, path)
+        if not path or not os.path.isfile(full):
+            continue
+        with open(full, "rb") as handle:
+            content = handle.read()
+        if b"\0" in content:  # binary
+            continue
+        for number, line in enumerate(content.decode("utf-8", errors="replace").splitlines(), 1):
+            if pattern.search(line):
+                offending.append(f"{path}:{number}: {line.strip()}")
+    assert not offending, "\n".join(offending)
