@@ -2,8 +2,8 @@
 
 A session names its world: an installed world ("highway", "lavaland", ... `ard worlds`) or a
 WorldService endpoint "grpc://HOST:PORT". The server dials an endpoint only if it was started with
-`--allow-world-endpoint HOST:PORT`: a client can never make the server connect somewhere of its
-choosing (PermissionDenied, checked before anything is dialled).
+`--allow-world-endpoint HOST:PORT` (or `grpc://HOST:PORT`): a client can never make the server connect
+somewhere of its choosing (PermissionDenied, checked before anything is dialled).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import threading
 from dataclasses import dataclass, field
 
 from ard_pp.env import World, make_world
-from ard_pp_service.remote_world import RemoteWorld, WorldConnection, endpoint_of
+from ard_pp_service.remote_world import RemoteWorld, WorldCallPolicy, WorldConnection, endpoint_of
 
 
 class EndpointNotAllowed(Exception):
@@ -27,11 +27,13 @@ class WorldCatalog:
       allowed_endpoints: "host:port" endpoints sessions may name as grpc://host:port.
       token: bearer token sent to every world endpoint (None: none).
       root_certificates: PEM roots for TLS to the worlds (None: plaintext).
+      policy: timeouts and retries of every call to a world.
     """
 
     allowed_endpoints: tuple[str, ...] = ()
     token: str | None = None
     root_certificates: bytes | None = None
+    policy: WorldCallPolicy = field(default_factory=WorldCallPolicy)
     _connections: dict[str, WorldConnection] = field(default_factory=dict, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
@@ -58,7 +60,9 @@ class WorldCatalog:
         with self._lock:
             connection = self._connections.get(endpoint)
             if connection is None:
-                connection = WorldConnection(endpoint, token=self.token, root_certificates=self.root_certificates)
+                connection = WorldConnection(
+                    endpoint, token=self.token, root_certificates=self.root_certificates, policy=self.policy
+                )
                 self._connections[endpoint] = connection
         return RemoteWorld(endpoint, tuple(features or connection.description.features), connection)
 

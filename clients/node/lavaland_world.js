@@ -104,6 +104,14 @@ function plan(call) {
     if (!request.weights.length || request.weights.length % width !== 0) {
       throw new InvalidArgument(`${request.weights.length} weights are not rows of ${width} features`);
     }
+    // world.proto: finite and non-negative; 0 for a feature the session does not use.
+    const bad = request.weights.findIndex((w) => !(Number.isFinite(w) && w >= 0));
+    if (bad >= 0) {
+      throw new InvalidArgument(
+        `weights must be finite and non-negative, got ${request.weights[bad]} ` +
+          `(row ${Math.floor(bad / width)}, feature ${features[bad % width]})`,
+      );
+    }
     const weights = [];
     for (let i = 0; i < request.weights.length; i += width) weights.push(request.weights.slice(i, i + width));
     const maps = requestedEnvironments(request.environments || {});
@@ -138,7 +146,9 @@ function plan(call) {
     }
     call.end();
   } catch (error) {
-    call.destroy({
+    // A server stream ends with a status through its "error" event (destroy() would send none, and
+    // the caller would wait for its deadline).
+    call.emit("error", {
       code: error instanceof InvalidArgument ? grpc.status.INVALID_ARGUMENT : grpc.status.INTERNAL,
       details: error.message,
     });

@@ -2,12 +2,14 @@
 
 Real processes throughout: `ard serve`, `ard world serve --world lavaland` (a Python world), the
 JavaScript Lavaland (clients/node/lavaland_world.js) and, for the fault tests, a Lavaland world that
-misbehaves on purpose (faulty_world.py). Clients talk to `ard serve` over real channels.
+misbehaves on purpose (faulty_world.py). Clients talk to `ard serve` over real channels. The
+contract's finer points (float32, restarts) use a tiny world served in this process (precise_world.py).
 """
 
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import socket
 import sys
@@ -77,7 +79,8 @@ def worlds():
 @pytest.fixture(scope="module")
 def ard(worlds, tmp_path_factory):
     python_world, js_world = worlds
-    allowed = ["--allow-world-endpoint", python_world.address, "--allow-world-endpoint", js_world.address]
+    # Both spellings of the flag: HOST:PORT and grpc://HOST:PORT (the JavaScript world's sessions match it).
+    allowed = ["--allow-world-endpoint", python_world.address, "--allow-world-endpoint", f"grpc://{js_world.address}"]
     running = start_server(str(tmp_path_factory.mktemp("remote") / "ard.sqlite"), *allowed)
     yield running
     running.stop()
@@ -175,10 +178,12 @@ def test_a_session_cannot_name_an_endpoint_that_is_not_allowed(client):
 
 @pytest.fixture(scope="module")
 def fault_server(tmp_path_factory):
-    """An ard server allowed to dial three ports, where the tests start (and kill) worlds."""
+    """An ard server allowed to dial three ports, where the tests start (and kill) worlds; it retries
+    an unavailable world twice, 0.1 s apart (the defaults: 4 times over 3 s)."""
     ports = [free_port() for _ in range(3)]
     allowed = [arg for port in ports for arg in ("--allow-world-endpoint", f"127.0.0.1:{port}")]
-    running = start_server(str(tmp_path_factory.mktemp("faults") / "ard.sqlite"), *allowed)
+    policy = ["--world-retries", "2", "--world-retry-backoff", "0.1"]
+    running = start_server(str(tmp_path_factory.mktemp("faults") / "ard.sqlite"), *allowed, *policy)
     yield running, ports
     running.stop()
 
@@ -209,6 +214,9 @@ def test_a_world_killed_mid_update_leaves_the_session_as_it_was(fault_server, tm
         error = outcome["error"]
         assert error.code() == grpc.StatusCode.UNAVAILABLE
         assert f"127.0.0.1:{port}" in error.details()
+        # --world-retries 2: each Plan request was tried twice more, never a third time.
+        retried = re.findall(rf"127\.0\.0\.1:{port} unavailable, retrying Plan \((\d+)\)", ard.log())
+        assert retried and max(map(int, retried)) == 2, ard.log()[-3000:]
         assert client.get_session(sid).version == 0
         code, _ = status_of(lambda: client.get_posterior(sid))
         assert code == grpc.StatusCode.FAILED_PRECONDITION  # nothing was stored
@@ -268,20 +276,23 @@ def test_a_world_slower_than_the_deadline_is_no_longer_asked(fault_server, tmp_p
 
 def test_a_world_that_comes_up_during_the_retries_answers_and_one_that_never_does_is_unavailable(caplog):
     """Unary calls and Plan share one retry loop: UNAVAILABLE is retried with backoff (logged), then
-    raised as WorldUnavailable. The world here is served in this process, started 0.5 s late."""
+    raised as WorldUnavailable, a retryable WorldError. The world here is served in this process,
+    started 0.5 s late."""
     from ard_pp.env import make_world
+    from ard_pp.errors import WorldError
     from ard_pp_service.ard.v1 import world_pb2 as wpb
-    from ard_pp_service.remote_world import WorldConnection, WorldUnavailable
+    from ard_pp_service.remote_world import WorldCallPolicy, WorldConnection, WorldUnavailable
     from ard_pp_service.world_server import WorldServicer, build_world_server
 
+    assert WorldCallPolicy().retry_window_s == pytest.approx(3.0)  # the defaults docs/remote-worlds.md gives
     port = free_port()
     server, _ = build_world_server(WorldServicer(make_world("lavaland")), "127.0.0.1", port)
     late_start = threading.Timer(0.5, server.start)
     late_start.start()
-    connection = WorldConnection(f"127.0.0.1:{port}")
+    connection = WorldConnection(f"127.0.0.1:{port}", policy=WorldCallPolicy(retries=6))
     try:
-        with caplog.at_level("WARNING", logger="ard.ard_pp_service.remote_world"):
-            reply = connection.call("DescribeWorld", wpb.DescribeWorldRequest(), limit=5.0, retries=6)
+        with caplog.at_level("WARNING", logger="ard_pp_service.remote_calls"):
+            reply = connection.call("DescribeWorld", wpb.DescribeWorldRequest(), limit=5.0)
         assert reply.name == "lavaland"
         assert any("retrying DescribeWorld" in record.getMessage() for record in caplog.records)
     finally:
@@ -289,9 +300,178 @@ def test_a_world_that_comes_up_during_the_retries_answers_and_one_that_never_doe
         connection.close()
         server.stop(None)
 
-    nobody = WorldConnection(f"127.0.0.1:{free_port()}")
+    nobody = WorldConnection(f"127.0.0.1:{free_port()}", policy=WorldCallPolicy(retries=1))
     try:
-        with pytest.raises(WorldUnavailable, match="unavailable \\(DescribeWorld\\)"):
-            nobody.call("DescribeWorld", wpb.DescribeWorldRequest(), limit=2.0, retries=1)
+        with pytest.raises(WorldUnavailable, match="unavailable \\(DescribeWorld\\)") as raised:
+            nobody.call("DescribeWorld", wpb.DescribeWorldRequest(), limit=2.0)
+        assert isinstance(raised.value, WorldError) and raised.value.retryable
     finally:
         nobody.close()
+
+
+def test_the_allow_world_endpoint_flag_takes_both_spellings_and_refuses_others_with_status_2(capsys):
+    from ard_pp_service.app import settings_from_args
+    from ard_pp_service.remote_world import WorldCallPolicy
+
+    settings = settings_from_args(["--allow-world-endpoint", "grpc://127.0.0.1:5", "--allow-world-endpoint", "h:6"])
+    assert settings.allowed_world_endpoints == ["127.0.0.1:5", "h:6"]
+    assert settings.world_calls == WorldCallPolicy()
+    for bad in ("grpc://127.0.0.1", "http://h:5", "h:0", "grpc://h:5/path", "h:port"):
+        with pytest.raises(SystemExit) as exit_:
+            settings_from_args(["--allow-world-endpoint", bad])
+        assert exit_.value.code == 2, bad
+        assert "HOST:PORT or grpc://HOST:PORT" in capsys.readouterr().err
+    flags = ["--world-retries", "1", "--world-retry-backoff", "0.5", "--world-retry-max-backoff", "1"]
+    flags += ["--world-call-timeout", "3", "--world-plan-timeout", "40", "--world-render-timeout", "5"]
+    assert settings_from_args(flags).world_calls == WorldCallPolicy(1, 0.5, 1.0, 3.0, 40.0, 5.0)
+    with pytest.raises(SystemExit) as exit_:
+        settings_from_args(["--world-plan-timeout", "0"])
+    assert exit_.value.code == 2 and "plan_timeout_s" in capsys.readouterr().err
+
+
+def test_both_worlds_plan_with_zero_weights_and_refuse_negative_or_non_finite_ones(worlds):
+    """The service names every feature of the world and sends 0 for those a session does not use."""
+    from ard_pp_service.ard.v1 import world_pb2 as wpb
+    from ard_pp_service.ard.v1 import world_pb2_grpc
+
+    features = [*TRUE, "near_lava"]
+    environments = wpb.PlanEnvironments(
+        indices=wpb.EnvironmentIndices(environment_set=wpb.ENVIRONMENT_SET_INITIAL, indices=[0])
+    )
+    for world in worlds:
+        with grpc.insecure_channel(world.address) as channel:
+            stub = world_pb2_grpc.WorldServiceStub(channel)
+
+            def plan(weights, stub=stub):
+                request = wpb.PlanRequest(
+                    features=features, weights=weights, environments=environments, layout=wpb.PLAN_LAYOUT_PAIRS
+                )
+                return list(stub.Plan(request, timeout=30))
+
+            blocks = plan([*TRUE.values(), 0.0])
+            assert blocks[0].num_rows == 1 and list(blocks[0].features) == features
+            zero_lava = plan([1.0, 0.1, 0.4, 0.0, 0.0])[0]
+            assert len(zero_lava.feature_sums) == 5
+            for bad in (-0.5, float("nan"), float("inf")):
+                code, message = status_of(lambda bad=bad: plan([1.0, 0.1, 0.4, bad, 0.0]))
+                assert code == grpc.StatusCode.INVALID_ARGUMENT, (world.args, bad)
+                assert "finite and non-negative" in message and "lava" in message
+
+
+def test_both_worlds_answer_get_environments_with_limit_zero_in_their_own_page_size(worlds):
+    from ard_pp_service.ard.v1 import world_pb2 as wpb
+    from ard_pp_service.ard.v1 import world_pb2_grpc
+
+    candidates = LavalandWorld().devel_tasks()
+    for world in worlds:
+        with grpc.insecure_channel(world.address) as channel:
+            stub = world_pb2_grpc.WorldServiceStub(channel)
+            get = stub.GetEnvironments
+            page = get(wpb.GetEnvironmentsRequest(environment_set=wpb.ENVIRONMENT_SET_CANDIDATE, offset=3), timeout=30)
+            assert page.offset == 3 and page.count >= 1
+            values = np.asarray(page.values).reshape(page.count, -1)
+            assert np.array_equal(values, candidates[3 : 3 + page.count])
+            end = get(wpb.GetEnvironmentsRequest(environment_set=wpb.ENVIRONMENT_SET_INITIAL, offset=2), timeout=30)
+            assert end.count == 0 and not end.values
+            code, _ = status_of(lambda get=get: get(wpb.GetEnvironmentsRequest(offset=0), timeout=30))
+            assert code == grpc.StatusCode.INVALID_ARGUMENT  # ENVIRONMENT_SET_UNSPECIFIED
+
+
+def test_render_on_a_world_that_cannot_draw_is_failed_precondition_and_the_world_is_not_asked(client, worlds):
+    _, js_world = worlds  # can_render = false (it would answer UNIMPLEMENTED)
+    sid = client.create_session(**{**SMALL, "world": f"grpc://{js_world.address}"}).session_id
+    code, message = status_of(lambda: client.render("env-0", {"w*": TRUE}, session_id=sid))
+    assert code == grpc.StatusCode.FAILED_PRECONDITION
+    assert "cannot draw environments" in message and "UNIMPLEMENTED" not in message
+
+
+def test_environments_that_float32_cannot_hold_travel_back_by_index_and_unused_features_get_weight_0():
+    """The service keeps environments as float32 but the world plans its own doubles: members of a
+    set go back by index (members equal in float32 as the first of them), other environments as
+    their float32 values; the weights name every feature, 0 where the session does not use it."""
+    from precise_world import CANDIDATES, INITIAL, TINY, PreciseWorld, serve
+
+    from ard_pp_service.ard.v1 import world_pb2 as wpb
+    from ard_pp_service.remote_world import RemoteWorld
+
+    servicer, port = PreciseWorld(), free_port()
+    server = serve(servicer, port)
+    world = RemoteWorld.connect(f"127.0.0.1:{port}", features=("f1",))
+    try:
+        assert np.array_equal(world.initial_tasks(), INITIAL.astype(np.float32))
+        assert world.initial_tasks()[0, 0] == np.float32(0.1) and TINY != 0.1
+        _, _, sums, _ = world.plan_batch(None, np.array([[2.0]]), world.initial_tasks()[:1])
+        sent = servicer.planned[-1]
+        assert sent["how"] == ("indices", wpb.ENVIRONMENT_SET_INITIAL, [0])
+        assert sent["tasks"][0, 0] == TINY  # the world's own double, not its float32 rounding
+        assert sent["features"] == ["f0", "f1", "f2"]
+        assert sent["weights"].tolist() == [[0.0, 2.0, 0.0]]
+        assert sums.tolist() == [[2.0]]  # f1 = w1 * y
+
+        candidates = world.devel_tasks()
+        assert np.array_equal(candidates[0], candidates[1])  # 0.1 and 0.1 + 1e-9 are one float32
+        world.plan_product(None, np.array([[1.0], [3.0]]), candidates[1:])
+        assert servicer.planned[-1]["how"] == ("indices", wpb.ENVIRONMENT_SET_CANDIDATE, [0, 2])
+        assert servicer.planned[-1]["tasks"][0, 0] == CANDIDATES[0, 0]
+
+        own = np.array([[0.2, 0.7]], np.float32)  # in no set: by value, float32 widened to double
+        world.plan_batch(None, np.array([[1.0]]), own)
+        sent = servicer.planned[-1]
+        assert sent["how"] == ("values",)
+        assert sent["tasks"].tolist() == own.astype(np.float64).tolist()
+        assert sent["tasks"][0, 0] == 0.20000000298023224
+    finally:
+        world.connection.close()
+        server.stop(None)
+
+
+def test_a_restarted_world_is_described_again_and_refused_if_its_description_or_sets_changed():
+    from precise_world import INITIAL, PreciseWorld, serve
+
+    from ard_pp.errors import WorldError
+    from ard_pp_service.remote_world import RemoteWorld, WorldReplyError
+
+    port = free_port()
+    first = PreciseWorld()
+    server = serve(first, port)
+    world = RemoteWorld.connect(f"127.0.0.1:{port}", features=("f0", "f1"))
+    try:
+        tasks = world.initial_tasks()
+        world.plan_batch(None, np.ones((2, 2)), tasks)
+        assert first.calls == ["DescribeWorld", "GetEnvironments", "Plan"]
+        assert not world.connection.needs_check
+
+        def restart(servicer: PreciseWorld):
+            nonlocal server
+            server.stop(None).wait()
+            # The channel notices the lost connection in a few milliseconds; a world process takes
+            # far longer to come back, but this one is back at once, so wait for the notice.
+            deadline = time.monotonic() + 10
+            while not world.connection.needs_check and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert world.connection.needs_check
+            server = serve(servicer, port)
+            return servicer
+
+        same = restart(PreciseWorld())
+        world.plan_batch(None, np.ones((2, 2)), tasks)  # the same world again: described, sets compared
+        assert same.calls == ["DescribeWorld", "GetEnvironments", "Plan"]
+
+        renamed = restart(PreciseWorld(name="other"))
+        with pytest.raises(WorldReplyError, match="different world.*changed: name") as raised:
+            world.plan_batch(None, np.ones((2, 2)), tasks)
+        assert isinstance(raised.value, WorldError) and not raised.value.retryable
+        assert "Plan" not in renamed.calls  # refused before anything was planned
+
+        reordered = restart(PreciseWorld(initial=INITIAL[::-1].copy()))  # index 0 is another map now
+        for _ in range(2):  # refused on every call, not once
+            with pytest.raises(WorldReplyError, match="different initial set"):
+                world.plan_batch(None, np.ones((2, 2)), tasks)
+        assert "Plan" not in reordered.calls
+
+        back = restart(PreciseWorld())
+        world.plan_batch(None, np.ones((2, 2)), tasks)
+        assert back.calls == ["DescribeWorld", "GetEnvironments", "Plan"]
+    finally:
+        world.connection.close()
+        server.stop(None)

@@ -62,14 +62,21 @@ class WorldServiceServicer:
     """
 
     def DescribeWorld(self, request, context):
-        """What the world is: its names, sizes and environment sets. Called once per connection.
+        """What the world is: its names, sizes and environment sets. Called when the service first uses
+        the endpoint, and again after every reconnection (the channel lost its connection, or a call
+        was answered UNAVAILABLE): the service then also fetches every set it holds again, and refuses
+        a world whose description or sets changed (its callers get FAILED_PRECONDITION until the
+        original world is back). A world's description and sets must not change while it is in use.
+        Each call may take `ard serve --world-call-timeout` seconds (default 30).
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
     def GetEnvironments(self, request, context):
-        """A page of one of the world's environment sets (initial, candidate or deploy).
+        """A page of one of the world's environment sets (initial, candidate or deploy). The service
+        fetches a set once, when a session first needs it, in pages of at most 2000 environments.
+        Each call may take `--world-call-timeout` seconds.
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
@@ -78,15 +85,19 @@ class WorldServiceServicer:
     def Plan(self, request, context):
         """Plan every requested (weights, environment) pair and stream back feature sums and violation
         counts in blocks of rows. Must be idempotent (the same request gives the same answer): the
-        service retries it when the world is UNAVAILABLE.
+        service retries it when the world is UNAVAILABLE, from the first row. One request (its whole
+        stream) may take `ard serve --world-plan-timeout` seconds (default 300), and never longer than
+        the deadline of the service's own call that caused it.
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
     def RenderEnvironment(self, request, context):
-        """Optional: a PNG picture of an environment with the behaviour of given weights in it. Worlds
-        that cannot draw answer UNIMPLEMENTED and say can_render = false in DescribeWorld.
+        """Optional: a PNG picture of an environment with the behaviour of given weights in it. A world
+        that says can_render = false in DescribeWorld is never asked (the service's Render is then
+        FAILED_PRECONDITION); such a world should answer UNIMPLEMENTED. Each call may take
+        `--world-render-timeout` seconds (default 60).
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
