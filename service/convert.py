@@ -18,7 +18,7 @@ from ard_pp.infer import Posterior
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.enums import ACQUISITIONS, BACKENDS, MODES, from_wire, to_wire
 from ard_pp_service.errors import InvalidArgument
-from ard_pp_service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec
+from ard_pp_service.schemas import EvaluateSpec, ProposeSpec, RenderSpec, SessionSpec, UpdateSpec
 from ard_pp_service.sessions import EnvironmentRef, LiveSession
 
 
@@ -36,14 +36,19 @@ class FeatureRow(TypedDict):
 
 
 def session_spec(config: pb.SessionConfig) -> SessionSpec:
-    """A SessionConfig with unset fields (zero sizes, UNSPECIFIED enums) replaced by defaults, validated."""
+    """A SessionConfig with unset fields (zero sizes, UNSPECIFIED enums) replaced by defaults, validated.
+
+    Raises:
+      InvalidArgument: an unknown enum number (at `config.backend` / `config.mode`).
+      pydantic.ValidationError: the schema's refusals (their paths relative to `config`).
+    """
     given: dict[str, Any] = {  # values of several types, validated by the schema
         "world": config.world or None,
         "features": tuple(config.features) or None,
         "prior_low": config.prior_low if config.HasField("prior_low") else None,
         "prior_high": config.prior_high if config.HasField("prior_high") else None,
-        "backend": from_wire(BACKENDS, config.backend, "backend"),
-        "mode": from_wire(MODES, config.mode, "mode"),
+        "backend": from_wire(BACKENDS, config.backend, "backend", "config.backend"),
+        "mode": from_wire(MODES, config.mode, "mode", "config.mode"),
         "num_particles": config.num_particles or None,
         "num_normalisers": config.num_normalisers or None,
         "num_candidates": config.num_candidates or None,
@@ -95,16 +100,21 @@ def known_environments(rows: Iterable[tuple[str | None, Iterable[float]]]) -> li
     return [pb.KnownEnvironment(environment_id=i, environment=pb.Environment(task=list(t))) for i, t in rows]
 
 
-def environment_refs(refs: Iterable[pb.EnvironmentRef]) -> list[EnvironmentRef]:
+def environment_refs(refs: Iterable[pb.EnvironmentRef], field: str = "environments") -> list[EnvironmentRef]:
+    """The references of repeated field `field`, in order.
+
+    Raises:
+      InvalidArgument: a reference that sets neither (at `field[i]`).
+    """
     out: list[EnvironmentRef] = []
-    for ref in refs:
+    for i, ref in enumerate(refs):
         kind = ref.WhichOneof("ref")
         if kind == "environment_id":
             out.append(("id", ref.environment_id))
         elif kind == "environment":
             out.append(("task", list(ref.environment.task)))
         else:
-            raise InvalidArgument("an environment reference must set environment or environment_id")
+            raise InvalidArgument("an environment reference must set environment or environment_id", f"{field}[{i}]")
     return out
 
 
@@ -137,7 +147,7 @@ def update_response(
 
 def propose_spec(request: pb.ProposeEnvironmentRequest, live: LiveSession) -> ProposeSpec:
     return ProposeSpec(
-        acquisition=from_wire(ACQUISITIONS, request.acquisition, "acquisition") or "max_info",
+        acquisition=from_wire(ACQUISITIONS, request.acquisition, "acquisition", "acquisition") or "max_info",
         num_candidates=request.num_candidates or live.spec.num_candidates,
         top_k=request.top_k or 1,
         seed=request.seed if request.HasField("seed") else None,
@@ -182,6 +192,23 @@ def evaluate_spec(request: pb.EvaluateRequest) -> EvaluateSpec:
         "tasks": tuple(tuple(e.task) for e in request.environments),
     }
     return EvaluateSpec(**{k: v for k, v in given.items() if v is not None})
+
+
+def render_spec(request: pb.RenderRequest) -> RenderSpec:
+    """A RenderRequest, validated (before any work).
+
+    Raises:
+      InvalidArgument, pydantic.ValidationError: at the request's field paths.
+    """
+    ref = request.environment
+    kind = ref.WhichOneof("ref") if request.HasField("environment") else None
+    return RenderSpec(
+        session_id=request.session_id,
+        environment_id=ref.environment_id if kind == "environment_id" else "",
+        task=tuple(ref.environment.task) if kind == "environment" else None,
+        weights=tuple((w.label, dict(w.weights)) for w in request.weights),
+        title=request.title,
+    )
 
 
 def evaluate_response(results: Sequence[tuple[str, Evaluation]], num_tasks: int) -> pb.EvaluateResponse:

@@ -6,7 +6,7 @@ from collections.abc import Mapping
 from typing import cast
 
 from ard_pp_service.ard.v1 import ard_pb2 as pb
-from ard_pp_service.errors import InvalidArgument
+from ard_pp_service.errors import InvalidArgument, echo
 
 BACKENDS = {"sir": pb.BACKEND_SIR, "smc": pb.BACKEND_SMC, "mcmc": pb.BACKEND_MCMC, "rwm": pb.BACKEND_RWM}
 MODES = {"independent": pb.INFERENCE_MODE_INDEPENDENT, "joint": pb.INFERENCE_MODE_JOINT}
@@ -28,12 +28,15 @@ def to_wire[E: int](table: Mapping[str, E], value: str | int, what: str) -> E:
         # Proto3 enums are open: any number is a wire value of the enum (the receiver checks it).
         return cast(E, value)
     if value not in table:
-        raise InvalidArgument(f"unknown {what} {str(value)[:100]!r}; known: {list(table)}")
+        raise InvalidArgument(f"unknown {what} {echo(value)}; known: {list(table)}", what)
     return table[value]
 
 
-def from_wire(table: Mapping[str, int], value: int, what: str) -> str | None:
+def from_wire(table: Mapping[str, int], value: int, what: str, field: str = "") -> str | None:
     """The name of an enum number; None for 0 (UNSPECIFIED: the default).
+
+    Args:
+      field: the request field it came from (`config.backend`), named in the error.
 
     Raises:
       InvalidArgument: a number the service does not know (a newer client's value).
@@ -43,4 +46,5 @@ def from_wire(table: Mapping[str, int], value: int, what: str) -> str | None:
     for name, number in table.items():
         if number == value:
             return name
-    raise InvalidArgument(f"unknown {what} enum value {value}; known: {list(table)}")
+    known = {name: number for name, number in table.items()}
+    raise InvalidArgument(f"unknown {what} enum value {value}; known: {known}", field or what)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import asyncio
 import functools
 import logging
-import math
 import threading
 from collections.abc import Awaitable, Callable
 from typing import NoReturn
@@ -18,13 +17,13 @@ from pydantic import ValidationError
 from ard_pp import design
 from ard_pp.acquire import Proposal
 from ard_pp.env import DEFAULT_WORLD
-from ard_pp.errors import WorldError
+from ard_pp.errors import InvalidInputError, WorldError
 from ard_pp_service import convert
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.ard.v1 import ard_pb2_grpc
 from ard_pp_service.auth import UNAUTHENTICATED_DETAILS, Authenticator
 from ard_pp_service.errors import (
-    MAX_ECHO,
+    MAX_FIELD_PATH,
     MAX_MESSAGE,
     Cancelled,
     InvalidArgument,
@@ -32,10 +31,9 @@ from ard_pp_service.errors import (
     PreconditionFailed,
     RequestIdReused,
     VersionConflict,
-    echo,
+    join_path,
 )
 from ard_pp_service.remote_world import WorldDeadlineExceeded, planning_deadline
-from ard_pp_service.schemas import MAX_WEIGHT_VECTORS
 from ard_pp_service.sessions import LiveSession, SessionManager
 from ard_pp_service.worlds import EndpointNotAllowed
 
@@ -55,39 +53,71 @@ ERRORS = (
 )
 
 
-def validation_message(error: ValidationError) -> str:
-    parts = []
+def location_path(location: tuple[int | str, ...]) -> str:
+    """A pydantic error location as a field path: ("initial_environments", 2) -> "initial_environments[2]"."""
+    path = ""
+    for part in location:
+        path = f"{path}[{part}]" if isinstance(part, int) else join_path(path, str(part))
+    return path
+
+
+def validation_violations(error: ValidationError, prefix: str = "") -> list[tuple[str, str]]:
+    """(field path, reason) of each of pydantic's errors (the first 10): a schema's own check names
+    its path (an InvalidArgument, relative to the schema); pydantic's constraints have their location."""
+    rows = []
     for item in error.errors()[:10]:
-        where = ".".join(str(p) for p in item["loc"])
-        message = item["msg"].removeprefix("Value error, ")
-        parts.append(f"{where}: {message}" if where else message)
+        cause = item.get("ctx", {}).get("error")
+        if isinstance(cause, InvalidArgument) and cause.field:
+            rows.append((join_path(prefix, cause.field), str(cause)))
+        else:
+            rows.append((join_path(prefix, location_path(item["loc"])), item["msg"].removeprefix("Value error, ")))
+    return rows
+
+
+def validation_message(error: ValidationError, prefix: str = "") -> str:
+    """The reasons of a schema's refusal; pydantic's own messages ("Input should be ...") get their
+    field in front, since they do not name it."""
+    parts = []
+    for item, (field, reason) in zip(error.errors()[:10], validation_violations(error, prefix)):
+        named = isinstance(item.get("ctx", {}).get("error"), InvalidArgument)
+        parts.append(reason if named or not field else f"{field}: {reason}")
     return "; ".join(parts)
 
 
-def status_of(error: Exception) -> tuple[grpc.StatusCode, str]:
-    """The status code and message of an exception; anything not ours to report is INTERNAL."""
+def status_of(error: Exception, prefix: str = "") -> tuple[grpc.StatusCode, str]:
+    """The status code and message of an exception; anything not ours to report is INTERNAL.
+
+    Every `ValueError` is the caller's mistake (INVALID_ARGUMENT): the library raises them for bad
+    input only (`ard_pp.errors`). Requests are validated with field paths before any work
+    (schemas, checks), so one that gets here unnamed is a gap in that validation, logged as such.
+
+    Args:
+      prefix: the request field a schema's paths are relative to (`config` in CreateSession).
+    """
     if isinstance(error, ValidationError):
-        return grpc.StatusCode.INVALID_ARGUMENT, clipped(validation_message(error))
+        return grpc.StatusCode.INVALID_ARGUMENT, clipped(validation_message(error, prefix))
     for kind, code in ERRORS:
         if isinstance(error, kind):
             return code, clipped(str(error))
     if isinstance(error, WorldError):  # docs/remote-worlds.md: down (may recover) or against the contract
         code = grpc.StatusCode.UNAVAILABLE if error.retryable else grpc.StatusCode.FAILED_PRECONDITION
         return code, clipped(str(error))
+    if isinstance(error, ValueError):
+        if not isinstance(error, InvalidInputError):
+            log.warning("unvalidated ValueError answered as INVALID_ARGUMENT (validate its field)", exc_info=error)
+        return grpc.StatusCode.INVALID_ARGUMENT, clipped(str(error))
     log.error("internal error", exc_info=error)
     return grpc.StatusCode.INTERNAL, clipped(f"internal error ({type(error).__name__}); the server log has the details")
 
 
 def field_violations(error: Exception, prefix: str = "") -> list[tuple[str, str]]:
-    """(field, description) pairs of an invalid request, for google.rpc.BadRequest."""
+    """(field path, description) pairs of an invalid request, for google.rpc.BadRequest."""
     if isinstance(error, ValidationError):
-        rows = []
-        for item in error.errors()[:10]:
-            where = ".".join(str(p) for p in item["loc"] if not isinstance(p, int))
-            rows.append((prefix + where if where else prefix.rstrip("."), item["msg"].removeprefix("Value error, ")))
-        return rows
+        return validation_violations(error, prefix)
     if isinstance(error, InvalidArgument):
         return [(error.field, str(error))]
+    if isinstance(error, ValueError):
+        return [("", str(error))]  # not validated where its field is known (status_of logs it)
     return []
 
 
@@ -99,7 +129,7 @@ def error_trailer(error: Exception, code: grpc.StatusCode, message: str, prefix:
         return ()
     bad_request = error_details_pb2.BadRequest(
         field_violations=[
-            error_details_pb2.BadRequest.FieldViolation(field=field[:MAX_ECHO], description=clipped(text)[:500])
+            error_details_pb2.BadRequest.FieldViolation(field=field[:MAX_FIELD_PATH], description=clipped(text)[:500])
             for field, text in violations
         ]
     )
@@ -145,8 +175,9 @@ def unary[Request, Response](
         except (asyncio.CancelledError, grpc.aio.AbortError):
             raise
         except Exception as error:  # translated, never leaked as a stack trace
-            code, message = status_of(error)
-            prefix = "config." if method.__name__ == "CreateSession" else ""
+            # CreateSession's schema is its request's `config`: its paths are relative to it.
+            prefix = "config" if method.__name__ == "CreateSession" else ""
+            code, message = status_of(error, prefix)
             await abort(context, code, message, error_trailer(error, code, message, prefix))
 
     return wrapper
@@ -277,27 +308,15 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServiceServicer):
     async def Render(
         self, request: pb.RenderRequest, context: grpc.aio.ServicerContext, owner: str
     ) -> pb.RenderResponse:
-        features, world_name = None, DEFAULT_WORLD
-        if request.session_id:
-            live = await self.manager.get(owner, request.session_id)
-            features, world_name = live.features, live.spec.world
-        refs = convert.environment_refs([request.environment]) if request.HasField("environment") else []
-        if not refs:
-            raise InvalidArgument("Render needs an environment")
-        if refs[0][0] == "id":
-            if not request.session_id:
-                raise InvalidArgument("an environment id needs a session_id")
-            task = self.manager.resolve(live, refs)[0]
+        spec = convert.render_spec(request)  # before any work
+        live = await self.manager.get(owner, spec.session_id) if spec.session_id else None
+        features, world_name = (live.features, live.spec.world) if live is not None else (None, DEFAULT_WORLD)
+        if spec.task is None:
+            assert live is not None  # RenderSpec: an environment id comes with a session_id
+            task = self.manager.resolve(live, [("id", spec.environment_id)], ["environment"])[0]
+            task_field = "environment.environment_id"
         else:
-            task = tuple(refs[0][1])
-        if not all(map(lambda x: x == x and abs(x) != float("inf"), task)):
-            raise InvalidArgument("environment has non-finite numbers")
-        weights = [(w.label, dict(w.weights)) for w in request.weights]
-        if len(weights) > MAX_WEIGHT_VECTORS:
-            raise InvalidArgument(f"at most {MAX_WEIGHT_VECTORS} weight sets per picture, got {len(weights)}")
-        for label, values in weights:
-            bad = {k[:64]: v for k, v in values.items() if not (math.isfinite(v) and v > 0)}
-            if bad:
-                raise InvalidArgument(f"weights {echo(label)} must be positive and finite, got {bad}")
-        png = await self.manager.render(world_name, tuple(features or ()), task, weights, request.title)
+            task, task_field = spec.task, "environment.environment.task"
+        weights = list(spec.weights)
+        png = await self.manager.render(world_name, tuple(features or ()), task, weights, spec.title, task_field)
         return pb.RenderResponse(png=png)

@@ -1,14 +1,24 @@
-"""Validated request models (pydantic). Every check here becomes INVALID_ARGUMENT with its message."""
+"""Validated request models (pydantic). Every check here becomes INVALID_ARGUMENT with its message.
+
+Checks that need more than pydantic's constraints raise `InvalidArgument` naming the offending
+field's path relative to the model (`prior_low`, `features[1]`, `proxy["lava"]`); the service
+puts the request's own prefix in front (`config.` for a SessionConfig). Messages state the reason
+first and echo request values cut short (`errors.echo`).
+"""
 
 from __future__ import annotations
 
 import math
+import re
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
-from ard_pp.env import DEFAULT_WORLD, World, make_world
+from ard_pp.env import DEFAULT_WORLD, World, installed_worlds, make_world, world_factory
+from ard_pp.errors import InvalidInputError
+from ard_pp_service.errors import InvalidArgument, echo, key_path
 from ard_pp_service.remote_world import endpoint_of
 
 if TYPE_CHECKING:
@@ -17,6 +27,8 @@ if TYPE_CHECKING:
 BACKENDS = ("sir", "smc", "mcmc", "rwm")
 MODES = ("independent", "joint")
 ACQUISITIONS = ("max_info", "random", "difficult", "violations")
+# SIR / SMC particles, NUTS / RWM draws per chain when a session leaves num_particles unset.
+DEFAULT_NUM_PARTICLES = {"sir": 4000, "smc": 3000, "mcmc": 1000, "rwm": 40_000}
 
 # Size limits keep one request from taking the machine (and keep shapes bucketed).
 MAX_PARTICLES = 50_000
@@ -26,16 +38,30 @@ MAX_PROPOSAL_PARTICLES = 2000
 MAX_DEPLOY_TASKS = 500
 MAX_POSTERIOR_SAMPLES = 256
 MAX_WEIGHT_VECTORS = 64
-MAX_NAME_LENGTH = 256
+# Length limits of the request's strings (ids: sessions.MAX_ID_LENGTH).
+MAX_NAME_LENGTH = 256  # world names
+MAX_FEATURE_NAME_LENGTH = 64  # feature names (config.features, add_feature, weight keys)
+MAX_LABEL_LENGTH = 100  # Weights.label
+MAX_TITLE_LENGTH = 200  # RenderRequest.title
+FLOAT32_MAX = float(np.finfo(np.float32).max)  # environments and weights are float32 in the library
+
+# A feature -> weight mapping with its label, as Evaluate and Render take them.
+LabelledWeights = tuple[str, dict[str, float]]
+
+
+def finite32(value: float) -> bool:
+    """Whether `value` stays finite as the float32 the library computes in."""
+    return math.isfinite(value) and abs(value) <= FLOAT32_MAX
 
 
 class SessionSpec(BaseModel):
-    """A session's configuration with defaults filled in (features: the world's defaults when empty)."""
+    """A session's configuration with defaults filled in (features: the world's defaults when empty;
+    num_particles: the backend's default when 0)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    world: str = DEFAULT_WORLD
-    features: tuple[str, ...] = ()
+    world: str = Field(DEFAULT_WORLD, validate_default=True)
+    features: tuple[str, ...] = Field((), validate_default=True)
     prior_low: float = -15.0
     prior_high: float = 15.0
     backend: str = "sir"
@@ -51,49 +77,79 @@ class SessionSpec(BaseModel):
 
     @model_validator(mode="before")
     @classmethod
-    def _world_and_features(cls, values: Any) -> Any:  # the raw input, before validation
-        """An installed world must exist and know the features (empty: the world's own defaults).
-
-        A remote world ("grpc://HOST:PORT") is checked here for its form only: the session manager
-        checks the endpoint against the allow-list before dialling, then the features
-        (`check_against_world`).
-        """
-        if not isinstance(values, dict):
-            return values
-        values = dict(values)
-        name = values.get("world") or DEFAULT_WORLD
-        if not isinstance(name, str):
-            raise ValueError(f"world must be a name, got {type(name).__name__}")
-        if len(name) > MAX_NAME_LENGTH:
-            raise ValueError(f"world names have at most {MAX_NAME_LENGTH} characters, got {len(name)}")
-        features = tuple(values.get("features") or ())
-        if endpoint_of(name) is None:
-            world = make_world(name)  # ValueError listing the installed worlds
-            check_features(features, world)
-            features = features or world.features
-        values["world"], values["features"] = name, features
+    def _default_num_particles(cls, values: Any) -> Any:  # the raw input, before validation
+        """num_particles 0 (or unset) is the backend's default, shown as such (sessions stored with
+        0 read back as the same number, so they replay as acknowledged)."""
+        if isinstance(values, dict) and not values.get("num_particles"):
+            backend = values.get("backend", "sir")
+            if backend in DEFAULT_NUM_PARTICLES:
+                values = {**values, "num_particles": DEFAULT_NUM_PARTICLES[backend]}
         return values
+
+    @field_validator("world")
+    @classmethod
+    def _known_world(cls, name: str) -> str:
+        """An installed world's name, or a remote world's "grpc://HOST:PORT" (checked for its form
+        here; the session manager checks the endpoint against the allow-list before dialling, then
+        the features: `check_against_world`)."""
+        if len(name) > MAX_NAME_LENGTH:
+            raise InvalidArgument(f"world names have at most {MAX_NAME_LENGTH} characters, got {len(name)}", "world")
+        try:
+            remote = endpoint_of(name) is not None
+        except ValueError as error:
+            raise InvalidArgument(f"a remote world is named grpc://HOST:PORT, got {echo(name)}", "world") from error
+        if not remote:
+            installed = installed_worlds()
+            if name not in installed:
+                raise InvalidArgument(f"unknown world {echo(name)}; installed worlds: {sorted(installed)}", "world")
+            try:
+                world_factory(name)
+            except ValueError as error:  # installed but broken: the message says which plug-in
+                raise InvalidArgument.at("world", error) from error
+        return name
+
+    @field_validator("features")
+    @classmethod
+    def _world_features(cls, features: tuple[str, ...], info: ValidationInfo) -> tuple[str, ...]:
+        """Distinct features the world knows; empty: the world's own defaults."""
+        name = info.data.get("world")
+        if name is None or endpoint_of(name) is not None:
+            return features  # the world was refused, or is remote (checked once dialled)
+        world = make_world(name)
+        check_features(features, world)
+        return features or tuple(world.features)
 
     @field_validator("backend")
     @classmethod
     def _known_backend(cls, value: str) -> str:
         if value not in BACKENDS:
-            raise ValueError(f"unknown backend {value!r}; known: {list(BACKENDS)}")
+            raise InvalidArgument(f"unknown backend {echo(value)}; known: {list(BACKENDS)}", "backend")
         return value
 
     @field_validator("mode")
     @classmethod
     def _known_mode(cls, value: str) -> str:
         if value not in MODES:
-            raise ValueError(f"mode must be one of {list(MODES)}, got {value!r}")
+            raise InvalidArgument(f"mode must be one of {list(MODES)}, got {echo(value)}", "mode")
         return value
 
     @field_validator("beta")
     @classmethod
     def _positive_beta(cls, value: float) -> float:
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"beta must be positive and finite, got {value}")
+        if not (finite32(value) and value > 0):
+            raise InvalidArgument(f"beta must be positive and finite, got {value}", "beta")
         return value
+
+    @model_validator(mode="after")
+    def _prior_box(self) -> SessionSpec:
+        for name, value in (("prior_low", self.prior_low), ("prior_high", self.prior_high)):
+            if not math.isfinite(value):
+                raise InvalidArgument(f"prior bounds must be finite with low < high, got {name} = {value}", name)
+        if not self.prior_low < self.prior_high:
+            raise InvalidArgument(
+                f"prior bounds must be finite with low < high, got ({self.prior_low}, {self.prior_high})", "prior_low"
+            )
+        return self
 
     @model_validator(mode="after")
     def _valid_initial_environments(self) -> SessionSpec:
@@ -114,46 +170,127 @@ class SessionSpec(BaseModel):
             raise ValueError(f"world {self.world!r} is remote: resolve it with the server's WorldCatalog")
         return make_world(self.world, self.features)
 
-    @model_validator(mode="after")
-    def _prior_box(self) -> SessionSpec:
-        if not (math.isfinite(self.prior_low) and math.isfinite(self.prior_high) and self.prior_low < self.prior_high):
-            raise ValueError(f"prior bounds must be finite with low < high, got ({self.prior_low}, {self.prior_high})")
-        return self
+
+def check_finite(task: Sequence[float], path: str) -> None:
+    """InvalidArgument (at `path`) unless every number of the environment `task` is finite as float32."""
+    for position, value in enumerate(task):
+        if not finite32(value):
+            raise InvalidArgument(f"an environment has non-finite numbers (as float32): {value} at {position}", path)
 
 
 def check_features(features: tuple[str, ...], world: World) -> None:
-    """ValueError unless `features` are distinct names the world knows (empty is fine: its defaults)."""
-    if not features:
-        return
+    """InvalidArgument (at `features[i]`) unless `features` are distinct names the world knows
+    (empty is fine: its defaults)."""
     known = set(world.features) | set(world.extra_features)
-    unknown = [f[:100] for f in features if f not in known]
-    if unknown:
-        raise ValueError(f"unknown feature(s) {unknown[:10]} on world {world.name!r}; known: {sorted(known)}")
-    if len(set(features)) != len(features):
-        raise ValueError(f"features must be distinct, got {list(features)[:20]}")
+    seen: set[str] = set()
+    for i, feature in enumerate(features):
+        if len(feature) > MAX_FEATURE_NAME_LENGTH:
+            raise InvalidArgument(
+                f"feature names have at most {MAX_FEATURE_NAME_LENGTH} characters, got {len(feature)}",
+                f"features[{i}]",
+            )
+        if feature not in known:
+            raise InvalidArgument(
+                f"unknown feature {echo(feature)} on world {world.name!r}; known: {sorted(known)}", f"features[{i}]"
+            )
+        if feature in seen:
+            raise InvalidArgument(f"features must be distinct, got {echo(feature)} twice", f"features[{i}]")
+        seen.add(feature)
+
+
+def check_environments(world: World, tasks: Sequence[Sequence[float]], paths: Sequence[str], field: str) -> None:
+    """InvalidArgument naming the path (`paths[i]`) of the first of `tasks` that is not an
+    environment of `world`: its length, finiteness, then the world's own `check_tasks`.
+
+    Args:
+      field: the path of the whole list, named where the world refuses the set but no single one.
+    """
+    for task, path in zip(tasks, paths, strict=True):
+        if len(task) != world.task_dim:
+            raise InvalidArgument(
+                f"an environment must be {world.task_dim} finite numbers on world {world.name!r}, got {len(task)}",
+                path,
+            )
+        check_finite(task, path)
+    if not tasks:
+        return
+    try:
+        world.check_tasks(np.asarray(tasks, np.float32))
+    except ValueError as error:
+        # Which one: the library names its row (InvalidInputError at "[row]"); for a world that
+        # does not, the first that fails alone (the message is the set's: its rows are the request's).
+        row = row_of(error, len(tasks))
+        if row is not None:
+            raise InvalidArgument.at(paths[row], error) from error
+        for task, path in zip(tasks, paths):
+            try:
+                world.check_tasks(np.asarray([task], np.float32))
+            except ValueError:
+                raise InvalidArgument.at(path, error) from error
+        raise InvalidArgument.at(field, error) from error
+
+
+def row_of(error: ValueError, num_rows: int) -> int | None:
+    """The row a library error is about, where it names one (`InvalidInputError` at "[row]...")."""
+    path = error.field if isinstance(error, InvalidInputError) else ""
+    match = re.match(r"\[(\d+)\]", path)
+    row = int(match.group(1)) if match else None
+    return row if row is not None and row < num_rows else None
 
 
 def check_initial_environments(spec: SessionSpec, world: World) -> None:
-    """ValueError naming the first initial environment that is not one of `world`'s."""
-    for i, task in enumerate(spec.initial_environments):
-        if len(task) != world.task_dim or not all(math.isfinite(x) for x in task):
-            raise ValueError(
-                f"initial environment {i} must be {world.task_dim} finite numbers "
-                f"({world.name} environment), got {len(task)}"
-            )
-    world.check_tasks(np.array(spec.initial_environments, np.float32))
+    """InvalidArgument (at `initial_environments[i].task`) naming the first initial environment that
+    is not one of `world`'s."""
+    paths = [f"initial_environments[{i}].task" for i in range(len(spec.initial_environments))]
+    check_environments(world, spec.initial_environments, paths, "initial_environments")
 
 
 def check_against_world(spec: SessionSpec, world: World) -> SessionSpec:
-    """A remote session's spec checked against its (now dialled) world, its features filled in."""
-    check_features(spec.features, world)
-    if spec.initial_environments:
-        check_initial_environments(spec, world)
+    """A remote session's spec checked against its (now dialled) world, its features filled in.
+
+    Raises:
+      InvalidArgument: at the request path (`config.features[1]`).
+    """
+    try:
+        check_features(spec.features, world)
+        if spec.initial_environments:
+            check_initial_environments(spec, world)
+    except InvalidArgument as error:
+        raise InvalidArgument(str(error), f"config.{error.field}") from error
     return spec if spec.features else spec.model_copy(update={"features": tuple(world.features)})
 
 
+def check_weight_values(weights: Mapping[str, float], field: str) -> None:
+    """InvalidArgument (at `field["key"]`) unless every weight is positive and finite and every key
+    a feature name of acceptable length. Keys are checked in sorted order (a map has none)."""
+    for key in sorted(weights):
+        if len(key) > MAX_FEATURE_NAME_LENGTH:
+            raise InvalidArgument(
+                f"feature names have at most {MAX_FEATURE_NAME_LENGTH} characters, got {len(key)}", key_path(field, key)
+            )
+        value = weights[key]
+        if not (finite32(value) and value > 0):
+            raise InvalidArgument(
+                f"weights must be positive and finite, got {value} for feature {echo(key)}", key_path(field, key)
+            )
+
+
+def check_labelled_weights(weights: Sequence[LabelledWeights]) -> None:
+    """InvalidArgument (at `weights`, `weights[i].label` or `weights[i].weights["key"]`) unless the
+    weight sets are few enough, their labels short and their weights positive and finite."""
+    if len(weights) > MAX_WEIGHT_VECTORS:
+        raise InvalidArgument(f"at most {MAX_WEIGHT_VECTORS} weight sets per request, got {len(weights)}", "weights")
+    for i, (label, values) in enumerate(weights):
+        if len(label) > MAX_LABEL_LENGTH:
+            raise InvalidArgument(
+                f"labels have at most {MAX_LABEL_LENGTH} characters, got {len(label)}", f"weights[{i}].label"
+            )
+        check_weight_values(values, f"weights[{i}].weights")
+
+
 class UpdateSpec(BaseModel):
-    """An UpdateBelief request after environment ids are resolved."""
+    """An UpdateBelief request after environment ids are resolved (`tasks[i]` is the request's
+    `environments[i]`)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -165,21 +302,29 @@ class UpdateSpec(BaseModel):
     @classmethod
     def _positive_finite(cls, value: dict[str, float]) -> dict[str, float]:
         if not value:
-            raise ValueError("proxy is empty: give a weight for every active feature")
-        bad = {k: v for k, v in value.items() if not (math.isfinite(v) and v > 0)}
-        if bad:
-            raise ValueError(f"proxy weights must be positive and finite, got {bad}")
+            raise InvalidArgument("proxy is empty: give a weight for every active feature", "proxy")
+        check_weight_values(value, "proxy")
         return value
 
     @field_validator("tasks")
     @classmethod
     def _environments(cls, value: tuple[tuple[float, ...], ...]) -> tuple[tuple[float, ...], ...]:
-        # Their length and content are the world's to check (World.check_tasks, in the session).
+        # Their length and content are the world's to check (checks.check_update, in the session).
         if not value:
-            raise ValueError("the environment set is empty: a proxy must come with at least one environment")
+            raise InvalidArgument(
+                "the environment set is empty: a proxy must come with at least one environment", "environments"
+            )
         for i, task in enumerate(value):
-            if not all(math.isfinite(x) for x in task):
-                raise ValueError(f"environment {i} has non-finite values: {list(task)[:8]}")
+            check_finite(task, f"environments[{i}].environment.task")
+        return value
+
+    @field_validator("add_feature")
+    @classmethod
+    def _short_name(cls, value: str) -> str:
+        if len(value) > MAX_FEATURE_NAME_LENGTH:
+            raise InvalidArgument(
+                f"feature names have at most {MAX_FEATURE_NAME_LENGTH} characters, got {len(value)}", "add_feature"
+            )
         return value
 
 
@@ -195,20 +340,22 @@ class ProposeSpec(BaseModel):
     @classmethod
     def _known(cls, value: str) -> str:
         if value not in ACQUISITIONS:
-            raise ValueError(f"unknown acquisition {value!r}; known: {list(ACQUISITIONS)}")
+            raise InvalidArgument(f"unknown acquisition {echo(value)}; known: {list(ACQUISITIONS)}", "acquisition")
         return value
 
     @model_validator(mode="after")
     def _top_k_fits(self) -> ProposeSpec:
         if self.top_k > self.num_candidates:
-            raise ValueError(f"top_k={self.top_k} exceeds num_candidates={self.num_candidates}")
+            raise InvalidArgument(f"top_k={self.top_k} exceeds num_candidates={self.num_candidates}", "top_k")
         return self
 
 
 class EvaluateSpec(BaseModel):
+    """An Evaluate request (`tasks[i]` is the request's `environments[i]`)."""
+
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    weights: tuple[tuple[str, dict[str, float]], ...] = ()
+    weights: tuple[LabelledWeights, ...] = ()
     num_posterior_samples: int = Field(0, ge=0, le=MAX_POSTERIOR_SAMPLES)
     num_deploy_tasks: int = Field(100, ge=1, le=MAX_DEPLOY_TASKS)
     tasks: tuple[tuple[float, ...], ...] = ()
@@ -216,16 +363,41 @@ class EvaluateSpec(BaseModel):
     @model_validator(mode="after")
     def _something_to_evaluate(self) -> EvaluateSpec:
         if not self.weights and not self.num_posterior_samples:
-            raise ValueError("nothing to evaluate: give weights or num_posterior_samples > 0")
-        if len(self.weights) > MAX_WEIGHT_VECTORS:
-            raise ValueError(f"at most {MAX_WEIGHT_VECTORS} weight vectors per request, got {len(self.weights)}")
-        for label, weights in self.weights:
-            bad = {k: v for k, v in weights.items() if not (math.isfinite(v) and v > 0)}
-            if bad:
-                raise ValueError(f"weights {label!r} must be positive and finite, got {bad}")
+            raise InvalidArgument("nothing to evaluate: give weights or num_posterior_samples > 0", "weights")
+        check_labelled_weights(self.weights)
         if len(self.tasks) > MAX_DEPLOY_TASKS:
-            raise ValueError(f"at most {MAX_DEPLOY_TASKS} environments per evaluation, got {len(self.tasks)}")
+            raise InvalidArgument(
+                f"at most {MAX_DEPLOY_TASKS} environments per evaluation, got {len(self.tasks)}", "environments"
+            )
         for i, task in enumerate(self.tasks):
-            if not all(math.isfinite(x) for x in task):
-                raise ValueError(f"environment {i} has non-finite values: {list(task)[:8]}")
+            check_finite(task, f"environments[{i}].task")
+        return self
+
+
+class RenderSpec(BaseModel):
+    """A Render request: its environment by id (in the session) or by value, weights and title."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    session_id: str = ""
+    environment_id: str = ""
+    task: tuple[float, ...] | None = None
+    weights: tuple[LabelledWeights, ...] = ()
+    title: str = ""
+
+    @model_validator(mode="after")
+    def _drawable(self) -> RenderSpec:
+        if self.task is None and not self.environment_id:
+            raise InvalidArgument(
+                "Render needs an environment: set environment.environment or environment.environment_id",
+                "environment",
+            )
+        if self.environment_id and not self.session_id:
+            raise InvalidArgument(
+                "an environment id needs a session_id (ids are a session's)", "environment.environment_id"
+            )
+        check_finite(self.task or (), "environment.environment.task")
+        check_labelled_weights(self.weights)
+        if len(self.title) > MAX_TITLE_LENGTH:
+            raise InvalidArgument(f"titles have at most {MAX_TITLE_LENGTH} characters, got {len(self.title)}", "title")
         return self

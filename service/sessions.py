@@ -39,8 +39,8 @@ from ard_pp.executors import LocalExecutor
 from ard_pp.infer import Posterior
 from ard_pp.plan import plan_trajectories
 from ard_pp.render import render_environment_png
-from ard_pp.validation import check_tasks, weights_by_name
-from ard_pp_service.checks import check_proposal, check_update
+from ard_pp.validation import weights_by_name
+from ard_pp_service.checks import check_evaluate, check_proposal, check_render, check_update
 from ard_pp_service.configs import design_config
 from ard_pp_service.errors import (
     Cancelled,
@@ -50,7 +50,6 @@ from ard_pp_service.errors import (
     RequestIdReused,
     VersionConflict,
     echo,
-    invalid_input,
 )
 from ard_pp_service.remote_world import renders_itself
 from ard_pp_service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec, check_against_world
@@ -148,10 +147,12 @@ class SessionManager:
         session_id = uuid.uuid4().hex[:16]
         create_time = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
         self.worlds.check_allowed(spec.world)  # before anything is dialled
-        with invalid_input():
+        try:
             world = await self._run(spec.make_world, self.worlds)
-            if spec.is_remote:
-                spec = check_against_world(spec, world)
+        except ValueError as error:  # the world refused its configuration
+            raise InvalidArgument.at("config.world", error) from error
+        if spec.is_remote:
+            spec = check_against_world(spec, world)
         live = LiveSession(session_id, owner, spec, create_time, [])
         # A session that names no initial environments starts from the world's own.
         live.register(spec.initial_environments or (await self._run(world.initial_tasks)).tolist())
@@ -193,6 +194,10 @@ class SessionManager:
         page_size = page_size or DEFAULT_PAGE_SIZE
         ids = await self._io(self.storage.session_ids, owner)
         start = 0
+        if len(page_token) > MAX_ID_LENGTH:
+            raise InvalidArgument(
+                f"a page_token has at most {MAX_ID_LENGTH} characters, got {len(page_token)}", "page_token"
+            )
         if page_token:
             if page_token not in ids:
                 raise InvalidArgument(
@@ -247,16 +252,25 @@ class SessionManager:
 
     # --- updates ----------------------------------------------------------------------------------
 
-    def resolve(self, live: LiveSession, refs: Iterable[EnvironmentRef]) -> tuple[tuple[float, ...], ...]:
-        """Environment references ("id", "env-3") or ("task", [...]) as task tuples."""
+    def resolve(
+        self, live: LiveSession, refs: Sequence[EnvironmentRef], paths: Sequence[str] | None = None
+    ) -> tuple[tuple[float, ...], ...]:
+        """Environment references ("id", "env-3") or ("task", [...]) as task tuples.
+
+        Args:
+          paths: each reference's request field (default: UpdateBelief's `environments[i]`).
+        """
+        if paths is None:
+            paths = [f"environments[{i}]" for i in range(len(refs))]
         tasks: list[tuple[float, ...]] = []
-        for ref in refs:
+        for ref, path in zip(refs, paths, strict=True):
             if ref[0] == "id":
                 environment_id = ref[1]
                 found = dict(live.environments).get(environment_id)
                 if found is None:
                     raise InvalidArgument(
-                        f"unknown environment id {echo(environment_id)} in this session", "environments"
+                        f"unknown environment id {echo(environment_id)} in this session",
+                        f"{path}.environment_id",
                     )
                 tasks.append(tuple(found))
             else:
@@ -400,11 +414,7 @@ class SessionManager:
             raise PreconditionFailed("no posterior yet to draw samples from: call UpdateBelief first")
         if state.world.true_weights is None:
             raise PreconditionFailed(f"world {state.world.name!r} has no true reward: regret cannot be computed")
-        with invalid_input():  # before any planning
-            for _, weights in spec.weights:
-                weights_by_name(state.world, weights)
-            if spec.tasks:
-                check_tasks(state.world, np.array(spec.tasks, np.float32), "environments")
+        check_evaluate(state.world, spec)  # before any planning
         return await self._run(compute)
 
     async def render(
@@ -414,18 +424,16 @@ class SessionManager:
         task: Sequence[float],
         weights: Sequence[tuple[str, dict[str, float]]],
         title: str,
+        task_field: str = "environment.environment.task",
     ) -> bytes:
+        """A PNG of `task` (from request field `task_field`) with the plans of the labelled `weights`."""
         self.worlds.check_allowed(world_name)
         world = await self._run(self.worlds.resolve, world_name, world_features)
         remote = world if renders_itself(world) else None  # a world that draws its own pictures
         if not (remote.can_render if remote is not None else can_draw(world)):
             raise PreconditionFailed(f"world {world.name!r} cannot draw environments")
-        vectors = [weights_by_name(world, w) for _, w in weights]  # ValueError before any planning
-        if len(task) != world.task_dim:
-            raise InvalidArgument(
-                f"environment must have {world.task_dim} numbers on world {world.name!r}, got {len(task)}"
-            )
-        world.check_tasks(np.asarray(task, np.float32).reshape(1, -1))
+        check_render(world, task, task_field, weights)  # before any planning
+        vectors = [weights_by_name(world, w) for _, w in weights]
 
         def compute() -> bytes:
             if remote is not None:

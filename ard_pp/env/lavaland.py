@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ard_pp.env.base import HostOrDeviceArray, check_chunk_sizes, check_feature_names
+from ard_pp.errors import InvalidInputError
 
 DIRT, GRASS, LAVA, TARGET = 0, 1, 2, 3
 TERRAINS = ("dirt", "grass", "lava", "target")
@@ -491,7 +492,8 @@ class LavalandWorld:
         return np.asarray(_rescore(self, jnp.asarray(tasks), jnp.asarray(controls)))
 
     def check_tasks(self, tasks: NDArray[np.float32]) -> None:
-        """ValueError naming the first map that is not a valid Lavaland environment."""
+        """InvalidInputError (a ValueError, at `[row]`) naming the first map that is not a valid
+        Lavaland environment."""
         tasks = np.asarray(tasks)
         cells = self.size * self.size
         codes, start = tasks[:, :cells], tasks[:, cells:]
@@ -507,13 +509,15 @@ class LavalandWorld:
         ]
         for bad, message in zip(problems, messages):
             if bad.any():
-                raise ValueError(f"environment {int(np.argmax(bad))} is not a Lavaland map: {message}")
+                row = int(np.argmax(bad))
+                raise InvalidInputError(f"environment {row} is not a Lavaland map: {message}", f"[{row}]")
         rows, cols = np.rint(start).astype(np.int64).T
         on_start = codes[np.arange(len(codes)), rows * self.size + cols]
         blocked = np.isin(on_start, (LAVA, TARGET))
         if blocked.any():
-            raise ValueError(
-                f"environment {int(np.argmax(blocked))} is not a Lavaland map: the start is on lava or the target"
+            row = int(np.argmax(blocked))
+            raise InvalidInputError(
+                f"environment {row} is not a Lavaland map: the start is on lava or the target", f"[{row}]"
             )
 
     @cached_property

@@ -75,7 +75,7 @@ def observed(client):
 @pytest.mark.parametrize(
     "change, message",
     [
-        ({"environments": [[0.0] * 5]}, "must have shape (batch, 6)"),
+        ({"environments": [[0.0] * 5]}, "must be 6 finite numbers"),
         ({"environments": [[float("nan")] * 6]}, "non-finite"),
         ({"environments": []}, "environment set is empty"),
         ({"environments": ["env-99"]}, "unknown environment id 'env-99'"),

@@ -70,7 +70,8 @@ def test_messages_keep_their_closing_quote(client):
 
 def test_our_bugs_are_internal_and_the_callers_mistakes_are_not():
     assert server_status_of(KeyError("features"))[0] == grpc.StatusCode.INTERNAL
-    assert server_status_of(ValueError("shapes (3,) and (4,) not aligned"))[0] == grpc.StatusCode.INTERNAL
+    assert server_status_of(RuntimeError("shapes (3,) and (4,) not aligned"))[0] == grpc.StatusCode.INTERNAL
+    # ValueErrors are the caller's (the library raises them for bad input): test_wire_errors.py.
     code, message = server_status_of(ZeroDivisionError("division by zero"))
     assert code == grpc.StatusCode.INTERNAL and "ZeroDivisionError" in message
     assert server_status_of(InvalidArgument("bad"))[0] == grpc.StatusCode.INVALID_ARGUMENT
