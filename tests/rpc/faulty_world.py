@@ -1,8 +1,9 @@
 """A Lavaland WorldService that misbehaves on purpose, for the fault tests (never shipped).
 
-    python tests/rpc/faulty_world.py --fault nan|shape|names|slow [--delay S] [--log FILE] [--port P]
+    python tests/rpc/faulty_world.py --fault nan|shape|names|slow|renamed [--delay S] [--log FILE] [--port P]
 
-Describe and GetEnvironments answer correctly; Plan answers NaN sums, too few numbers, wrong
+Describe and GetEnvironments answer correctly (except that `renamed` describes itself under
+another name: a different world on a known endpoint); Plan answers NaN sums, too few numbers, wrong
 feature names, or (slow) sleeps before answering. Every Plan call is logged to --log as
 "start <monotonic time>" and "end <time>" lines.
 """
@@ -31,6 +32,12 @@ class FaultyWorld(WorldServicer):
             with self._log_lock, open(self.log, "a") as handle:
                 handle.write(f"{what} {time.monotonic():.3f}\n")
 
+    def DescribeWorld(self, request, context):
+        reply = super().DescribeWorld(request, context)
+        if self.fault == "renamed":
+            reply.name = "lavaland-renamed"
+        return reply
+
     def Plan(self, request, context):
         self._note("start")
         try:
@@ -50,7 +57,7 @@ class FaultyWorld(WorldServicer):
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--fault", choices=["nan", "shape", "names", "slow"], required=True)
+    parser.add_argument("--fault", choices=["nan", "shape", "names", "slow", "renamed"], required=True)
     parser.add_argument("--delay", type=float, default=5.0)
     parser.add_argument("--log", default=None)
     parser.add_argument("--port", type=int, default=0)

@@ -230,6 +230,16 @@ def test_a_world_killed_mid_update_leaves_the_session_as_it_was(fault_server, tm
         finally:
             revived.stop()
 
+        # Another world on the same endpoint: described again after the lost connection, and refused.
+        impostor = start_faulty_world("renamed", port=port)
+        try:
+            code, message = status_of(lambda: client.update_belief(sid, TRUE, ["env-1"]))
+            assert code == grpc.StatusCode.FAILED_PRECONDITION
+            assert "different world" in message and "name" in message and f"127.0.0.1:{port}" in message
+            assert client.get_session(sid).version == 1
+        finally:
+            impostor.stop()
+
 
 def test_a_world_answering_wrong_replies_is_a_failed_precondition(fault_server):
     from concurrent.futures import ThreadPoolExecutor
