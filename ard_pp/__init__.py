@@ -23,8 +23,7 @@ _EXPORTS = {
     "World": "ard_pp.env",
     "installed_worlds": "ard_pp.env",
     "make_world": "ard_pp.env",
-    "PAPER": "ard_pp.plan",
-    "PlannerConfig": "ard_pp.plan",
+    "PlannerConfig": "ard_pp.mpc",
     "PlanResult": "ard_pp.plan",
     "plan_trajectories": "ard_pp.plan",
 }
@@ -33,6 +32,15 @@ _EXPORTS = {
 def __getattr__(name: str) -> Any:  # any of the lazily exported objects: a class, a function, a config
     if name in _EXPORTS:
         return getattr(import_module(_EXPORTS[name]), name)
+    if name == "PAPER":  # deprecated for one release: the highway's preset, not the library's
+        import warnings
+
+        warnings.warn(
+            "ard_pp.PAPER is the highway's paper planner and moved to ard_pp.env.highway.PAPER",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return import_module("ard_pp.env.highway").PAPER
     raise AttributeError(f"module 'ard_pp' has no attribute {name!r}")
 
 
@@ -42,7 +50,6 @@ def __dir__() -> list[str]:
 
 __all__ = [
     "DEFAULT_WORLD",
-    "PAPER",
     "PlanResult",
     "PlannerConfig",
     "World",

@@ -48,7 +48,7 @@ def _initial(args: argparse.Namespace, executor: Executor | None = None) -> int:
     """Plan and render the world's initial environments with w* and a proxy blind to one feature."""
     import numpy as np
 
-    from ard_pp.env import can_draw, make_world, true_weight_vector
+    from ard_pp.env import blind_spot_of, can_draw, make_world, true_weight_vector
     from ard_pp.plan import plan_trajectories
     from ard_pp.render import render_environment_png
 
@@ -58,11 +58,11 @@ def _initial(args: argparse.Namespace, executor: Executor | None = None) -> int:
     # Two reward designs: the true reward, and a proxy that forgot one feature (the world's
     # `blind_spot` where it names one - the highway's cones, Lavaland's lava - else the one w* weighs
     # most): the kind of mistake assisted reward design should surface.
-    blind_spot = getattr(world, "blind_spot", None)
-    forgotten = world.features.index(blind_spot) if blind_spot in world.features else int(np.argmax(true_weights))
+    blind_spot = blind_spot_of(world)
+    forgotten = world.features.index(blind_spot[0]) if blind_spot else int(np.argmax(true_weights))
     blind = true_weights.copy()
     blind[forgotten] *= 0.01
-    label = getattr(world, "blind_spot_label", None) or world.features[forgotten]
+    label = blind_spot[1] if blind_spot else world.features[forgotten]
     designs = {"true reward w*": true_weights, f"proxy ignoring {label}": blind}
     tasks = world.initial_tasks()
     weights = np.concatenate([np.tile(w, (len(tasks), 1)) for w in designs.values()])
@@ -181,7 +181,12 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _worlds(args: argparse.Namespace) -> int:
-    """List the installed worlds (entry points `ard_pp.worlds`) with what the stack knows of them."""
+    """List the installed worlds (entry points `ard_pp.worlds`) with what the stack knows of them.
+
+    A world is listed by its entry point's name, the name `make_world`, `ard demo --world` and
+    CreateSession take; a plug-in whose world names itself otherwise is listed as one that cannot
+    load (make_world refuses it), so every name shown can be used.
+    """
     from ard_pp.env import describe, installed_worlds, make_world
 
     rows = []
@@ -191,7 +196,7 @@ def _worlds(args: argparse.Namespace) -> int:
         except ValueError as error:
             rows.append({"name": name, "entry_point": point.value, "error": str(error)})
             continue
-        row = {"entry_point": point.value, **describe(world)}
+        row = {**describe(world), "name": name, "entry_point": point.value}  # make_world checked name == world.name
         row["num_devel"], row["num_deploy"] = len(world.devel_tasks()), len(world.deploy_tasks())
         rows.append(row)
     if args.json:
@@ -201,7 +206,9 @@ def _worlds(args: argparse.Namespace) -> int:
         if "error" in row:
             print(f"{row['name']}  ({row['entry_point']})\n  cannot load: {row['error']}\n")
             continue
-        optional = [k for k in ("difficulty", "can_draw") if row[k]] + (["true weights"] if row["true_weights"] else [])
+        parts = {"difficulty": "difficulty", "can_draw": "draw", "can_rescore": "rescore"}
+        optional = [shown for key, shown in parts.items() if row[key]]
+        optional += ["true weights"] if row["true_weights"] else []
         print(
             f"{row['name']}  ({row['entry_point']})\n"
             f"  features        {', '.join(row['features'])}\n"

@@ -93,7 +93,11 @@ class UpdateRecord(NamedTuple):
 
 @dataclass(frozen=True)
 class DesignSession:
-    """A design session: configuration, seed, evidence, the current posterior and its history."""
+    """A design session: configuration, seed, evidence, the current posterior and its history.
+
+    The session's world is `config.world`, the very object its evidence plans on (`world`):
+    `add_feature` replaces both at once, and a session whose two differ is refused.
+    """
 
     config: DesignConfig
     seed: int
@@ -101,9 +105,18 @@ class DesignSession:
     posterior: Posterior | None = None
     history: tuple[UpdateRecord, ...] = ()
 
+    def __post_init__(self) -> None:
+        if self.evidence.world != self.config.world:
+            raise ValueError(
+                f"the session's config names world {self.config.world.name!r} with features "
+                f"{list(self.config.world.features)}, its evidence {self.evidence.world.name!r} with "
+                f"{list(self.evidence.world.features)}: one world per session"
+            )
+
     @property
     def world(self) -> World:
-        return self.evidence.world
+        """The session's world (active features included): `config.world`."""
+        return self.config.world
 
     @property
     def version(self) -> int:
@@ -189,10 +202,13 @@ def add_feature(
     gathered = evidence.add_feature(
         session.key(_NORMALISERS), session.evidence, name, progress=progress, executor=executor
     )
+    # One source of truth: the config names the world the evidence now plans on (the same object).
+    config = replace(session.config, world=gathered.world)
+    augmented = replace(session, config=config, evidence=gathered, posterior=None)
     if not reinfer:
-        return replace(session, evidence=gathered, posterior=None)
+        return augmented
     last = session.history[-1]
-    return _reinfer(replace(session, posterior=None), gathered, proxy=np.append(last.proxy, 0.0), tasks=last.tasks)
+    return _reinfer(augmented, gathered, proxy=np.append(last.proxy, 0.0), tasks=last.tasks)
 
 
 def simulated_update(

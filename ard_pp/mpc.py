@@ -5,14 +5,21 @@ on the reward w·Φ(ξ) with an optax optimiser. One *trajectory* executes the f
 controls of a solve, re-plans from the true state reached, and so on until the horizon is filled
 (the paper preset: plan 10, execute 5, re-plan 10, execute 5).
 
-A `DynamicsWorld` (dynamics, per-step features and violations, named control guesses) plans
-through `plan_chunk(world, config, weights, tasks)`, the jitted, fixed-shape batch its
-`World.plan_chunk` delegates to; `build_trajectory_fn` gives the pure batched function.
+A `DynamicsWorld` (dynamics, per-step features and violations; optionally named control
+guesses) whose planner settings are a `PlannerConfig` (an `MPCWorld`) plans through
+`plan_chunk(world, config, weights, tasks)`, the jitted, fixed-shape batch its `World.plan_chunk`
+delegates to; `build_trajectory_fn` gives the pure batched function.
+
+This module has no presets of its own: the settings that solve one world well (step counts,
+learning rate, which of its named control guesses to start from) are that world's, so an MPC
+world supplies its own `PlannerConfig`s as `default_planner` and `planner_presets` (the highway's
+are in `ard_pp.env.highway`, the point-mass example's in its module). `PlannerConfig`'s own
+defaults are generic: one start from `init_control`, no named guesses, no screening.
 """
 
 from __future__ import annotations
 
-import dataclasses
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
@@ -23,9 +30,15 @@ import jax.numpy as jnp
 import optax
 from jax.typing import DTypeLike
 
-from ard_pp.env.base import DynamicsWorld, check_chunk_sizes, rollout, rollout_reward, summed_features, violation_counts
-
-World = DynamicsWorld
+from ard_pp.env.base import (
+    DynamicsWorld,
+    check_chunk_sizes,
+    has_control_guesses,
+    rollout,
+    rollout_reward,
+    summed_features,
+    violation_counts,
+)
 
 # solve(weights (F,), task (task_dim,), state (state_dim,), start_time (), init (H, control_dim))
 #   -> controls (H, control_dim).
@@ -94,48 +107,47 @@ class PlannerConfig:
         check_chunk_sizes(self.chunk_sizes)
 
 
-# The paper's settings (SPEC §3): Adam(lr 0.03, b1 0.9, b2 0.99, eps 1e-8), 200 steps, start at 1e-5.
-PAPER = PlannerConfig(
-    optimizer=optax.adam(learning_rate=0.03, b1=0.9, b2=0.99, eps=1e-8),
-    num_steps=200,
-    replan_every=5,
-    init_control=1e-5,
-    name="paper",
-)
-# Options for closing the paper preset's optimality gap (issue 6), measured side by side by
-# benchmarks/bench_planner.py against a 3000-step solve from every start.
-MULTISTART_4 = PlannerConfig(
-    optimizer=optax.adam(learning_rate=0.1, b1=0.9, b2=0.99, eps=1e-8),
-    num_steps=50,
-    initial_guesses=("merge_left_brake", "merge_left_accelerate", "accelerate"),
-    name="multistart-4x50",
-)
-MULTISTART_7 = PlannerConfig(
-    optimizer=optax.adam(learning_rate=0.1, b1=0.9, b2=0.99, eps=1e-8),
-    num_steps=200,
-    initial_guesses=("brake", "accelerate", "merge_left", "merge_right", "merge_left_accelerate", "merge_left_brake"),
-    name="multistart-7x200",
-)
-# The default: four starts (near zero, a sharp merge, a U-turn, a sprint - the last two reach the
-# optima that lie beyond the features' caps) screened for 15 steps, the best two solved to 120;
-# the re-plan adds the shifted first plan as a start and runs 60 steps.
-SCREENED = PlannerConfig(
-    optimizer=optax.adam(learning_rate=0.1, b1=0.9, b2=0.99, eps=1e-8),
-    num_steps=120,
-    initial_guesses=("sharp_merge_left", "u_turn", "sprint"),
-    screen_steps=15,
-    keep_starts=2,
-    warm_start=True,
-    replan_num_steps=60,
-    name="screened-4x120",
-)
-# Faster, a little worse: 10 screening steps, 100 steps first, 40 re-planning.
-SCREENED_FAST = dataclasses.replace(SCREENED, num_steps=100, screen_steps=10, replan_num_steps=40, name="screened-fast")
-PRESETS: dict[str, PlannerConfig] = {c.name: c for c in (PAPER, MULTISTART_4, MULTISTART_7, SCREENED, SCREENED_FAST)}
-DEFAULT = SCREENED
+# A world the MPC plans: dynamics, and planner settings that are a PlannerConfig.
+type MPCWorld = DynamicsWorld[PlannerConfig]
+
+# The highway's presets (`PAPER`, `SCREENED`, `DEFAULT`, ...) lived here; they are the highway's
+# and now live in `ard_pp.env.highway`. The old names still resolve for one release, with a warning.
+_MOVED_TO_HIGHWAY = {
+    "PAPER": "PAPER",
+    "MULTISTART_4": "MULTISTART_4",
+    "MULTISTART_7": "MULTISTART_7",
+    "SCREENED": "SCREENED",
+    "SCREENED_FAST": "SCREENED_FAST",
+    "PRESETS": "PRESETS",
+    "DEFAULT": "DEFAULT_PLANNER",
+}
 
 
-def build_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = None) -> SolveFn:
+def __getattr__(name: str) -> object:
+    """Deprecated aliases (one release): the highway's presets and `World` (now `DynamicsWorld`)."""
+    if name in _MOVED_TO_HIGHWAY:
+        from ard_pp.env import highway
+
+        new_name = _MOVED_TO_HIGHWAY[name]
+        warnings.warn(
+            f"ard_pp.mpc.{name} is the highway's planner preset and moved to ard_pp.env.highway.{new_name}; "
+            "a world that plans with the MPC supplies its own PlannerConfig",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        preset: object = getattr(highway, new_name)
+        return preset
+    if name == "World":
+        warnings.warn(
+            "ard_pp.mpc.World is ard_pp.env.base.DynamicsWorld (the contract's World is ard_pp.env.World)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return DynamicsWorld
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def build_solve_fn(world: MPCWorld, config: PlannerConfig, num_steps: int | None = None) -> SolveFn:
     """The open-loop solve for one (weights, task) pair from one starting control sequence.
 
     Returns:
@@ -167,7 +179,9 @@ def build_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = 
     return solve
 
 
-def build_multistart_solve_fn(world: World, config: PlannerConfig, num_steps: int | None = None) -> MultistartSolveFn:
+def build_multistart_solve_fn(
+    world: MPCWorld, config: PlannerConfig, num_steps: int | None = None
+) -> MultistartSolveFn:
     """Solve a batch of pairs from several starting sequences each and keep each pair's best.
 
     With `config.keep_starts` set, every start first runs `config.screen_steps` steps, then only
@@ -226,7 +240,7 @@ def build_multistart_solve_fn(world: World, config: PlannerConfig, num_steps: in
     return multistart
 
 
-def starting_sequences(world: World, config: PlannerConfig, dtype: DTypeLike = jnp.float32) -> jax.Array:
+def starting_sequences(world: MPCWorld, config: PlannerConfig, dtype: DTypeLike = jnp.float32) -> jax.Array:
     """The starts every solve uses: the constant `init_control`, then the named world guesses.
 
     Returns:
@@ -235,11 +249,16 @@ def starting_sequences(world: World, config: PlannerConfig, dtype: DTypeLike = j
     constant = jnp.full((1, world.horizon, world.control_dim), config.init_control, dtype=dtype)
     if not config.initial_guesses:
         return constant
+    if not has_control_guesses(world):
+        raise ValueError(
+            f"planner {config.name!r} starts from named control guesses {list(config.initial_guesses)}, but world "
+            f"{world.name!r} names none (it has no control_guesses)"
+        )
     guesses = jnp.asarray(world.control_guesses(config.initial_guesses), dtype=dtype)
     return jnp.concatenate([constant, guesses], axis=0)
 
 
-def build_trajectory_fn(world: World, config: PlannerConfig) -> TrajectoryFn:
+def build_trajectory_fn(world: MPCWorld, config: PlannerConfig) -> TrajectoryFn:
     """The model-predictive trajectories of a batch of (weights, task) pairs.
 
     Returns:
@@ -279,7 +298,7 @@ def build_trajectory_fn(world: World, config: PlannerConfig) -> TrajectoryFn:
 
 
 @partial(jax.jit, static_argnums=(0, 1))
-def plan_chunk(world: World, config: PlannerConfig, weights: jax.Array, tasks: jax.Array) -> ChunkArrays:
+def plan_chunk(world: MPCWorld, config: PlannerConfig, weights: jax.Array, tasks: jax.Array) -> ChunkArrays:
     """Batched planning of one chunk: weights (C, F), tasks (C, task_dim), C a bucket size."""
     controls, states = build_trajectory_fn(world, config)(weights, tasks)
 

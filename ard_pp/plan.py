@@ -11,37 +11,35 @@ line each time another 1/`PROGRESS_STEPS` of it is done, and one with the total 
 `PROGRESS_STEPS` + 1 lines a call). The library adds no handler;
 `logging.basicConfig(level=logging.INFO)` shows them.
 
-The MPC's settings and presets (`PlannerConfig`, `PAPER`, `DEFAULT`, ...) are re-exported here
-for the highway, whose planner they configure.
+Planning is typed by the world's planner: `plan_trajectories(weights, tasks, config, world)` takes
+the settings of *that* world's planner (`World[P]` and a `P`; `world.default_planner` when
+omitted). This module knows no planner of its own: the MPC's `PlannerConfig` and its builders are
+in `ard_pp.mpc`, the highway's presets in `ard_pp.env.highway` (the names once re-exported here
+still resolve for one release, with a DeprecationWarning).
 """
 
 from __future__ import annotations
 
+import importlib
 import logging
 import time
+import warnings
 from collections.abc import Callable, Iterable
-from typing import Any, NamedTuple, Protocol, TypeGuard
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ard_pp.env.base import ChunkOutputs, HostOrDeviceArray, World
-from ard_pp.executors import Executor, resolve_executor
-from ard_pp.mpc import (
-    DEFAULT,
-    MULTISTART_4,
-    MULTISTART_7,
-    PAPER,
-    PRESETS,
-    SCREENED,
-    SCREENED_FAST,
-    PlannerConfig,
-    build_multistart_solve_fn,
-    build_solve_fn,
-    build_trajectory_fn,
-    compiled_chunk_count,
-    starting_sequences,
+from ard_pp.env.base import (
+    BatchPlanningWorld,
+    HostOrDeviceArray,
+    Planner,
+    ProductPlanningWorld,
+    World,
+    plans_batches,
+    plans_products,
 )
+from ard_pp.executors import Executor, resolve_executor
 from ard_pp.validation import check_same_batch, check_tasks, check_weights
 
 log = logging.getLogger(__name__)
@@ -69,46 +67,6 @@ class PlanResult(NamedTuple):
         return rewards
 
 
-class BatchPlanningWorld(World, Protocol):
-    """A world that cuts planning batches itself (a remote world: into messages); `plans_batches`
-    tells it apart. The executors are not used for it."""
-
-    def plan_batch(
-        self,
-        planner: Any,
-        weights: NDArray[np.float32],
-        tasks: NDArray[np.float32],
-        progress: Callable[[int, int], None] | None = None,
-    ) -> ChunkOutputs:
-        """Plan (weights (B, F), tasks (B, D)) pairs of any batch size B; `progress(done, total)`."""
-        ...
-
-
-class ProductPlanningWorld(World, Protocol):
-    """A world that plans a product of weights and environments as such (a remote world: each
-    environment is sent once); `plans_products` tells it apart."""
-
-    def plan_product(
-        self,
-        planner: Any,
-        weights: NDArray[np.float32],
-        tasks: NDArray[np.float32],
-        progress: Callable[[int, int], None] | None = None,
-    ) -> ChunkOutputs:
-        """Plan every pair of weights (P, F) x tasks (C, D), rows c * P + p; `progress(done, total)`."""
-        ...
-
-
-def plans_batches(world: World) -> TypeGuard[BatchPlanningWorld]:
-    """Whether the world plans whole batches itself (`BatchPlanningWorld.plan_batch`)."""
-    return callable(getattr(world, "plan_batch", None))
-
-
-def plans_products(world: World) -> TypeGuard[ProductPlanningWorld]:
-    """Whether the world plans weight x environment products itself (`ProductPlanningWorld.plan_product`)."""
-    return callable(getattr(world, "plan_product", None))
-
-
 def chunk_plan(batch_size: int, chunk_sizes: tuple[int, ...], num_pieces: int = 1) -> list[tuple[int, int, int]]:
     """How a batch is cut into compiled buckets: a list of (start, stop, bucket) rows.
 
@@ -130,11 +88,11 @@ def chunk_plan(batch_size: int, chunk_sizes: tuple[int, ...], num_pieces: int = 
     return chunks
 
 
-def plan_trajectories(
+def plan_trajectories[P: Planner](
     weights: ArrayLike,
     tasks: ArrayLike,
-    config: Any = None,
-    world: World | None = None,
+    config: P | None = None,
+    world: World[P] | None = None,
     progress: Callable[[int, int], None] | None = None,
     executor: Executor | None = None,
 ) -> PlanResult:
@@ -164,11 +122,11 @@ def plan_trajectories(
     return _plan_checked(weights, tasks, config, world, progress, executor)
 
 
-def _world_and_planner(world: World | None, config: Any) -> tuple[World, Any]:
+def _world_and_planner[P: Planner](world: World[P] | None, config: P | None) -> tuple[World[P], P]:
     from ard_pp.env import default_world
 
-    world = world if world is not None else default_world()
-    return world, (config if config is not None else world.default_planner)
+    chosen: World[P] = world if world is not None else default_world()
+    return chosen, (config if config is not None else chosen.default_planner)
 
 
 def build_progress_fn(
@@ -200,11 +158,11 @@ def build_progress_fn(
     return on_progress, finish
 
 
-def _plan_checked(
+def _plan_checked[P: Planner](
     weights: NDArray[np.float32],
     tasks: NDArray[np.float32],
-    config: Any,
-    world: World,
+    config: P,
+    world: World[P],
     progress: Callable[[int, int], None] | None,
     executor: Executor | None,
 ) -> PlanResult:
@@ -239,11 +197,11 @@ def _result(world: World, outputs: Iterable[HostOrDeviceArray]) -> PlanResult:
     return PlanResult(controls=controls, states=states, features=features, violations=violations)
 
 
-def plan_product(
+def plan_product[P: Planner](
     weights: ArrayLike,
     tasks: ArrayLike,
-    config: Any = None,
-    world: World | None = None,
+    config: P | None = None,
+    world: World[P] | None = None,
     progress: Callable[[int, int], None] | None = None,
     executor: Executor | None = None,
     task_major: bool = True,
@@ -280,28 +238,48 @@ def plan_product(
     return _plan_checked(*pairs, config, world, progress, executor)
 
 
+# Names this module re-exported before it was generic: (module, name there). They resolve for one
+# release with a DeprecationWarning; import them from where they live.
+_MOVED = {
+    "DEFAULT": ("ard_pp.env.highway", "DEFAULT_PLANNER"),
+    "PAPER": ("ard_pp.env.highway", "PAPER"),
+    "PRESETS": ("ard_pp.env.highway", "PRESETS"),
+    "SCREENED": ("ard_pp.env.highway", "SCREENED"),
+    "SCREENED_FAST": ("ard_pp.env.highway", "SCREENED_FAST"),
+    "MULTISTART_4": ("ard_pp.env.highway", "MULTISTART_4"),
+    "MULTISTART_7": ("ard_pp.env.highway", "MULTISTART_7"),
+    "PlannerConfig": ("ard_pp.mpc", "PlannerConfig"),
+    "build_multistart_solve_fn": ("ard_pp.mpc", "build_multistart_solve_fn"),
+    "build_solve_fn": ("ard_pp.mpc", "build_solve_fn"),
+    "build_trajectory_fn": ("ard_pp.mpc", "build_trajectory_fn"),
+    "compiled_chunk_count": ("ard_pp.mpc", "compiled_chunk_count"),
+    "starting_sequences": ("ard_pp.mpc", "starting_sequences"),
+}
+
+
+def __getattr__(name: str) -> object:
+    """Deprecated aliases (one release) of the highway's presets and the MPC's names."""
+    if name in _MOVED:
+        module, new_name = _MOVED[name]
+        warnings.warn(
+            f"ard_pp.plan.{name} moved to {module}.{new_name} (ard_pp.plan is generic over worlds and their planners)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        moved: object = getattr(importlib.import_module(module), new_name)
+        return moved
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
-    "DEFAULT",
-    "MULTISTART_4",
-    "MULTISTART_7",
-    "PAPER",
-    "PRESETS",
     "PROGRESS_STEPS",
-    "SCREENED",
-    "SCREENED_FAST",
     "BatchPlanningWorld",
     "PlanResult",
-    "PlannerConfig",
     "ProductPlanningWorld",
-    "build_multistart_solve_fn",
     "build_progress_fn",
-    "build_solve_fn",
-    "build_trajectory_fn",
     "chunk_plan",
-    "compiled_chunk_count",
     "plan_product",
     "plan_trajectories",
     "plans_batches",
     "plans_products",
-    "starting_sequences",
 ]

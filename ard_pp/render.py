@@ -15,10 +15,10 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import ArrayLike, NDArray
 
-from ard_pp.env.base import DrawingWorld, World, can_draw
+from ard_pp.env.base import DEFAULT_FIGURE_SIZE, DrawingWorld, World, can_draw, figure_size_of
 
 TRAJECTORY_COLOURS = ("tab:blue", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
-DEFAULT_FIGURE_SIZE = (6.0, 6.0)
+__all__ = ["DEFAULT_FIGURE_SIZE", "TRAJECTORY_COLOURS", "draw_environment", "figure_size", "render_environment_png"]
 
 
 def _world(world: World | None) -> DrawingWorld:
@@ -32,8 +32,8 @@ def _world(world: World | None) -> DrawingWorld:
 
 
 def figure_size(world: World) -> tuple[float, float]:
-    """The world's preferred size (inches) of one environment's picture."""
-    return tuple(getattr(world, "figure_size", DEFAULT_FIGURE_SIZE))
+    """The world's preferred size (inches) of one environment's picture (`figure_size_of`)."""
+    return figure_size_of(world)
 
 
 def draw_environment(

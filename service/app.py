@@ -3,7 +3,14 @@
     ard serve --port 50051 --db ard.sqlite [--host 127.0.0.1] [--token T] [--tls-cert C --tls-key K]
 
 Every flag has an environment variable (ARD_HOST, ARD_PORT, ARD_DB, ARD_TOKEN (comma-separated),
-ARD_TLS_CERT, ARD_TLS_KEY, ARD_MAX_MESSAGE_BYTES, ARD_WORKERS). Binds 127.0.0.1 unless told otherwise.
+ARD_TLS_CERT, ARD_TLS_KEY, ARD_MAX_MESSAGE_BYTES, ARD_WORKERS, ARD_WARM_UP (comma-separated)). Binds
+127.0.0.1 unless told otherwise.
+
+Warm-up: the worlds named by `--warm-up` (default: the default world, `highway`, which a session
+that names no world gets) have their default planner compiled in the background at start; until
+that is done, health reports the RewardDesignService NOT_SERVING (the process itself SERVING) and
+calls are answered, only slower. `--warm-up none` (or `--no-warmup`) compiles nothing up front:
+each world then compiles on its first session, and health is SERVING at once.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ import os
 import sys
 from dataclasses import dataclass, field
 
+from ard_pp.names import DEFAULT_WORLD
 from ard_pp_service.remote_settings import WorldCallPolicy, parse_endpoint
 
 
@@ -28,7 +36,7 @@ class ServerSettings:
     tls_key: str | None = None
     max_message_bytes: int = 16 * 1024 * 1024
     workers: int = 2
-    warmup: bool = True
+    warm_up: tuple[str, ...] = (DEFAULT_WORLD,)  # installed worlds whose default planner is compiled at start
     planner_executor: str = "local"  # where planning runs: "local" or "ray" (ard_pp.executors)
     ray_address: str | None = None
     allowed_world_endpoints: list[str] = field(default_factory=list)  # "host:port" of WorldServices
@@ -69,7 +77,16 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         help="JAX's persistent compilation cache (default: ard-jax-cache beside --db; 'none' turns it off)",
     )
     parser.add_argument("--workers", type=int, default=int(env.get("ARD_WORKERS", "2")), help="compute threads")
-    parser.add_argument("--no-warmup", action="store_true", help="do not pre-compile the planner at start")
+    parser.add_argument(
+        "--warm-up",
+        action="append",
+        default=None,
+        metavar="WORLD",
+        help=f"an installed world whose default planner is compiled at start, while health says NOT_SERVING "
+        f"(repeatable; default {DEFAULT_WORLD}, the world of sessions that name none; 'none': nothing, each "
+        "world compiles on its first session; or ARD_WARM_UP, comma-separated)",
+    )
+    parser.add_argument("--no-warmup", action="store_true", help="the same as --warm-up none")
     parser.add_argument(
         "--executor", default=env.get("ARD_EXECUTOR", "local"), choices=["local", "ray"], help="where planning runs"
     )
@@ -144,7 +161,7 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         tls_key=args.tls_key,
         max_message_bytes=args.max_message_bytes,
         workers=args.workers,
-        warmup=not args.no_warmup,
+        warm_up=warm_up_worlds(parser, args),
         planner_executor=args.executor,
         ray_address=args.ray_address,
         allowed_world_endpoints=allowed,
@@ -153,6 +170,23 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         world_calls=world_calls,
         compilation_cache=None if cache == "none" else cache,
     )
+
+
+def warm_up_worlds(parser: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[str, ...]:
+    """The installed worlds `--warm-up` / ARD_WARM_UP / `--no-warmup` name (exit 2 on an unknown one)."""
+    from ard_pp.names import installed_world_names
+
+    names = args.warm_up
+    if names is None:
+        names = [n for n in os.environ.get("ARD_WARM_UP", DEFAULT_WORLD).split(",") if n.strip()]
+    names = [n.strip() for n in names]
+    if args.no_warmup or names == ["none"]:
+        return ()
+    installed = installed_world_names()
+    unknown = [n for n in names if n not in installed]
+    if unknown:
+        parser.error(f"--warm-up: unknown world(s) {unknown}; installed: {', '.join(installed)} (or 'none')")
+    return tuple(dict.fromkeys(names))
 
 
 def read_text(parser: argparse.ArgumentParser, path: str) -> str:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from ard_pp.env import World
+from ard_pp.env import World, supports_difficulty
 from ard_pp_service.errors import InvalidArgument, echo, key_path
 from ard_pp_service.schemas import EvaluateSpec, LabelledWeights, ProposeSpec, UpdateSpec, check_environments
 
@@ -43,7 +43,7 @@ def check_update(world: World, spec: UpdateSpec) -> None:
 
 def check_proposal(world: World, spec: ProposeSpec) -> None:
     """InvalidArgument where the session's world cannot serve the proposal asked for."""
-    if spec.acquisition == "difficult" and not callable(getattr(world, "difficulty", None)):
+    if spec.acquisition == "difficult" and not supports_difficulty(world):
         raise InvalidArgument(
             f"world {world.name!r} has no difficulty score, so 'difficult' is not available on it; "
             "use max_info, random or violations",

@@ -9,6 +9,7 @@ with ArdClient("127.0.0.1:50051") as client:
 
 from __future__ import annotations
 
+import time
 import uuid
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from typing import Any, Protocol
@@ -19,6 +20,9 @@ from grpc_health.v1 import health_pb2, health_pb2_grpc
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.ard.v1 import ard_pb2_grpc
 from ard_pp_service.enums import ACQUISITIONS, BACKENDS, MODES, to_wire
+
+# The name health checking reports the service under (NOT_SERVING while the server warms up).
+SERVICE_NAME = pb.DESCRIPTOR.services_by_name["RewardDesignService"].full_name
 
 
 class ProposalStream(Protocol):
@@ -87,10 +91,29 @@ class ArdClient:
         self.channel.close()
 
     def healthy(self, timeout: float = 5.0) -> bool:
+        """Whether the RewardDesignService reports SERVING (standard health checking).
+
+        False while the server warms up (`ard serve --warm-up`): calls are answered then, only
+        slower. The process itself (health service "") is SERVING from the start.
+        """
         response = health_pb2_grpc.HealthStub(self.channel).Check(
-            health_pb2.HealthCheckRequest(service=""), timeout=timeout
+            health_pb2.HealthCheckRequest(service=SERVICE_NAME), timeout=timeout
         )
         return bool(response.status == health_pb2.HealthCheckResponse.SERVING)
+
+    def wait_until_healthy(self, timeout: float = 300.0, poll_s: float = 0.2) -> bool:
+        """Poll `healthy()` until it is True (returns True) or `timeout` seconds pass (False)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                if self.healthy(timeout=max(0.1, min(5.0, deadline - time.monotonic()))):
+                    return True
+            except grpc.RpcError as error:  # the server may still be binding its port
+                if error.code() != grpc.StatusCode.UNAVAILABLE:
+                    raise
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(poll_s)
 
     def create_session(self, timeout: float | None = None, **config: Any) -> pb.Session:
         """Create a session; `config` holds SessionConfig fields (backend and mode also as names:

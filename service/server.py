@@ -80,12 +80,13 @@ async def build_server(
         port = server.add_secure_port(address, credentials)
     else:
         port = server.add_insecure_port(address)
-    # The process is alive at once; the service reports ready once its hot functions are compiled
-    # (from the persistent cache after the first start). Calls are answered meanwhile, only slower.
+    # The process is alive at once; the service reports ready once the planners of the worlds it
+    # warms up (`--warm-up`) are compiled (from the persistent cache after the first start). Calls
+    # are answered meanwhile, only slower.
     await health_servicer.set("", health_pb2.HealthCheckResponse.SERVING)
-    if settings.warmup:
+    if settings.warm_up:
         await health_servicer.set(SERVICE_NAME, health_pb2.HealthCheckResponse.NOT_SERVING)
-        warming = asyncio.get_running_loop().run_in_executor(executor, _warm_up, planning_executor)
+        warming = asyncio.get_running_loop().run_in_executor(executor, _warm_up, settings.warm_up, planning_executor)
 
         async def ready() -> None:
             try:
@@ -99,16 +100,24 @@ async def build_server(
     return server, port, storage, None
 
 
-def _warm_up(planning_executor: PlanningExecutor) -> None:
+def _warm_up(world_names: tuple[str, ...], planning_executor: PlanningExecutor) -> None:
+    """Compile the default planner of each named installed world: plan its initial environments
+    under w* (or unit weights where it has no true reward)."""
+    import time
+
     import numpy as np
 
-    from ard_pp.env import default_world, true_weight_vector
+    from ard_pp.env import has_true_weights, make_world, true_weight_vector
     from ard_pp.plan import plan_trajectories
 
-    world = default_world()
-    tasks = world.initial_tasks()
-    weights = np.tile(true_weight_vector(world), (len(tasks), 1))
-    plan_trajectories(weights, tasks, None, world, executor=planning_executor)
+    for name in world_names:
+        started = time.perf_counter()
+        world = make_world(name)
+        tasks = world.initial_tasks()
+        weights = true_weight_vector(world) if has_true_weights(world) else np.ones(len(world.features), np.float32)
+        plan_trajectories(np.tile(weights, (len(tasks), 1)), tasks, None, world, executor=planning_executor)
+        seconds = time.perf_counter() - started
+        log.info("warm-up: %s planner of world %s ready in %.1f s", world.default_planner.name, name, seconds)
 
 
 async def serve(settings: ServerSettings) -> None:
@@ -122,7 +131,7 @@ async def serve(settings: ServerSettings) -> None:
     # One line that tools (and tests) can wait for.
     print(
         f"ard serving on {settings.host}:{port} (db {settings.db}, tls {'on' if settings.tls_cert else 'off'}, "
-        f"auth {'on' if settings.tokens else 'off'})",
+        f"auth {'on' if settings.tokens else 'off'}, warm-up {', '.join(settings.warm_up) or 'none'})",
         flush=True,
     )
     stop = asyncio.Event()

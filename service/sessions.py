@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ard_pp import design
 from ard_pp.acquire import Proposal
-from ard_pp.env import can_draw
+from ard_pp.env import can_draw, renders_itself
 from ard_pp.evaluate import DeployReference, Evaluation, build_deploy_reference, evaluate_weights
 from ard_pp.evidence import task_key
 from ard_pp.executors import Executor as PlanningExecutor
@@ -51,7 +51,6 @@ from ard_pp_service.errors import (
     VersionConflict,
     echo,
 )
-from ard_pp_service.remote_world import renders_itself
 from ard_pp_service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec, check_against_world
 from ard_pp_service.snapshots import state_from_bytes, state_to_bytes
 from ard_pp_service.storage import Storage, StoredUpdate

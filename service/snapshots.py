@@ -79,4 +79,6 @@ def state_from_bytes(blob: bytes, resolve_world: ResolveWorld, version: int) -> 
         return None
     if not isinstance(state, design.DesignSession) or state.version != version:
         return None
+    if state.config.world != state.evidence.world:  # written before add_feature kept the two as one
+        return None
     return state

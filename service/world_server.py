@@ -18,7 +18,7 @@ import numpy as np
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from numpy.typing import NDArray
 
-from ard_pp.env import World, can_draw, difficulty_of, make_world
+from ard_pp.env import World, can_draw, difficulty_of, make_world, supports_difficulty
 from ard_pp.plan import plan_product, plan_trajectories
 from ard_pp_service.ard.v1 import world_pb2 as wpb
 from ard_pp_service.ard.v1 import world_pb2_grpc
@@ -78,7 +78,7 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
             num_deploy_environments=len(world.deploy_tasks()),
             reward_min=world.reward_min,
             true_weights=true_weights,
-            has_difficulty=callable(getattr(world, "difficulty", None)),
+            has_difficulty=supports_difficulty(world),
             can_render=can_draw(world),
         )
 
@@ -93,9 +93,7 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
         stop = min(len(tasks), request.offset + max(1, min(request.limit or MAX_PAGE, MAX_PAGE)))
         page = tasks[request.offset : stop]
         difficulty: list[float] | NDArray[np.float64] = []
-        if request.environment_set == wpb.ENVIRONMENT_SET_CANDIDATE and callable(
-            getattr(self.world, "difficulty", None)
-        ):
+        if request.environment_set == wpb.ENVIRONMENT_SET_CANDIDATE and supports_difficulty(self.world):
             difficulty = difficulty_of(self.world, page)
         return wpb.GetEnvironmentsResponse(
             offset=request.offset, count=len(page), values=page.ravel().astype(np.float64), difficulty=difficulty

@@ -59,6 +59,6 @@ def fast_planner():
     """A cheap planner for tests of what sits on top of planning (compiled once per session)."""
     import dataclasses
 
-    from ard_pp.plan import PAPER
+    from ard_pp.env.highway import PAPER
 
     return dataclasses.replace(PAPER, num_steps=20, chunk_sizes=(1, 16, 64), name="test-fast")

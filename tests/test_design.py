@@ -1,17 +1,18 @@
 """The design loop end to end with tiny sizes: it improves regret, is reproducible, and a failed
 step leaves the session as it was."""
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
 
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
-from ard_pp.env.highway import INITIAL_TASKS, HighwayWorld
+from ard_pp.env.highway import INITIAL_TASKS, PAPER, HighwayWorld
 from ard_pp.evaluate import build_deploy_reference, evaluate_weights
 from ard_pp.infer import SIRSettings
 from ard_pp.model import ModelConfig, sample_prior
-from ard_pp.plan import PAPER
 
 
 @pytest.fixture(scope="module")
@@ -89,10 +90,23 @@ def test_feature_augmentation_in_a_session(loop):
     session, _ = loop
     augmented = design.add_feature(session, "speed_over")
     assert augmented.world.features[-1] == "speed_over"
+    # One source of truth: the config names the very world the evidence plans on.
+    assert augmented.config.world is augmented.evidence.world is augmented.world
+    assert augmented.config.world.features == session.config.world.features + ("speed_over",)
     assert augmented.posterior.log_reward_weights.shape[-1] == 7
     assert augmented.evidence.normaliser_log_weights.shape == (300, 7)
     assert augmented.evidence.num_observations == 4
     assert design.propose(augmented).tasks.shape == (1, 6)
+
+
+def test_a_session_has_one_world(config):
+    fresh = design.add_feature(design.start_session(config, seed=3), "bias")  # before any observation
+    assert fresh.config.world is fresh.evidence.world is fresh.world
+    assert fresh.world.features == config.world.features + ("bias",)
+    session = design.start_session(config, seed=3)
+    other = dataclasses.replace(config, world=config.world.with_feature("bias"))
+    with pytest.raises(ValueError, match="one world per session"):
+        dataclasses.replace(session, config=other)
 
 
 def test_an_update_and_a_proposal_report_their_progress_through_logging(caplog):

@@ -17,7 +17,7 @@ import pytest
 
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
-from ard_pp.env.highway import TRUE_WEIGHTS, HighwayWorld
+from ard_pp.env.highway import PAPER, TRUE_WEIGHTS, HighwayWorld
 from ard_pp.env.lavaland import ExactPlanner, LavalandWorld
 from ard_pp.executors import (
     LocalExecutor,
@@ -31,7 +31,7 @@ from ard_pp.executors import (
 )
 from ard_pp.infer import SIRSettings
 from ard_pp.model import ModelConfig
-from ard_pp.plan import PAPER, plan_trajectories
+from ard_pp.plan import plan_trajectories
 from tests.dying_world import DiesOnceWorld
 
 # ray.init starts its processes with fork + exec, which is safe; JAX warns about any fork.
@@ -282,9 +282,9 @@ def test_without_ray_the_project_plans_locally_and_says_how_to_get_ray(tmp_path)
         "import sys\n"
         "sys.modules['ray'] = None  # as if the extra were not installed\n"
         "import numpy as np\n"
-        "from ard_pp.env.highway import INITIAL_TASKS, TRUE_WEIGHTS\n"
+        "from ard_pp.env.highway import INITIAL_TASKS, PAPER, TRUE_WEIGHTS\n"
         "from ard_pp.executors import make_executor\n"
-        "from ard_pp.plan import PAPER, plan_trajectories\n"
+        "from ard_pp.plan import plan_trajectories\n"
         "import dataclasses\n"
         "result = plan_trajectories(TRUE_WEIGHTS, INITIAL_TASKS[0], dataclasses.replace(PAPER, num_steps=5))\n"
         "assert result.controls.shape == (1, 10, 2)\n"

@@ -10,18 +10,10 @@ import numpy as np
 import pytest
 
 from ard_pp.env import base, highway
-from ard_pp.env.highway import INITIAL_TASKS, TRUE_WEIGHTS, HighwayWorld
-from ard_pp.plan import (
-    PAPER,
-    PRESETS,
-    build_multistart_solve_fn,
-    build_solve_fn,
-    chunk_plan,
-    compiled_chunk_count,
-    plan_trajectories,
-    starting_sequences,
-)
-from ard_pp.plan import SCREENED as SCREENED_PRESET
+from ard_pp.env.highway import INITIAL_TASKS, PAPER, PRESETS, TRUE_WEIGHTS, HighwayWorld
+from ard_pp.env.highway import SCREENED as SCREENED_PRESET
+from ard_pp.mpc import build_multistart_solve_fn, build_solve_fn, compiled_chunk_count, starting_sequences
+from ard_pp.plan import chunk_plan, plan_trajectories
 
 
 @pytest.fixture(scope="session")
@@ -347,10 +339,10 @@ def test_sharding_over_four_host_devices_gives_the_same_plans(tmp_path):
     script = tmp_path / "devices.py"
     script.write_text(
         "import sys, numpy as np, jax\n"
-        "from ard_pp.env.highway import HighwayWorld, TRUE_WEIGHTS\n"
+        "from ard_pp.env.highway import HighwayWorld, PAPER, TRUE_WEIGHTS\n"
         "from ard_pp.executors import LocalExecutor, padded_rows\n"
         "from ard_pp.mpc import plan_chunk\n"
-        "from ard_pp.plan import PAPER, plan_trajectories\n"
+        "from ard_pp.plan import plan_trajectories\n"
         "assert jax.local_device_count() == 4, jax.local_devices()\n"
         "tasks = HighwayWorld().deploy_tasks()[::9000][:10]\n"
         "weights = np.tile(TRUE_WEIGHTS, (len(tasks), 1))\n"

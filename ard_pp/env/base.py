@@ -1,4 +1,4 @@
-"""The world contract (WORLDS.md): everything the stack above `ard_pp/env` may know of a world.
+"""The world contract: everything the stack above `ard_pp/env` may know of a world.
 
 A *world* is a static, hashable value (a frozen dataclass, so it can be a static argument of
 `jax.jit` and be pickled to Ray workers). It names its reward features and violations, encodes an
@@ -9,11 +9,32 @@ violation counts. How it plans is its own business (the highway differentiates i
 the MPC of `ard_pp.mpc`; Lavaland solves exactly by dynamic programming). The generic
 `ard_pp.plan.plan_trajectories` cuts any batch into such chunks and hands them to an executor.
 
-Optional parts of the contract (a world without them works everywhere else):
-- `true_weights` (None when the world has no known true reward): the simulated designer, regret.
-- `difficulty(tasks)`: the `difficult` baseline (refused with a clear error where absent).
-- `draw(ax, task, trajectories)`: pictures (Render, figures).
-- `rescore(tasks, controls)`: feature sums of given trajectories (feature augmentation).
+`World[PlannerT]` is generic in the type of its planner settings, as gymnax's `Environment` is in
+its params: the highway is a `World[ard_pp.mpc.PlannerConfig]`, Lavaland a
+`World[ard_pp.env.lavaland.ExactPlanner]`, a remote world a `World[RemotePlanner]`. Whatever the
+type, planner settings are hashable and have `chunk_sizes` and `name` (`Planner`). A bare `World`
+means a world of any planner.
+
+Registration (`ard_pp.env.make_world`): an entry point in the group `ard_pp.worlds` names a
+*factory*, a callable that takes no argument (the world's default features) or `features=` (a
+tuple of feature names, in order) and returns a world whose `name` is the entry point's name
+(`WorldFactory`). A world class whose fields all have defaults is such a factory.
+
+Optional parts, each declared here once with its default and its one guard (a world without them
+works everywhere else; nothing above this module probes a world for them):
+
+| part | guard | default where absent | used by |
+|---|---|---|---|
+| `true_weights` not None | `has_true_weights` | no simulated designer, no regret | design, evaluate, service |
+| `difficulty(tasks)` | `supports_difficulty` | the `difficult` baseline is refused | acquire, service |
+| `draw(ax, task, trajectories)` | `can_draw` | no pictures | render, figures, service |
+| `figure_size` | `figure_size_of` | `DEFAULT_FIGURE_SIZE` (6 x 6 in) | render, figures |
+| `blind_spot`, `blind_spot_label` | `blind_spot_of` | the feature w* weighs most | `ard initial`, `ard demo` |
+| `rescore(tasks, controls)` | `can_rescore` | `add_feature` after observations is refused | evidence, design |
+| `control_guesses(names)` | `has_control_guesses` | a planner naming guesses is refused | the MPC |
+| `plan_batch(...)` | `plans_batches` | batches cut into chunks for an executor | plan |
+| `plan_product(...)` | `plans_products` | products planned as explicit pairs | plan |
+| `render_png(...)`, `can_render` | `renders_itself` | `draw` (if any) | service Render |
 
 The rollout helpers at the bottom serve worlds with dynamics (`DynamicsWorld`): written for one
 (state, control, task), batched by callers with `jax.vmap`.
@@ -21,7 +42,7 @@ The rollout helpers at the bottom serve worlds with dynamics (`DynamicsWorld`): 
 
 from __future__ import annotations
 
-from collections.abc import Collection, Iterable, Mapping
+from collections.abc import Callable, Collection, Iterable, Mapping
 from functools import partial
 from typing import Any, Protocol, TypeGuard, runtime_checkable
 
@@ -29,6 +50,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from typing_extensions import TypeVar  # PEP 696 defaults: a bare `World` is a world of any planner
 
 # A batch handed to or returned by a world: a NumPy array on the host or a JAX array (the
 # executors pass NumPy chunks, or JAX arrays already sharded over devices).
@@ -36,25 +58,49 @@ HostOrDeviceArray = jax.Array | NDArray[Any]
 # What a world's `plan_chunk` returns for C pairs: controls (C, H, control_dim), states
 # (C, H + 1, state_dim), feature sums (C, F), violation counts (C, V); NumPy or JAX arrays.
 ChunkOutputs = tuple[HostOrDeviceArray, HostOrDeviceArray, HostOrDeviceArray, HostOrDeviceArray]
+# The size (width, height in inches) of one environment's picture where a world names none.
+DEFAULT_FIGURE_SIZE = (6.0, 6.0)
+
+
+class Planner(Protocol):
+    """What the stack reads of any world's planner settings (the rest is the world's own).
+
+    Planner settings are hashable values (a jit static argument); `num_threads` (chunks planned
+    concurrently, None: all cores) is read by the local executor where present.
+    """
+
+    @property
+    def chunk_sizes(self) -> tuple[int, ...]:
+        """The batch buckets the world's chunk planner is compiled for, ascending."""
+        ...
+
+    @property
+    def name(self) -> str:
+        """A label for `--planner`, tables and logs."""
+        ...
+
+
+PlannerT = TypeVar("PlannerT", bound=Planner, default=Any)
 
 
 @runtime_checkable
-class World(Protocol):
+class World(Protocol[PlannerT]):
     """A world the planner, the observation model, the acquisition and the service can work on.
 
     Attributes:
-      name: the registry name (`ard worlds`).
+      name: the registry name: the entry point's name (`ard worlds`, `make_world`, CreateSession).
       features: the active reward features, in order: the posterior's dimensions.
       extra_features: features `with_feature` can add mid-design (feature augmentation).
       violation_names: the violations counted per trajectory (evaluation only).
       task_dim: length D of an environment's task vector.
       task_fields: a name per task entry (D,), for the wire and for errors.
       horizon: steps H of a trajectory; control_dim, state_dim: per-step sizes of its arrays.
-      default_planner: the planner settings `plan_chunk` gets when a caller names none. They have
-        `chunk_sizes` (the compiled batch buckets, ascending) and may have `num_threads`.
+      default_planner: the planner settings `plan_chunk` gets when a caller names none.
       planner_presets: name -> planner settings (the `--planner` choices on this world).
-      true_weights: feature -> w* of the simulated designer, or None.
-      reward_min: R_min(w*), the denominator's floor of relative regret.
+      true_weights: feature -> w* of the simulated designer, or None (no known true reward).
+      reward_min: R_min, a floor on the return R_{w*}(ξ) = w*·Φ(ξ) of a whole trajectory in any
+        environment of the world; relative regret divides by R_{w*}(ξ*) − R_min. (The highway
+        keeps the paper's value, the worst one-step reward under w*; see `ard_pp.env.highway`.)
     """
 
     # Read-only in the contract: worlds are frozen dataclasses (fields) or compute them (properties).
@@ -86,10 +132,10 @@ class World(Protocol):
     def task_fields(self) -> tuple[str, ...]: ...
 
     @property
-    def default_planner(self) -> Any: ...
+    def default_planner(self) -> PlannerT: ...
 
     @property
-    def planner_presets(self) -> Mapping[str, Any]: ...
+    def planner_presets(self) -> Mapping[str, PlannerT]: ...
 
     @property
     def true_weights(self) -> Mapping[str, float] | None: ...
@@ -97,11 +143,11 @@ class World(Protocol):
     @property
     def reward_min(self) -> float: ...
 
-    def with_feature(self, name: str) -> World:
+    def with_feature(self, name: str) -> World[PlannerT]:
         """The same world with feature `name` appended (ValueError if unknown or already active)."""
         ...
 
-    def plan_chunk(self, planner: Any, weights: HostOrDeviceArray, tasks: HostOrDeviceArray) -> ChunkOutputs:
+    def plan_chunk(self, planner: PlannerT, weights: HostOrDeviceArray, tasks: HostOrDeviceArray) -> ChunkOutputs:
         """Plan a fixed-size batch: weights (C, F), tasks (C, D) -> ChunkOutputs (see above)."""
         ...
 
@@ -122,8 +168,16 @@ class World(Protocol):
         ...
 
 
+class WorldFactory(Protocol):
+    """What an entry point of the group `ard_pp.worlds` names: called with no argument for the
+    world's default features, or with `features=` (names, in order); returns a `World` whose
+    `name` is the entry point's name."""
+
+    def __call__(self, *, features: tuple[str, ...] = ...) -> World: ...
+
+
 @runtime_checkable
-class DynamicsWorld(World, Protocol):
+class DynamicsWorld(World[PlannerT], Protocol[PlannerT]):
     """A world with explicit per-step dynamics: the MPC planner (`ard_pp.mpc`) can plan it."""
 
     def initial_state(self, task: jax.Array) -> jax.Array:
@@ -142,8 +196,16 @@ class DynamicsWorld(World, Protocol):
         """Per-step violation flags (num_violations,) as 0/1 floats, in `violation_names` order."""
         ...
 
-    def control_guesses(self, names: tuple[str, ...]) -> NDArray[np.float32]:
-        """Named starting control sequences (len(names), horizon, control_dim) for multi-start planning."""
+
+# --- optional parts: one protocol and one guard each ---------------------------------------------
+
+
+class DifficultyWorld(World, Protocol):
+    """A world with the optional `difficulty` score; `supports_difficulty` tells them apart."""
+
+    def difficulty(self, tasks: ArrayLike) -> NDArray[np.float64]:
+        """A score per environment (N,) of tasks (N, D): higher means harder (the `difficult`
+        baseline proposes the highest)."""
         ...
 
 
@@ -162,6 +224,127 @@ class RescoringWorld(World, Protocol):
     def rescore(self, tasks: ArrayLike, controls: ArrayLike) -> NDArray[np.float32]:
         """Feature sums (B, F) of given controls (B, H, control_dim) on tasks (B, task_dim)."""
         ...
+
+
+class GuessingWorld(DynamicsWorld, Protocol):
+    """A dynamics world with named starting control sequences for the MPC's multi-start solves
+    (`PlannerConfig.initial_guesses`); `has_control_guesses` tells them apart."""
+
+    def control_guesses(self, names: tuple[str, ...]) -> NDArray[np.float32]:
+        """Named starting control sequences (len(names), horizon, control_dim); ValueError for an
+        unknown name."""
+        ...
+
+
+class BatchPlanningWorld(World[PlannerT], Protocol[PlannerT]):
+    """A world that cuts planning batches itself (a remote world: into messages); `plans_batches`
+    tells it apart. The executors are not used for it."""
+
+    def plan_batch(
+        self,
+        planner: PlannerT,
+        weights: NDArray[np.float32],
+        tasks: NDArray[np.float32],
+        progress: Callable[[int, int], None] | None = None,
+    ) -> ChunkOutputs:
+        """Plan (weights (B, F), tasks (B, D)) pairs of any batch size B; `progress(done, total)`."""
+        ...
+
+
+class ProductPlanningWorld(World[PlannerT], Protocol[PlannerT]):
+    """A world that plans a product of weights and environments as such (a remote world: each
+    environment is sent once); `plans_products` tells it apart."""
+
+    def plan_product(
+        self,
+        planner: PlannerT,
+        weights: NDArray[np.float32],
+        tasks: NDArray[np.float32],
+        progress: Callable[[int, int], None] | None = None,
+    ) -> ChunkOutputs:
+        """Plan every pair of weights (P, F) x tasks (C, D), rows c * P + p; `progress(done, total)`."""
+        ...
+
+
+class SelfRenderingWorld(World, Protocol):
+    """A world that draws its own pictures as PNG (a remote one), where installed worlds `draw`;
+    `renders_itself` tells them apart."""
+
+    @property
+    def can_render(self) -> bool:
+        """Whether it can draw at all (a remote world may not)."""
+        ...
+
+    def render_png(self, task: ArrayLike, weights: list[tuple[str, Mapping[str, float]]], title: str = "") -> bytes:
+        """The picture of `task` (D,) with the behaviour of each (label, feature -> weight)."""
+        ...
+
+
+def _has_method(world: object, name: str) -> bool:
+    # The one place optional parts are probed. A property may return None (a remote world
+    # without the part), hence callable() rather than hasattr().
+    return callable(getattr(world, name, None))
+
+
+def has_true_weights(world: World) -> bool:
+    """Whether the world knows its true reward w* (the simulated designer and regret need it)."""
+    return world.true_weights is not None
+
+
+def supports_difficulty(world: World) -> TypeGuard[DifficultyWorld]:
+    """Whether the world scores environments' difficulty (the `difficult` baseline needs it)."""
+    return _has_method(world, "difficulty")
+
+
+def can_draw(world: World) -> TypeGuard[DrawingWorld]:
+    """Whether the world can draw an environment with trajectories (Render, figures)."""
+    return _has_method(world, "draw")
+
+
+def can_rescore(world: World) -> TypeGuard[RescoringWorld]:
+    """Whether the world can score given trajectories (needed to add a feature mid-design)."""
+    return _has_method(world, "rescore")
+
+
+def has_control_guesses(world: DynamicsWorld) -> TypeGuard[GuessingWorld]:
+    """Whether the dynamics world names starting control sequences (`control_guesses`)."""
+    return _has_method(world, "control_guesses")
+
+
+def plans_batches[P: Planner](world: World[P]) -> TypeGuard[BatchPlanningWorld[P]]:
+    """Whether the world plans whole batches itself (`BatchPlanningWorld.plan_batch`)."""
+    return _has_method(world, "plan_batch")
+
+
+def plans_products[P: Planner](world: World[P]) -> TypeGuard[ProductPlanningWorld[P]]:
+    """Whether the world plans weight x environment products itself (`ProductPlanningWorld.plan_product`)."""
+    return _has_method(world, "plan_product")
+
+
+def renders_itself(world: World) -> TypeGuard[SelfRenderingWorld]:
+    """Whether the world draws its own pictures (`SelfRenderingWorld.render_png`)."""
+    return _has_method(world, "render_png")
+
+
+def figure_size_of(world: World) -> tuple[float, float]:
+    """The world's `figure_size` (width, height in inches) of one environment's picture, or
+    `DEFAULT_FIGURE_SIZE`."""
+    size = getattr(world, "figure_size", None)
+    if size is None:
+        return DEFAULT_FIGURE_SIZE
+    width, height = size
+    return float(width), float(height)
+
+
+def blind_spot_of(world: World) -> tuple[str, str] | None:
+    """(feature, label) of the world's `blind_spot`: the active feature a demo's proxy forgets
+    (the highway's cones, Lavaland's lava), labelled `blind_spot_label` (default: the feature's
+    name); None where the world names none or it is not active."""
+    feature = getattr(world, "blind_spot", None)
+    if not isinstance(feature, str) or feature not in world.features:
+        return None
+    label = getattr(world, "blind_spot_label", None)
+    return feature, label if isinstance(label, str) and label else feature
 
 
 def check_feature_names(features: Iterable[str], known: Collection[str]) -> tuple[str, ...]:
@@ -203,28 +386,17 @@ def true_weight_vector(world: World, true_weights: Mapping[str, float] | None = 
 
 
 def difficulty_of(world: World, tasks: ArrayLike) -> NDArray[np.float64]:
-    """The world's difficulty score of each environment (N,).
+    """The world's difficulty score of each environment (N,); higher means harder.
 
     Raises:
       ValueError: the world defines no difficulty score (the `difficult` baseline needs one).
     """
-    score_fn = getattr(world, "difficulty", None)
-    if score_fn is None:
+    if not supports_difficulty(world):
         raise ValueError(
             f"world {world.name!r} defines no difficulty score, so the 'difficult' baseline is not available "
             "on it; use max_info, random or violations"
         )
-    return np.asarray(score_fn(np.asarray(tasks, np.float32)), dtype=np.float64)
-
-
-def can_draw(world: World) -> TypeGuard[DrawingWorld]:
-    """Whether the world can draw an environment with trajectories (Render, figures)."""
-    return callable(getattr(world, "draw", None))
-
-
-def can_rescore(world: World) -> TypeGuard[RescoringWorld]:
-    """Whether the world can score given trajectories (needed to add a feature mid-design)."""
-    return callable(getattr(world, "rescore", None))
+    return np.asarray(world.difficulty(np.asarray(tasks, np.float32)), dtype=np.float64)
 
 
 def describe(world: World) -> dict[str, Any]:
@@ -239,9 +411,11 @@ def describe(world: World) -> dict[str, Any]:
         "num_initial": len(world.initial_tasks()),
         "true_weights": dict(world.true_weights) if world.true_weights is not None else None,
         "reward_min": world.reward_min,
-        "difficulty": callable(getattr(world, "difficulty", None)),
+        "difficulty": supports_difficulty(world),
         "can_draw": can_draw(world),
+        "can_rescore": can_rescore(world),
         "planners": sorted(world.planner_presets),
+        "default_planner": world.default_planner.name,
     }
 
 

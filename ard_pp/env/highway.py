@@ -9,18 +9,23 @@ Features carry the paper's sign (higher is better), so the true weights are posi
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 from numpy.typing import ArrayLike, NDArray
 
 from ard_pp import mpc
 from ard_pp.env.base import HostOrDeviceArray, batched_feature_sums, check_feature_names
+
+if TYPE_CHECKING:
+    from ard_pp.env.base import GuessingWorld, World
 
 # --- geometry (docs/highway.md) -----------------------------------------------------------------
 LANE_WIDTH = 0.13
@@ -63,7 +68,12 @@ ACCEL_CAP = 1.5
 FEATURES = ("dist_cars", "dist_lanes", "dist_fences", "dist_objects", "speed", "control")
 EXTRA_FEATURES = ("speed_over", "speed_under", "control_brake", "dist_far_lanes", "bias")
 TRUE_WEIGHTS = np.array([1.0, 1.25, 2.675, 1.125, 2.5, 2.0], dtype=np.float32)
-# Worst single-step value of each core feature: the denominator of the relative regret.
+# Worst single-step value of each core feature. The regret floor R_min is, by the paper's
+# convention, the worst *one-step* reward under w*: Σ_f w*_f · worst_f = −90.68. The contract asks
+# for a floor on a whole trajectory's return (`World.reward_min`); over 10 steps a trajectory could
+# in principle fall to 10 × that (every one-step worst is a peak: on top of a car and a cone at the
+# fence cap), so a regret above 1 is possible here, but the paper's regret numbers are relative to
+# −90.68 and the highway keeps it.
 WORST_STEP_FEATURES = {
     "dist_cars": -53.05,
     "dist_lanes": 0.0,
@@ -226,6 +236,52 @@ CONTROL_GUESSES: dict[str, Callable[[int], NDArray[np.float32]]] = {
 }
 
 
+# --- planner presets (ard_pp.mpc.PlannerConfig): the highway's, tuned on its deploy tasks --------
+# Module-level objects: a fresh optimizer instance is a new jit static argument (a recompile).
+
+# The paper's planner: Adam(lr 0.03, b1 0.9, b2 0.99, eps 1e-8), 200 steps, start at 1e-5.
+PAPER = mpc.PlannerConfig(
+    optimizer=optax.adam(learning_rate=0.03, b1=0.9, b2=0.99, eps=1e-8),
+    num_steps=200,
+    replan_every=5,
+    init_control=1e-5,
+    name="paper",
+)
+# Options for closing the paper preset's optimality gap (issue 6), measured side by side by
+# benchmarks/bench_planner.py against a 3000-step solve from every start.
+MULTISTART_4 = mpc.PlannerConfig(
+    optimizer=optax.adam(learning_rate=0.1, b1=0.9, b2=0.99, eps=1e-8),
+    num_steps=50,
+    initial_guesses=("merge_left_brake", "merge_left_accelerate", "accelerate"),
+    name="multistart-4x50",
+)
+MULTISTART_7 = mpc.PlannerConfig(
+    optimizer=optax.adam(learning_rate=0.1, b1=0.9, b2=0.99, eps=1e-8),
+    num_steps=200,
+    initial_guesses=("brake", "accelerate", "merge_left", "merge_right", "merge_left_accelerate", "merge_left_brake"),
+    name="multistart-7x200",
+)
+# The default: four starts (near zero, a sharp merge, a U-turn, a sprint - the last two reach the
+# optima that lie beyond the features' caps) screened for 15 steps, the best two solved to 120;
+# the re-plan adds the shifted first plan as a start and runs 60 steps.
+SCREENED = mpc.PlannerConfig(
+    optimizer=optax.adam(learning_rate=0.1, b1=0.9, b2=0.99, eps=1e-8),
+    num_steps=120,
+    initial_guesses=("sharp_merge_left", "u_turn", "sprint"),
+    screen_steps=15,
+    keep_starts=2,
+    warm_start=True,
+    replan_num_steps=60,
+    name="screened-4x120",
+)
+# Faster, a little worse: 10 screening steps, 100 steps first, 40 re-planning.
+SCREENED_FAST = dataclasses.replace(SCREENED, num_steps=100, screen_steps=10, replan_num_steps=40, name="screened-fast")
+PRESETS: dict[str, mpc.PlannerConfig] = {
+    c.name: c for c in (PAPER, MULTISTART_4, MULTISTART_7, SCREENED, SCREENED_FAST)
+}
+DEFAULT_PLANNER = SCREENED
+
+
 @dataclass(frozen=True)
 class HighwayWorld:
     """The highway merge world with a chosen, ordered set of active reward features.
@@ -255,7 +311,7 @@ class HighwayWorld:
         """The same world with feature `name` appended (feature augmentation)."""
         if name in self.features:
             raise ValueError(f"feature {name!r} is already active")
-        return HighwayWorld(features=self.features + (name,))
+        return dataclasses.replace(self, features=self.features + (name,))  # a subclass stays itself
 
     # --- the world contract (ard_pp.env.base.World) ---------------------------------------------
 
@@ -270,11 +326,11 @@ class HighwayWorld:
 
     @property
     def default_planner(self) -> mpc.PlannerConfig:
-        return mpc.DEFAULT
+        return DEFAULT_PLANNER
 
     @property
     def planner_presets(self) -> dict[str, mpc.PlannerConfig]:
-        return mpc.PRESETS
+        return PRESETS
 
     @property
     def true_weights(self) -> dict[str, float]:
@@ -282,6 +338,7 @@ class HighwayWorld:
 
     @property
     def reward_min(self) -> float:
+        """R_min = −90.68: the paper's regret floor, the worst one-step reward under w* (`REWARD_MIN`)."""
         return REWARD_MIN
 
     def plan_chunk(
@@ -303,7 +360,8 @@ class HighwayWorld:
         return INITIAL_TASKS.copy()
 
     def difficulty(self, tasks: ArrayLike) -> NDArray[np.float64]:
-        """The difficulty (N,) of docs/highway.md: mean inverse distance from the ego start to the objects."""
+        """The difficulty (N,) of docs/highway.md: mean inverse distance from the ego start to the objects
+        (higher = harder: the cars and cones start closer)."""
         return difficulty(tasks)
 
     def draw(self, ax: Any, task: NDArray[Any], trajectories: Mapping[str, NDArray[Any]]) -> Any:
@@ -429,3 +487,8 @@ def feature_sums(tasks: ArrayLike, controls: ArrayLike, world: HighwayWorld | No
     Uses the six core features unless `world` names others.
     """
     return batched_feature_sums(world or HighwayWorld(), tasks, controls)
+
+
+if TYPE_CHECKING:  # the highway follows the contract, with the MPC's settings as its planner type
+    _contract: World[mpc.PlannerConfig] = HighwayWorld()
+    _guessing: GuessingWorld = HighwayWorld()

@@ -18,9 +18,9 @@ assisted reward design should find are maps where lava lies near the proxy's pat
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property, partial
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import jax
 import jax.numpy as jnp
@@ -29,6 +29,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from ard_pp.env.base import HostOrDeviceArray, check_chunk_sizes, check_feature_names
 from ard_pp.errors import InvalidInputError
+
+if TYPE_CHECKING:
+    from ard_pp.env.base import World
 
 DIRT, GRASS, LAVA, TARGET = 0, 1, 2, 3
 TERRAINS = ("dirt", "grass", "lava", "target")
@@ -457,7 +460,7 @@ class LavalandWorld:
         """The same world with feature `name` appended (feature augmentation)."""
         if name in self.features:
             raise ValueError(f"feature {name!r} is already active")
-        return LavalandWorld(features=self.features + (name,), size=self.size, horizon=self.horizon)
+        return replace(self, features=self.features + (name,))  # every other field (and a subclass) kept
 
     @property
     def default_planner(self) -> ExactPlanner:
@@ -473,12 +476,13 @@ class LavalandWorld:
 
     @property
     def reward_min(self) -> float:
-        """R_min = horizon × the worst one-step reward under w* over cell types (−80 on 10 × 10, T = 20)."""
+        """R_min = horizon × the worst one-step reward under w* over cell types (−80 for T = 20): no
+        walk's return under w* is lower (every step on lava), the contract's trajectory floor."""
         # One step on each cell type: +w*_target on the target, −w*_type elsewhere (near_lava has w* 0).
         one_step = [TRUE_WEIGHTS["target"]] + [-TRUE_WEIGHTS[t] for t in ("dirt", "grass", "lava")]
         return float(self.horizon * min(one_step))
 
-    def plan_chunk(self, planner: Any, weights: HostOrDeviceArray, tasks: HostOrDeviceArray) -> WalkArrays:
+    def plan_chunk(self, planner: ExactPlanner, weights: HostOrDeviceArray, tasks: HostOrDeviceArray) -> WalkArrays:
         """Exact planning of a fixed-size batch (the planner settings only chunk; see `plan_one`)."""
         outputs: WalkArrays = _plan_chunk(self, jnp.asarray(weights, jnp.float32), jnp.asarray(tasks, jnp.float32))
         return outputs  # (jitted: its result is untyped)
@@ -549,7 +553,8 @@ class LavalandWorld:
         return difficulty(self._sets_devel, self.size)
 
     def difficulty(self, tasks: ArrayLike) -> NDArray[np.float64]:
-        """Lava cells near a shortest lava-free path (N,) (`difficulty`); cached for the devel set."""
+        """Lava cells near a shortest lava-free path (N,) (`difficulty`; higher = harder); cached for
+        the devel set."""
         if tasks is self._sets_devel:
             return self._sets_devel_difficulty
         return difficulty(tasks, self.size)
@@ -559,3 +564,7 @@ class LavalandWorld:
         from ard_pp.env.lavaland_drawing import draw_lavaland
 
         return draw_lavaland(ax, np.asarray(task), trajectories, self.size)
+
+
+if TYPE_CHECKING:  # Lavaland follows the contract, with its exact planner's settings as its planner type
+    _contract: World[ExactPlanner] = LavalandWorld()

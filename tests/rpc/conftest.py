@@ -10,7 +10,8 @@ from server_helpers import start_server
 
 @pytest.fixture(scope="session")
 def server(tmp_path_factory):
-    running = start_server(str(tmp_path_factory.mktemp("db") / "ard.sqlite"))
+    # No warm-up: each test compiles what it uses (test_service checks the warm-up on its own server).
+    running = start_server(str(tmp_path_factory.mktemp("db") / "ard.sqlite"), "--warm-up", "none")
     yield running
     running.stop()
 

@@ -18,7 +18,8 @@ from ard_pp_service.client import ArdClient
 def token_server(tmp_path_factory):
     folder = tmp_path_factory.mktemp("auth")
     (folder / "tokens").write_text("beta\n")  # tokens from a file (not visible in ps) and from flags
-    running = start_server(str(folder / "ard.sqlite"), "--token", "alpha", "--token-file", str(folder / "tokens"))
+    tokens = ("--token", "alpha", "--token-file", str(folder / "tokens"))
+    running = start_server(str(folder / "ard.sqlite"), *tokens, "--warm-up", "none")  # healthy() at once
     yield running
     running.stop()
 

@@ -1,13 +1,17 @@
 """The service over a real channel: a whole design loop, every status code with its message, the
 server staying healthy, idempotent retries, and a restart after SIGKILL that loses nothing."""
 
+import os
+import time
+
 import grpc
 import numpy as np
 import pytest
-from server_helpers import SMALL_SESSION, TRUE_PROXY, start_server
+from server_helpers import ROOT, SMALL_SESSION, TRUE_PROXY, start_server
 
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.client import ArdClient
+from tests.temporary_worlds import GATE_VARIABLE, register_worlds
 
 
 def status_of(call):
@@ -211,3 +215,44 @@ def test_restart_after_sigkill_loses_nothing(tmp_path):
             )
     finally:
         second.stop()
+
+
+def test_health_is_not_serving_until_the_worlds_named_for_warm_up_are_compiled(tmp_path):
+    """`--warm-up WORLD` compiles that world's planner, not the highway's; ArdClient.healthy() is
+    False until it is done (the process itself is SERVING and calls are answered meanwhile)."""
+    from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+    gate = tmp_path / "gate"  # the gated world's planning waits for this file
+    register_worlds(tmp_path / "plugins", {"gated-lavaland": "tests.temporary_worlds:GatedLavalandWorld"})
+    path = os.pathsep.join(p for p in (str(tmp_path / "plugins"), ROOT, os.environ.get("PYTHONPATH")) if p)
+    env = {**os.environ, "PYTHONPATH": path, GATE_VARIABLE: str(gate)}
+    running = start_server(str(tmp_path / "ard.sqlite"), "--warm-up", "gated-lavaland", env=env)
+    try:
+        with ArdClient(running.address) as client:
+            assert not client.healthy()
+            process = health_pb2_grpc.HealthStub(client.channel).Check(health_pb2.HealthCheckRequest(service=""))
+            assert process.status == health_pb2.HealthCheckResponse.SERVING
+            assert list(client.list_sessions()) == []  # answered during the warm-up
+            assert not client.healthy()
+            gate.touch()
+            assert client.wait_until_healthy(timeout=120)
+        deadline = time.monotonic() + 10
+        while "ready in" not in running.log() and time.monotonic() < deadline:
+            time.sleep(0.1)  # the server's output is read by a thread
+        log = running.log()
+        assert "warm-up gated-lavaland)" in log  # the 'serving on' line says what it warms up
+        assert "warm-up: exact planner of world gated-lavaland ready in" in log
+        assert "world highway" not in log
+    finally:
+        running.stop()
+
+
+def test_warm_up_flags():
+    from ard_pp_service.app import settings_from_args
+
+    assert settings_from_args([]).warm_up == ("highway",)  # the world of sessions that name none
+    assert settings_from_args(["--warm-up", "lavaland", "--warm-up", "highway"]).warm_up == ("lavaland", "highway")
+    assert settings_from_args(["--warm-up", "none"]).warm_up == settings_from_args(["--no-warmup"]).warm_up == ()
+    with pytest.raises(SystemExit) as exit_status:
+        settings_from_args(["--warm-up", "no-such-world"])
+    assert exit_status.value.code == 2
