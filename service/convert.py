@@ -18,7 +18,7 @@ from ard_pp.infer import Posterior
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.enums import ACQUISITIONS, BACKENDS, MODES, from_wire, to_wire
 from ard_pp_service.errors import InvalidArgument
-from ard_pp_service.schemas import EvaluateSpec, ProposeSpec, RenderSpec, SessionSpec, UpdateSpec
+from ard_pp_service.schemas import MAX_ID_LENGTH, EvaluateSpec, ProposeSpec, RenderSpec, SessionSpec, UpdateSpec
 from ard_pp_service.sessions import EnvironmentRef, LiveSession
 
 
@@ -110,6 +110,11 @@ def environment_refs(refs: Iterable[pb.EnvironmentRef], field: str = "environmen
     for i, ref in enumerate(refs):
         kind = ref.WhichOneof("ref")
         if kind == "environment_id":
+            if len(ref.environment_id) > MAX_ID_LENGTH:
+                raise InvalidArgument(
+                    f"environment ids have at most {MAX_ID_LENGTH} characters, got {len(ref.environment_id)}",
+                    f"{field}[{i}].environment_id",
+                )
             out.append(("id", ref.environment_id))
         elif kind == "environment":
             out.append(("task", list(ref.environment.task)))

@@ -38,7 +38,8 @@ MAX_PROPOSAL_PARTICLES = 2000
 MAX_DEPLOY_TASKS = 500
 MAX_POSTERIOR_SAMPLES = 256
 MAX_WEIGHT_VECTORS = 64
-# Length limits of the request's strings (ids: sessions.MAX_ID_LENGTH).
+# Length limits of the request's strings.
+MAX_ID_LENGTH = 128  # session, request and environment ids, page tokens
 MAX_NAME_LENGTH = 256  # world names
 MAX_FEATURE_NAME_LENGTH = 64  # feature names (config.features, add_feature, weight keys)
 MAX_LABEL_LENGTH = 100  # Weights.label
@@ -391,6 +392,11 @@ class RenderSpec(BaseModel):
             raise InvalidArgument(
                 "Render needs an environment: set environment.environment or environment.environment_id",
                 "environment",
+            )
+        if len(self.environment_id) > MAX_ID_LENGTH:
+            raise InvalidArgument(
+                f"environment ids have at most {MAX_ID_LENGTH} characters, got {len(self.environment_id)}",
+                "environment.environment_id",
             )
         if self.environment_id and not self.session_id:
             raise InvalidArgument(

@@ -51,12 +51,18 @@ from ard_pp_service.errors import (
     VersionConflict,
     echo,
 )
-from ard_pp_service.schemas import EvaluateSpec, ProposeSpec, SessionSpec, UpdateSpec, check_against_world
+from ard_pp_service.schemas import (
+    MAX_ID_LENGTH,
+    EvaluateSpec,
+    ProposeSpec,
+    SessionSpec,
+    UpdateSpec,
+    check_against_world,
+)
 from ard_pp_service.snapshots import state_from_bytes, state_to_bytes
 from ard_pp_service.storage import Storage, StoredUpdate
 from ard_pp_service.worlds import WorldCatalog
 
-MAX_ID_LENGTH = 128  # session and request ids
 DEFAULT_PAGE_SIZE = 50
 MAX_PAGE_SIZE = 500
 # A request's reference to an environment: ("id", "env-3") or ("task", [numbers]).

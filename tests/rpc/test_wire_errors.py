@@ -178,10 +178,16 @@ CASES = [
     (
         "unknown environment id",
         lambda c: c.update(
-            environments=[pb.EnvironmentRef(environment_id="env-0"), pb.EnvironmentRef(environment_id=HUGE)]
+            environments=[pb.EnvironmentRef(environment_id="env-0"), pb.EnvironmentRef(environment_id="env-99")]
         ),
         "environments[1].environment_id",
-        "unknown environment id",
+        "unknown environment id 'env-99'",
+    ),
+    (
+        "100 KiB environment id",
+        lambda c: c.update(environments=[pb.EnvironmentRef(environment_id=HUGE)]),
+        "environments[0].environment_id",
+        "at most 128 characters",
     ),
     (
         "environment of the wrong length",
@@ -295,6 +301,12 @@ CASES = [
         lambda c: c.render(session=False),
         "environment.environment_id",
         "needs a session_id",
+    ),
+    (
+        "render 100 KiB id",
+        lambda c: c.render(environment=pb.EnvironmentRef(environment_id=HUGE)),
+        "environment.environment_id",
+        "at most 128 characters",
     ),
     (
         "render unknown id",
