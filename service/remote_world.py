@@ -22,12 +22,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any, Protocol, TypedDict, TypeGuard, Unpack
+from typing import TYPE_CHECKING, Any, TypedDict, Unpack
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ard_pp.env.base import World, check_feature_names
+from ard_pp.env.base import SelfRenderingWorld, World, check_feature_names, renders_itself
 from ard_pp.errors import InvalidInputError, WorldError
 from ard_pp_service.ard.v1 import world_pb2 as wpb
 from ard_pp_service.remote_calls import (
@@ -73,20 +73,6 @@ class ConnectionOptions(TypedDict, total=False):
     root_certificates: bytes | None
     max_message_bytes: int
     policy: WorldCallPolicy | None
-
-
-class SelfRenderingWorld(World, Protocol):
-    """A world that draws its own pictures (a remote one), where installed worlds have `draw`."""
-
-    @property
-    def can_render(self) -> bool: ...
-
-    def render_png(self, task: ArrayLike, weights: list[tuple[str, Mapping[str, float]]], title: str = "") -> bytes: ...
-
-
-def renders_itself(world: World) -> TypeGuard[SelfRenderingWorld]:
-    """Whether the world draws its own pictures (`render_png`)."""
-    return callable(getattr(world, "render_png", None))
 
 
 @dataclass(frozen=True)
@@ -309,3 +295,9 @@ class RemoteWorld:
         limit = self.connection.policy.render_timeout_s
         reply: wpb.RenderEnvironmentResponse = self.connection.call("RenderEnvironment", request, limit=limit)
         return reply.png
+
+
+if TYPE_CHECKING:  # a remote world follows the contract, with RemotePlanner as its planner type
+
+    def _follows_the_contract(world: RemoteWorld) -> World[RemotePlanner]:
+        return world

@@ -97,7 +97,8 @@ def test_the_suite_leaves_the_project_environment_alone(plugin_path):
 
 @pytest.fixture(scope="module")
 def plugin_server(installed, plugin_env, tmp_path_factory):
-    running = start_server(str(tmp_path_factory.mktemp("plugin") / "ard.sqlite"), env=plugin_env)
+    # Warm up what this server serves (the plug-in world), not the highway.
+    running = start_server(str(tmp_path_factory.mktemp("plugin") / "ard.sqlite"), "--warm-up", WORLD, env=plugin_env)
     yield running
     running.stop()
 
@@ -164,11 +165,13 @@ def test_a_design_loop_on_the_plugin_world(plugin_client, installed):
     assert png[:4] == b"\x89PNG"
 
 
-def test_an_unknown_world_is_invalid_argument_and_lists_the_installed_ones(plugin_client):
+def test_an_unknown_world_is_invalid_argument_and_lists_the_installed_ones(plugin_client, plugin_server):
     with pytest.raises(grpc.RpcError) as error:
         plugin_client.create_session(world="no-such-world")
     assert error.value.code() == grpc.StatusCode.INVALID_ARGUMENT
     details = error.value.details()
     assert "no-such-world" in details
     assert WORLD in details and "lavaland" in details and "highway" in details
-    assert plugin_client.healthy()
+    assert plugin_client.wait_until_healthy(timeout=120)
+    log = plugin_server.log()
+    assert f"planner of world {WORLD} ready" in log and "of world highway" not in log
