@@ -14,8 +14,9 @@ resource, not part of the session, so it is neither stored nor compared.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import jax
@@ -25,9 +26,10 @@ from numpy.typing import ArrayLike, NDArray
 from ard_pp import acquire, evidence
 from ard_pp.env import default_world
 from ard_pp.env.base import World
+from ard_pp.errors import InvalidInputError
 from ard_pp.evaluate import DeployReference, Evaluation, evaluate_weights, true_weights_for
 from ard_pp.executors import Executor
-from ard_pp.infer import Posterior, default_settings, infer
+from ard_pp.infer import InferenceSettings, Posterior, SIRSettings, backend_of, default_settings, infer
 from ard_pp.model import ModelConfig
 
 # Stream identifiers for fold_in: each kind of draw has its own key stream.
@@ -51,7 +53,7 @@ def seed_key(seed: int) -> jax.Array:
     return key if seed >> 32 == 0 else jax.random.fold_in(key, seed >> 32)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class DesignConfig:
     """Static settings of a design session.
 
@@ -59,26 +61,97 @@ class DesignConfig:
       world: the world (active features included); the default world when omitted.
       model: the observation model (β, prior box, K normalisers, mode).
       planner: the world's planner settings for every trajectory (None: `world.default_planner`).
-      backend: "sir", "smc", "mcmc" or "rwm".
-      backend_settings: the backend's settings (its defaults when None).
+      inference: the inference backend's settings, whose type picks the backend: `SIRSettings()`
+        (the default), `SMCSettings()`, `NUTSSettings()` or `RWMSettings()` (`ard_pp.infer`).
       acquisition: the acquisition's sizes and estimator.
+
+    `DesignConfig(backend="smc", backend_settings=SMCSettings(...))` (ard-pp <= 0.1) still works,
+    as do reading `config.backend` / `config.backend_settings`, with a DeprecationWarning; the
+    backend's name is `ard_pp.infer.backend_of(config.inference)`.
     """
 
-    world: World = field(default_factory=default_world)
-    model: ModelConfig = field(default_factory=ModelConfig)
-    planner: Any = None
-    backend: str = "sir"
-    backend_settings: Any = None
-    acquisition: acquire.AcquisitionSettings = field(default_factory=acquire.AcquisitionSettings)
+    world: World
+    model: ModelConfig
+    planner: Any
+    inference: InferenceSettings
+    acquisition: acquire.AcquisitionSettings
 
-    def __post_init__(self) -> None:
-        if self.planner is None:
-            object.__setattr__(self, "planner", self.world.default_planner)
-        settings = default_settings(self.backend) if self.backend_settings is None else self.backend_settings
-        expected = type(default_settings(self.backend))
-        if not isinstance(settings, expected):
-            raise ValueError(f"backend {self.backend!r} takes {expected.__name__}, got {type(settings).__name__}")
-        object.__setattr__(self, "backend_settings", settings)
+    def __init__(
+        self,
+        world: World | None = None,
+        model: ModelConfig | None = None,
+        planner: Any = None,
+        inference: InferenceSettings | None = None,
+        acquisition: acquire.AcquisitionSettings | None = None,
+        *,
+        backend: str | None = None,
+        backend_settings: InferenceSettings | None = None,
+    ) -> None:
+        if backend is not None or backend_settings is not None:
+            warnings.warn(
+                "DesignConfig(backend=..., backend_settings=...) is deprecated; pass inference=SIRSettings(...) "
+                "(or SMCSettings, NUTSSettings, RWMSettings): the settings' type picks the backend",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            inference = _deprecated_inference(inference, backend, backend_settings)
+        inference = SIRSettings() if inference is None else inference
+        backend_of(inference)  # a clear error for anything but a backend's settings
+        world = default_world() if world is None else world
+        for name, value in (
+            ("world", world),
+            ("model", ModelConfig() if model is None else model),
+            ("planner", world.default_planner if planner is None else planner),
+            ("inference", inference),
+            ("acquisition", acquire.AcquisitionSettings() if acquisition is None else acquisition),
+        ):
+            object.__setattr__(self, name, value)
+
+    @property
+    def backend(self) -> str:
+        """Deprecated: the backend's name, `ard_pp.infer.backend_of(config.inference)`."""
+        warnings.warn(
+            "DesignConfig.backend is deprecated; use ard_pp.infer.backend_of(config.inference)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return backend_of(self.inference)
+
+    @property
+    def backend_settings(self) -> InferenceSettings:
+        """Deprecated name of `inference`."""
+        warnings.warn(
+            "DesignConfig.backend_settings is deprecated; use DesignConfig.inference", DeprecationWarning, stacklevel=2
+        )
+        return self.inference
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        # A configuration pickled by ard-pp <= 0.1 (the service's snapshots) has backend and
+        # backend_settings instead of inference.
+        if "inference" not in state:
+            state = dict(state)
+            settings = state.pop("backend_settings", None)
+            backend = str(state.pop("backend", "sir"))
+            state["inference"] = default_settings(backend) if settings is None else settings
+        self.__dict__.update(state)
+
+
+def _deprecated_inference(
+    inference: InferenceSettings | None, backend: str | None, backend_settings: InferenceSettings | None
+) -> InferenceSettings:
+    """The inference settings the deprecated `backend=` / `backend_settings=` spelling means."""
+    if inference is not None:
+        raise InvalidInputError(
+            "pass either inference= or the deprecated backend= / backend_settings=, not both", "inference"
+        )
+    if backend_settings is None:
+        return default_settings("sir" if backend is None else backend)
+    if backend is not None and backend != backend_of(backend_settings):
+        expected = type(default_settings(backend)).__name__
+        raise InvalidInputError(
+            f"backend {backend!r} takes {expected}, got {type(backend_settings).__name__}", "backend_settings"
+        )
+    return backend_settings
 
 
 class UpdateRecord(NamedTuple):

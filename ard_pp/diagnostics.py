@@ -3,7 +3,8 @@ and plain-language warnings.
 
 ESS and R-hat are BlackJAX's rank-normalised estimators (Vehtari et al. 2021), which agree with
 ArviZ's; tests check that. Particle sets (SIR, SMC) are not chains: their ESS is Kish's weight ESS
-capped by the number of distinct particles, with the Pareto k̂ of their log weights beside it.
+capped by the number of distinct particles, with the PSIS Pareto k̂ (ArviZ) of their importance
+weights beside it.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import blackjax.diagnostics as bjd
 import jax.numpy as jnp
 import numpy as np
 import pandas as pd
+from arviz_stats.base.array import array_stats  # ArviZ's array functions (arviz >= 1 installs arviz-stats)
 from xarray import DataTree
 
 from ard_pp.infer.posterior import Posterior
@@ -24,8 +26,12 @@ RHAT_LIMIT = 1.01
 MIN_ESS_PER_CHAIN = 100
 KHAT_LIMIT = 0.7
 
-# Info entries with one value per draw go to sample_stats; the rest become attributes.
+# Info entries with one value per draw go to sample_stats, those with one per particle to the
+# group `particles`; the rest become attributes.
 _PER_DRAW = ("acceptance_rate", "diverging", "num_integration_steps")
+# SIR's info: the importance weights of its last reweighting, before it resampled them.
+BEFORE_RESAMPLING = "log_importance_weights_before_resampling"
+_PER_PARTICLE = {BEFORE_RESAMPLING: "log_importance_weight_before_resampling"}  # info name -> variable
 
 # A particle set exported for ArviZ holds this fraction of its ESS in equally weighted draws (see
 # `to_datatree`). ArviZ's ESS estimate of exchangeable draws scatters around their number (sd ~5%,
@@ -62,12 +68,15 @@ def to_datatree(posterior: Posterior, seed: int = 0) -> DataTree:
     `log_reward_weight` (θ = log w) and `reward_weight` (w), dims (chain, draw, feature).
 
     A particle set also gets group `particles` with the raw particles, `log_reward_weight`
-    (particle, feature), and their normalised `log_importance_weight` (particle,). MCMC runs get
+    (particle, feature), and their normalised `log_importance_weight` (particle,); after SIR, also
+    the weights its last reweighting gave before resampling,
+    `log_importance_weight_before_resampling` (particle,). MCMC runs get
     `sample_stats` with what the backend knows per draw (acceptance, divergences). Scalar info
     goes into the attributes.
     """
     attrs: dict[str, object] = {"backend": posterior.backend, "num_observations": posterior.num_observations}
     per_draw: dict[str, np.ndarray] = {}
+    per_particle: dict[str, np.ndarray] = {}
     chain_shape = posterior.log_reward_weights.shape[:2]
     for name, value in posterior.info.items():
         value = np.asarray(value)
@@ -75,6 +84,8 @@ def to_datatree(posterior: Posterior, seed: int = 0) -> DataTree:
             value = value.astype(np.int8)
         if name in _PER_DRAW and value.shape == chain_shape:
             per_draw[name] = value
+        elif name in _PER_PARTICLE and value.size == posterior.num_draws:
+            per_particle[_PER_PARTICLE[name]] = value.reshape(1, -1)
         elif value.size == 1:
             attrs[name] = value.item()
         else:
@@ -87,6 +98,7 @@ def to_datatree(posterior: Posterior, seed: int = 0) -> DataTree:
         groups["particles"] = {
             "log_reward_weight": draws_flat[None].astype(np.float64),
             "log_importance_weight": np.log(probabilities)[None],
+            **per_particle,
         }
         attrs.update(
             resampling_seed=seed,
@@ -148,13 +160,38 @@ def rhat(posterior: Posterior) -> np.ndarray:
     return np.asarray(bjd.rhat(jnp.asarray(posterior.log_reward_weights)))
 
 
-def pareto_khat(posterior: Posterior) -> float:
-    """Pareto k̂ of the log importance weights (NaN when they are uniform)."""
-    log_p = np.asarray(posterior.log_importance_weights).reshape(-1)
-    if not is_weighted(posterior):
+def importance_log_weights(posterior: Posterior) -> np.ndarray:
+    """The importance weights (C·S,) (normalised, log) a particle set's Pareto k̂ is about: its
+    own when weighted; for an SIR set resampled after its last reweighting, the weights that
+    reweighting gave (info `log_importance_weights_before_resampling`); else its uniform ones."""
+    before = posterior.info.get(BEFORE_RESAMPLING)
+    if not is_weighted(posterior) and before is not None and np.size(before) == posterior.num_draws:
+        return np.asarray(before, np.float64).reshape(-1)
+    return np.asarray(posterior.log_importance_weights, np.float64).reshape(-1)
+
+
+def psis_khat(log_weights: np.ndarray) -> float:
+    """The Pareto k̂ of PSIS (Vehtari et al. 2024) of importance weights given as logs (n,), from
+    ArviZ (`psislw`, r_eff = 1): below 0.5 the weights are reliable, above 0.7 not. NaN when no
+    tail can be fitted (equal weights, or fewer than 5 non-zero ones)."""
+    log_weights = np.asarray(log_weights, np.float64).reshape(-1)
+    finite = log_weights[np.isfinite(log_weights)]
+    if finite.size < 5 or np.ptp(finite) <= 1e-12:
         return float("nan")
-    _, khat = bjd.psis_weights(jnp.asarray(log_p))
+    # psislw takes log likelihoods and smooths the ratios exp(−log likelihood).
+    floor = finite.min() - 1e3  # zero weights: far below the rest, never in the fitted tail
+    try:
+        negated = -np.where(np.isfinite(log_weights), log_weights, floor)
+        _, khat = array_stats.psislw(negated, r_eff=1.0)  # type: ignore[no-untyped-call]  # untyped in arviz-stats
+    except ValueError:  # "All tail values are the same"
+        return float("nan")
     return float(khat)
+
+
+def pareto_khat(posterior: Posterior) -> float:
+    """PSIS Pareto k̂ (ArviZ) of a particle set's importance weights (`importance_log_weights`):
+    NaN when they are uniform (an MCMC run, or SMC's equally weighted end)."""
+    return psis_khat(importance_log_weights(posterior))
 
 
 def is_weighted(posterior: Posterior) -> bool:
@@ -208,7 +245,8 @@ def summary(posterior: Posterior, ci_prob: float = 0.9) -> SummaryTable:
     `DataFrame.attrs["interval"]`. MCMC chains get `ess_bulk`, `ess_tail`, `r_hat` and
     `mcse_mean` (the same estimators as ArviZ). Weighted particles (SIR, SMC) get weighted
     moments and quantiles, `particle_ess` (Kish's weight ESS capped by the distinct particles),
-    `mcse_mean` = sd / √particle_ess, `weight_ess`, `unique_particles` and `pareto_k`.
+    `mcse_mean` = sd / √particle_ess, `weight_ess`, `unique_particles` and `pareto_k` (PSIS k̂ of
+    the importance weights, `pareto_khat`: after SIR those of its last reweighting).
     """
     if not 0 < ci_prob < 1:
         raise ValueError(f"ci_prob must be in (0, 1), got {ci_prob}")
@@ -252,10 +290,12 @@ def warnings(posterior: Posterior) -> list[str]:
         before = posterior.info.get("weight_ess_before_resampling")
         if before is not None and float(before) < 0.01 * posterior.num_draws:
             found.append(f"the last update left a weight ESS of {float(before):.0f} before resampling")
-        khat = pareto_khat(posterior)
+        log_weights = importance_log_weights(posterior)
+        finite = log_weights[np.isfinite(log_weights)]
+        khat = psis_khat(log_weights)
         if khat > KHAT_LIMIT:
             found.append(f"Pareto k-hat {khat:.2f} > {KHAT_LIMIT}: importance weights are unreliable")
-        elif np.isnan(khat) and is_weighted(posterior):
+        elif np.isnan(khat) and finite.size > 0 and np.ptp(finite) > 1e-12:
             found.append("Pareto k-hat could not be estimated: the weights' tail is too extreme")
         return found
     if posterior.num_chains > 1:

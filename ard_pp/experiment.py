@@ -118,8 +118,7 @@ def design_config(preset: ExperimentPreset, mode: str, world: World | None = Non
         world=world,
         model=ModelConfig(num_normalisers=preset.num_normalisers, mode=mode),
         planner=preset.planner_config(world),
-        backend="sir",
-        backend_settings=SIRSettings(
+        inference=SIRSettings(
             num_particles=preset.num_sir_particles, rejuvenation_steps=preset.rejuvenation_steps
         ),
         acquisition=AcquisitionSettings(num_candidates=preset.num_candidates, num_particles=preset.num_particles),

@@ -31,7 +31,6 @@ def design_config(spec: SessionSpec, world: World) -> design.DesignConfig:
             num_normalisers=spec.num_normalisers,
             mode=spec.mode,
         ),
-        backend=spec.backend,
-        backend_settings=settings,
+        inference=settings,
         acquisition=AcquisitionSettings(num_candidates=spec.num_candidates, num_particles=spec.num_proposal_particles),
     )

@@ -22,8 +22,7 @@ def config():
         world=HighwayWorld(),
         model=ModelConfig(num_normalisers=300, mode="joint"),
         planner=PAPER,
-        backend="sir",
-        backend_settings=SIRSettings(num_particles=2000, rejuvenation_steps=5),
+        inference=SIRSettings(num_particles=2000, rejuvenation_steps=5),
         acquisition=AcquisitionSettings(num_candidates=8, num_particles=24),
     )
 
@@ -121,7 +120,7 @@ def test_an_update_and_a_proposal_report_their_progress_through_logging(caplog):
     config = design.DesignConfig(
         world=world,
         model=ModelConfig(num_normalisers=40),
-        backend_settings=SIRSettings(num_particles=300, rejuvenation_steps=1),
+        inference=SIRSettings(num_particles=300, rejuvenation_steps=1),
         acquisition=AcquisitionSettings(num_candidates=4, num_particles=8),
     )
     caplog.set_level(logging.INFO, logger="ard_pp")

@@ -103,6 +103,38 @@ def test_particle_sets_report_weight_ess_and_pareto_k():
     np.testing.assert_allclose(table["mean"], p @ draws[0], atol=1e-9)
 
 
+@pytest.mark.parametrize("shape", [0.2, 0.5, 0.9, 1.3])
+def test_pareto_khat_recovers_the_tail_shape_of_the_weights(shape):
+    """Weights 1 + X with X generalised-Pareto of shape k have a tail of shape k: PSIS's k̂ (ArviZ)
+    finds it within its sampling noise (sd ~0.05 with 4000 weights; the fit regularises towards
+    0.5, hence the margin); near-equal weights give a small k̂, equal ones none."""
+    rng = np.random.default_rng(int(shape * 10))
+    draws = rng.normal(size=(1, 4000, 3))
+    log_w = np.log1p((rng.uniform(size=4000) ** -shape - 1) / shape)  # 1 + GPD(k, scale 1)
+    posterior = Posterior(draws, (log_w - np.logaddexp.reduce(log_w))[None], "sir", FEATURES, 1, {})
+    assert diagnostics.pareto_khat(posterior) == pytest.approx(shape, abs=0.2)
+    assert (diagnostics.pareto_khat(posterior) > diagnostics.KHAT_LIMIT) == (shape > 0.7)
+    near_uniform = rng.normal(0.0, 0.01, 4000)
+    assert diagnostics.psis_khat(near_uniform) < 0.3
+    assert np.isnan(diagnostics.psis_khat(np.zeros(4000)))
+
+
+def test_sir_reports_the_pareto_k_of_its_last_reweighting():
+    """SIR resamples after every observation, which leaves equal weights: its k̂ is that of the
+    weights the reweighting gave before resampling (kept in its info and in the export)."""
+    from tests.test_infer import CONFIG, toy_data
+
+    posterior = infer("sir", jax.random.key(0), toy_data("joint"), CONFIG, ("a", "b"), SIRSettings(num_particles=2000))
+    assert not diagnostics.is_weighted(posterior)
+    before = posterior.info["log_importance_weights_before_resampling"]
+    khat = diagnostics.summary(posterior)["pareto_k"].iloc[0]
+    assert np.isfinite(khat) and khat == diagnostics.psis_khat(before)
+    # From the prior, three observations at once: the weights are the likelihood's, a light tail.
+    assert khat < diagnostics.KHAT_LIMIT
+    tree = diagnostics.to_datatree(posterior)
+    np.testing.assert_allclose(tree["particles"]["log_importance_weight_before_resampling"].values, before[0])
+
+
 def test_collapsed_particles_are_flagged():
     draws = np.repeat(np.random.default_rng(3).normal(size=(1, 5, 3)), 200, axis=1)  # 5 distinct of 1000
     posterior = Posterior(draws, np.full((1, 1000), -np.log(1000)), "sir", FEATURES, 1, {})

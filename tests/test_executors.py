@@ -135,8 +135,7 @@ def lavaland_config() -> design.DesignConfig:
         world=LAVA,
         model=ModelConfig(num_normalisers=40, mode="joint"),
         planner=LAVA_PLANNER,
-        backend="sir",
-        backend_settings=SIRSettings(num_particles=300, rejuvenation_steps=1),
+        inference=SIRSettings(num_particles=300, rejuvenation_steps=1),
         acquisition=AcquisitionSettings(num_candidates=4, num_particles=8),
     )
 

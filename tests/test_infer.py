@@ -144,7 +144,7 @@ def test_kernels_by_name_still_work_with_a_deprecation_warning_and_give_the_same
 
 
 def test_sir_building_blocks_vmap_over_seeds_and_equal_the_convenience_function():
-    """sir.init / sir.build_kernel are pure: vmapped over 4 seeds they give, seed by seed, what
+    """sir.algorithm's (init, step) are pure: vmapped over 4 seeds they give, seed by seed, what
     infer("sir", ...) gives for the same keys. Not bit for bit: the vmapped program rounds
     differently, which flips a rare MH accept decision, so almost all particles are equal."""
     from ard_pp.infer import sir
@@ -154,14 +154,18 @@ def test_sir_building_blocks_vmap_over_seeds_and_equal_the_convenience_function(
     settings = SIRSettings(num_particles=2000, rejuvenation_steps=2)
     keys = jax.random.split(jax.random.key(5), 4)
     split = jax.vmap(jax.random.split)(keys)  # what infer does: (init key, update key)
-    states = jax.vmap(lambda key: sir.init(key, settings.num_particles, 2))(split[:, 0])
-    step = jax.jit(jax.vmap(sir.build_kernel(CONFIG, settings), in_axes=(0, 0, None)))
-    states, info = step(split[:, 1], states, data)
+    init, step = sir.algorithm(CONFIG, settings)
+    states = jax.vmap(init, in_axes=(0, None))(split[:, 0], data)
+    assert not states.data_mask.any()  # the prior has seen nothing
+    states, info = jax.jit(jax.vmap(step, in_axes=(0, 0, None)))(split[:, 1], states, data)
     assert states.z.shape == (4, 2000, 2) and info.resampled.shape == (4,)
+    np.testing.assert_array_equal(states.data_mask, np.broadcast_to(data.mask, (4, len(data.mask))))
     for i in range(4):
         one = infer("sir", keys[i], toy_data("joint"), CONFIG, FEATURES, settings)
         seed_state = sir.SIRState(*(field[i] for field in states))
-        theta = sir.to_posterior(seed_state, CONFIG, FEATURES, 3).log_reward_weights
+        posterior = sir.to_posterior(seed_state, CONFIG, FEATURES)
+        assert posterior.num_observations == 3
+        theta = posterior.log_reward_weights
         same = np.all(np.abs(theta - one.log_reward_weights) < 1e-4, axis=-1)
         assert np.mean(same) > 0.98, np.mean(same)
     # Different seeds give different particle sets.

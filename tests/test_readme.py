@@ -59,18 +59,39 @@ def test_the_readme_python_example_runs_small_on_lavaland(tmp_path, monkeypatch,
     check_printed_and_plotted(namespace, printed, tmp_path)
 
 
-def test_the_readme_vmapped_sir_example_runs():
+def readme_block(first_line: str) -> str:
     text = open(os.path.join(ROOT, "README.md")).read()
-    start = text.index("```python\n# SIR on 8 seeds at once") + len("```python\n")
+    start = text.index("```python\n" + first_line) + len("```python\n")
     code = text[start : text.index("```", start)]
     assert len(code.strip().splitlines()) <= 14  # short enough to read at a glance
+    return code
+
+
+def test_the_readme_vmapped_sir_and_smc_examples_run():
+    """The two kernel-API blocks, the SMC one continuing the SIR one: 8 independent posteriors each,
+    and the two backends' posterior means agree within their seeds' Monte-Carlo error."""
+    import numpy as np
+
+    from ard_pp.model import to_log_weights
+
     namespace: dict = {}
-    exec(compile(code, "README.md", "exec"), namespace)  # noqa: S102
-    states, info = namespace["states"], namespace["info"]
+    exec(compile(readme_block("# SIR on 8 seeds at once"), "README.md", "exec"), namespace)  # noqa: S102
+    states, info, model = namespace["states"], namespace["info"], namespace["model"]
     assert states.z.shape == (8, 4000, 4) and info.resampled.shape == (8,)
     # Eight different seeds: eight different particle sets, each a proper weighted set.
     assert len({float(z.sum()) for z in states.z}) == 8
     assert bool((info.acceptance_rate > 0.2).all())
+    assert bool((states.data_mask == 1).all())  # each has seen the one observation
+    sir_means = np.einsum("sn,snf->sf", np.exp(states.log_importance_weights), to_log_weights(states.z, model))
+
+    exec(compile(readme_block("# Adaptive tempered SMC on the same 8 seeds"), "README.md", "exec"), namespace)  # noqa: S102
+    states, info = namespace["states"], namespace["info"]
+    assert bool((states.tempered.tempering_param == 1).all()) and info.tempering_param.shape == (8,)
+    particles = states.tempered.particles.z
+    assert particles.shape == (8, 2000, 4) and len({float(z.sum()) for z in particles}) == 8
+    smc_means = np.einsum("sn,snf->sf", states.tempered.weights, to_log_weights(particles, model))
+    error = np.sqrt(sir_means.var(axis=0, ddof=1) / 8 + smc_means.var(axis=0, ddof=1) / 8)
+    np.testing.assert_array_less(np.abs(sir_means.mean(axis=0) - smc_means.mean(axis=0)), 4 * error)
 
 
 def test_no_tracked_file_refers_to_documents_outside_the_repository():

@@ -35,9 +35,9 @@ def test_moved_particles_carry_their_own_log_likelihood(kernel):
     data = toy_data()
     evaluate = lambda z: log_likelihood(to_log_weights(z, CONFIG), data, CONFIG.beta)  # noqa: E731
     with_likelihood = lambda z: Particle(z, evaluate(z))  # noqa: E731
-    step, init, parameters = kernel.build(with_likelihood)
+    step, init, fit_parameters = kernel.build(with_likelihood)
     z = jax.random.logistic(jax.random.key(0), (256, 2))
-    shared = parameters(z, jnp.full(256, 1 / 256))
+    shared = fit_parameters(z, jnp.full(256, 1 / 256))
     logdensity = lambda particle: 0.5 * particle.log_likelihood - jnp.sum(particle.z**2)  # noqa: E731
 
     def move(key, z0):
@@ -92,7 +92,7 @@ def test_final_moves_leave_equal_weights_and_validation():
 
 
 def test_smc_building_blocks_step_by_step_equal_the_whole_run():
-    """smc.init + smc.build_kernel stepped by hand until λ = 1, then smc.build_final_kernel, give
+    """smc.algorithm's (init, step) stepped by hand until λ = 1, then smc.build_final_kernel, give
     the particles smc.sample gives for the same key (the convenience is only a loop)."""
     from ard_pp.infer import smc
     from ard_pp.infer.common import padded
@@ -101,12 +101,14 @@ def test_smc_building_blocks_step_by_step_equal_the_whole_run():
     settings = SMCSettings(num_particles=500)
     z, weights, info = jax.jit(smc.sample, static_argnums=(2, 3))(jax.random.key(4), data, CONFIG, settings)
     key_init, key_loop, key_final = jax.random.split(jax.random.key(4), 3)
-    state = smc.init(key_init, data, CONFIG, settings)
-    step = jax.jit(smc.build_kernel(data, CONFIG, settings))
+    init, step = smc.algorithm(CONFIG, settings)
+    state = init(key_init, data)
+    step = jax.jit(step)
     while float(state.tempered.tempering_param) < 1.0:
         key_loop, key_step = jax.random.split(key_loop)
-        state, _ = step(key_step, state)
-    state = jax.jit(smc.build_final_kernel(data, CONFIG, settings))(key_final, state)
+        state, step_info = step(key_step, state, data)
+        assert float(step_info.tempering_param) == float(state.tempered.tempering_param)  # per-step info
+    state = jax.jit(smc.build_final_kernel(CONFIG, settings))(key_final, state, data)
     assert int(state.num_steps) == int(info.tempering_steps) > 1
     np.testing.assert_allclose(state.tempered.particles.z, z, atol=1e-4)
     np.testing.assert_allclose(state.tempered.weights, weights, atol=1e-6)

@@ -41,8 +41,7 @@ def config_for(world, planner, backend="sir", mode="joint"):
         world=world,
         model=ModelConfig(num_normalisers=100, mode=mode),
         planner=planner,
-        backend=backend,
-        backend_settings=BACKENDS[backend],
+        inference=BACKENDS[backend],
         acquisition=AcquisitionSettings(num_candidates=6, num_particles=16, num_difficult=50),
     )
 

@@ -1,6 +1,13 @@
 """MCMC backends: BlackJAX NUTS with window adaptation on several chains, run until a target bulk
 ESS (`NUTSSettings`), and the original code's random-walk Metropolis on log weights (docs/model.md:
 proposal variance 3·0.7^(n−1), 200 warm-up, 40,000 draws, one chain) as the baseline.
+
+Both have the kernel API of every backend (key first, pure, no hidden jit; leading axis of states
+and infos: chains): NUTS `nuts_init(rng_key, data, model, settings)` (best-of-candidates starts
+and window adaptation) and `build_nuts_kernel(model, settings)` -> `step(rng_key, state, data)`,
+a block of `num_draws` draws per chain; RWM `rwm_init` and `build_rwm_kernel`, whose step is
+`num_warmup` moves and then `num_draws` kept draws per chain. `nuts_algorithm` / `rwm_algorithm`
+give the pairs as `Algorithm(init, step)`; `run_nuts` / `run_rwm` are the conveniences.
 """
 
 from __future__ import annotations
@@ -8,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import partial
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import blackjax
 import jax
@@ -18,9 +25,27 @@ import scipy.fft
 import scipy.special
 import scipy.stats
 
-from ard_pp.infer.common import check_positive, padded, prior_draws_unconstrained
+from ard_pp.infer.common import Algorithm, check_positive, padded, prior_draws_unconstrained
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import ModelConfig, ObservationData, log_posterior, log_posterior_unconstrained, to_log_weights
+
+__all__ = [
+    "CHAIN_METHODS",
+    "NUTSInfo",
+    "NUTSSettings",
+    "NUTSState",
+    "RWMInfo",
+    "RWMSettings",
+    "RWMState",
+    "build_nuts_kernel",
+    "build_rwm_kernel",
+    "nuts_algorithm",
+    "nuts_init",
+    "run_nuts",
+    "run_rwm",
+    "rwm_algorithm",
+    "rwm_init",
+]
 
 CHAIN_METHODS = ("auto", "vectorized", "sequential")
 
@@ -120,34 +145,50 @@ def _best_starts(
     return candidates.reshape(num_chains, num_candidates, num_features)[jnp.arange(num_chains), best]
 
 
-def _over_chains(settings: NUTSSettings, chain_fn: Callable[..., Any], *args: Any) -> Any:
+def _over_chains[ChainsT](settings: NUTSSettings, chain_fn: Callable[..., ChainsT], *args: object) -> ChainsT:
     """`chain_fn` applied to each chain's slice of `args` (leading axis: chains), vectorised with
     vmap or one chain after another with `lax.map` (see `NUTSSettings.chain_method`)."""
     method = settings.chain_method
     if method == "auto":
         method = "sequential" if jax.default_backend() == "cpu" else "vectorized"
     if method == "vectorized":
-        return jax.vmap(chain_fn)(*args)
-    return jax.lax.map(lambda chain_args: chain_fn(*chain_args), args)
+        vectorised: ChainsT = jax.vmap(chain_fn)(*args)
+        return vectorised
+    sequential: ChainsT = jax.lax.map(lambda chain_args: chain_fn(*chain_args), args)
+    return sequential
 
 
-class _Adapted(NamedTuple):
-    """What window adaptation leaves each chain with (leading axis: chains)."""
+class NUTSState(NamedTuple):
+    """Every chain after window adaptation, where its last draw left it (leading axis: chains).
+
+    Attributes:
+      state: BlackJAX's HMCState of each chain (position z (C, F), ...).
+      step_size: the adapted step sizes (C,).
+      inverse_mass_matrix: the adapted inverse mass matrices (C, F), or (C, F, F) with a dense mass.
+    """
 
     state: blackjax.mcmc.hmc.HMCState
-    step_size: jax.Array  # (C,)
-    inverse_mass_matrix: jax.Array  # (C, F), or (C, F, F) with a dense mass
+    step_size: jax.Array
+    inverse_mass_matrix: jax.Array
 
 
-@partial(jax.jit, static_argnums=(0, 1))
-def _warmup(model: ModelConfig, settings: NUTSSettings, rng_key: jax.Array, data: ObservationData) -> _Adapted:
-    """Window adaptation of every chain from its best-of-candidates start."""
+class NUTSInfo(NamedTuple):
+    """One block of NUTS draws, each (C, num_draws) but `position` (C, num_draws, F), in z."""
+
+    position: jax.Array
+    acceptance_rate: jax.Array
+    is_divergent: jax.Array
+    num_integration_steps: jax.Array
+
+
+def nuts_init(rng_key: jax.Array, data: ObservationData, model: ModelConfig, settings: NUTSSettings) -> NUTSState:
+    """Window adaptation of every chain from its best-of-candidates start (`data` padded)."""
     num_features = data.proxy_features.shape[-1]
     logdensity = lambda z: log_posterior_unconstrained(z, data, model)  # noqa: E731
     key_init, key_chains = jax.random.split(rng_key)
     starts = _best_starts(key_init, logdensity, settings.num_chains, settings.num_init_candidates, num_features)
 
-    def chain(key: jax.Array, start: jax.Array) -> _Adapted:
+    def chain(key: jax.Array, start: jax.Array) -> NUTSState:
         warmup = blackjax.window_adaptation(
             blackjax.nuts,
             logdensity,
@@ -156,43 +197,62 @@ def _warmup(model: ModelConfig, settings: NUTSSettings, rng_key: jax.Array, data
             max_num_doublings=settings.max_num_doublings,
         )
         (state, parameters), _ = warmup.run(key, start, num_steps=settings.num_warmup)
-        return _Adapted(state, parameters["step_size"], parameters["inverse_mass_matrix"])
+        return NUTSState(state, parameters["step_size"], parameters["inverse_mass_matrix"])
 
-    adapted: _Adapted = _over_chains(settings, chain, jax.random.split(key_chains, settings.num_chains), starts)
-    return adapted
+    return _over_chains(settings, chain, jax.random.split(key_chains, settings.num_chains), starts)
+
+
+def build_nuts_kernel(
+    model: ModelConfig, settings: NUTSSettings
+) -> Callable[[jax.Array, NUTSState, ObservationData], tuple[NUTSState, NUTSInfo]]:
+    """`step(rng_key, state, data) -> (NUTSState, NUTSInfo)`: `settings.num_draws` NUTS draws per
+    chain from where `state` left them, with its adapted step sizes and mass matrices."""
+
+    def step(rng_key: jax.Array, adapted: NUTSState, data: ObservationData) -> tuple[NUTSState, NUTSInfo]:
+        logdensity = lambda z: log_posterior_unconstrained(z, data, model)  # noqa: E731
+
+        def chain(key: jax.Array, chain_state: NUTSState) -> tuple[NUTSState, NUTSInfo]:
+            sampler = blackjax.nuts(
+                logdensity,
+                step_size=chain_state.step_size,
+                inverse_mass_matrix=chain_state.inverse_mass_matrix,
+                max_num_doublings=settings.max_num_doublings,
+            )
+
+            def one(state: blackjax.mcmc.hmc.HMCState, key: jax.Array) -> tuple[blackjax.mcmc.hmc.HMCState, NUTSInfo]:
+                state, info = sampler.step(key, state)
+                return state, NUTSInfo(
+                    state.position, info.acceptance_rate, info.is_divergent, info.num_integration_steps
+                )
+
+            state, outputs = jax.lax.scan(one, chain_state.state, jax.random.split(key, settings.num_draws))
+            return chain_state._replace(state=state), outputs
+
+        return _over_chains(settings, chain, jax.random.split(rng_key, settings.num_chains), adapted)
+
+    return step
+
+
+def nuts_algorithm(model: ModelConfig, settings: NUTSSettings) -> Algorithm[NUTSState, NUTSInfo]:
+    """NUTS as an `(init, step)` pair: `init(rng_key, data)` adapts the chains, each
+    `step(rng_key, state, data)` draws a block of `num_draws` per chain."""
+
+    def init_fn(rng_key: jax.Array, data: ObservationData) -> NUTSState:
+        return nuts_init(rng_key, data, model, settings)
+
+    return Algorithm(init_fn, build_nuts_kernel(model, settings))
+
+
+@partial(jax.jit, static_argnums=(0, 1))
+def _warmup(model: ModelConfig, settings: NUTSSettings, rng_key: jax.Array, data: ObservationData) -> NUTSState:
+    return nuts_init(rng_key, data, model, settings)
 
 
 @partial(jax.jit, static_argnums=(0, 1))
 def _draw_block(
-    model: ModelConfig, settings: NUTSSettings, rng_key: jax.Array, data: ObservationData, adapted: _Adapted
-) -> tuple[_Adapted, tuple[jax.Array, ...]]:
-    """`settings.num_draws` NUTS draws per chain from `adapted`.
-
-    Returns:
-      (the chains where they stopped, (z (C, num_draws, F), acceptance, divergent, integration steps,
-      each (C, num_draws))).
-    """
-    logdensity = lambda z: log_posterior_unconstrained(z, data, model)  # noqa: E731
-
-    def chain(key: jax.Array, chain_state: _Adapted) -> tuple[_Adapted, tuple[jax.Array, ...]]:
-        sampler = blackjax.nuts(
-            logdensity,
-            step_size=chain_state.step_size,
-            inverse_mass_matrix=chain_state.inverse_mass_matrix,
-            max_num_doublings=settings.max_num_doublings,
-        )
-
-        def one(state: Any, key: jax.Array) -> tuple[Any, tuple[jax.Array, ...]]:
-            state, info = sampler.step(key, state)
-            return state, (state.position, info.acceptance_rate, info.is_divergent, info.num_integration_steps)
-
-        state, outputs = jax.lax.scan(one, chain_state.state, jax.random.split(key, settings.num_draws))
-        return chain_state._replace(state=state), outputs
-
-    drawn: tuple[_Adapted, tuple[jax.Array, ...]] = _over_chains(
-        settings, chain, jax.random.split(rng_key, settings.num_chains), adapted
-    )
-    return drawn
+    model: ModelConfig, settings: NUTSSettings, rng_key: jax.Array, data: ObservationData, adapted: NUTSState
+) -> tuple[NUTSState, NUTSInfo]:
+    return build_nuts_kernel(model, settings)(rng_key, adapted, data)
 
 
 def _bulk_ess(draws: np.ndarray) -> np.ndarray:
@@ -239,12 +299,15 @@ def _bulk_ess(draws: np.ndarray) -> np.ndarray:
     return np.where(degenerate, 0.0, num_chains * num_samples / tau)
 
 
-def _nuts(model: ModelConfig, settings: NUTSSettings, rng_key: jax.Array, data: ObservationData) -> Any:
+def _nuts(
+    model: ModelConfig, settings: NUTSSettings, rng_key: jax.Array, data: ObservationData
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Warm up, then draw blocks of `num_draws` per chain until the smallest bulk ESS over the
     features reaches `min_ess` or another block would take the chains past `max_draws` each.
 
     The loop runs on the host between two compiled functions of fixed shapes, so a longer run never
-    recompiles. Bulk ESS is rank-based: the same in z as in θ.
+    recompiles. Bulk ESS is rank-based: the same in z as in θ. Returns (z, acceptance, divergent,
+    integration steps, step sizes).
     """
     cap = max(settings.max_draws, settings.num_draws)
     # The stopping rule's fields do not change the compiled code: leave them out of the jit key.
@@ -275,7 +338,7 @@ def run_nuts(
     """NUTS draws (num_chains, S, F) of θ given every observation in `data`: S is a multiple of
     `settings.num_draws`, at most `settings.max_draws` (see `NUTSSettings`)."""
     z, acceptance, divergent, steps, step_size = _nuts(model, settings, rng_key, padded(data))
-    log_weights = np.asarray(to_log_weights(z, model))
+    log_weights = np.asarray(to_log_weights(jnp.asarray(z), model))
     num = log_weights.shape[0] * log_weights.shape[1]
     return Posterior(
         log_reward_weights=log_weights,
@@ -292,28 +355,84 @@ def run_nuts(
     )
 
 
-@partial(jax.jit, static_argnums=(0, 1))
-def _rwm(
-    model: ModelConfig, settings: RWMSettings, rng_key: jax.Array, data: ObservationData, sigma: jax.Array
-) -> tuple[jax.Array, jax.Array]:
+class RWMState(NamedTuple):
+    """Every random-walk chain where it stands (leading axis: chains): BlackJAX's RWState, position
+    θ (C, F) and its log density (C,)."""
+
+    position: jax.Array
+    logdensity: jax.Array
+
+
+class RWMInfo(NamedTuple):
+    """The kept draws of one step: θ (C, num_draws, F) and whether each move was accepted (C, num_draws)."""
+
+    position: jax.Array
+    is_accepted: jax.Array
+
+
+def _rwm_sampler(model: ModelConfig, settings: RWMSettings, data: ObservationData) -> blackjax.SamplingAlgorithm:
+    """The original's random walk on θ given `data`, its step sd √(variance · decay^(n−1)) for the
+    n unmasked observations (per feature)."""
     num_features = data.proxy_features.shape[-1]
     logdensity = lambda theta: log_posterior(theta, data, model)  # noqa: E731
+    # One sd per possible n, computed in double precision as the host does (exact float32 values).
+    variances = [settings.proposal_variance * settings.proposal_decay**i for i in range(data.mask.shape[0])]
+    num_observations = jnp.sum(data.mask > 0).astype(jnp.int32)
+    sigma = jnp.sqrt(jnp.asarray(variances, jnp.float32))[jnp.maximum(num_observations - 1, 0)]
+    return blackjax.additive_step_random_walk.normal_random_walk(logdensity, sigma * jnp.ones(num_features))
+
+
+def rwm_init(rng_key: jax.Array, data: ObservationData, model: ModelConfig, settings: RWMSettings) -> RWMState:
+    """Each chain at a prior draw of θ (`data` padded)."""
+    num_features = data.proxy_features.shape[-1]
+    starts = to_log_weights(prior_draws_unconstrained(rng_key, settings.num_chains, num_features), model)
+    state = jax.vmap(_rwm_sampler(model, settings, data).init)(starts)
+    return RWMState(state.position, state.logdensity)
+
+
+def build_rwm_kernel(
+    model: ModelConfig, settings: RWMSettings
+) -> Callable[[jax.Array, RWMState, ObservationData], tuple[RWMState, RWMInfo]]:
+    """`step(rng_key, state, data) -> (RWMState, RWMInfo)`: per chain `num_warmup` moves, then
+    `num_draws` kept ones (the original's run)."""
+
+    def step(rng_key: jax.Array, state: RWMState, data: ObservationData) -> tuple[RWMState, RWMInfo]:
+        sampler = _rwm_sampler(model, settings, data)
+
+        def chain(key: jax.Array, start: RWMState) -> tuple[RWMState, RWMInfo]:
+            def one(
+                state: blackjax.mcmc.random_walk.RWState, key: jax.Array
+            ) -> tuple[blackjax.mcmc.random_walk.RWState, tuple[jax.Array, jax.Array]]:
+                state, info = sampler.step(key, state)
+                return state, (state.position, info.is_accepted)
+
+            initial = blackjax.mcmc.random_walk.RWState(start.position, start.logdensity)
+            last, (positions, accepted) = jax.lax.scan(
+                one, initial, jax.random.split(key, settings.num_warmup + settings.num_draws)
+            )
+            kept = RWMInfo(positions[settings.num_warmup :], accepted[settings.num_warmup :])
+            return RWMState(last.position, last.logdensity), kept
+
+        moved: tuple[RWMState, RWMInfo] = jax.vmap(chain)(jax.random.split(rng_key, settings.num_chains), state)
+        return moved
+
+    return step
+
+
+def rwm_algorithm(model: ModelConfig, settings: RWMSettings) -> Algorithm[RWMState, RWMInfo]:
+    """The original's random-walk Metropolis as an `(init, step)` pair (see `build_rwm_kernel`)."""
+
+    def init_fn(rng_key: jax.Array, data: ObservationData) -> RWMState:
+        return rwm_init(rng_key, data, model, settings)
+
+    return Algorithm(init_fn, build_rwm_kernel(model, settings))
+
+
+@partial(jax.jit, static_argnums=(0, 1))
+def _rwm(model: ModelConfig, settings: RWMSettings, rng_key: jax.Array, data: ObservationData) -> RWMInfo:
     key_init, key_chains = jax.random.split(rng_key)
-    starts = to_log_weights(prior_draws_unconstrained(key_init, settings.num_chains, num_features), model)
-    sampler = blackjax.additive_step_random_walk.normal_random_walk(logdensity, sigma * jnp.ones(num_features))
-
-    def chain(key: jax.Array, start: jax.Array) -> tuple[jax.Array, jax.Array]:
-        def one(state: Any, key: jax.Array) -> tuple[Any, tuple[jax.Array, jax.Array]]:
-            state, info = sampler.step(key, state)
-            return state, (state.position, info.is_accepted)
-
-        _, (positions, accepted) = jax.lax.scan(
-            one, sampler.init(start), jax.random.split(key, settings.num_warmup + settings.num_draws)
-        )
-        return positions[settings.num_warmup :], accepted[settings.num_warmup :]
-
-    drawn: tuple[jax.Array, jax.Array] = jax.vmap(chain)(jax.random.split(key_chains, settings.num_chains), starts)
-    return drawn
+    _, info = build_rwm_kernel(model, settings)(key_chains, rwm_init(key_init, data, model, settings), data)
+    return info
 
 
 def run_rwm(
@@ -327,8 +446,8 @@ def run_rwm(
     """The original's random-walk Metropolis given every observation in `data`."""
     num_observations = data.proxy_features.shape[0]
     variance = settings.proposal_variance * settings.proposal_decay ** (num_observations - 1)
-    positions, accepted = _rwm(model, settings, rng_key, padded(data), jnp.sqrt(variance))
-    positions = np.asarray(positions)
+    info = _rwm(model, settings, rng_key, padded(data))
+    positions = np.asarray(info.position)
     num = positions.shape[0] * positions.shape[1]
     return Posterior(
         log_reward_weights=positions,
@@ -336,5 +455,5 @@ def run_rwm(
         backend="mcmc-rwm",
         features=features,
         num_observations=num_observations,
-        info={"acceptance_rate": np.asarray(accepted).mean(axis=1), "proposal_variance": np.asarray(variance)},
+        info={"acceptance_rate": np.asarray(info.is_accepted).mean(axis=1), "proposal_variance": np.asarray(variance)},
     )

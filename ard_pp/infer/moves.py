@@ -1,10 +1,11 @@
 """MCMC moves for the particle backends (SMC's inner kernel, SIR's rejuvenation), as values.
 
 A move kernel is a small frozen dataclass holding its own settings (`RandomWalk`,
-`StudentTIMH`, `HistogramIMH`, `HMC`); `kernel.build(with_likelihood)` returns BlackJAX's
-(step_fn, init_fn, parameters_fn) triple, where `parameters_fn(z (N, F), weights (N,))` fits the
-shared parameters (step sizes, proposals) to the particles at every step. Pass your own kernel
-with the same `build` to `SMCSettings(kernel=...)` or `SIRSettings(rejuvenation=...)`.
+`StudentTIMH`, `HistogramIMH`, `HMC`); its class-level facts (`name`, `moves_particles`) are
+`ClassVar`s, not settings. `kernel.build(with_likelihood)` returns a `MoveParts(step, init,
+fit_parameters)`: BlackJAX's move step and init, and `fit_parameters(z (N, F), weights (N,))`,
+which fits the shared parameters (step sizes, proposals) to the particles at every step. Pass your
+own kernel with the same `build` to `SMCSettings(kernel=...)` or `SIRSettings(rejuvenation=...)`.
 
 Every kernel but HMC moves `Particle`s, which carry their log likelihood so that only proposals
 evaluate it; HMC needs gradients and moves plain z.
@@ -17,12 +18,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple, Protocol
+from typing import ClassVar, NamedTuple, Protocol
 
 import blackjax
 import jax
 import jax.numpy as jnp
 import numpy as np
+from blackjax.types import ArrayTree
 
 
 class Particle(NamedTuple):
@@ -77,50 +79,88 @@ def histogram_log_density(z: jax.Array, log_bin_probabilities: jax.Array) -> jax
     return jnp.sum(np.log(num_bins) + chosen + jax.nn.log_sigmoid(z) + jax.nn.log_sigmoid(-z))
 
 
-def histogram_imh(num_bins: int, floor: float, with_likelihood: WithLikelihood) -> KernelParts:
+def histogram_imh(num_bins: int, floor: float, with_likelihood: WithLikelihood) -> MoveParts:
     """Independent MH moves from Π_f h_f, h_f a histogram of feature f's particles on the prior box,
-    on `Particle`s: (step(key, state, logdensity_fn, log_bin_probabilities), init, parameters(z, w))."""
+    on `Particle`s: step(key, state, logdensity_fn, log_bin_probabilities), with
+    fit_parameters(z, w) -> {"log_bin_probabilities": (F, num_bins)}."""
     imh_kernel = blackjax.irmh.build_kernel()
 
-    def step(rng_key: jax.Array, state: Any, logdensity_fn: LogDensity, log_bin_probabilities: jax.Array) -> Any:
+    def step(
+        rng_key: jax.Array, state: MoveState, logdensity_fn: LogDensity, log_bin_probabilities: jax.Array
+    ) -> tuple[MoveState, MoveInfo]:
         def propose(key: jax.Array) -> Particle:
             return with_likelihood(histogram_sample(key, log_bin_probabilities))
 
-        def proposal_logdensity(from_state: Any, to_state: Any) -> jax.Array:
+        def proposal_logdensity(from_state: ParticleState, to_state: ParticleState) -> jax.Array:
             return histogram_log_density(to_state.position.z, log_bin_probabilities)
 
-        return imh_kernel(rng_key, state, logdensity_fn, propose, proposal_logdensity)
+        moved: tuple[MoveState, MoveInfo] = imh_kernel(rng_key, state, logdensity_fn, propose, proposal_logdensity)
+        return moved
 
-    def parameters(z: jax.Array, weights: jax.Array) -> dict[str, Any]:
-        log_bin_probabilities = histogram_fit(z, weights, num_bins, floor)
-        return {"log_bin_probabilities": log_bin_probabilities}
+    def fit_parameters(z: jax.Array, weights: jax.Array) -> dict[str, jax.Array]:
+        return {"log_bin_probabilities": histogram_fit(z, weights, num_bins, floor)}
 
-    return step, blackjax.irmh.init, parameters
+    return MoveParts(step, blackjax.irmh.init, fit_parameters)
 
 
 # --- Kernels as values -----------------------------------------------------------------------------
 
 WithLikelihood = Callable[[jax.Array], Particle]
-LogDensity = Callable[[Any], jax.Array]
-# (step_fn(key, state, logdensity_fn, **parameters), init_fn(position, logdensity_fn), parameters_fn)
-KernelParts = tuple[Callable[..., Any], Callable[..., Any], Callable[[jax.Array, jax.Array], dict[str, Any]]]
+# A log density of a move's position: a `Particle` or a plain z (F,), as the kernel moves.
+LogDensity = Callable[..., jax.Array]
+
+
+class MoveState(Protocol):
+    """A BlackJAX MCMC state as the backends read it (RWState, HMCState, ...)."""
+
+    @property
+    def position(self) -> ArrayTree: ...
+
+
+class ParticleState(Protocol):
+    """The state of a kernel that moves `Particle`s (what proposal densities read)."""
+
+    @property
+    def position(self) -> Particle: ...
+
+
+class MoveInfo(Protocol):
+    """A BlackJAX MCMC step's info as the backends read it."""
+
+    @property
+    def acceptance_rate(self) -> jax.Array: ...
+
+
+class MoveParts(NamedTuple):
+    """What a move kernel builds for the particle backends (BlackJAX's `mcmc_step_fn`,
+    `mcmc_init_fn` and the parameters they share).
+
+    Attributes:
+      step: `step(rng_key, state, logdensity_fn, **parameters) -> (state, info)`, one move.
+      init: `init(position, logdensity_fn) -> state`.
+      fit_parameters: `fit_parameters(z (N, F), weights (N,)) -> parameters`: the keyword
+        arguments of `step` (step sizes, proposals) fitted to the weighted particles.
+    """
+
+    step: Callable[..., tuple[MoveState, MoveInfo]]
+    init: Callable[[ArrayTree, LogDensity], MoveState]
+    fit_parameters: Callable[[jax.Array, jax.Array], dict[str, jax.Array]]
 
 
 class MoveKernel(Protocol):
-    """What the particle backends need of a move kernel."""
+    """What the particle backends need of a move kernel.
 
-    @property
-    def name(self) -> str:
-        """A short name for reports (the backend's name is "smc-<name>")."""
-        ...
+    Attributes:
+      name: a short name for reports (the backend's name is "smc-<name>").
+      moves_particles: True: moves `Particle`s built with `with_likelihood`; False: moves plain
+        z (F,) (HMC).
+    """
 
-    @property
-    def moves_particles(self) -> bool:
-        """True: moves `Particle`s built with `with_likelihood`; False: moves plain z (HMC)."""
-        ...
+    name: ClassVar[str]
+    moves_particles: ClassVar[bool]
 
-    def build(self, with_likelihood: WithLikelihood) -> KernelParts:
-        """(step_fn, init_fn, parameters_fn) for BlackJAX's SMC."""
+    def build(self, with_likelihood: WithLikelihood) -> MoveParts:
+        """The move's `MoveParts(step, init, fit_parameters)`."""
         ...
 
 
@@ -138,19 +178,22 @@ def random_walk_scale(z: jax.Array, probabilities: jax.Array | None = None) -> j
 class RandomWalk:
     """Random-walk Metropolis with a Gaussian step 2.38/√F times the particles' sd per feature."""
 
-    name: str = "rmh"
-    moves_particles: bool = True
+    name: ClassVar[str] = "rmh"
+    moves_particles: ClassVar[bool] = True
 
-    def build(self, with_likelihood: WithLikelihood) -> KernelParts:
+    def build(self, with_likelihood: WithLikelihood) -> MoveParts:
         rmh_kernel = blackjax.rmh.build_kernel()
 
-        def step(rng_key: jax.Array, state: Any, logdensity_fn: LogDensity, sigma: jax.Array) -> Any:
+        def step(
+            rng_key: jax.Array, state: MoveState, logdensity_fn: LogDensity, sigma: jax.Array
+        ) -> tuple[MoveState, MoveInfo]:
             def generate(key: jax.Array, particle: Particle) -> Particle:
                 return with_likelihood(particle.z + sigma * jax.random.normal(key, sigma.shape))
 
-            return rmh_kernel(rng_key, state, logdensity_fn, generate)  # symmetric proposal
+            moved: tuple[MoveState, MoveInfo] = rmh_kernel(rng_key, state, logdensity_fn, generate)  # symmetric
+            return moved
 
-        return step, blackjax.rmh.init, lambda z, w: {"sigma": random_walk_scale(z, w)}
+        return MoveParts(step, blackjax.rmh.init, lambda z, w: {"sigma": random_walk_scale(z, w)})
 
 
 @dataclass(frozen=True)
@@ -160,15 +203,15 @@ class StudentTIMH:
 
     scale: float = 1.3
     dof: float = 5.0
-    name: str = "imh"
-    moves_particles: bool = True
+    name: ClassVar[str] = "imh"
+    moves_particles: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         for field, value in (("scale", self.scale), ("dof", self.dof)):
             if not value > 0:
                 raise ValueError(f"StudentTIMH.{field} must be positive, got {value}")
 
-    def build(self, with_likelihood: WithLikelihood) -> KernelParts:
+    def build(self, with_likelihood: WithLikelihood) -> MoveParts:
         imh_kernel = blackjax.irmh.build_kernel()
         dof = self.dof
 
@@ -177,25 +220,28 @@ class StudentTIMH:
             scaled = jax.scipy.linalg.solve_triangular(chol, z - mean, lower=True)
             return -0.5 * (dof + z.shape[-1]) * jnp.log1p(jnp.sum(scaled**2) / dof)
 
-        def step(rng_key: jax.Array, state: Any, logdensity_fn: LogDensity, mean: jax.Array, chol: jax.Array) -> Any:
+        def step(
+            rng_key: jax.Array, state: MoveState, logdensity_fn: LogDensity, mean: jax.Array, chol: jax.Array
+        ) -> tuple[MoveState, MoveInfo]:
             def propose(key: jax.Array) -> Particle:
                 key_normal, key_chi2 = jax.random.split(key)
                 normal = jax.random.normal(key_normal, mean.shape)
                 mixing = jax.random.gamma(key_chi2, dof / 2.0) / (dof / 2.0)
                 return with_likelihood(mean + chol @ normal / jnp.sqrt(mixing))
 
-            def proposal_logdensity(from_state: Any, to_state: Any) -> jax.Array:
+            def proposal_logdensity(from_state: ParticleState, to_state: ParticleState) -> jax.Array:
                 return log_density(to_state.position.z, mean, chol)
 
-            return imh_kernel(rng_key, state, logdensity_fn, propose, proposal_logdensity)
+            moved: tuple[MoveState, MoveInfo] = imh_kernel(rng_key, state, logdensity_fn, propose, proposal_logdensity)
+            return moved
 
-        def parameters(z: jax.Array, weights: jax.Array) -> dict[str, Any]:
+        def fit_parameters(z: jax.Array, weights: jax.Array) -> dict[str, jax.Array]:
             mean = weights @ z
             centred = z - mean
             covariance = (weights[:, None] * centred).T @ centred + 1e-6 * jnp.eye(z.shape[1])
             return {"mean": mean, "chol": self.scale * jnp.linalg.cholesky(covariance)}
 
-        return step, blackjax.irmh.init, parameters
+        return MoveParts(step, blackjax.irmh.init, fit_parameters)
 
 
 @dataclass(frozen=True)
@@ -207,13 +253,13 @@ class HistogramIMH:
 
     num_bins: int = 30
     floor: float = 0.05
-    name: str = "imh-histogram"
-    moves_particles: bool = True
+    name: ClassVar[str] = "imh-histogram"
+    moves_particles: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         check_histogram_settings(self.num_bins, self.floor)
 
-    def build(self, with_likelihood: WithLikelihood) -> KernelParts:
+    def build(self, with_likelihood: WithLikelihood) -> MoveParts:
         return histogram_imh(self.num_bins, self.floor, with_likelihood)
 
 
@@ -225,8 +271,8 @@ class HMC:
 
     step_size: float = 0.3
     num_integration_steps: int = 8
-    name: str = "hmc"
-    moves_particles: bool = False
+    name: ClassVar[str] = "hmc"
+    moves_particles: ClassVar[bool] = False
 
     def __post_init__(self) -> None:
         if not self.step_size > 0 or not self.num_integration_steps > 0:
@@ -235,42 +281,74 @@ class HMC:
                 f"{self.num_integration_steps}"
             )
 
-    def build(self, with_likelihood: WithLikelihood) -> KernelParts:
+    def build(self, with_likelihood: WithLikelihood) -> MoveParts:
         hmc_kernel = blackjax.hmc.build_kernel()
         num_steps = self.num_integration_steps
 
         def step(
             rng_key: jax.Array,
-            state: Any,
+            state: MoveState,
             logdensity_fn: LogDensity,
             step_size: jax.Array,
             inverse_mass_matrix: jax.Array,
-        ) -> Any:
-            return hmc_kernel(rng_key, state, logdensity_fn, step_size, inverse_mass_matrix, num_steps)
+        ) -> tuple[MoveState, MoveInfo]:
+            moved: tuple[MoveState, MoveInfo] = hmc_kernel(
+                rng_key, state, logdensity_fn, step_size, inverse_mass_matrix, num_steps
+            )
+            return moved
 
-        def parameters(z: jax.Array, weights: jax.Array) -> dict[str, Any]:
+        def fit_parameters(z: jax.Array, weights: jax.Array) -> dict[str, jax.Array]:
             mean = weights @ z
             variance = jnp.maximum(weights @ (z - mean) ** 2, 1e-6)
             return {"step_size": jnp.asarray(self.step_size), "inverse_mass_matrix": variance}
 
-        return step, blackjax.hmc.init, parameters
+        return MoveParts(step, blackjax.hmc.init, fit_parameters)
 
 
-KERNELS: dict[str, type] = {"rmh": RandomWalk, "imh": StudentTIMH, "imh-histogram": HistogramIMH, "hmc": HMC}
+KERNELS: dict[str, Callable[..., MoveKernel]] = {
+    "rmh": RandomWalk,
+    "imh": StudentTIMH,
+    "imh-histogram": HistogramIMH,
+    "hmc": HMC,
+}
 
 
-def kernel_from_name(name: str, **settings: Any) -> MoveKernel:
+def kernel_from_name(name: str, **settings: float | int) -> MoveKernel:
     """A move kernel from its name ("rmh", "imh", "imh-histogram", "hmc") and its own settings."""
     if name not in KERNELS:
         raise ValueError(f"unknown move kernel {name!r}; known: {', '.join(map(repr, KERNELS))}")
-    kernel: MoveKernel = KERNELS[name](**settings)
-    return kernel
+    return KERNELS[name](**settings)
 
 
 def check_kernel(kernel: object, field: str) -> None:
     """A clear error when `kernel` is not a move kernel."""
-    if not callable(getattr(kernel, "build", None)) or not hasattr(kernel, "moves_particles"):
+    if not callable(getattr(kernel, "build", None)) or not isinstance(getattr(kernel, "moves_particles", None), bool):
         raise ValueError(
             f"{field} must be a move kernel (RandomWalk(), StudentTIMH(), HistogramIMH(), HMC() or one with "
-            f"build(with_likelihood) and moves_particles), got {kernel!r}"
+            f"build(with_likelihood) and a class-level moves_particles), got {kernel!r}"
         )
+
+
+__all__ = [
+    "HMC",
+    "KERNELS",
+    "HistogramIMH",
+    "LogDensity",
+    "MoveInfo",
+    "MoveKernel",
+    "MoveParts",
+    "MoveState",
+    "Particle",
+    "ParticleState",
+    "RandomWalk",
+    "StudentTIMH",
+    "WithLikelihood",
+    "check_histogram_settings",
+    "check_kernel",
+    "histogram_fit",
+    "histogram_imh",
+    "histogram_log_density",
+    "histogram_sample",
+    "kernel_from_name",
+    "random_walk_scale",
+]

@@ -5,10 +5,13 @@ are resampled (BlackJAX systematic resampling) and optionally rejuvenated with M
 full posterior so far (any move kernel of `ard_pp.infer.moves`; by default independent MH from
 per-feature histograms of the particles, as SMC's default kernel).
 
-Building blocks, BlackJAX-style: `init(key, num_particles, num_features)` -> `SIRState`, and
-`build_kernel(model, settings)` -> `step(key, state, data, new_mask)` -> `(SIRState, SIRInfo)`;
-pure, key first, no hidden jit, so `jax.vmap` over seeds works. `run_sir` is the convenience
-that jits a step and returns a `Posterior`.
+Building blocks, BlackJAX-style (key first, pure, no hidden jit, so `jax.vmap` over seeds works):
+`init(rng_key, data, settings)` -> `SIRState`, and `build_kernel(model, settings)` ->
+`step(rng_key, state, data)` -> `(SIRState, SIRInfo)`. The state carries the mask of the
+observations its particles have seen (as BlackJAX's `partial_posteriors_path` does), so a step
+conditions on exactly the rows of `data` that are new to it. `algorithm(model, settings)` gives
+the pair as an `Algorithm(init, step)`; `run_sir` is the convenience that jits a step and returns
+a `Posterior`.
 """
 
 from __future__ import annotations
@@ -17,15 +20,15 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from blackjax.smc.resampling import systematic
 
-from ard_pp.infer.common import check_positive, padded, prior_draws_unconstrained
-from ard_pp.infer.moves import HistogramIMH, MoveKernel, Particle, check_kernel, kernel_from_name
+from ard_pp.infer.common import Algorithm, check_positive, padded, prior_draws_unconstrained
+from ard_pp.infer.moves import HistogramIMH, MoveKernel, MoveState, Particle, check_kernel, kernel_from_name
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import (
     ModelConfig,
@@ -38,6 +41,17 @@ from ard_pp.model import (
     to_unconstrained,
 )
 
+__all__ = [
+    "SIRInfo",
+    "SIRSettings",
+    "SIRState",
+    "algorithm",
+    "build_kernel",
+    "init",
+    "run_sir",
+    "to_posterior",
+]
+
 
 @dataclass(frozen=True)
 class SIRSettings:
@@ -49,6 +63,9 @@ class SIRSettings:
     rejuvenation: the move kernel, a value with its own settings (`ard_pp.infer.moves`):
       `HistogramIMH()` (default: independent MH from per-feature histograms of the resampled
       particles), `RandomWalk()`, `StudentTIMH()`, `HMC()` or your own.
+    batch_size: particles reweighted and moved per vectorised block (0: all at once). Blocks of
+      128 keep each likelihood evaluation's (particles × observations × K) intermediates in cache
+      (see `SMCSettings.batch_size`).
 
     `rejuvenation_kernel="rmh" | "imh-histogram"` (ard-pp <= 0.1) still works with a
     DeprecationWarning.
@@ -59,6 +76,7 @@ class SIRSettings:
     rejuvenation_steps: int = 0
     rejuvenation: MoveKernel = HistogramIMH()
     rejuvenation_kernel: str | None = None  # deprecated: use `rejuvenation`
+    batch_size: int = 128
 
     def __post_init__(self) -> None:
         check_positive("num_particles", self.num_particles)
@@ -66,6 +84,8 @@ class SIRSettings:
             raise ValueError(f"resample_threshold must be in [0, 1], got {self.resample_threshold}")
         if self.rejuvenation_steps < 0:
             raise ValueError(f"rejuvenation_steps must be >= 0, got {self.rejuvenation_steps}")
+        if self.batch_size < 0:
+            raise ValueError(f"batch_size must be >= 0 (0: all at once), got {self.batch_size}")
         if self.rejuvenation_kernel is not None:
             if self.rejuvenation_kernel not in ("imh-histogram", "rmh"):
                 raise ValueError(
@@ -89,54 +109,66 @@ class SIRState(NamedTuple):
       z: particles in unconstrained space (N, F); θ = low + (high − low)σ(z).
       log_importance_weights: normalised log importance weights (N,).
       log_evidence: log p(observations so far) estimated by the reweighting ().
+      data_mask: which rows of the data the particles are conditioned on (N_obs,), 1 or 0, the
+        length of the (padded) data the state is stepped with.
     """
 
     z: jax.Array
     log_importance_weights: jax.Array
     log_evidence: jax.Array
+    data_mask: jax.Array
 
 
 class SIRInfo(NamedTuple):
-    """What one step did: log evidence increment, weight ESS before resampling, whether it
-    resampled, the rejuvenation moves' mean acceptance rate (all ())."""
+    """What one step did.
+
+    Attributes:
+      log_evidence_increment: log p(new observations | earlier ones) ().
+      weight_ess_before_resampling: Kish's ESS of the reweighted particles ().
+      resampled: whether the step resampled ().
+      acceptance_rate: the rejuvenation moves' mean acceptance rate (); 0 without moves.
+      log_importance_weights_before_resampling: the reweighted particles' normalised log weights
+        (N,), the importance weights whose Pareto k̂ the diagnostics report.
+    """
 
     log_evidence_increment: jax.Array
     weight_ess_before_resampling: jax.Array
     resampled: jax.Array
     acceptance_rate: jax.Array
+    log_importance_weights_before_resampling: jax.Array
 
 
-BLOCK = 128
-
-
-def init(rng_key: jax.Array, num_particles: int, num_features: int) -> SIRState:
-    """Equally weighted particles (N, F) from the box prior."""
+def init(rng_key: jax.Array, data: ObservationData, settings: SIRSettings) -> SIRState:
+    """`settings.num_particles` equally weighted particles (N, F) from the box prior, conditioned
+    on none of the rows of `data` (which gives F and the mask's length N_obs)."""
+    num_particles, num_features = settings.num_particles, data.proxy_features.shape[-1]
     z = prior_draws_unconstrained(rng_key, num_particles, num_features)
-    return SIRState(z, jnp.full(num_particles, -jnp.log(num_particles)), jnp.zeros(()))
+    log_p = jnp.full(num_particles, -jnp.log(num_particles))
+    return SIRState(z, log_p, jnp.zeros(()), jnp.zeros_like(data.mask))
 
 
-def build_kernel(model: ModelConfig, settings: SIRSettings) -> Callable[..., tuple[SIRState, SIRInfo]]:
-    """`step(rng_key, state, data, new_mask=None) -> (SIRState, SIRInfo)`: condition the particles
-    on the observations of `data` marked new, resample (BlackJAX systematic) when the weight ESS
-    falls below the threshold, then rejuvenate on the full posterior of `data`.
+def build_kernel(
+    model: ModelConfig, settings: SIRSettings
+) -> Callable[[jax.Array, SIRState, ObservationData], tuple[SIRState, SIRInfo]]:
+    """`step(rng_key, state, data) -> (SIRState, SIRInfo)`: condition the particles on the rows of
+    `data` they have not seen (`data.mask` and not `state.data_mask`), resample (BlackJAX
+    systematic) when the weight ESS falls below the threshold, then rejuvenate on the full
+    posterior of `data`. The new state has seen every unmasked row of `data`.
 
-    `data`: every observation so far (N_obs rows, padded rows masked); `new_mask` (N_obs,) marks
-    the rows this step adds (default: every unmasked row, i.e. the particles have seen none).
-    Pure, key first, no jit: vmap over seeds or jit an outer loop as you like."""
+    `data`: every observation so far, padded (`ard_pp.infer.common.padded`) to the length of the
+    state's mask. Pure, key first, no jit: vmap over seeds or jit an outer loop as you like."""
+    map_blocks = _block_map(settings.batch_size)
 
-    def step(
-        rng_key: jax.Array, state: SIRState, data: ObservationData, new_mask: jax.Array | None = None
-    ) -> tuple[SIRState, SIRInfo]:
-        new_mask = data.mask if new_mask is None else new_mask
+    def step(rng_key: jax.Array, state: SIRState, data: ObservationData) -> tuple[SIRState, SIRInfo]:
+        new_mask = data.mask * (1 - state.data_mask)
         num = state.z.shape[0]
 
         def incremental(position: jax.Array) -> jax.Array:
             per_observation = observation_log_likelihoods(to_log_weights(position, model), data, model.beta)
             return jnp.sum(new_mask * per_observation)
 
-        # Particles in blocks of BLOCK: each block's likelihood intermediates stay in cache (see SMCSettings).
         log_p = state.log_importance_weights
-        log_p_new = log_p + jax.lax.map(incremental, state.z, batch_size=BLOCK)
+        log_p_new = log_p + map_blocks(incremental, state.z)
         log_evidence_increment = jax.nn.logsumexp(log_p_new) - jax.nn.logsumexp(log_p)
         log_p_new = log_p_new - jax.nn.logsumexp(log_p_new)
         weight_ess = 1.0 / jnp.sum(jnp.exp(2 * log_p_new))
@@ -145,7 +177,7 @@ def build_kernel(model: ModelConfig, settings: SIRSettings) -> Callable[..., tup
         do_resample = weight_ess < settings.resample_threshold * num + 1e-6
         index = systematic(key_resample, jnp.exp(log_p_new), num)
         z = jnp.where(do_resample, state.z[index], state.z)
-        log_p_new = jnp.where(do_resample, jnp.full(num, -jnp.log(num)), log_p_new)
+        log_p_kept = jnp.where(do_resample, jnp.full(num, -jnp.log(num)), log_p_new)
 
         acceptance = jnp.zeros(())
         if settings.rejuvenation_steps:
@@ -153,14 +185,36 @@ def build_kernel(model: ModelConfig, settings: SIRSettings) -> Callable[..., tup
             # correct for where its particles are, which the moves would change.
             z, acceptance = jax.lax.cond(
                 do_resample,
-                lambda z: _rejuvenate(model, settings, key_move, z, jnp.exp(log_p_new), data),
+                lambda z: _rejuvenate(model, settings, key_move, z, jnp.exp(log_p_kept), data),
                 lambda z: (z, jnp.zeros(())),
                 z,
             )
-        new_state = SIRState(z, log_p_new, state.log_evidence + log_evidence_increment)
-        return new_state, SIRInfo(log_evidence_increment, weight_ess, do_resample, acceptance)
+        new_state = SIRState(z, log_p_kept, state.log_evidence + log_evidence_increment, data.mask)
+        return new_state, SIRInfo(log_evidence_increment, weight_ess, do_resample, acceptance, log_p_new)
 
     return step
+
+
+def algorithm(model: ModelConfig, settings: SIRSettings) -> Algorithm[SIRState, SIRInfo]:
+    """SIR as an `(init, step)` pair: `init(rng_key, data)` and `step(rng_key, state, data)`."""
+
+    def init_fn(rng_key: jax.Array, data: ObservationData) -> SIRState:
+        return init(rng_key, data, settings)
+
+    return Algorithm(init_fn, build_kernel(model, settings))
+
+
+def _block_map(batch_size: int) -> Callable[[Callable[[jax.Array], jax.Array], jax.Array], jax.Array]:
+    """`map(fn, z (N, F)) -> (N, ...)`: `fn` over the particles in blocks of `batch_size` (0: all at once)."""
+
+    def map_blocks(fn: Callable[[jax.Array], jax.Array], z: jax.Array) -> jax.Array:
+        if batch_size:
+            mapped: jax.Array = jax.lax.map(fn, z, batch_size=batch_size)
+            return mapped
+        vmapped: jax.Array = jax.vmap(fn)(z)
+        return vmapped
+
+    return map_blocks
 
 
 def _rejuvenate(
@@ -181,69 +235,77 @@ def _rejuvenate(
         return Particle(position, evaluate(position))
 
     kernel = settings.rejuvenation
-    step_fn, init_fn, parameters_fn = kernel.build(with_likelihood)
-    shared = parameters_fn(z, probabilities)
-    logdensity: Callable[[Any], jax.Array]
-    start: Callable[[jax.Array], Any]
-    position_of: Callable[[Any], jax.Array]
+    parts = kernel.build(with_likelihood)
+    shared = parts.fit_parameters(z, probabilities)
     if kernel.moves_particles:
 
-        def logdensity(particle: Any) -> jax.Array:
+        def particle_logdensity(particle: Particle) -> jax.Array:
             return log_prior_unconstrained(particle.z, model) + jnp.asarray(particle.log_likelihood)
 
-        start, position_of = with_likelihood, _particle_position
-    else:
+        def start(position: jax.Array) -> MoveState:
+            return parts.init(with_likelihood(position), particle_logdensity)
 
-        def logdensity(position: Any) -> jax.Array:
-            return log_posterior_unconstrained(position, data, model)
-
-        start, position_of = _identity, _identity
-
-    def move(key: jax.Array, position: jax.Array) -> tuple[jax.Array, jax.Array]:
-        def one(state: Any, key: jax.Array) -> tuple[Any, jax.Array]:
-            state, info = step_fn(key, state, logdensity, **shared)
+        def one(state: MoveState, key: jax.Array) -> tuple[MoveState, jax.Array]:
+            state, info = parts.step(key, state, particle_logdensity, **shared)
             return state, info.acceptance_rate
 
+        def position_of(state: MoveState) -> jax.Array:
+            particle: Particle = state.position  # this kernel moves Particles
+            return particle.z
+
+    else:
+
+        def logdensity(position: jax.Array) -> jax.Array:
+            return log_posterior_unconstrained(position, data, model)
+
+        def start(position: jax.Array) -> MoveState:
+            return parts.init(position, logdensity)
+
+        def one(state: MoveState, key: jax.Array) -> tuple[MoveState, jax.Array]:
+            state, info = parts.step(key, state, logdensity, **shared)
+            return state, info.acceptance_rate
+
+        def position_of(state: MoveState) -> jax.Array:
+            position: jax.Array = state.position  # this kernel moves plain z
+            return position
+
+    def move(key: jax.Array, position: jax.Array) -> tuple[jax.Array, jax.Array]:
         keys = jax.random.split(key, settings.rejuvenation_steps)
-        state, rates = jax.lax.scan(one, init_fn(start(position), logdensity), keys)
-        return position_of(state.position), jnp.mean(rates)
+        state, rates = jax.lax.scan(one, start(position), keys)
+        return position_of(state), jnp.mean(rates)
 
     num = z.shape[0]
-    z, rates = jax.lax.map(lambda args: move(*args), (jax.random.split(rng_key, num), z), batch_size=BLOCK)
+    keys = jax.random.split(rng_key, num)
+    if settings.batch_size:
+        z, rates = jax.lax.map(lambda args: move(*args), (keys, z), batch_size=settings.batch_size)
+    else:
+        z, rates = jax.vmap(move)(keys, z)
     return z, jnp.mean(rates)
-
-
-def _identity(position: Any) -> Any:
-    return position
-
-
-def _particle_position(particle: Particle) -> jax.Array:
-    return particle.z
 
 
 @partial(jax.jit, static_argnums=(0, 1))
 def _step_jit(
-    model: ModelConfig,
-    settings: SIRSettings,
-    rng_key: jax.Array,
-    state: SIRState,
-    data: ObservationData,
-    new_mask: jax.Array,
+    model: ModelConfig, settings: SIRSettings, rng_key: jax.Array, state: SIRState, data: ObservationData
 ) -> tuple[SIRState, SIRInfo]:
-    return build_kernel(model, settings)(rng_key, state, data, new_mask)
+    return build_kernel(model, settings)(rng_key, state, data)
 
 
 def to_posterior(
-    state: SIRState, model: ModelConfig, features: tuple[str, ...], num_observations: int, info: SIRInfo | None = None
+    state: SIRState, model: ModelConfig, features: tuple[str, ...], info: SIRInfo | None = None
 ) -> Posterior:
-    """The particle set as a `Posterior` (NumPy arrays; one "chain")."""
+    """One particle set as a `Posterior` (NumPy arrays; one "chain"), conditioned on the
+    observations its `data_mask` marks; `info`, the last step's, goes into `Posterior.info` (its
+    per-particle weights as (1, N), shaped like `Posterior.log_importance_weights`)."""
     extra = {} if info is None else {name: np.asarray(value) for name, value in info._asdict().items()}
+    if info is not None:
+        before = np.asarray(info.log_importance_weights_before_resampling)
+        extra["log_importance_weights_before_resampling"] = before[None]
     return Posterior(
         log_reward_weights=np.asarray(to_log_weights(state.z, model))[None],
         log_importance_weights=np.asarray(state.log_importance_weights)[None],
         backend="sir",
         features=tuple(features),
-        num_observations=num_observations,
+        num_observations=int(np.sum(np.asarray(state.data_mask) > 0)),
         info={**extra, "log_evidence": np.asarray(state.log_evidence)},
     )
 
@@ -264,20 +326,20 @@ def run_sir(
     """
     num_observations = data.proxy_features.shape[0]
     key_init, key_update = jax.random.split(rng_key)
+    full = padded(data)
     if previous is None or previous.backend != "sir" or previous.features != features:
-        state = init(key_init, settings.num_particles, len(features))
-        seen = 0
+        state = init(key_init, full, settings)
     else:
         log_evidence = previous.info.get("log_evidence", 0.0) if previous.num_observations else 0.0
+        seen = (jnp.arange(full.mask.shape[0]) < previous.num_observations) & (full.mask > 0)
         state = SIRState(
             to_unconstrained(jnp.asarray(previous.log_reward_weights[0]), model),
             jnp.asarray(previous.log_importance_weights[0]),
             jnp.asarray(log_evidence, jnp.float32),
+            seen.astype(full.mask.dtype),
         )
-        seen = previous.num_observations
-    if num_observations <= seen:
-        raise ValueError(f"no new observations: the posterior already conditions on {seen}")
-    full = padded(data)
-    new_mask = ((jnp.arange(full.mask.shape[0]) >= seen) & (full.mask > 0)).astype(full.mask.dtype)
-    state, info = _step_jit(model, settings, key_update, state, full, new_mask)
-    return to_posterior(state, model, features, num_observations, info)
+    seen_count = int(np.sum(np.asarray(state.data_mask) > 0))
+    if num_observations <= seen_count:
+        raise ValueError(f"no new observations: the posterior already conditions on {seen_count}")
+    state, info = _step_jit(model, settings, key_update, state, full)
+    return to_posterior(state, model, features, info)

@@ -2,9 +2,13 @@
 passed as values (`ard_pp.infer.moves`) whose parameters are fitted to the particles at every
 tempering step.
 
-Building blocks, BlackJAX-style (key first, no hidden jit): `init(key, data, model, settings)`,
-`build_kernel(data, model, settings)` -> `step(key, state)`, `build_final_kernel`, and `sample`
-(a whole run, pure). `run_smc` jits `sample` and wraps the result as a `Posterior`.
+Building blocks, BlackJAX-style (key first, pure, no hidden jit), with the kernel API of every
+backend: `init(rng_key, data, model, settings)` -> `SMCState`, `build_kernel(model, settings)` ->
+`step(rng_key, state, data)` -> `(SMCState, SMCInfo)`, one tempering step; `algorithm(model,
+settings)` gives the pair as an `Algorithm(init, step)`. `build_final_kernel(model, settings)` ->
+`final(rng_key, state, data)` is the closing resample-move step, and `sample` a whole run (pure).
+`run_smc` jits `sample` and wraps the result as a `Posterior`. Tempering is along a fixed data
+set: step with the `data` the state was initialised with (its particles cache their likelihood).
 
 BlackJAX's tempered step resamples, moves the particles at the current temperature and then
 reweights them to the next one, so the run ends on weighted particles at λ = 1;
@@ -17,7 +21,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -25,12 +29,36 @@ import numpy as np
 from blackjax.smc import adaptive_tempered, tempered
 from blackjax.smc.base import extend_params
 from blackjax.smc.resampling import systematic
+from blackjax.smc.tempered import TemperedSMCState
 from blackjax.smc.waste_free import waste_free_smc
+from blackjax.types import ArrayTree
 
-from ard_pp.infer.common import check_positive, padded, prior_draws_unconstrained
-from ard_pp.infer.moves import HistogramIMH, MoveKernel, Particle, check_kernel, kernel_from_name
+from ard_pp.infer.common import Algorithm, check_positive, padded, prior_draws_unconstrained
+from ard_pp.infer.moves import (
+    HistogramIMH,
+    LogDensity,
+    MoveKernel,
+    MoveParts,
+    Particle,
+    WithLikelihood,
+    check_kernel,
+    kernel_from_name,
+)
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import ModelConfig, ObservationData, log_likelihood, log_prior_unconstrained, to_log_weights
+
+__all__ = [
+    "SMCInfo",
+    "SMCRunInfo",
+    "SMCSettings",
+    "SMCState",
+    "algorithm",
+    "build_final_kernel",
+    "build_kernel",
+    "init",
+    "run_smc",
+    "sample",
+]
 
 
 @dataclass(frozen=True)
@@ -101,20 +129,37 @@ class SMCState(NamedTuple):
     """Adaptive tempered SMC's state between steps.
 
     Attributes:
-      tempered: BlackJAX's TemperedSMCState (particles, weights (N,), tempering_param λ ()).
+      tempered: BlackJAX's TemperedSMCState: particles (`Particle`s (N,) with their cached log
+        likelihood, or z (N, F) for a kernel that moves plain z), weights (N,), tempering_param λ ().
       num_steps: tempering steps taken ().
       log_evidence: log Z estimate accumulated so far ().
       acceptance_sum: sum over steps of the inner moves' mean acceptance rate ().
     """
 
-    tempered: Any
+    tempered: TemperedSMCState
     num_steps: jax.Array
     log_evidence: jax.Array
     acceptance_sum: jax.Array
 
 
 class SMCInfo(NamedTuple):
-    """What one run reports: tempering steps, the λ reached, log evidence, mean acceptance rate."""
+    """What one tempering step did.
+
+    Attributes:
+      log_likelihood_increment: the step's increment of the log evidence ().
+      tempering_param: the λ it reached ().
+      acceptance_rate: its inner moves' mean acceptance rate ().
+      ancestors: the resampled particles' indices (N,).
+    """
+
+    log_likelihood_increment: jax.Array
+    tempering_param: jax.Array
+    acceptance_rate: jax.Array
+    ancestors: jax.Array
+
+
+class SMCRunInfo(NamedTuple):
+    """What a whole run reports: tempering steps, the λ reached, log evidence, mean acceptance rate."""
 
     tempering_steps: jax.Array
     final_tempering_param: jax.Array
@@ -125,13 +170,11 @@ class SMCInfo(NamedTuple):
 class _Parts(NamedTuple):
     """The pieces built from the data and settings that init and the steps share."""
 
-    step_fn: Any
-    init_fn: Any
-    parameters_fn: Any
-    with_likelihood: Any
-    log_prior_fn: Any
-    log_likelihood_fn: Any
-    positions_of: Any
+    moves: MoveParts
+    with_likelihood: WithLikelihood | None  # None: the kernel moves plain z
+    log_prior_fn: LogDensity
+    log_likelihood_fn: LogDensity
+    positions_of: Callable[[ArrayTree], jax.Array]
 
 
 def _parts(data: ObservationData, model: ModelConfig, settings: SMCSettings) -> _Parts:
@@ -141,29 +184,30 @@ def _parts(data: ObservationData, model: ModelConfig, settings: SMCSettings) -> 
     def with_likelihood(z: jax.Array) -> Particle:
         return Particle(z, evaluate(z))
 
-    step_fn, init_fn, parameters_fn = settings.kernel.build(with_likelihood)
+    moves = settings.kernel.build(with_likelihood)
     if settings.kernel.moves_particles:
-        return _Parts(
-            step_fn,
-            init_fn,
-            parameters_fn,
-            with_likelihood,
-            lambda particle: log_prior_unconstrained(particle.z, model),
-            lambda particle: particle.log_likelihood,
-            lambda particles: particles.z,
-        )
-    return _Parts(
-        step_fn,
-        init_fn,
-        parameters_fn,
-        None,
-        lambda z: log_prior_unconstrained(z, model),
-        evaluate,
-        lambda particles: particles,
-    )
+
+        def particle_log_prior(particle: Particle) -> jax.Array:
+            return log_prior_unconstrained(particle.z, model)
+
+        def particle_log_likelihood(particle: Particle) -> jax.Array:
+            return particle.log_likelihood
+
+        def particle_positions(particles: Particle) -> jax.Array:
+            return particles.z
+
+        return _Parts(moves, with_likelihood, particle_log_prior, particle_log_likelihood, particle_positions)
+
+    def log_prior(z: jax.Array) -> jax.Array:
+        return log_prior_unconstrained(z, model)
+
+    def positions(z: jax.Array) -> jax.Array:
+        return z
+
+    return _Parts(moves, None, log_prior, evaluate, positions)
 
 
-def _update_options(settings: SMCSettings) -> dict[str, Any]:
+def _update_options(settings: SMCSettings) -> dict[str, int | Callable[..., tuple[Callable[..., object], int]]]:
     chain_length = settings.waste_free_chain_length
     strategy = {"update_strategy": waste_free_smc(settings.num_particles, chain_length)} if chain_length else {}
     return dict(batch_size=settings.batch_size, **strategy)
@@ -175,6 +219,7 @@ def init(rng_key: jax.Array, data: ObservationData, model: ModelConfig, settings
     parts = _parts(data, model, settings)
     num_features = data.proxy_features.shape[-1]
     prior_draws = prior_draws_unconstrained(rng_key, settings.num_particles, num_features)
+    particles: Particle | jax.Array
     if parts.with_likelihood is None:
         particles = prior_draws
     else:
@@ -184,25 +229,27 @@ def init(rng_key: jax.Array, data: ObservationData, model: ModelConfig, settings
 
 
 def build_kernel(
-    data: ObservationData, model: ModelConfig, settings: SMCSettings
-) -> Callable[[jax.Array, SMCState], tuple[SMCState, Any]]:
-    """`step(rng_key, state) -> (state, info)`: one adaptive tempering step (reweight to the next
-    λ keeping `target_ess`, resample, `num_mcmc_steps` inner moves). No jit: callers jit or vmap."""
-    parts = _parts(data, model, settings)
-    kernel = adaptive_tempered.build_kernel(
-        parts.log_prior_fn,
-        parts.log_likelihood_fn,
-        parts.step_fn,
-        parts.init_fn,
-        systematic,
-        settings.target_ess,
-        **_update_options(settings),
-    )
+    model: ModelConfig, settings: SMCSettings
+) -> Callable[[jax.Array, SMCState, ObservationData], tuple[SMCState, SMCInfo]]:
+    """`step(rng_key, state, data) -> (SMCState, SMCInfo)`: one adaptive tempering step (reweight
+    to the next λ keeping `target_ess`, resample, `num_mcmc_steps` inner moves) towards the
+    posterior of `data` (the data the state was initialised with). No jit: callers jit or vmap."""
     num_mcmc_steps = None if settings.waste_free_chain_length else settings.num_mcmc_steps
+    options = _update_options(settings)
 
-    def step(rng_key: jax.Array, state: SMCState) -> tuple[SMCState, Any]:
+    def step(rng_key: jax.Array, state: SMCState, data: ObservationData) -> tuple[SMCState, SMCInfo]:
+        parts = _parts(data, model, settings)
+        kernel = adaptive_tempered.build_kernel(
+            parts.log_prior_fn,
+            parts.log_likelihood_fn,
+            parts.moves.step,
+            parts.moves.init,
+            systematic,
+            settings.target_ess,
+            **options,
+        )
         current = state.tempered
-        shared = extend_params(parts.parameters_fn(parts.positions_of(current.particles), current.weights))
+        shared = extend_params(parts.moves.fit_parameters(parts.positions_of(current.particles), current.weights))
         current, info = kernel(rng_key, current, num_mcmc_steps, shared)
         rate = jnp.mean(info.update_info.acceptance_rate)
         new_state = SMCState(
@@ -211,26 +258,37 @@ def build_kernel(
             state.log_evidence + info.log_likelihood_increment,
             state.acceptance_sum + rate,
         )
-        return new_state, info
+        step_info = SMCInfo(info.log_likelihood_increment, jnp.asarray(current.tempering_param), rate, info.ancestors)
+        return new_state, step_info
 
     return step
 
 
+def algorithm(model: ModelConfig, settings: SMCSettings) -> Algorithm[SMCState, SMCInfo]:
+    """Adaptive tempered SMC as an `(init, step)` pair: `init(rng_key, data)` and
+    `step(rng_key, state, data)`, one tempering step (see `sample` for a whole run)."""
+
+    def init_fn(rng_key: jax.Array, data: ObservationData) -> SMCState:
+        return init(rng_key, data, model, settings)
+
+    return Algorithm(init_fn, build_kernel(model, settings))
+
+
 def build_final_kernel(
-    data: ObservationData, model: ModelConfig, settings: SMCSettings
-) -> Callable[[jax.Array, SMCState], SMCState]:
-    """`final(rng_key, state) -> state`: resample and move `final_mcmc_steps` times at the λ
-    reached; the increment is zero, so the particles come out equally weighted."""
-    parts = _parts(data, model, settings)
+    model: ModelConfig, settings: SMCSettings
+) -> Callable[[jax.Array, SMCState, ObservationData], SMCState]:
+    """`final(rng_key, state, data) -> state`: resample and move `final_mcmc_steps` times at the
+    λ reached; the increment is zero, so the particles come out equally weighted."""
     options = _update_options(settings)
-    kernel = tempered.build_kernel(
-        parts.log_prior_fn, parts.log_likelihood_fn, parts.step_fn, parts.init_fn, systematic, **options
-    )
     final_steps = None if settings.waste_free_chain_length else settings.final_mcmc_steps
 
-    def final(rng_key: jax.Array, state: SMCState) -> SMCState:
+    def final(rng_key: jax.Array, state: SMCState, data: ObservationData) -> SMCState:
+        parts = _parts(data, model, settings)
+        kernel = tempered.build_kernel(
+            parts.log_prior_fn, parts.log_likelihood_fn, parts.moves.step, parts.moves.init, systematic, **options
+        )
         current = state.tempered
-        shared = extend_params(parts.parameters_fn(parts.positions_of(current.particles), current.weights))
+        shared = extend_params(parts.moves.fit_parameters(parts.positions_of(current.particles), current.weights))
         moved, _ = kernel(rng_key, current, final_steps, current.tempering_param, shared)
         return state._replace(tempered=moved)
 
@@ -239,12 +297,12 @@ def build_final_kernel(
 
 def sample(
     rng_key: jax.Array, data: ObservationData, model: ModelConfig, settings: SMCSettings
-) -> tuple[jax.Array, jax.Array, SMCInfo]:
+) -> tuple[jax.Array, jax.Array, SMCRunInfo]:
     """A whole run: tempering steps until λ = 1 (or `max_tempering_steps`), then the final moves.
 
-    Pure and not jitted (`run_smc` jits it). Returns (z (N, F), weights (N,), SMCInfo)."""
+    Pure and not jitted (`run_smc` jits it). Returns (z (N, F), weights (N,), SMCRunInfo)."""
     key_init, key_loop, key_final = jax.random.split(rng_key, 3)
-    step = build_kernel(data, model, settings)
+    step = build_kernel(model, settings)
 
     def cond(carry: tuple[SMCState, jax.Array]) -> jax.Array:
         state, _ = carry
@@ -254,13 +312,13 @@ def sample(
     def body(carry: tuple[SMCState, jax.Array]) -> tuple[SMCState, jax.Array]:
         state, key = carry
         key, key_step = jax.random.split(key)
-        state, _ = step(key_step, state)
+        state, _ = step(key_step, state, data)
         return state, key
 
     state, _ = jax.lax.while_loop(cond, body, (init(key_init, data, model, settings), key_loop))
     if settings.final_mcmc_steps:
-        state = build_final_kernel(data, model, settings)(key_final, state)
-    info = SMCInfo(
+        state = build_final_kernel(model, settings)(key_final, state, data)
+    info = SMCRunInfo(
         tempering_steps=state.num_steps,
         final_tempering_param=state.tempered.tempering_param,
         log_evidence=state.log_evidence,

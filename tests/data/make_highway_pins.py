@@ -49,8 +49,7 @@ def pins() -> dict:
             world=world,
             model=ModelConfig(num_normalisers=200, mode="joint"),
             planner=FAST,
-            backend=backend,
-            backend_settings=settings,
+            inference=settings,
             acquisition=AcquisitionSettings(num_candidates=8, num_particles=32),
         )
         session = design.start_session(config, seed=5)
