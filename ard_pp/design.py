@@ -246,12 +246,12 @@ def _reinfer(
         else None
     )
     posterior = infer(
-        config.backend,
+        backend_of(config.inference),
         session.key(_INFERENCE),
         gathered.data(),
         config.model,
         gathered.world.features,
-        config.backend_settings,
+        config.inference,
         previous=previous,
     )
     record = UpdateRecord(proxy, tasks, posterior.mean(), posterior.sd(), _log_evidence_increment(posterior, previous))
