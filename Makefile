@@ -43,7 +43,7 @@ test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow -q
 
 bench: $(STAMP)
-	$(BIN)/python benchmarks/bench_planner.py --json
+	$(BIN)/python -m benchmarks.bench_planner --json
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

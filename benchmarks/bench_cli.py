@@ -1,7 +1,7 @@
 """How fast the command line answers: `ard --help`, `--version`, `ard serve --help`, `ard world serve
 --help` (each a fresh process, median of --repeats), beside `python -c pass` as the floor.
 
-    python benchmarks/bench_cli.py --json --out benchmarks/results/bench_cli.json
+    python -m benchmarks.bench_cli --json --out benchmarks/results/bench_cli.json
 """
 
 from __future__ import annotations
@@ -14,7 +14,8 @@ import sys
 import time
 
 import numpy as np
-from common import emit, provenance
+
+from .common import emit, provenance
 
 COMMANDS = {
     "python -c pass": [sys.executable, "-c", "pass"],

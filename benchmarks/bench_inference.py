@@ -14,8 +14,8 @@ whose R-hat and distance to the importance sample are reported. (An 8-chain, 150
 alone was measured 0.08 sd off after 10 observations – as far off as the accuracy asked of the
 backends – while a 16-chain, 4000-draw one agreed with the importance sample to 0.03 sd.)
 
-    python benchmarks/bench_inference.py --quick          # a few minutes
-    python benchmarks/bench_inference.py --json --out benchmarks/results/bench_inference.json
+    python -m benchmarks.bench_inference --quick          # a few minutes
+    python -m benchmarks.bench_inference --json --out benchmarks/results/bench_inference.json
 """
 
 from __future__ import annotations
@@ -26,13 +26,14 @@ import time
 
 import jax
 import numpy as np
-from common import add_planner_arguments, emit, executor_from_args, planner_from_args, provenance, world_from_args
 
 from ard_pp import diagnostics
 from ard_pp.env import true_weight_vector
 from ard_pp.evidence import environment_set, new_evidence, observe, plan_normalisers, simulated_proxy
 from ard_pp.infer import HMC, NUTSSettings, RandomWalk, RWMSettings, SIRSettings, SMCSettings, StudentTIMH, infer
 from ard_pp.model import ModelConfig
+
+from .common import add_planner_arguments, emit, executor_from_args, planner_from_args, provenance, world_from_args
 
 SEED = 2021
 

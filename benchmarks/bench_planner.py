@@ -1,8 +1,8 @@
 """Planner speed and quality: throughput at batch 1 and 500, compile time, and the shortfall in true
 reward against a long multi-start reference solve on a fixed sample of deploy tasks.
 
-    python benchmarks/bench_planner.py            # table
-    python benchmarks/bench_planner.py --json     # one JSON object (keys describe the default preset)
+    python -m benchmarks.bench_planner            # table
+    python -m benchmarks.bench_planner --json     # one JSON object (keys describe the default preset)
 
 Every preset in `ard_pp.env.highway.PRESETS` is measured in the same run, so the rows compare fairly on
 this shared, noisy machine. The paper's own figures (4 vCPU) are printed beside ours.
@@ -16,12 +16,13 @@ import sys
 import time
 
 import numpy as np
-from common import emit, provenance, with_chunk_sizes
 
 from ard_pp.env.highway import CONTROL_GUESSES, PRESETS, TRUE_WEIGHTS, HighwayWorld
 from ard_pp.env.highway import DEFAULT_PLANNER as DEFAULT
 from ard_pp.mpc import PlannerConfig
 from ard_pp.plan import plan_trajectories
+
+from .common import emit, provenance, with_chunk_sizes
 
 PAPER_FIGURES = {"traj_per_s_single": 2.57, "traj_per_s_batch_500": 157.72, "machine": "4 vCPU (paper)"}
 SAMPLE_SEED = 20211108  # fixes the deploy sample: the same tasks in every run

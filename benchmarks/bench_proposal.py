@@ -2,8 +2,8 @@
 paper's 4 minutes on 4 vCPU. The posterior is a real one: SIR after the simulated designer's proxies
 on the world's initial environments (K normalisers).
 
-    python benchmarks/bench_proposal.py --json
-    python benchmarks/bench_proposal.py --world lavaland --json
+    python -m benchmarks.bench_proposal --json
+    python -m benchmarks.bench_proposal --world lavaland --json
 """
 
 from __future__ import annotations
@@ -14,11 +14,12 @@ import time
 
 import jax
 import numpy as np
-from common import add_planner_arguments, emit, executor_from_args, planner_from_args, provenance, world_from_args
 
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
 from ard_pp.model import ModelConfig
+
+from .common import add_planner_arguments, emit, executor_from_args, planner_from_args, provenance, world_from_args
 
 PAPER_SECONDS = 240.0  # "4 minutes on 4 vCPU"
 

@@ -6,7 +6,7 @@ N_p = 500 x N_cand = 64 (the cross product travels as 500 weight vectors and 64 
 the same posterior through each world. Rounds alternate between the worlds, so the machine's noise
 falls on all of them alike. The remote overhead per proposal is (remote - in-process) / in-process.
 
-    python benchmarks/bench_remote_world.py --json --out benchmarks/results/bench_remote_world.json
+    python -m benchmarks.bench_remote_world --json --out benchmarks/results/bench_remote_world.json
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ import sys
 import time
 
 import numpy as np
-from common import emit, provenance
 
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
@@ -26,6 +25,8 @@ from ard_pp.model import ModelConfig
 from ard_pp.plan import plan_trajectories
 from ard_pp_service.launcher import RunningServer, start_process, start_world_server
 from ard_pp_service.remote_world import RemoteWorld
+
+from .common import emit, provenance
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -6,7 +6,7 @@ trajectory *turns back* when the ego car moves backwards along the road at some 
 U-turn or reversing); it *U-turns* when its heading leaves (0, π) at some state. The default
 planner's shortfall against the reference is reported too.
 
-    python benchmarks/bench_reversals.py --json --out benchmarks/results/bench_reversals.json
+    python -m benchmarks.bench_reversals --json --out benchmarks/results/bench_reversals.json
 """
 
 from __future__ import annotations
@@ -16,11 +16,12 @@ import sys
 import time
 
 import numpy as np
-from bench_planner import SAMPLE_SEED, reference_config
-from common import emit
 
 from ard_pp.env import make_world, true_weight_vector
 from ard_pp.plan import plan_trajectories
+
+from .bench_planner import SAMPLE_SEED, reference_config
+from .common import emit
 
 WORLDS = ("highway", "highway-bounded")
 

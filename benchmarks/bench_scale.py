@@ -1,7 +1,7 @@
 """Planner throughput versus parallel resources: local threads, local JAX devices, Ray workers.
 
-    python benchmarks/bench_scale.py                 # table
-    python benchmarks/bench_scale.py --out benchmarks/results/bench_scale.json \
+    python -m benchmarks.bench_scale                 # table
+    python -m benchmarks.bench_scale --out benchmarks/results/bench_scale.json \
         --plot benchmarks/results/bench_scale.png
 
 Every row runs in its own process (the device count is fixed when JAX starts; each Ray row needs
@@ -22,7 +22,8 @@ import sys
 import time
 
 import numpy as np
-from common import emit, provenance, with_chunk_sizes
+
+from .common import emit, provenance, with_chunk_sizes
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 

@@ -5,7 +5,7 @@ The server reports each update's library compute time in trailing metadata (ard-
 overhead is the client-observed latency minus that: serialisation, validation, locking, the SQLite
 transaction and the network stack.
 
-    python benchmarks/bench_service.py --json
+    python -m benchmarks.bench_service --json
 """
 
 from __future__ import annotations
@@ -19,11 +19,12 @@ import threading
 import time
 
 import numpy as np
-from common import emit, provenance
 
 from ard_pp.env import make_world
 from ard_pp_service.client import ArdClient
 from ard_pp_service.launcher import SMALL_SESSION, start_server
+
+from .common import emit, provenance
 
 TRUE_PROXY = dict(make_world("highway").true_weights)
 

@@ -2,7 +2,7 @@
 against the same world one pair at a time (the baseline, same run). Weights are prior draws, as
 the normalisers and the particles of a proposal are; environments come from the devel set.
 
-    python benchmarks/bench_world_planning.py --world lavaland --batch 32000 --json
+    python -m benchmarks.bench_world_planning --world lavaland --batch 32000 --json
 """
 
 from __future__ import annotations
@@ -13,10 +13,11 @@ import time
 
 import jax
 import numpy as np
-from common import add_planner_arguments, emit, executor_from_args, planner_from_args, provenance, world_from_args
 
 from ard_pp.model import ModelConfig, sample_prior
 from ard_pp.plan import plan_trajectories
+
+from .common import add_planner_arguments, emit, executor_from_args, planner_from_args, provenance, world_from_args
 
 
 def timed(fn, repeats: int) -> tuple[float, float]:

@@ -5,9 +5,9 @@ features in reference sd, and the median wall time in seconds; bold when within 
 repeat. Below the table: the reference's quality, the headline ratio against the original
 random-walk MH, and the belief-update times.
 
-    python benchmarks/inference_table.py            # print the block
-    python benchmarks/inference_table.py --check    # exit 1 if the README's block differs
-    python benchmarks/inference_table.py --write    # replace the README's block
+    python -m benchmarks.inference_table            # print the block
+    python -m benchmarks.inference_table --check    # exit 1 if the README's block differs
+    python -m benchmarks.inference_table --write    # replace the README's block
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import json
 import os
 import sys
 
-import readme_block
+from . import readme_block
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 RESULTS = os.path.join(HERE, "results", "bench_inference_quick.json")

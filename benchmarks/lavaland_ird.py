@@ -6,7 +6,7 @@ lava within two cells (Manhattan) of the path the designer's current proxy takes
 posterior's sd of log w_lava over the iterations (the uncertainty about the feature the designer
 never saw). The runs resume from runs.json like the paper experiment.
 
-    python benchmarks/lavaland_ird.py --seeds 10 --out benchmarks/results/lavaland_ird
+    python -m benchmarks.lavaland_ird --seeds 10 --out benchmarks/results/lavaland_ird
 """
 
 from __future__ import annotations

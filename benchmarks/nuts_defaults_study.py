@@ -15,11 +15,11 @@ timed on its own). The recorded study (benchmarks/results/nuts_defaults_study.js
 minutes on 2 cores) used four designers: the two of tests/test_nuts_defaults.py (case seed 2021 in
 joint mode and 7 in independent mode, their data in tests/data/) and two more,
 
-    python benchmarks/nuts_defaults_study.py --build-data /tmp/case_2021_independent.npz
-    python benchmarks/nuts_defaults_study.py --build-data /tmp/case_11_joint.npz --case-seed 11 --mode joint
+    python -m benchmarks.nuts_defaults_study --build-data /tmp/case_2021_independent.npz
+    python -m benchmarks.nuts_defaults_study --build-data /tmp/case_11_joint.npz --case-seed 11 --mode joint
     CASES=tests/data/nuts_augmented_highway_2021_joint.npz,/tmp/case_2021_independent.npz
     CASES=$CASES,tests/data/nuts_augmented_highway_7_independent.npz,/tmp/case_11_joint.npz
-    python benchmarks/nuts_defaults_study.py --data $CASES --out benchmarks/results/nuts_defaults_study.json
+    python -m benchmarks.nuts_defaults_study --data $CASES --out benchmarks/results/nuts_defaults_study.json
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 iteration for every experiment and mode, mean over seeds with its 95 % t band, one line per
 acquisition, drawn from the same runs.json files as the table (complete runs only).
 
-    python benchmarks/paper_claim_figure.py          # writes benchmarks/results/paper_claim.png
+    python -m benchmarks.paper_claim_figure          # writes benchmarks/results/paper_claim.png
 """
 
 from __future__ import annotations
@@ -14,9 +14,10 @@ import os
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
-from paper_claim_table import EXPERIMENTS, HERE, METHODS, MODES, half_width
 
 from ard_pp.figures import COLOURS, regret_series
+
+from .paper_claim_table import EXPERIMENTS, HERE, METHODS, MODES, half_width
 
 OUT = os.path.join(HERE, "results", "paper_claim.png")
 

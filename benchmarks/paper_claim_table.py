@@ -5,9 +5,9 @@ mean final regret of the posterior with its 95 % t interval over seeds, the pair
 max-info − method with its interval, the one-sided paired t-test that max-info is lower, and the
 mean edge-case ratio of the proposals. Only complete runs count.
 
-    python benchmarks/paper_claim_table.py            # print the table
-    python benchmarks/paper_claim_table.py --check    # exit 1 if the README's table differs
-    python benchmarks/paper_claim_table.py --write    # replace the README's table
+    python -m benchmarks.paper_claim_table            # print the table
+    python -m benchmarks.paper_claim_table --check    # exit 1 if the README's table differs
+    python -m benchmarks.paper_claim_table --write    # replace the README's table
 """
 
 from __future__ import annotations
@@ -17,8 +17,9 @@ import os
 import sys
 
 import numpy as np
-import readme_block
 from scipy import stats
+
+from . import readme_block
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SCRIPT = "benchmarks/paper_claim_table.py"

@@ -2,10 +2,10 @@
 proposals answered by the simulated designer; max-info vs difficult vs random, independent and joint
 modes, several seeds.
 
-    python benchmarks/paper_experiment.py --preset reduced          # ~30 minutes or less here
-    python benchmarks/paper_experiment.py --preset paper            # the paper's sizes
-    python benchmarks/paper_experiment.py --preset reduced --planner paper
-    python benchmarks/paper_experiment.py --world lavaland --preset reduced --out benchmarks/results/lavaland_reduced
+    python -m benchmarks.paper_experiment --preset reduced          # ~30 minutes or less here
+    python -m benchmarks.paper_experiment --preset paper            # the paper's sizes
+    python -m benchmarks.paper_experiment --preset reduced --planner paper
+    python -m benchmarks.paper_experiment --world lavaland --preset reduced --out benchmarks/results/lavaland_reduced
 
 Writes (in --out): runs.json (every iteration; an interrupted run resumes from it), regret.png
 (mean and 5–95 % band per method, proxies dashed), edge_case_ratio.png, results.md (final
@@ -24,12 +24,13 @@ import sys
 import time
 
 import numpy as np
-from common import provenance
 from scipy import stats
 
 from ard_pp import figures
 from ard_pp.env import DEFAULT_WORLD, make_world
 from ard_pp.experiment import PRESETS_BY_NAME, ExperimentRecord, RunSpec, run_experiment
+
+from .common import provenance
 
 METHODS = ("max_info", "difficult", "random")
 MODES = ("independent", "joint")

@@ -38,7 +38,7 @@ def main(begin: str, end: str, generate: Callable[[], str], description: str, sc
     current = readme_block(begin, end)
     if args.check:
         if current != generated:
-            print(f"README's block is stale: run python {script} --write")
+            print(f"README's block is stale: run python -m {script.removesuffix('.py').replace('/', '.')} --write")
             return 1
         return 0
     if args.write:

@@ -1,7 +1,7 @@
 """Run the planner, proposal and inference benchmarks on a GPU, printing the same JSON as on CPU.
 
     pip install -e '.[cuda]'                   # jax with CUDA 12
-    python benchmarks/run_gpu.py               # writes benchmarks/results/gpu/*.json, prints a summary
+    python -m benchmarks.run_gpu               # writes benchmarks/results/gpu/*.json, prints a summary
 
 A GPU wants large batches in one program, so the planner runs with large buckets (`--chunk-sizes`);
 everything else is the CPU benchmarks' code unchanged. Exits with status 2 and a message when JAX
@@ -48,12 +48,14 @@ def main() -> int:
         if name not in wanted:
             continue
         out = os.path.join(args.out_dir, f"{name}.json")
-        command = [sys.executable, os.path.join(HERE, f"{name}.py"), *flags, "--chunk-sizes", args.chunk_sizes]
+        command = [sys.executable, "-m", f"benchmarks.{name}", *flags, "--chunk-sizes", args.chunk_sizes]
         command += ["--out", out]
         print(f"running {name} ...", file=sys.stderr, flush=True)
         started = time.perf_counter()
         try:
-            done = subprocess.run(command, capture_output=True, text=True, timeout=args.timeout)
+            done = subprocess.run(
+                command, capture_output=True, text=True, timeout=args.timeout, cwd=os.path.dirname(HERE)
+            )
         except subprocess.TimeoutExpired:
             summary[name] = {"error": f"timed out after {args.timeout} s"}
             continue

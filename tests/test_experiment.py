@@ -50,12 +50,9 @@ def test_an_interrupted_run_resumes_to_the_same_result(finished, tmp_path):
 
 
 def test_the_experiment_script_reports_on_a_recorded_file_without_running(finished, tmp_path, capsys):
-    import os
     import shutil
-    import sys
 
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-    import paper_experiment
+    from benchmarks import paper_experiment
 
     path, _ = finished
     arguments = ["--preset", "tiny", "--modes", "joint", "--out", str(tmp_path), "--report"]

@@ -4,9 +4,9 @@ K = 1000 normalisers.
 
 Two simulated designers' data, with their references, live in tests/data/, made by
 
-    python benchmarks/nuts_defaults_study.py --case-seed 2021 --mode joint \
+    python -m benchmarks.nuts_defaults_study --case-seed 2021 --mode joint \
         --build-data tests/data/nuts_augmented_highway_2021_joint.npz
-    python benchmarks/nuts_defaults_study.py --case-seed 7 --mode independent \
+    python -m benchmarks.nuts_defaults_study --case-seed 7 --mode independent \
         --build-data tests/data/nuts_augmented_highway_7_independent.npz
 
 (proxies on T1 and T2 over the 6 base features, `speed_over` added, a third proxy on a random

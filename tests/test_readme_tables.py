@@ -1,16 +1,10 @@
 """The README's generated tables are the ones their scripts make from the recorded result files."""
 
 import os
-import sys
 
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-
-import inference_table  # noqa: E402
-import paper_claim_figure  # noqa: E402
-import paper_claim_table  # noqa: E402
-import readme_block  # noqa: E402
+from benchmarks import inference_table, paper_claim_figure, paper_claim_table, readme_block
 
 
 @pytest.mark.parametrize("generator", [paper_claim_table, inference_table], ids=lambda g: g.__name__)

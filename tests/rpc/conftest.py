@@ -1,7 +1,8 @@
 """Fixtures that boot the real server (`ard serve`) on a free port and talk to it over real channels."""
 
 import pytest
-from server_helpers import start_server
+
+from .server_helpers import start_server
 
 # Every server the tests start shares the run's JAX compilation cache (ARD_COMPILATION_CACHE, set by
 # tests/conftest.py): a function compiled by one is loaded by the next, as `ard serve` does across

@@ -4,9 +4,10 @@ feature augmentation, and the world's own refusals (bad maps, planners it does n
 import grpc
 import numpy as np
 import pytest
-from server_helpers import SMALL
 
 from ard_pp.env.lavaland import LAVA, TARGET, LavalandWorld
+
+from .server_helpers import SMALL
 
 TRUE = {"target": 1.0, "dirt": 0.1, "grass": 0.4, "lava": 4.0}
 LAVA_BLIND = {**TRUE, "lava": 0.01}

@@ -14,10 +14,11 @@ from pathlib import Path
 
 import grpc
 import pytest
-from server_helpers import ROOT, start_server
 
 from ard_pp_service.client import ArdClient
 from ard_pp_service.launcher import SMALL_SESSION
+
+from .server_helpers import ROOT, start_server
 
 EXAMPLE = Path(ROOT) / "examples" / "point-mass-world"
 PACKAGE = "ard_pp_point_mass"

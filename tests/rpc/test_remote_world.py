@@ -19,10 +19,11 @@ import time
 import grpc
 import numpy as np
 import pytest
-from server_helpers import ROOT
 
 from ard_pp.env.lavaland import LavalandWorld
 from ard_pp_service.launcher import start_process, start_server, start_world_server
+
+from .server_helpers import ROOT
 
 TRUE = {"target": 1.0, "dirt": 0.1, "grass": 0.4, "lava": 4.0}
 LAVA_BLIND = {**TRUE, "lava": 0.01}
@@ -399,10 +400,10 @@ def test_environments_that_float32_cannot_hold_travel_back_by_index_and_unused_f
     """The service keeps environments as float32 but the world plans its own doubles: members of a
     set go back by index (members equal in float32 as the first of them), other environments as
     their float32 values; the weights name every feature, 0 where the session does not use it."""
-    from precise_world import CANDIDATES, INITIAL, TINY, PreciseWorld, serve
-
     from ard_pp_service.ard.v1 import world_pb2 as wpb
     from ard_pp_service.remote_world import RemoteWorld
+
+    from .precise_world import CANDIDATES, INITIAL, TINY, PreciseWorld, serve
 
     servicer, port = PreciseWorld(), free_port()
     server = serve(servicer, port)
@@ -436,10 +437,10 @@ def test_environments_that_float32_cannot_hold_travel_back_by_index_and_unused_f
 
 
 def test_a_restarted_world_is_described_again_and_refused_if_its_description_or_sets_changed():
-    from precise_world import INITIAL, PreciseWorld, serve
-
     from ard_pp.errors import WorldError
     from ard_pp_service.remote_world import RemoteWorld, WorldReplyError
+
+    from .precise_world import INITIAL, PreciseWorld, serve
 
     port = free_port()
     first = PreciseWorld()

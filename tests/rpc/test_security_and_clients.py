@@ -9,9 +9,10 @@ import sys
 
 import grpc
 import pytest
-from server_helpers import ROOT, SMALL_SESSION, TRUE_PROXY, start_server
 
 from ard_pp_service.client import ArdClient
+
+from .server_helpers import ROOT, SMALL_SESSION, TRUE_PROXY, start_server
 
 
 @pytest.fixture(scope="module")

@@ -7,11 +7,12 @@ import time
 import grpc
 import numpy as np
 import pytest
-from server_helpers import ROOT, SMALL_SESSION, TRUE_PROXY, start_server
 
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.client import ArdClient
 from tests.temporary_worlds import GATE_VARIABLE, register_worlds
+
+from .server_helpers import ROOT, SMALL_SESSION, TRUE_PROXY, start_server
 
 
 def status_of(call):

@@ -5,11 +5,12 @@ import time
 
 import grpc
 import pytest
-from server_helpers import SMALL_SESSION, TRUE_PROXY
 
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.errors import InvalidArgument, NotFound
 from ard_pp_service.handlers import status_of as server_status_of
+
+from .server_helpers import SMALL_SESSION, TRUE_PROXY
 
 HUGE = "x" * 100_000
 
