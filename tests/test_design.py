@@ -85,19 +85,6 @@ def test_proposal_before_any_observation_is_refused(config):
     assert design.propose(design.start_session(config), "random").tasks.shape == (1, 6)
 
 
-def test_feature_augmentation_in_a_session(loop):
-    session, _ = loop
-    augmented = design.add_feature(session, "speed_over")
-    assert augmented.world.features[-1] == "speed_over"
-    # One source of truth: the config names the very world the evidence plans on.
-    assert augmented.config.world is augmented.evidence.world is augmented.world
-    assert augmented.config.world.features == session.config.world.features + ("speed_over",)
-    assert augmented.posterior.log_reward_weights.shape[-1] == 7
-    assert augmented.evidence.normaliser_log_weights.shape == (300, 7)
-    assert augmented.evidence.num_observations == 4
-    assert design.propose(augmented).tasks.shape == (1, 6)
-
-
 def test_a_session_has_one_world(config):
     fresh = design.add_feature(design.start_session(config, seed=3), "bias")  # before any observation
     assert fresh.config.world is fresh.evidence.world is fresh.world

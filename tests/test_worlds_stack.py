@@ -89,7 +89,14 @@ def test_adding_a_feature(session):
     extra = session.world.extra_features[0]
     grown = design.add_feature(session, extra)
     assert grown.world.features == session.world.features + (extra,)
+    # One source of truth: the config names the very world the evidence plans on.
+    assert grown.config.world is grown.evidence.world is grown.world
     assert grown.posterior.features[-1] == extra
+    num_features = len(grown.world.features)
+    assert grown.posterior.log_reward_weights.shape[-1] == num_features
+    assert grown.evidence.normaliser_log_weights.shape == (100, num_features)  # redrawn in F + 1 dimensions
+    assert grown.evidence.num_observations == session.evidence.num_observations
+    assert design.propose(grown).tasks.shape == (1, session.world.task_dim)
     # The old proxies' trajectories are re-scored, not re-planned: their old features are unchanged.
     for before, after in zip(session.evidence.observations, grown.evidence.observations):
         np.testing.assert_allclose(after.proxy_features[:, :-1], before.proxy_features, rtol=1e-5, atol=1e-5)
