@@ -7,9 +7,13 @@ plans on M. The score is H[π] − mean_j H[q_j], with the Monte-Carlo standard 
 over the hypotheses j. Two entropy estimators: the original's sum over features of histogram
 entropies of log w, and the discrete entropy of the particle weights.
 
-Baselines: random (uniform over the candidate pool), difficult (uniform among the most difficult
-pool tasks, by the world's difficulty score; refused on a world without one) and violations (most
-violations by the posterior mean's plan). Everything here works on any world.
+Baselines: random (uniform over the candidate set), difficult (uniform among the most difficult
+environments of the candidate set, by the world's difficulty score; refused on a world without
+one) and violations (most violations by the posterior mean's plan). Everything here works on any
+world.
+
+The names of ard-pp <= 0.1 (`AcquisitionSettings`; `propose(..., pool=..., settings=...)`) still
+work for one release, with a DeprecationWarning.
 
 Scoring is logged to the `ard_pp.acquire` logger at INFO (what is planned, then the time and the
 best score); the plans run on the `executor` given (a fresh `LocalExecutor()` when omitted).
@@ -29,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ard_pp.deprecation import renamed_attribute, renamed_keywords
 from ard_pp.env.base import World, difficulty_of
 from ard_pp.executors import Executor
 from ard_pp.infer.posterior import Posterior
@@ -41,9 +46,9 @@ log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class AcquisitionSettings:
+class AcquisitionConfig:
     """Attributes:
-    num_candidates: N_cand environments drawn uniformly from the pool (paper 64).
+    num_candidates: N_cand environments drawn uniformly from the candidate set (paper 64).
     num_particles: N_p posterior particles planned on every candidate (paper 500).
     entropy: "histogram" (the original's estimator) or "weights" (discrete entropy of q).
     num_bins: histogram bins over the prior box, per feature.
@@ -150,12 +155,14 @@ def histogram_bins(log_weights: ArrayLike, model: ModelConfig, num_bins: int) ->
     return np.clip(np.floor(unit * num_bins), 0, num_bins - 1).astype(np.int32).T
 
 
-def check_request(acquisition: str, num_candidates: int, top_k: int, pool_size: int) -> None:
+def check_request(acquisition: str, num_candidates: int, top_k: int, candidate_set_size: int) -> None:
     """ValueError naming the problem with an acquisition request."""
     if acquisition not in ACQUISITIONS:
         raise ValueError(f"unknown acquisition {acquisition!r}; known: {list(ACQUISITIONS)}")
-    if not 1 <= num_candidates <= pool_size:
-        raise ValueError(f"num_candidates must be in [1, {pool_size}] (the candidate pool), got {num_candidates}")
+    if not 1 <= num_candidates <= candidate_set_size:
+        raise ValueError(
+            f"num_candidates must be in [1, {candidate_set_size}] (the candidate set), got {num_candidates}"
+        )
     if not 1 <= top_k <= num_candidates:
         raise ValueError(f"top_k must be in [1, num_candidates={num_candidates}], got {top_k}")
 
@@ -167,6 +174,7 @@ def _top(
     return Proposal(acquisition, candidates[order], scores[order], errors[order], candidates, scores, errors)
 
 
+@renamed_keywords(pool="candidate_set", settings="config")
 def propose(
     rng_key: jax.Array,
     acquisition: str,
@@ -174,13 +182,13 @@ def propose(
     world: World,
     planner: Any,
     model: ModelConfig,
-    pool: NDArray[Any],
-    settings: AcquisitionSettings | None = None,
+    candidate_set: NDArray[Any],
+    config: AcquisitionConfig | None = None,
     top_k: int = 1,
     progress: Callable[[int, int], None] | None = None,
     executor: Executor | None = None,
 ) -> Proposal:
-    """Score candidates drawn from `pool` (N, task_dim) and return the top-k.
+    """Score candidates drawn from `candidate_set` (N, task_dim) and return the top-k.
 
     `progress(done, total)` follows the planning; `executor` runs it (`ard_pp.executors`).
 
@@ -189,21 +197,23 @@ def propose(
         acquisition but random and difficult needs one), or `difficult` on a world without a
         difficulty score.
     """
-    settings = settings or AcquisitionSettings()
-    check_request(acquisition, settings.num_candidates, top_k, len(pool))
+    config = config or AcquisitionConfig()
+    check_request(acquisition, config.num_candidates, top_k, len(candidate_set))
     key_candidates, key_particles = jax.random.split(rng_key)
 
     if acquisition == "difficult":
-        pool_difficulty = difficulty_of(world, pool)
-        hardest = np.argsort(-pool_difficulty, kind="stable")[: settings.num_difficult]
+        difficulty = difficulty_of(world, candidate_set)
+        hardest = np.argsort(-difficulty, kind="stable")[: config.num_difficult]
         chosen = np.asarray(
-            jax.random.choice(key_candidates, hardest, (min(settings.num_candidates, len(hardest)),), replace=False)
+            jax.random.choice(key_candidates, hardest, (min(config.num_candidates, len(hardest)),), replace=False)
         )
-        candidates = pool[chosen]
-        return _top(acquisition, candidates, pool_difficulty[chosen], np.zeros(len(candidates)), top_k)
+        candidates = candidate_set[chosen]
+        return _top(acquisition, candidates, difficulty[chosen], np.zeros(len(candidates)), top_k)
 
-    index = np.asarray(jax.random.choice(key_candidates, len(pool), (settings.num_candidates,), replace=False))
-    candidates = np.asarray(pool[index], dtype=np.float32)
+    index = np.asarray(
+        jax.random.choice(key_candidates, len(candidate_set), (config.num_candidates,), replace=False)
+    )
+    candidates = np.asarray(candidate_set[index], dtype=np.float32)
     if acquisition == "random":
         zeros = np.zeros(len(candidates))
         return Proposal(acquisition, candidates[:top_k], zeros[:top_k], zeros[:top_k], candidates, zeros, zeros)
@@ -225,7 +235,7 @@ def propose(
         _log_scored(proposal, started)
         return proposal
 
-    particles = posterior.resample(key_particles, settings.num_particles)  # equal weights
+    particles = posterior.resample(key_particles, config.num_particles)  # equal weights
     num = len(particles)
     # Resampling repeats particles: plan each distinct one once per candidate, then scatter back.
     distinct, inverse = np.unique(particles, axis=0, return_inverse=True)
@@ -244,9 +254,9 @@ def propose(
         jnp.full(num, -np.log(num)),
         jnp.asarray(features),
         model.beta,
-        jnp.asarray(histogram_bins(particles, model, settings.num_bins)),
-        kind=settings.entropy,
-        num_bins=settings.num_bins,
+        jnp.asarray(histogram_bins(particles, model, config.num_bins)),
+        kind=config.entropy,
+        num_bins=config.num_bins,
     )
     proposal = _top(acquisition, candidates, np.asarray(scores, np.float64), np.asarray(errors, np.float64), top_k)
     _log_scored(proposal, started)
@@ -262,3 +272,11 @@ def _log_scored(proposal: Proposal, started: float) -> None:
         proposal.scores[0],
         proposal.standard_errors[0],
     )
+
+
+# Names of ard-pp <= 0.1, resolved for one release with a DeprecationWarning.
+_RENAMED = {"AcquisitionSettings": "AcquisitionConfig"}
+
+
+def __getattr__(name: str) -> object:
+    return renamed_attribute(__name__, _RENAMED, name, globals())

@@ -24,12 +24,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ard_pp import acquire, evidence
+from ard_pp.deprecation import renamed_keywords
 from ard_pp.env import default_world
 from ard_pp.env.base import World
 from ard_pp.errors import InvalidInputError
 from ard_pp.evaluate import DeployReference, Evaluation, evaluate_weights, true_weights_for
 from ard_pp.executors import Executor
-from ard_pp.infer import InferenceSettings, Posterior, SIRSettings, backend_of, default_settings, infer
+from ard_pp.infer import InferenceConfig, Posterior, SIRConfig, backend_of, default_config, infer
 from ard_pp.model import ModelConfig
 
 # Stream identifiers for fold_in: each kind of draw has its own key stream.
@@ -61,11 +62,11 @@ class DesignConfig:
       world: the world (active features included); the default world when omitted.
       model: the observation model (β, prior box, K normalisers, mode).
       planner: the world's planner settings for every trajectory (None: `world.default_planner`).
-      inference: the inference backend's settings, whose type picks the backend: `SIRSettings()`
-        (the default), `SMCSettings()`, `NUTSSettings()` or `RWMSettings()` (`ard_pp.infer`).
+      inference: the inference backend's config, whose type picks the backend: `SIRConfig()`
+        (the default), `SMCConfig()`, `NUTSConfig()` or `RWMConfig()` (`ard_pp.infer`).
       acquisition: the acquisition's sizes and estimator.
 
-    `DesignConfig(backend="smc", backend_settings=SMCSettings(...))` (ard-pp <= 0.1) still works,
+    `DesignConfig(backend="smc", backend_settings=SMCConfig(...))` (ard-pp <= 0.1) still works,
     as do reading `config.backend` / `config.backend_settings`, with a DeprecationWarning; the
     backend's name is `ard_pp.infer.backend_of(config.inference)`.
     """
@@ -73,29 +74,29 @@ class DesignConfig:
     world: World
     model: ModelConfig
     planner: Any
-    inference: InferenceSettings
-    acquisition: acquire.AcquisitionSettings
+    inference: InferenceConfig
+    acquisition: acquire.AcquisitionConfig
 
     def __init__(
         self,
         world: World | None = None,
         model: ModelConfig | None = None,
         planner: Any = None,
-        inference: InferenceSettings | None = None,
-        acquisition: acquire.AcquisitionSettings | None = None,
+        inference: InferenceConfig | None = None,
+        acquisition: acquire.AcquisitionConfig | None = None,
         *,
         backend: str | None = None,
-        backend_settings: InferenceSettings | None = None,
+        backend_settings: InferenceConfig | None = None,
     ) -> None:
         if backend is not None or backend_settings is not None:
             warnings.warn(
-                "DesignConfig(backend=..., backend_settings=...) is deprecated; pass inference=SIRSettings(...) "
-                "(or SMCSettings, NUTSSettings, RWMSettings): the settings' type picks the backend",
+                "DesignConfig(backend=..., backend_settings=...) is deprecated; pass inference=SIRConfig(...) "
+                "(or SMCConfig, NUTSConfig, RWMConfig): the config's type picks the backend",
                 DeprecationWarning,
                 stacklevel=2,
             )
             inference = _deprecated_inference(inference, backend, backend_settings)
-        inference = SIRSettings() if inference is None else inference
+        inference = SIRConfig() if inference is None else inference
         backend_of(inference)  # a clear error for anything but a backend's settings
         world = default_world() if world is None else world
         for name, value in (
@@ -103,7 +104,7 @@ class DesignConfig:
             ("model", ModelConfig() if model is None else model),
             ("planner", world.default_planner if planner is None else planner),
             ("inference", inference),
-            ("acquisition", acquire.AcquisitionSettings() if acquisition is None else acquisition),
+            ("acquisition", acquire.AcquisitionConfig() if acquisition is None else acquisition),
         ):
             object.__setattr__(self, name, value)
 
@@ -118,7 +119,7 @@ class DesignConfig:
         return backend_of(self.inference)
 
     @property
-    def backend_settings(self) -> InferenceSettings:
+    def backend_settings(self) -> InferenceConfig:
         """Deprecated name of `inference`."""
         warnings.warn(
             "DesignConfig.backend_settings is deprecated; use DesignConfig.inference", DeprecationWarning, stacklevel=2
@@ -132,22 +133,22 @@ class DesignConfig:
             state = dict(state)
             settings = state.pop("backend_settings", None)
             backend = str(state.pop("backend", "sir"))
-            state["inference"] = default_settings(backend) if settings is None else settings
+            state["inference"] = default_config(backend) if settings is None else settings
         self.__dict__.update(state)
 
 
 def _deprecated_inference(
-    inference: InferenceSettings | None, backend: str | None, backend_settings: InferenceSettings | None
-) -> InferenceSettings:
+    inference: InferenceConfig | None, backend: str | None, backend_settings: InferenceConfig | None
+) -> InferenceConfig:
     """The inference settings the deprecated `backend=` / `backend_settings=` spelling means."""
     if inference is not None:
         raise InvalidInputError(
             "pass either inference= or the deprecated backend= / backend_settings=, not both", "inference"
         )
     if backend_settings is None:
-        return default_settings("sir" if backend is None else backend)
+        return default_config("sir" if backend is None else backend)
     if backend is not None and backend != backend_of(backend_settings):
-        expected = type(default_settings(backend)).__name__
+        expected = type(default_config(backend)).__name__
         raise InvalidInputError(
             f"backend {backend!r} takes {expected}, got {type(backend_settings).__name__}", "backend_settings"
         )
@@ -299,28 +300,33 @@ def simulated_update(
     return update(replace(session, evidence=planned), proxy, new_tasks, executor=executor)
 
 
+@renamed_keywords(pool="candidate_set")
 def propose(
     session: DesignSession,
     acquisition: str = "max_info",
     top_k: int = 1,
     num_candidates: int | None = None,
     seed: int | None = None,
-    pool: NDArray[np.float32] | None = None,
+    candidate_set: NDArray[np.float32] | None = None,
     progress: Callable[[int, int], None] | None = None,
     executor: Executor | None = None,
 ) -> acquire.Proposal:
     """The top-k next environments under the current posterior.
 
+    The candidates are drawn from `candidate_set` (N, task_dim), the world's candidate set
+    (`world.devel_tasks()`) when omitted; `pool=` (its name in ard-pp <= 0.1) still works, with a
+    DeprecationWarning.
+
     Raises:
       ValueError: no observation yet (for posterior-based acquisitions), an unknown acquisition,
         or sizes out of range.
     """
-    settings = session.config.acquisition
+    acquisition_config = session.config.acquisition
     if num_candidates is not None:
-        settings = replace(settings, num_candidates=num_candidates)
+        acquisition_config = replace(acquisition_config, num_candidates=num_candidates)
     if session.posterior is None and acquisition in ("max_info", "violations"):
         raise ValueError("a proposal needs a posterior: update the session with at least one observation first")
-    pool = session.world.devel_tasks() if pool is None else pool
+    candidate_set = session.world.devel_tasks() if candidate_set is None else candidate_set
     key = session.key(_PROPOSAL) if seed is None else seed_key(seed)
     return acquire.propose(
         key,
@@ -329,8 +335,8 @@ def propose(
         session.world,
         session.config.planner,
         session.config.model,
-        pool,
-        settings,
+        candidate_set,
+        acquisition_config,
         top_k,
         progress,
         executor,

@@ -21,7 +21,7 @@ from ard_pp.env.base import World, true_weight_vector
 from ard_pp.executors import Executor
 from ard_pp.plan import plan_product, plan_trajectories
 
-DEPLOY_SAMPLE_SEED = 6  # the fixed key of the 500-task deploy sample: the same for every run
+DEPLOY_SAMPLE_SEED = 6  # the fixed key of the deploy sample of 500 environments: the same for every run
 
 
 def true_weights_for(world: World, true_weights: Mapping[str, float] | None = None) -> NDArray[np.float32]:
@@ -38,7 +38,7 @@ class DeployReference(NamedTuple):
 
     Attributes:
       tasks: (M, task_dim).
-      true_rewards: R_{w*}(ξ*) per task (M,).
+      true_rewards: R_{w*}(ξ*) per environment (M,).
       true_violations: name -> counts of ξ* (M,).
       reward_min: R_min of the regret's denominator.
     """
@@ -54,7 +54,7 @@ class Evaluation(NamedTuple):
 
     Attributes:
       regret: relative regret (S, M).
-      mean_regret: over tasks and weights.
+      mean_regret: over environments and weights.
       violations: name -> mean count per trajectory.
       true_rewards: R_{w*} of the weights' plans (S, M).
     """
@@ -100,7 +100,7 @@ def evaluate_weights(
     progress: Callable[[int, int], None] | None = None,
     executor: Executor | None = None,
 ) -> Evaluation:
-    """Plan each of `weights` (S, F) (linear, positive) on every reference task and score the plans."""
+    """Plan each of `weights` (S, F) (linear, positive) on every reference environment and score the plans."""
     weights = np.atleast_2d(np.asarray(weights, dtype=np.float32))
     num_weights, num_tasks = len(weights), len(reference.tasks)
     plans = plan_product(weights, reference.tasks, planner, world, progress, executor, task_major=False)  # s * T + t

@@ -55,14 +55,14 @@ class Executor(Protocol):
         """How many chunks run at once: the batch is split into this many pieces first."""
         ...
 
-    def pieces_for(self, config: Any) -> int:
-        """How many pieces a batch planned with planner settings `config` is split into first."""
+    def pieces_for(self, planner: Any) -> int:
+        """How many pieces a batch planned with the planner settings `planner` is split into first."""
         ...
 
     def map_chunks(
         self,
         world: World,
-        config: Any,
+        planner: Any,
         weights: NDArray[Any],
         tasks: NDArray[Any],
         chunks: Sequence[Chunk],
@@ -81,7 +81,7 @@ def padded_rows(array: NDArray[Any], start: int, stop: int, bucket: int) -> NDAr
 
 def run_chunk(
     world: World,
-    config: Any,
+    planner: Any,
     weights: HostOrDeviceArray,
     tasks: HostOrDeviceArray,
     rows: int,
@@ -90,7 +90,7 @@ def run_chunk(
     """Plan one padded chunk (C rows) with the world's planner and return its first `rows` rows."""
     if sharding is not None:
         weights, tasks = jax.device_put(weights, sharding), jax.device_put(tasks, sharding)
-    outputs = world.plan_chunk(config, weights, tasks)
+    outputs = world.plan_chunk(planner, weights, tasks)
     return [np.asarray(x)[:rows] for x in outputs]
 
 
@@ -98,7 +98,7 @@ class LocalExecutor:
     """Chunks from a thread pool on this machine, each sharded over all local JAX devices.
 
     Args:
-      num_threads: chunks planned concurrently; None = the planner config's `num_threads`, else
+      num_threads: chunks planned concurrently; None = the planner's `num_threads`, else
         one per CPU core (XLA runs one small chunk on one core).
       devices: the devices to shard over (default: `jax.local_devices()`).
     """
@@ -119,9 +119,9 @@ class LocalExecutor:
     def parallelism(self) -> int:
         return self.num_threads or os.cpu_count() or 1
 
-    def pieces_for(self, config: Any) -> int:
+    def pieces_for(self, planner: Any) -> int:
         # A planner's own thread count wins: it is how the highway presets were measured.
-        pieces: int = getattr(config, "num_threads", None) or self.parallelism
+        pieces: int = getattr(planner, "num_threads", None) or self.parallelism
         return pieces
 
     def sharding(self) -> jax.sharding.NamedSharding | None:
@@ -141,21 +141,21 @@ class LocalExecutor:
     def map_chunks(
         self,
         world: World,
-        config: Any,
+        planner: Any,
         weights: NDArray[Any],
         tasks: NDArray[Any],
         chunks: Sequence[Chunk],
         on_chunk_done: Callable[[int], None] | None = None,
     ) -> list[ChunkOutputs]:
         sharding = self.sharding()
-        threads = min(self.num_threads or getattr(config, "num_threads", None) or self.parallelism, len(chunks))
+        threads = min(self.num_threads or getattr(planner, "num_threads", None) or self.parallelism, len(chunks))
 
         def run(index: int) -> ChunkOutputs:
             start, stop, bucket = chunks[index]
             bucket = self.shard_bucket(bucket)
             return run_chunk(
                 world,
-                config,
+                planner,
                 padded_rows(weights, start, stop, bucket),
                 padded_rows(tasks, start, stop, bucket),
                 stop - start,
@@ -180,7 +180,7 @@ class LocalExecutor:
 
 @dataclasses.dataclass(frozen=True)
 class _Definition:
-    """A pickled (world, planner config), equal to another of the same digest (the blob is not hashed)."""
+    """A pickled (world, planner), equal to another of the same digest (the blob is not hashed)."""
 
     digest: str
     blob: bytes = dataclasses.field(compare=False, repr=False)
@@ -189,7 +189,7 @@ class _Definition:
 @functools.lru_cache(maxsize=16)
 def _unpickled(definition: _Definition) -> tuple[World, Any]:
     """The planner definition of this digest, unpickled once per (worker) process: the same objects
-    serve every task, so the jitted planner (keyed on the world and config) compiles once per worker.
+    serve every chunk, so the jitted planner (keyed on the world and its planner) compiles once per worker.
     Bounded, so a long-lived worker serving many worlds does not keep them all."""
     from ray import cloudpickle
 
@@ -205,8 +205,8 @@ def _plan_chunk_on_worker(
 ) -> ChunkOutputs:
     """The Ray task: plan one padded chunk in a worker process."""
     with _UNPICKLE_LOCK:
-        world, config = _unpickled(_Definition(digest, definition))
-    return run_chunk(world, config, weights, tasks, rows)
+        world, planner = _unpickled(_Definition(digest, definition))
+    return run_chunk(world, planner, weights, tasks, rows)
 
 
 def import_ray() -> Any:
@@ -256,32 +256,32 @@ class RayExecutor:
     def parallelism(self) -> int:
         return self.num_workers
 
-    def pieces_for(self, config: Any) -> int:
+    def pieces_for(self, planner: Any) -> int:
         return self.num_workers
 
-    def _definition(self, world: World, config: Any) -> tuple[str, object]:
-        """(digest, object ref) of the pickled (world, config), put in the object store once."""
-        key = (world, config)
+    def _definition(self, world: World, planner: Any) -> tuple[str, object]:
+        """(digest, object ref) of the pickled (world, planner), put in the object store once."""
+        key = (world, planner)
         if key not in self._definitions:
             from ray import cloudpickle
 
             # Ray's vendored cloudpickle is unannotated; `dumps` returns the pickle's bytes.
             dumps: Callable[[object], bytes] = cloudpickle.dumps
-            blob = dumps((world, config))
+            blob = dumps((world, planner))
             self._definitions[key] = (hashlib.sha256(blob).hexdigest(), self._ray.put(blob))
         return self._definitions[key]
 
     def map_chunks(
         self,
         world: World,
-        config: Any,
+        planner: Any,
         weights: NDArray[Any],
         tasks: NDArray[Any],
         chunks: Sequence[Chunk],
         on_chunk_done: Callable[[int], None] | None = None,
     ) -> list[ChunkOutputs]:
         ray = self._ray
-        digest, definition = self._definition(world, config)
+        digest, definition = self._definition(world, planner)
         refs = [
             self._task.remote(
                 digest,

@@ -23,12 +23,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ard_pp import design
-from ard_pp.acquire import AcquisitionSettings
+from ard_pp.acquire import AcquisitionConfig
 from ard_pp.env import default_world
 from ard_pp.env.base import World
 from ard_pp.evaluate import DeployReference, build_deploy_reference, evaluate_weights
 from ard_pp.executors import Executor
-from ard_pp.infer import SIRSettings
+from ard_pp.infer import SIRConfig
 from ard_pp.model import ModelConfig
 
 
@@ -118,10 +118,10 @@ def design_config(preset: ExperimentPreset, mode: str, world: World | None = Non
         world=world,
         model=ModelConfig(num_normalisers=preset.num_normalisers, mode=mode),
         planner=preset.planner_config(world),
-        inference=SIRSettings(
+        inference=SIRConfig(
             num_particles=preset.num_sir_particles, rejuvenation_steps=preset.rejuvenation_steps
         ),
-        acquisition=AcquisitionSettings(num_candidates=preset.num_candidates, num_particles=preset.num_particles),
+        acquisition=AcquisitionConfig(num_candidates=preset.num_candidates, num_particles=preset.num_particles),
     )
 
 
@@ -253,7 +253,7 @@ def run_experiment(
             handle.write(record.to_json())
         os.replace(temporary, path)  # atomic: an interruption never leaves half a file
 
-    log(f"planning w* on {preset.num_deploy_tasks} deploy tasks of world {world.name!r} ...")
+    log(f"planning w* on {preset.num_deploy_tasks} deploy environments of world {world.name!r} ...")
     reference = build_deploy_reference(
         world, preset.planner_config(world), num_tasks=preset.num_deploy_tasks, executor=executor
     )

@@ -11,7 +11,7 @@ line each time another 1/`PROGRESS_STEPS` of it is done, and one with the total 
 `PROGRESS_STEPS` + 1 lines a call). The library adds no handler;
 `logging.basicConfig(level=logging.INFO)` shows them.
 
-Planning is typed by the world's planner: `plan_trajectories(weights, tasks, config, world)` takes
+Planning is typed by the world's planner: `plan_trajectories(weights, tasks, planner, world)` takes
 the settings of *that* world's planner (`World[P]` and a `P`; `world.default_planner` when
 omitted). This module knows no planner of its own: the MPC's `PlannerConfig` and its builders are
 in `ard_pp.mpc`, the highway's presets in `ard_pp.env.highway` (the names once re-exported here
@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ard_pp.deprecation import renamed_keywords
 from ard_pp.env.base import (
     BatchPlanningWorld,
     HostOrDeviceArray,
@@ -47,7 +48,7 @@ PROGRESS_STEPS = 8  # a planning call logs its progress in eighths: at most 7 li
 
 
 class PlanResult(NamedTuple):
-    """Planned trajectories of a batch of (weights, task) pairs.
+    """Planned trajectories of a batch of (weights, environment) pairs.
 
     Attributes:
       controls: executed controls (B, H, control_dim) (Lavaland: the action index).
@@ -88,10 +89,11 @@ def chunk_plan(batch_size: int, chunk_sizes: tuple[int, ...], num_pieces: int = 
     return chunks
 
 
+@renamed_keywords(config="planner")
 def plan_trajectories[P: Planner](
     weights: ArrayLike,
     tasks: ArrayLike,
-    config: P | None = None,
+    planner: P | None = None,
     world: World[P] | None = None,
     progress: Callable[[int, int], None] | None = None,
     executor: Executor | None = None,
@@ -101,7 +103,8 @@ def plan_trajectories[P: Planner](
     Args:
       weights: reward weights (B, F) in the world's feature order (or (F,) for one pair).
       tasks: environments (B, task_dim) (or (task_dim,)).
-      config: the world's planner settings; `world.default_planner` when omitted.
+      planner: the world's planner settings; `world.default_planner` when omitted (`config=`, its
+        name in ard-pp <= 0.1, still works with a DeprecationWarning).
       world: the world; the default world (`ard_pp.env.DEFAULT_WORLD`) when omitted.
       progress: optional callback(done, total) called as chunks finish (it may raise to cancel).
         Progress is also logged to the `ard_pp.plan` logger at INFO.
@@ -115,18 +118,18 @@ def plan_trajectories[P: Planner](
       ValueError: on wrong shapes, mismatched batch sizes, non-finite inputs or environments the
         world does not accept.
     """
-    world, config = _world_and_planner(world, config)
+    world, planner = _world_and_planner(world, planner)
     weights = check_weights(world, weights)
     tasks = check_tasks(world, tasks)
     check_same_batch(weights=weights, tasks=tasks)
-    return _plan_checked(weights, tasks, config, world, progress, executor)
+    return _plan_checked(weights, tasks, planner, world, progress, executor)
 
 
-def _world_and_planner[P: Planner](world: World[P] | None, config: P | None) -> tuple[World[P], P]:
+def _world_and_planner[P: Planner](world: World[P] | None, planner: P | None) -> tuple[World[P], P]:
     from ard_pp.env import default_world
 
     chosen: World[P] = world if world is not None else default_world()
-    return chosen, (config if config is not None else chosen.default_planner)
+    return chosen, (planner if planner is not None else chosen.default_planner)
 
 
 def build_progress_fn(
@@ -161,7 +164,7 @@ def build_progress_fn(
 def _plan_checked[P: Planner](
     weights: NDArray[np.float32],
     tasks: NDArray[np.float32],
-    config: P,
+    planner: P,
     world: World[P],
     progress: Callable[[int, int], None] | None,
     executor: Executor | None,
@@ -171,11 +174,11 @@ def _plan_checked[P: Planner](
     if plans_batches(world):
         # A world that cuts batches itself (a remote world: into messages).
         on_progress, finish = build_progress_fn(world, batch_size, progress)
-        result = _result(world, world.plan_batch(config, weights, tasks, on_progress))
+        result = _result(world, world.plan_batch(planner, weights, tasks, on_progress))
         finish()
         return result
     executor = resolve_executor(executor)
-    chunks = chunk_plan(batch_size, tuple(config.chunk_sizes), executor.pieces_for(config))
+    chunks = chunk_plan(batch_size, tuple(planner.chunk_sizes), executor.pieces_for(planner))
     on_progress, finish = build_progress_fn(world, batch_size, progress, len(chunks))
     done_rows = 0
 
@@ -185,7 +188,7 @@ def _plan_checked[P: Planner](
         done_rows += stop - start
         on_progress(done_rows, batch_size)
 
-    parts = executor.map_chunks(world, config, weights, tasks, chunks, on_chunk_done)
+    parts = executor.map_chunks(world, planner, weights, tasks, chunks, on_chunk_done)
     result = _result(world, [np.concatenate(column) for column in zip(*parts)])
     finish()
     return result
@@ -197,10 +200,11 @@ def _result(world: World, outputs: Iterable[HostOrDeviceArray]) -> PlanResult:
     return PlanResult(controls=controls, states=states, features=features, violations=violations)
 
 
+@renamed_keywords(config="planner")
 def plan_product[P: Planner](
     weights: ArrayLike,
     tasks: ArrayLike,
-    config: P | None = None,
+    planner: P | None = None,
     world: World[P] | None = None,
     progress: Callable[[int, int], None] | None = None,
     executor: Executor | None = None,
@@ -212,19 +216,19 @@ def plan_product[P: Planner](
     environment is sent once; any other world plans the P * C explicit pairs.
 
     Args:
-      weights: (P, F); tasks: (C, task_dim); config, world, progress, executor: as `plan_trajectories`.
+      weights: (P, F); tasks: (C, task_dim); planner, world, progress, executor: as `plan_trajectories`.
       task_major: rows ordered c * P + p (True) or p * C + c (False).
 
     Returns:
       PlanResult of batch size P * C.
     """
-    world, config = _world_and_planner(world, config)
+    world, planner = _world_and_planner(world, planner)
     weights = check_weights(world, weights)
     tasks = check_tasks(world, tasks)
     num_weights, num_tasks = len(weights), len(tasks)
     if plans_products(world):
         on_progress, finish = build_progress_fn(world, num_weights * num_tasks, progress)
-        outputs = [np.asarray(x) for x in world.plan_product(config, weights, tasks, on_progress)]
+        outputs = [np.asarray(x) for x in world.plan_product(planner, weights, tasks, on_progress)]
         finish()
         if not task_major:
             order = (np.arange(num_tasks)[None, :] * num_weights + np.arange(num_weights)[:, None]).reshape(-1)
@@ -235,7 +239,7 @@ def plan_product[P: Planner](
     else:
         pairs = np.repeat(weights, num_tasks, axis=0), np.tile(tasks, (num_weights, 1))
     # The rows are tilings of checked arrays: planned without checking them again.
-    return _plan_checked(*pairs, config, world, progress, executor)
+    return _plan_checked(*pairs, planner, world, progress, executor)
 
 
 # Names this module re-exported before it was generic: (module, name there). They resolve for one

@@ -1,7 +1,7 @@
 """SIR vs SMC vs MCMC on any world, against a long reference posterior (the highway by default).
 
 A simulated designer (docs/model.md) gives proxies on the world's initial environments (the highway's
-T1, T2; `--world lavaland` for Lavaland's two lava-free maps) and then fixed random devel ones.
+T1, T2; `--world lavaland` for Lavaland's two lava-free maps) and then fixed random ones from the candidate set.
 After 2, 5 and 10 observations every backend is run `--repeats` times (different seeds) and
 compared with a reference posterior: error of the posterior mean and sd per feature in units of
 the reference sd (the worst over the repeats), the energy distance between the two (standardised
@@ -30,7 +30,7 @@ import numpy as np
 from ard_pp import diagnostics
 from ard_pp.env import true_weight_vector
 from ard_pp.evidence import environment_set, new_evidence, observe, plan_normalisers, simulated_proxy
-from ard_pp.infer import HMC, NUTSSettings, RandomWalk, RWMSettings, SIRSettings, SMCSettings, StudentTIMH, infer
+from ard_pp.infer import HMC, NUTSConfig, RandomWalk, RWMConfig, SIRConfig, SMCConfig, StudentTIMH, infer
 from ard_pp.model import ModelConfig
 
 from .common import add_planner_arguments, emit, executor_from_args, planner_from_args, provenance, world_from_args
@@ -41,31 +41,31 @@ SEED = 2021
 def backends(quick: bool) -> dict[str, tuple[str, object]]:
     scale = 1 if not quick else 0.5
     return {
-        "sir": ("sir", SIRSettings(num_particles=int(8000 * scale))),
-        "sir+rejuvenation": ("sir", SIRSettings(num_particles=int(4000 * scale), rejuvenation_steps=5)),
+        "sir": ("sir", SIRConfig(num_particles=int(8000 * scale))),
+        "sir+rejuvenation": ("sir", SIRConfig(num_particles=int(4000 * scale), rejuvenation_steps=5)),
         "sir+rmh-rejuvenation": (
             "sir",
-            SIRSettings(num_particles=int(4000 * scale), rejuvenation_steps=20, rejuvenation=RandomWalk()),
+            SIRConfig(num_particles=int(4000 * scale), rejuvenation_steps=20, rejuvenation=RandomWalk()),
         ),
         # SIR as the design loop uses it: one update per observation, each from the last posterior.
-        "sir sequential": ("sir-sequential", SIRSettings(num_particles=int(8000 * scale))),
+        "sir sequential": ("sir-sequential", SIRConfig(num_particles=int(8000 * scale))),
         "sir+rejuvenation sequential": (
             "sir-sequential",
-            SIRSettings(num_particles=int(4000 * scale), rejuvenation_steps=5),
+            SIRConfig(num_particles=int(4000 * scale), rejuvenation_steps=5),
         ),
-        "smc (default)": ("smc", SMCSettings()),
-        "smc-rmh": ("smc", SMCSettings(kernel=RandomWalk(), num_particles=int(4000 * scale), num_mcmc_steps=10)),
-        "smc-imh": ("smc", SMCSettings(kernel=StudentTIMH(), num_particles=int(4000 * scale), num_mcmc_steps=5)),
-        "smc-hmc": ("smc", SMCSettings(kernel=HMC(), num_particles=int(2000 * scale), num_mcmc_steps=5)),
-        "nuts": ("mcmc", NUTSSettings(num_chains=4, num_warmup=400, num_draws=int(1000 * scale))),
-        "rwm-original": ("rwm", RWMSettings()),
+        "smc (default)": ("smc", SMCConfig()),
+        "smc-rmh": ("smc", SMCConfig(kernel=RandomWalk(), num_particles=int(4000 * scale), num_mcmc_steps=10)),
+        "smc-imh": ("smc", SMCConfig(kernel=StudentTIMH(), num_particles=int(4000 * scale), num_mcmc_steps=5)),
+        "smc-hmc": ("smc", SMCConfig(kernel=HMC(), num_particles=int(2000 * scale), num_mcmc_steps=5)),
+        "nuts": ("mcmc", NUTSConfig(num_chains=4, num_warmup=400, num_draws=int(1000 * scale))),
+        "rwm-original": ("rwm", RWMConfig()),
     }
 
 
-def reference_settings(quick: bool) -> tuple[SIRSettings, NUTSSettings]:
+def reference_settings(quick: bool) -> tuple[SIRConfig, NUTSConfig]:
     """(importance sampling from the prior, the NUTS cross-check)."""
-    importance = SIRSettings(num_particles=2**21 if quick else 2**22, resample_threshold=0.0)
-    return importance, NUTSSettings(num_chains=8, num_warmup=600, num_draws=1500 if quick else 4000)
+    importance = SIRConfig(num_particles=2**21 if quick else 2**22, resample_threshold=0.0)
+    return importance, NUTSConfig(num_chains=8, num_warmup=600, num_draws=1500 if quick else 4000)
 
 
 def equal_weight_draws(posterior, num: int, seed: int) -> np.ndarray:

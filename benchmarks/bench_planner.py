@@ -1,5 +1,5 @@
 """Planner speed and quality: throughput at batch 1 and 500, compile time, and the shortfall in true
-reward against a long multi-start reference solve on a fixed sample of deploy tasks.
+reward against a long multi-start reference solve on a fixed sample of deploy environments.
 
     python -m benchmarks.bench_planner            # table
     python -m benchmarks.bench_planner --json     # one JSON object (keys describe the default preset)
@@ -91,7 +91,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.add_argument("--batch", type=int, default=500)
-    parser.add_argument("--num-tasks", type=int, default=200, help="deploy tasks in the quality sample")
+    parser.add_argument("--num-tasks", type=int, default=200, help="deploy environments in the quality sample")
     parser.add_argument("--reference-steps", type=int, default=3000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--single-count", type=int, default=20)

@@ -16,7 +16,7 @@ import jax
 import numpy as np
 
 from ard_pp import design
-from ard_pp.acquire import AcquisitionSettings
+from ard_pp.acquire import AcquisitionConfig
 from ard_pp.model import ModelConfig
 
 from .common import add_planner_arguments, emit, executor_from_args, planner_from_args, provenance, world_from_args
@@ -43,7 +43,7 @@ def main() -> int:
         world=world,
         model=ModelConfig(num_normalisers=args.normalisers),
         planner=planner,
-        acquisition=AcquisitionSettings(
+        acquisition=AcquisitionConfig(
             num_candidates=args.candidates, num_particles=args.particles, entropy=args.entropy
         ),
     )

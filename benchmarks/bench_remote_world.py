@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from ard_pp import design
-from ard_pp.acquire import AcquisitionSettings
+from ard_pp.acquire import AcquisitionConfig
 from ard_pp.env import make_world
 from ard_pp.model import ModelConfig
 from ard_pp.plan import plan_trajectories
@@ -72,7 +72,7 @@ def main() -> int:
             config = design.DesignConfig(
                 world=world,
                 model=ModelConfig(num_normalisers=args.normalisers),
-                acquisition=AcquisitionSettings(num_candidates=args.candidates, num_particles=args.particles),
+                acquisition=AcquisitionConfig(num_candidates=args.candidates, num_particles=args.particles),
             )
             session = design.start_session(config, seed=0)
             for task in world.initial_tasks():

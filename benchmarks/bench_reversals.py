@@ -1,6 +1,6 @@
 """How often the true reward's best behaviour turns back, on `highway` and on `highway-bounded`.
 
-For each world, w* is planned on a fixed sample of deploy tasks with the long reference solve of
+For each world, w* is planned on a fixed sample of deploy environments with the long reference solve of
 bench_planner.py (every start, warm re-plans, 3000 steps) and with the default planner. A
 trajectory *turns back* when the ego car moves backwards along the road at some step (y falls: a
 U-turn or reversing); it *U-turns* when its heading leaves (0, π) at some state. The default

@@ -1,6 +1,6 @@
 """Planning throughput of any world: (weights, environment) pairs per second at a large batch,
 against the same world one pair at a time (the baseline, same run). Weights are prior draws, as
-the normalisers and the particles of a proposal are; environments come from the devel set.
+the normalisers and the particles of a proposal are; environments come from the candidate set.
 
     python -m benchmarks.bench_world_planning --world lavaland --batch 32000 --json
 """

@@ -3,7 +3,7 @@
 The case (issue 15): the highway world with feature augmentation – a simulated designer (docs/model.md)
 gives proxies on T1 and T2 over the 6 base features, the designer adds `speed_over` (old
 observations re-scored on their own trajectories, normalisers redrawn in 7 dimensions and
-re-planned), then gives a third proxy on a random devel environment: 7 features, 3 observations,
+re-planned), then gives a third proxy on a random environment of the candidate set: 7 features, 3 observations,
 K = 1000 normalisers, the world's default planner. `--build-data` plans it (about a minute on 2
 cores) and stores the data with its reference: importance sampling from the box prior (2^22 draws
 by default, in blocks under `lax.map`; its weight ESS is stored too).
@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ard_pp import diagnostics
-from ard_pp.infer import NUTSSettings, infer
+from ard_pp.infer import NUTSConfig, infer
 from ard_pp.model import ModelConfig, ObservationData, observation_log_likelihoods
 
 SEED = 2021
@@ -149,7 +149,7 @@ def score_run(posterior, reference: dict) -> dict:
     }
 
 
-def study_setting(name: str, settings: NUTSSettings, data, features, reference: dict, seeds: list[int]) -> dict:
+def study_setting(name: str, settings: NUTSConfig, data, features, reference: dict, seeds: list[int]) -> dict:
     runs, seconds, cpu_seconds = [], [], []
     started = time.perf_counter()
     infer("mcmc", jax.random.key(10_000), data, MODEL, features, settings)  # compiles
@@ -186,7 +186,7 @@ def study_setting(name: str, settings: NUTSSettings, data, features, reference: 
 
 # The defaults of ard-pp <= 0.1, the same settings with the chains run one after another (what the
 # new defaults do on a CPU), and the new defaults.
-OLD_DEFAULT = NUTSSettings(
+OLD_DEFAULT = NUTSConfig(
     num_chains=4,
     num_warmup=400,
     num_draws=1000,
@@ -198,7 +198,7 @@ OLD_DEFAULT = NUTSSettings(
 CANDIDATES = {
     "old default": OLD_DEFAULT,
     "old default, sequential chains": dataclasses.replace(OLD_DEFAULT, chain_method="auto"),
-    "new default": NUTSSettings(),
+    "new default": NUTSConfig(),
 }
 
 

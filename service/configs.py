@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from ard_pp import design
-from ard_pp.acquire import AcquisitionSettings
+from ard_pp.acquire import AcquisitionConfig
 from ard_pp.env import World
-from ard_pp.infer import NUTSSettings, RWMSettings, SIRSettings, SMCSettings
+from ard_pp.infer import NUTSConfig, RWMConfig, SIRConfig, SMCConfig
 from ard_pp.model import ModelConfig
 from ard_pp_service.schemas import SessionSpec
 
@@ -13,15 +13,15 @@ from ard_pp_service.schemas import SessionSpec
 def design_config(spec: SessionSpec, world: World) -> design.DesignConfig:
     """The library configuration of a session spec on its resolved `world` (`spec.make_world`)."""
     if spec.backend == "sir":
-        settings: SIRSettings | SMCSettings | NUTSSettings | RWMSettings = SIRSettings(
+        inference: SIRConfig | SMCConfig | NUTSConfig | RWMConfig = SIRConfig(
             num_particles=spec.num_particles or 4000, rejuvenation_steps=spec.rejuvenation_steps
         )
     elif spec.backend == "smc":
-        settings = SMCSettings(num_particles=spec.num_particles or SMCSettings().num_particles)
+        inference = SMCConfig(num_particles=spec.num_particles or SMCConfig().num_particles)
     elif spec.backend == "mcmc":
-        settings = NUTSSettings(num_draws=spec.num_particles or 1000)
+        inference = NUTSConfig(num_draws=spec.num_particles or 1000)
     else:
-        settings = RWMSettings(num_draws=spec.num_particles or 40_000)
+        inference = RWMConfig(num_draws=spec.num_particles or 40_000)
     return design.DesignConfig(
         world=world,
         model=ModelConfig(
@@ -31,6 +31,6 @@ def design_config(spec: SessionSpec, world: World) -> design.DesignConfig:
             num_normalisers=spec.num_normalisers,
             mode=spec.mode,
         ),
-        inference=settings,
-        acquisition=AcquisitionSettings(num_candidates=spec.num_candidates, num_particles=spec.num_proposal_particles),
+        inference=inference,
+        acquisition=AcquisitionConfig(num_candidates=spec.num_candidates, num_particles=spec.num_proposal_particles),
     )

@@ -37,7 +37,7 @@ from ard_pp_service.remote_world import WorldDeadlineExceeded, planning_deadline
 from ard_pp_service.sessions import LiveSession, SessionManager
 from ard_pp_service.worlds import EndpointNotAllowed
 
-log = logging.getLogger("ard.service")
+log = logging.getLogger(__name__)
 # Trailing metadata of a call: (key, value) pairs; values of "-bin" keys are bytes.
 Metadata = tuple[tuple[str, str | bytes], ...]
 

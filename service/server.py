@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     from ard_pp.executors import Executor as PlanningExecutor
 
 SERVICE_NAME = ard_pb2.DESCRIPTOR.services_by_name["RewardDesignService"].full_name
-log = logging.getLogger("ard.service")
+log = logging.getLogger(__name__)
 
 
 def use_compilation_cache(directory: str | None) -> None:

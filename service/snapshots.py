@@ -20,7 +20,7 @@ from typing import IO
 from ard_pp import design
 from ard_pp.env import World
 
-log = logging.getLogger("ard.service.snapshots")
+log = logging.getLogger(__name__)
 TAG = b"ard-design-state-v1\n"
 # A world reference: ("world" or "planner", world name, active features).
 Reference = tuple[str, str, tuple[str, ...]]

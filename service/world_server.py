@@ -24,7 +24,7 @@ from ard_pp_service.ard.v1 import world_pb2 as wpb
 from ard_pp_service.ard.v1 import world_pb2_grpc
 from ard_pp_service.auth import UNAUTHENTICATED_DETAILS, Authenticator
 
-log = logging.getLogger("ard.world_server")
+log = logging.getLogger(__name__)
 SERVICE_NAME = wpb.DESCRIPTOR.services_by_name["WorldService"].full_name
 MAX_PAGE = 5000
 ROWS_PER_BLOCK = 8192  # rows per streamed PlanResponse: ~0.5 MB on Lavaland

@@ -79,35 +79,39 @@ def posterior():
 
 
 @pytest.fixture(scope="module")
-def pool():
+def candidate_set():
     return HighwayWorld().devel_tasks()[::1000]
 
 
-def test_max_info_on_the_highway_plans_particles_on_candidates(posterior, pool, fast_planner):
-    settings = acquire.AcquisitionSettings(num_candidates=6, num_particles=16)
+def test_max_info_on_the_highway_plans_particles_on_candidates(posterior, candidate_set, fast_planner):
+    config = acquire.AcquisitionConfig(num_candidates=6, num_particles=16)
     proposal = acquire.propose(
-        jax.random.key(0), "max_info", posterior, HighwayWorld(), fast_planner, MODEL, pool, settings, top_k=3
+        jax.random.key(0), "max_info", posterior, HighwayWorld(), fast_planner, MODEL, candidate_set, config, top_k=3
     )
     assert proposal.tasks.shape == (3, 6) and proposal.candidate_tasks.shape == (6, 6)
     assert np.all(np.diff(proposal.scores) <= 0)  # best first
     assert np.all(np.isfinite(proposal.candidate_scores)) and np.all(proposal.candidate_standard_errors >= 0)
-    assert all(any(np.array_equal(t, p) for p in pool) for t in proposal.candidate_tasks)
+    assert all(any(np.array_equal(t, p) for p in candidate_set) for t in proposal.candidate_tasks)
     again = acquire.propose(
-        jax.random.key(0), "max_info", posterior, HighwayWorld(), fast_planner, MODEL, pool, settings, top_k=3
+        jax.random.key(0), "max_info", posterior, HighwayWorld(), fast_planner, MODEL, candidate_set, config, top_k=3
     )
     np.testing.assert_array_equal(again.tasks, proposal.tasks)  # seeded: reproducible
 
 
-def test_baselines(posterior, pool, fast_planner):
+def test_baselines(posterior, candidate_set, fast_planner):
     world = HighwayWorld()
-    settings = acquire.AcquisitionSettings(num_candidates=8, num_particles=8, num_difficult=20)
-    random = acquire.propose(jax.random.key(1), "random", None, world, fast_planner, MODEL, pool, settings, top_k=2)
+    config = acquire.AcquisitionConfig(num_candidates=8, num_particles=8, num_difficult=20)
+    random = acquire.propose(
+        jax.random.key(1), "random", None, world, fast_planner, MODEL, candidate_set, config, top_k=2
+    )
     assert random.tasks.shape == (2, 6)
-    difficult = acquire.propose(jax.random.key(1), "difficult", None, world, fast_planner, MODEL, pool, settings)
-    hardest = np.sort(difficulty(pool))[-20:]
+    difficult = acquire.propose(jax.random.key(1), "difficult", None, world, fast_planner, MODEL, candidate_set, config)
+    hardest = np.sort(difficulty(candidate_set))[-20:]
     assert difficulty(difficult.candidate_tasks).min() >= hardest.min() - 1e-9
     assert difficult.scores[0] == pytest.approx(difficulty(difficult.candidate_tasks).max())
-    violations = acquire.propose(jax.random.key(1), "violations", posterior, world, fast_planner, MODEL, pool, settings)
+    violations = acquire.propose(
+        jax.random.key(1), "violations", posterior, world, fast_planner, MODEL, candidate_set, config
+    )
     assert violations.scores[0] == violations.candidate_scores.max() >= 0
 
 
@@ -122,16 +126,16 @@ def test_baselines(posterior, pool, fast_planner):
         ("violations", 4, 1, "needs a posterior"),
     ],
 )
-def test_bad_requests(acquisition, num_candidates, top_k, message, pool, fast_planner):
-    settings = acquire.AcquisitionSettings(num_candidates=num_candidates)
+def test_bad_requests(acquisition, num_candidates, top_k, message, candidate_set, fast_planner):
+    config = acquire.AcquisitionConfig(num_candidates=num_candidates)
     with pytest.raises(ValueError, match=message):
         acquire.propose(
-            jax.random.key(0), acquisition, None, HighwayWorld(), fast_planner, MODEL, pool, settings, top_k
+            jax.random.key(0), acquisition, None, HighwayWorld(), fast_planner, MODEL, candidate_set, config, top_k
         )
 
 
 def test_bad_settings():
     with pytest.raises(ValueError, match="num_candidates must be >= 1"):
-        acquire.AcquisitionSettings(num_candidates=0)
+        acquire.AcquisitionConfig(num_candidates=0)
     with pytest.raises(ValueError, match="entropy must be one of"):
-        acquire.AcquisitionSettings(entropy="renyi")
+        acquire.AcquisitionConfig(entropy="renyi")

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from ard_pp import design
-from ard_pp.acquire import AcquisitionSettings
+from ard_pp.acquire import AcquisitionConfig
 from ard_pp.env.highway import INITIAL_TASKS, PAPER, HighwayWorld
 from ard_pp.evaluate import build_deploy_reference, evaluate_weights
-from ard_pp.infer import SIRSettings
+from ard_pp.infer import SIRConfig
 from ard_pp.model import ModelConfig, sample_prior
 
 
@@ -22,8 +22,8 @@ def config():
         world=HighwayWorld(),
         model=ModelConfig(num_normalisers=300, mode="joint"),
         planner=PAPER,
-        inference=SIRSettings(num_particles=2000, rejuvenation_steps=5),
-        acquisition=AcquisitionSettings(num_candidates=8, num_particles=24),
+        inference=SIRConfig(num_particles=2000, rejuvenation_steps=5),
+        acquisition=AcquisitionConfig(num_candidates=8, num_particles=24),
     )
 
 
@@ -107,8 +107,8 @@ def test_an_update_and_a_proposal_report_their_progress_through_logging(caplog):
     config = design.DesignConfig(
         world=world,
         model=ModelConfig(num_normalisers=40),
-        inference=SIRSettings(num_particles=300, rejuvenation_steps=1),
-        acquisition=AcquisitionSettings(num_candidates=4, num_particles=8),
+        inference=SIRConfig(num_particles=300, rejuvenation_steps=1),
+        acquisition=AcquisitionConfig(num_candidates=4, num_particles=8),
     )
     caplog.set_level(logging.INFO, logger="ard_pp")
     session = design.update(design.start_session(config, seed=0), np.ones(4, np.float32), world.initial_tasks()[:1])

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ard_pp import diagnostics
-from ard_pp.infer import NUTSSettings, Posterior, RWMSettings, SIRSettings, SMCSettings, infer
+from ard_pp.infer import NUTSConfig, Posterior, RWMConfig, SIRConfig, SMCConfig, infer
 
 FEATURES = ("a", "b", "c")
 
@@ -124,7 +124,7 @@ def test_sir_reports_the_pareto_k_of_its_last_reweighting():
     weights the reweighting gave before resampling (kept in its info and in the export)."""
     from tests.test_infer import CONFIG, toy_data
 
-    posterior = infer("sir", jax.random.key(0), toy_data("joint"), CONFIG, ("a", "b"), SIRSettings(num_particles=2000))
+    posterior = infer("sir", jax.random.key(0), toy_data("joint"), CONFIG, ("a", "b"), SIRConfig(num_particles=2000))
     assert not diagnostics.is_weighted(posterior)
     before = posterior.info["log_importance_weights_before_resampling"]
     khat = diagnostics.summary(posterior)["pareto_k"].iloc[0]
@@ -145,12 +145,12 @@ def test_collapsed_particles_are_flagged():
 # --- What ArviZ reads from the export, for every backend -------------------------------------------
 
 ARVIZ_CASES = {
-    "sir": SIRSettings(num_particles=4000),
-    "sir-rejuvenated": SIRSettings(num_particles=3000, rejuvenation_steps=5),
-    "smc": SMCSettings(num_particles=3000),
-    "smc-weighted": SMCSettings(num_particles=3000, final_mcmc_steps=0),  # ends on weighted particles
-    "mcmc": NUTSSettings(num_chains=4, num_warmup=300, num_draws=800, min_ess=0.0),  # the export, not the sampler
-    "rwm": RWMSettings(num_chains=2, num_draws=8000),
+    "sir": SIRConfig(num_particles=4000),
+    "sir-rejuvenated": SIRConfig(num_particles=3000, rejuvenation_steps=5),
+    "smc": SMCConfig(num_particles=3000),
+    "smc-weighted": SMCConfig(num_particles=3000, final_mcmc_steps=0),  # ends on weighted particles
+    "mcmc": NUTSConfig(num_chains=4, num_warmup=300, num_draws=800, min_ess=0.0),  # the export, not the sampler
+    "rwm": RWMConfig(num_chains=2, num_draws=8000),
 }
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from ard_pp.env.highway import INITIAL_TASKS, HighwayWorld, feature_sums
 from ard_pp.evidence import add_feature, environment_set, new_evidence, observe, plan_normalisers, simulated_proxy
-from ard_pp.infer import SMCSettings, infer
+from ard_pp.infer import SMCConfig, infer
 from ard_pp.model import ModelConfig, log_likelihood
 
 T1, T2 = INITIAL_TASKS
@@ -73,7 +73,7 @@ def test_feature_augmentation_rescores_old_trajectories_and_matches_brute_force(
     mean = p @ points
     sd = np.sqrt(p @ (points - mean) ** 2)
     posterior = infer(
-        "smc", jax.random.key(1), data, small_model, augmented.world.features, SMCSettings(num_particles=4000)
+        "smc", jax.random.key(1), data, small_model, augmented.world.features, SMCConfig(num_particles=4000)
     )
     np.testing.assert_array_less(np.abs(posterior.mean() - mean), 4 * sd / np.sqrt(1000) + 0.03)
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from ard_pp import design
-from ard_pp.acquire import AcquisitionSettings
+from ard_pp.acquire import AcquisitionConfig
 from ard_pp.env.highway import PAPER, TRUE_WEIGHTS, HighwayWorld
 from ard_pp.env.lavaland import ExactPlanner, LavalandWorld
 from ard_pp.executors import (
@@ -29,7 +29,7 @@ from ard_pp.executors import (
     set_default_executor,
     using_executor,
 )
-from ard_pp.infer import SIRSettings
+from ard_pp.infer import SIRConfig
 from ard_pp.model import ModelConfig
 from ard_pp.plan import plan_trajectories
 from tests.dying_world import DiesOnceWorld
@@ -135,8 +135,8 @@ def lavaland_config() -> design.DesignConfig:
         world=LAVA,
         model=ModelConfig(num_normalisers=40, mode="joint"),
         planner=LAVA_PLANNER,
-        inference=SIRSettings(num_particles=300, rejuvenation_steps=1),
-        acquisition=AcquisitionSettings(num_candidates=4, num_particles=8),
+        inference=SIRConfig(num_particles=300, rejuvenation_steps=1),
+        acquisition=AcquisitionConfig(num_candidates=4, num_particles=8),
     )
 
 

@@ -10,11 +10,11 @@ from ard_pp import diagnostics
 from ard_pp.infer import (
     HMC,
     HistogramIMH,
-    NUTSSettings,
+    NUTSConfig,
     RandomWalk,
-    RWMSettings,
-    SIRSettings,
-    SMCSettings,
+    RWMConfig,
+    SIRConfig,
+    SMCConfig,
     StudentTIMH,
     infer,
 )
@@ -23,16 +23,16 @@ from ard_pp.model import ModelConfig, ObservationData, log_likelihood
 CONFIG = ModelConfig(beta=1.0, prior_low=-3.0, prior_high=3.0, num_normalisers=5)
 FEATURES = ("a", "b")
 BACKENDS = {
-    "sir": SIRSettings(num_particles=20_000),
-    "sir-rejuvenated": SIRSettings(num_particles=4000, rejuvenation_steps=10),
-    "sir-rejuvenated-rmh": SIRSettings(num_particles=4000, rejuvenation_steps=10, rejuvenation=RandomWalk()),
-    "smc": SMCSettings(),
-    "smc-rmh": SMCSettings(num_particles=4000, kernel=RandomWalk(), num_mcmc_steps=10, final_mcmc_steps=0),
-    "smc-waste-free": SMCSettings(num_particles=4000, waste_free_chain_length=8),
-    "smc-hmc": SMCSettings(num_particles=4000, kernel=HMC()),
-    "smc-imh": SMCSettings(num_particles=4000, kernel=StudentTIMH(), num_mcmc_steps=5),
-    "mcmc": NUTSSettings(num_chains=4, num_warmup=300, num_draws=1500),
-    "rwm": RWMSettings(num_chains=2, num_draws=20_000),
+    "sir": SIRConfig(num_particles=20_000),
+    "sir-rejuvenated": SIRConfig(num_particles=4000, rejuvenation_steps=10),
+    "sir-rejuvenated-rmh": SIRConfig(num_particles=4000, rejuvenation_steps=10, rejuvenation=RandomWalk()),
+    "smc": SMCConfig(),
+    "smc-rmh": SMCConfig(num_particles=4000, kernel=RandomWalk(), num_mcmc_steps=10, final_mcmc_steps=0),
+    "smc-waste-free": SMCConfig(num_particles=4000, waste_free_chain_length=8),
+    "smc-hmc": SMCConfig(num_particles=4000, kernel=HMC()),
+    "smc-imh": SMCConfig(num_particles=4000, kernel=StudentTIMH(), num_mcmc_steps=5),
+    "mcmc": NUTSConfig(num_chains=4, num_warmup=300, num_draws=1500),
+    "rwm": RWMConfig(num_chains=2, num_draws=20_000),
 }
 
 
@@ -87,7 +87,7 @@ def test_backend_matches_the_brute_force_posterior(name, mode):
 
 def test_sir_one_update_at_a_time_equals_all_at_once_in_distribution():
     data = toy_data("joint")
-    settings = SIRSettings(num_particles=20_000)
+    settings = SIRConfig(num_particles=20_000)
     posterior = None
     for n in range(1, 4):
         partial_data = ObservationData(data.proxy_features[:n], data.normaliser_features[:n], data.mask[:n])
@@ -98,47 +98,47 @@ def test_sir_one_update_at_a_time_equals_all_at_once_in_distribution():
         np.abs(posterior.mean() - mean), 4 * sd / np.sqrt(diagnostics.particle_ess(posterior)) + 0.03
     )
     # The log evidence accumulates over the updates and matches SMC's estimate.
-    smc = infer("smc", jax.random.key(0), data, CONFIG, FEATURES, SMCSettings(num_particles=4000))
+    smc = infer("smc", jax.random.key(0), data, CONFIG, FEATURES, SMCConfig(num_particles=4000))
     assert float(posterior.info["log_evidence"]) == pytest.approx(float(smc.info["log_evidence"]), abs=0.1)
 
 
 def test_sir_refuses_an_update_without_new_observations():
     data = toy_data("independent", 1)
-    posterior = infer("sir", jax.random.key(0), data, CONFIG, FEATURES, SIRSettings(num_particles=1000))
+    posterior = infer("sir", jax.random.key(0), data, CONFIG, FEATURES, SIRConfig(num_particles=1000))
     with pytest.raises(ValueError, match="no new observations"):
-        infer("sir", jax.random.key(1), data, CONFIG, FEATURES, SIRSettings(num_particles=1000), previous=posterior)
+        infer("sir", jax.random.key(1), data, CONFIG, FEATURES, SIRConfig(num_particles=1000), previous=posterior)
 
 
 def test_infer_rejects_bad_requests():
     data = toy_data("independent", 1)
     with pytest.raises(ValueError, match="unknown backend"):
         infer("vi", jax.random.key(0), data, CONFIG, FEATURES)
-    with pytest.raises(ValueError, match="takes SMCSettings"):
-        infer("smc", jax.random.key(0), data, CONFIG, FEATURES, SIRSettings())
+    with pytest.raises(ValueError, match="takes SMCConfig"):
+        infer("smc", jax.random.key(0), data, CONFIG, FEATURES, SIRConfig())
     with pytest.raises(ValueError, match="names given for 3"):
         infer("smc", jax.random.key(0), data, CONFIG, ("a", "b", "c"))
     with pytest.raises(ValueError, match="unknown move kernel .mala."):
-        SMCSettings(kernel="mala")
-    with pytest.raises(ValueError, match="SMCSettings.kernel must be a move kernel"):
-        SMCSettings(kernel=3)
+        SMCConfig(kernel="mala")
+    with pytest.raises(ValueError, match="SMCConfig.kernel must be a move kernel"):
+        SMCConfig(kernel=3)
     with pytest.raises(ValueError, match="rejuvenation_kernel must be"):
-        SIRSettings(rejuvenation_kernel="hmc")
+        SIRConfig(rejuvenation_kernel="hmc")
     with pytest.raises(ValueError, match="HistogramIMH.floor|histogram_floor"):
         HistogramIMH(floor=0.0)
     with pytest.raises(ValueError, match="num_chains must be positive"):
-        NUTSSettings(num_chains=0)
+        NUTSConfig(num_chains=0)
 
 
 def test_kernels_by_name_still_work_with_a_deprecation_warning_and_give_the_same_posterior():
     data = toy_data("joint")
     with pytest.warns(DeprecationWarning, match="kernel value"):
-        by_name = SMCSettings(num_particles=500, kernel="rmh", num_mcmc_steps=3)
-    assert by_name.kernel == RandomWalk() and by_name == SMCSettings(
+        by_name = SMCConfig(num_particles=500, kernel="rmh", num_mcmc_steps=3)
+    assert by_name.kernel == RandomWalk() and by_name == SMCConfig(
         num_particles=500, kernel=RandomWalk(), num_mcmc_steps=3
     )
     with pytest.warns(DeprecationWarning, match="rejuvenation="):
-        sir_by_name = SIRSettings(num_particles=500, rejuvenation_steps=2, rejuvenation_kernel="rmh")
-    assert sir_by_name == SIRSettings(num_particles=500, rejuvenation_steps=2, rejuvenation=RandomWalk())
+        sir_by_name = SIRConfig(num_particles=500, rejuvenation_steps=2, rejuvenation_kernel="rmh")
+    assert sir_by_name == SIRConfig(num_particles=500, rejuvenation_steps=2, rejuvenation=RandomWalk())
     old = infer("smc", jax.random.key(2), data, CONFIG, FEATURES, by_name)
     assert old.backend == "smc-rmh"
 
@@ -151,7 +151,7 @@ def test_sir_building_blocks_vmap_over_seeds_and_equal_the_convenience_function(
     from ard_pp.infer.common import padded
 
     data = padded(toy_data("joint"))
-    settings = SIRSettings(num_particles=2000, rejuvenation_steps=2)
+    settings = SIRConfig(num_particles=2000, rejuvenation_steps=2)
     keys = jax.random.split(jax.random.key(5), 4)
     split = jax.vmap(jax.random.split)(keys)  # what infer does: (init key, update key)
     init, step = sir.algorithm(CONFIG, settings)

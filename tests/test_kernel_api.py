@@ -18,11 +18,11 @@ from ard_pp.infer import (
     Algorithm,
     HistogramIMH,
     MoveParts,
-    NUTSSettings,
+    NUTSConfig,
     RandomWalk,
-    RWMSettings,
-    SIRSettings,
-    SMCSettings,
+    RWMConfig,
+    SIRConfig,
+    SMCConfig,
     StudentTIMH,
     algorithm,
     backend_of,
@@ -36,10 +36,10 @@ from ard_pp.model import ModelConfig, ObservationData
 from tests.test_infer import CONFIG, FEATURES, toy_data
 
 SMALL = {
-    "sir": SIRSettings(num_particles=300, rejuvenation_steps=1),
-    "smc": SMCSettings(num_particles=200),
-    "mcmc": NUTSSettings(num_chains=2, num_warmup=20, num_draws=10, num_init_candidates=8, min_ess=0.0),
-    "rwm": RWMSettings(num_chains=2, num_warmup=10, num_draws=50),
+    "sir": SIRConfig(num_particles=300, rejuvenation_steps=1),
+    "smc": SMCConfig(num_particles=200),
+    "mcmc": NUTSConfig(num_chains=2, num_warmup=20, num_draws=10, num_init_candidates=8, min_ess=0.0),
+    "rwm": RWMConfig(num_chains=2, num_warmup=10, num_draws=50),
 }
 
 
@@ -69,7 +69,7 @@ def test_sir_state_carries_its_data_mask_and_a_step_conditions_only_on_new_rows(
     Not bit for bit: infer() rebuilds z from the posterior's θ, which rounds, and a rare MH
     decision of the moves flips, so almost all particles are equal."""
     full = toy_data("joint")
-    settings = SIRSettings(num_particles=500, resample_threshold=0.5, rejuvenation_steps=2)
+    settings = SIRConfig(num_particles=500, resample_threshold=0.5, rejuvenation_steps=2)
     init, step = sir.algorithm(CONFIG, settings)
     step = jax.jit(step)
     previous, state = None, None
@@ -94,19 +94,19 @@ def test_sir_block_size_comes_from_its_settings():
     data = padded(toy_data("joint"))
     results = []
     for batch_size in (0, 128):  # all at once, and blocks with a remainder (300 = 2 · 128 + 44)
-        settings = SIRSettings(num_particles=300, rejuvenation_steps=2, batch_size=batch_size)
+        settings = SIRConfig(num_particles=300, rejuvenation_steps=2, batch_size=batch_size)
         init, step = sir.algorithm(CONFIG, settings)
         state, _ = jax.jit(step)(jax.random.key(2), init(jax.random.key(1), data), data)
         results.append(np.asarray(state.z))
     for other in results[1:]:  # blocks change how the work is batched, not what is computed
         assert np.mean(np.all(np.abs(other - results[0]) < 1e-4, axis=-1)) > 0.98
     with pytest.raises(ValueError, match="batch_size"):
-        SIRSettings(batch_size=-1)
+        SIRConfig(batch_size=-1)
 
 
 def test_smc_steps_take_the_data_and_report_per_step():
     data = padded(toy_data("joint"))
-    init, step = smc.algorithm(CONFIG, SMCSettings(num_particles=300))
+    init, step = smc.algorithm(CONFIG, SMCConfig(num_particles=300))
     state, step = init(jax.random.key(0), data), jax.jit(step)
     lambdas = []
     while float(state.tempered.tempering_param) < 1.0:
@@ -131,18 +131,18 @@ def test_move_kernels_build_named_parts_and_their_class_facts_are_not_settings()
 def test_design_config_takes_typed_inference_settings_and_the_old_spelling_warns():
     world = LavalandWorld()
     model = ModelConfig(num_normalisers=10)
-    config = design.DesignConfig(world=world, model=model, inference=SMCSettings(num_particles=100))
+    config = design.DesignConfig(world=world, model=model, inference=SMCConfig(num_particles=100))
     assert backend_of(config.inference) == "smc"
-    assert design.DesignConfig(world=world).inference == SIRSettings()  # the paper's SIR by default
+    assert design.DesignConfig(world=world).inference == SIRConfig()  # the paper's SIR by default
     with pytest.warns(DeprecationWarning, match="inference="):
         old = design.DesignConfig(
-            world=world, model=model, backend="smc", backend_settings=SMCSettings(num_particles=100)
+            world=world, model=model, backend="smc", backend_settings=SMCConfig(num_particles=100)
         )
     assert old == config
     with pytest.warns(DeprecationWarning, match="inference"):
-        assert old.backend == "smc" and old.backend_settings == SMCSettings(num_particles=100)
-    with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match="takes SIRSettings"):
-        design.DesignConfig(world=world, backend="sir", backend_settings=SMCSettings())
+        assert old.backend == "smc" and old.backend_settings == SMCConfig(num_particles=100)
+    with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match="takes SIRConfig"):
+        design.DesignConfig(world=world, backend="sir", backend_settings=SMCConfig())
     with pytest.raises(ValueError, match="inference settings must be one of") as error:
         design.DesignConfig(world=world, inference="sir")
     assert error.value.field == "inference"
@@ -152,21 +152,21 @@ def test_design_config_takes_typed_inference_settings_and_the_old_spelling_warns
 def test_a_config_pickled_by_the_previous_release_loads():
     """Snapshots of the service pickle the session; one written before `inference` existed loads
     with its backend settings as the inference settings."""
-    config = design.DesignConfig(world=LavalandWorld(), inference=SMCSettings(num_particles=100))
+    config = design.DesignConfig(world=LavalandWorld(), inference=SMCConfig(num_particles=100))
     state = dict(config.__dict__)
     state["backend_settings"] = state.pop("inference")
     state["backend"] = "smc"
     old = object.__new__(design.DesignConfig)
     old.__dict__.update(state)  # the attributes ard-pp 0.1 gave it
     loaded = pickle.loads(pickle.dumps(old))
-    assert loaded.inference == SMCSettings(num_particles=100) and "backend" not in loaded.__dict__
+    assert loaded.inference == SMCConfig(num_particles=100) and "backend" not in loaded.__dict__
 
 
 def test_every_backend_name_maps_to_its_settings_type():
-    assert {name: backend.settings_type for name, backend in BACKENDS.items()} == {
-        "sir": SIRSettings,
-        "smc": SMCSettings,
-        "mcmc": NUTSSettings,
-        "rwm": RWMSettings,
+    assert {name: backend.config_type for name, backend in BACKENDS.items()} == {
+        "sir": SIRConfig,
+        "smc": SMCConfig,
+        "mcmc": NUTSConfig,
+        "rwm": RWMConfig,
     }
     assert isinstance(mcmc.nuts_algorithm(CONFIG, SMALL["mcmc"]), Algorithm)

@@ -7,15 +7,15 @@ import pytest
 
 from ard_pp import design, diagnostics
 from ard_pp.env.lavaland import LavalandWorld
-from ard_pp.infer import NUTSSettings, RWMSettings, SIRSettings, SMCSettings, infer
+from ard_pp.infer import NUTSConfig, RWMConfig, SIRConfig, SMCConfig, infer
 from ard_pp.model import ModelConfig, log_likelihood
 
 MODEL_SIZE = 200
 BACKENDS = {
-    "sir": SIRSettings(num_particles=4000, rejuvenation_steps=10),
-    "smc": SMCSettings(num_particles=3000),
-    "mcmc": NUTSSettings(num_chains=4, num_warmup=400, num_draws=1000),
-    "rwm": RWMSettings(num_chains=2, num_draws=20_000),
+    "sir": SIRConfig(num_particles=4000, rejuvenation_steps=10),
+    "smc": SMCConfig(num_particles=3000),
+    "mcmc": NUTSConfig(num_chains=4, num_warmup=400, num_draws=1000),
+    "rwm": RWMConfig(num_chains=2, num_draws=20_000),
 }
 # The default run checks every backend on the joint, augmented case and SMC in independent mode;
 # `make test-slow` runs the whole matrix (the toy brute-force tests in test_infer.py cover both

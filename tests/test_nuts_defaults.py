@@ -1,4 +1,4 @@
-"""The default NUTS run (`NUTSSettings()`, nothing changed) against a brute-force reference on the
+"""The default NUTS run (`NUTSConfig()`, nothing changed) against a brute-force reference on the
 case of issue 15: the highway world after feature augmentation, 7 features, 3 observations,
 K = 1000 normalisers.
 
@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 from ard_pp import diagnostics
-from ard_pp.infer import NUTSSettings, infer
+from ard_pp.infer import NUTSConfig, infer
 from ard_pp.infer.mcmc import _bulk_ess
 from ard_pp.model import ModelConfig, ObservationData, observation_log_likelihoods
 
@@ -76,7 +76,7 @@ def check_default_run(case, seed: int) -> None:
     assert sd_error.max() <= TOLERANCE_SD, dict(zip(features, sd_error.round(3)))
     # The run is as long as the defaults promise: the ESS target met (or the cap reached), and
     # next to no divergent transition (the old defaults: more than 2 in 15 of these 16 runs).
-    settings = NUTSSettings()
+    settings = NUTSConfig()
     draws = posterior.log_reward_weights.shape[1]
     assert draws % settings.num_draws == 0 and draws <= settings.max_draws
     ess = np.min(diagnostics.ess_bulk(posterior))
@@ -107,7 +107,7 @@ def toy():
 
 def test_a_run_stops_at_the_first_block_whose_ess_reaches_min_ess():
     data, config, features = toy()
-    settings = NUTSSettings(num_warmup=100, num_draws=50, min_ess=800.0, max_draws=2000)
+    settings = NUTSConfig(num_warmup=100, num_draws=50, min_ess=800.0, max_draws=2000)
     posterior = infer("mcmc", jax.random.key(3), data, config, features, settings)
     z = posterior.log_reward_weights
     num_blocks = z.shape[1] // settings.num_draws
@@ -133,12 +133,12 @@ def test_the_stopping_rule_estimates_ess_as_blackjax_does():
 
 def test_min_ess_zero_gives_one_block_and_an_unreachable_target_stops_at_the_cap():
     data, config, features = toy()
-    fixed = NUTSSettings(num_warmup=50, num_draws=40, min_ess=0.0)
+    fixed = NUTSConfig(num_warmup=50, num_draws=40, min_ess=0.0)
     assert infer("mcmc", jax.random.key(0), data, config, features, fixed).log_reward_weights.shape == (4, 40, 2)
-    capped = NUTSSettings(num_warmup=50, num_draws=40, min_ess=1e9, max_draws=130)
+    capped = NUTSConfig(num_warmup=50, num_draws=40, min_ess=1e9, max_draws=130)
     assert infer("mcmc", jax.random.key(0), data, config, features, capped).log_reward_weights.shape == (4, 120, 2)
     # num_draws above max_draws: one block, as asked.
-    longer = NUTSSettings(num_warmup=50, num_draws=40, min_ess=1e9, max_draws=10)
+    longer = NUTSConfig(num_warmup=50, num_draws=40, min_ess=1e9, max_draws=10)
     assert infer("mcmc", jax.random.key(0), data, config, features, longer).log_reward_weights.shape == (4, 40, 2)
 
 
@@ -151,7 +151,7 @@ def test_sequential_and_vectorized_chains_draw_the_same():
             data,
             config,
             features,
-            NUTSSettings(num_warmup=100, num_draws=100, min_ess=0.0, chain_method=method),
+            NUTSConfig(num_warmup=100, num_draws=100, min_ess=0.0, chain_method=method),
         )
         for method in ("sequential", "vectorized")
     ]
@@ -163,8 +163,8 @@ def test_sequential_and_vectorized_chains_draw_the_same():
 
 def test_nuts_settings_reject_bad_values():
     with pytest.raises(ValueError, match="min_ess must be >= 0"):
-        NUTSSettings(min_ess=-1.0)
+        NUTSConfig(min_ess=-1.0)
     with pytest.raises(ValueError, match="chain_method must be one of"):
-        NUTSSettings(chain_method="parallel")
+        NUTSConfig(chain_method="parallel")
     with pytest.raises(ValueError, match="max_draws must be positive"):
-        NUTSSettings(max_draws=0)
+        NUTSConfig(max_draws=0)

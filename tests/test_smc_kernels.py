@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ard_pp.infer import SMCSettings, infer
+from ard_pp.infer import SMCConfig, infer
 from ard_pp.infer.moves import (
     HistogramIMH,
     Particle,
@@ -77,18 +77,18 @@ def test_histogram_proposal_samples_the_density_it_reports():
 def test_final_moves_leave_equal_weights_and_validation():
     data = toy_data()
     features = ("a", "b")
-    posterior = infer("smc", jax.random.key(0), data, CONFIG, features, SMCSettings(num_particles=600))
+    posterior = infer("smc", jax.random.key(0), data, CONFIG, features, SMCConfig(num_particles=600))
     np.testing.assert_allclose(np.exp(posterior.log_importance_weights), 1 / 600, rtol=1e-4)
-    settings = SMCSettings(num_particles=600, final_mcmc_steps=0)
+    settings = SMCConfig(num_particles=600, final_mcmc_steps=0)
     weighted = infer("smc", jax.random.key(0), data, CONFIG, features, settings)
     assert np.std(np.exp(weighted.log_importance_weights)) > 0
     assert float(posterior.info["final_tempering_param"]) == pytest.approx(1.0)
     with pytest.raises(ValueError, match="histogram_floor"):
-        SMCSettings(kernel=HistogramIMH(floor=0.0))
+        SMCConfig(kernel=HistogramIMH(floor=0.0))
     with pytest.raises(ValueError, match="multiple of waste_free_chain_length"):
-        SMCSettings(num_particles=1000, waste_free_chain_length=7)
+        SMCConfig(num_particles=1000, waste_free_chain_length=7)
     with pytest.raises(ValueError, match="final_mcmc_steps"):
-        SMCSettings(final_mcmc_steps=-1)
+        SMCConfig(final_mcmc_steps=-1)
 
 
 def test_smc_building_blocks_step_by_step_equal_the_whole_run():
@@ -98,7 +98,7 @@ def test_smc_building_blocks_step_by_step_equal_the_whole_run():
     from ard_pp.infer.common import padded
 
     data = padded(toy_data())
-    settings = SMCSettings(num_particles=500)
+    settings = SMCConfig(num_particles=500)
     z, weights, info = jax.jit(smc.sample, static_argnums=(2, 3))(jax.random.key(4), data, CONFIG, settings)
     key_init, key_loop, key_final = jax.random.split(jax.random.key(4), 3)
     init, step = smc.algorithm(CONFIG, settings)

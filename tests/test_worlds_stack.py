@@ -9,19 +9,19 @@ import numpy as np
 import pytest
 
 from ard_pp import design, diagnostics
-from ard_pp.acquire import AcquisitionSettings
+from ard_pp.acquire import AcquisitionConfig
 from ard_pp.env import make_world, true_weight_vector
 from ard_pp.evaluate import build_deploy_reference, evaluate_weights
 from ard_pp.experiment import PRESETS_BY_NAME, RunSpec, run_experiment
-from ard_pp.infer import NUTSSettings, RWMSettings, SIRSettings, SMCSettings
+from ard_pp.infer import NUTSConfig, RWMConfig, SIRConfig, SMCConfig
 from ard_pp.model import ModelConfig
 
 WORLDS = ["highway", "lavaland"]
 BACKENDS = {
-    "sir": SIRSettings(num_particles=1000, rejuvenation_steps=2),
-    "smc": SMCSettings(num_particles=500),
-    "mcmc": NUTSSettings(num_chains=2, num_warmup=100, num_draws=100, min_ess=0.0),  # plumbing: fixed length
-    "rwm": RWMSettings(num_draws=2000),
+    "sir": SIRConfig(num_particles=1000, rejuvenation_steps=2),
+    "smc": SMCConfig(num_particles=500),
+    "mcmc": NUTSConfig(num_chains=2, num_warmup=100, num_draws=100, min_ess=0.0),  # plumbing: fixed length
+    "rwm": RWMConfig(num_draws=2000),
 }
 
 
@@ -42,7 +42,7 @@ def config_for(world, planner, backend="sir", mode="joint"):
         model=ModelConfig(num_normalisers=100, mode=mode),
         planner=planner,
         inference=BACKENDS[backend],
-        acquisition=AcquisitionSettings(num_candidates=6, num_particles=16, num_difficult=50),
+        acquisition=AcquisitionConfig(num_candidates=6, num_particles=16, num_difficult=50),
     )
 
 

@@ -2,7 +2,7 @@
 
 A *world* is a static, hashable value (a frozen dataclass, so it can be a static argument of
 `jax.jit` and be pickled to Ray workers). It names its reward features and violations, encodes an
-environment as a fixed-length task vector, owns its candidate (devel), held-out (deploy) and
+environment as a fixed-length task vector, owns its candidate set, held-out (deploy) and
 initial environments, and plans: `plan_chunk(planner, weights, tasks)` gives, for a fixed-size
 batch of (weights, environment) pairs, the executed controls, visited states, feature sums Φ and
 violation counts. How it plans is its own business (the highway differentiates its dynamics with

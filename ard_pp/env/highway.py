@@ -236,7 +236,7 @@ CONTROL_GUESSES: dict[str, Callable[[int], NDArray[np.float32]]] = {
 }
 
 
-# --- planner presets (ard_pp.mpc.PlannerConfig): the highway's, tuned on its deploy tasks --------
+# --- planner presets (ard_pp.mpc.PlannerConfig): the highway's, tuned on its deploy environments --------
 # Module-level objects: a fresh optimizer instance is a new jit static argument (a recompile).
 
 # The paper's planner: Adam(lr 0.03, b1 0.9, b2 0.99, eps 1e-8), 200 steps, start at 1e-5.
@@ -428,7 +428,7 @@ class HighwayWorld:
         return np.stack([CONTROL_GUESSES[n](self.horizon) for n in names]).astype(np.float32)
 
     def devel_tasks(self) -> NDArray[np.float32]:
-        """The filtered devel (candidate) grid, (274400, 6) float32."""
+        """The filtered candidate-set grid, (274400, 6) float32."""
         return filtered_grid(DEVEL_GRID)
 
     def deploy_tasks(self) -> NDArray[np.float32]:

@@ -3,7 +3,7 @@ enforced in the dynamics.
 
 The original names limits it never enforces: steer ±0.3, throttle 0.5, brake 0.4. With the speed and
 control features' caps applying only from above and unbounded controls, the true reward's best trajectory on most
-deploy tasks is a U-turn or a sprint (README, planner section). Here the planner's control u is
+deploy environments is a U-turn or a sprint (README, planner section). Here the planner's control u is
 squashed smoothly into the limits before it acts, u_applied = limit · tanh(u / limit) (per sign
 for the acceleration), so the gradient planner still optimises through it; the dynamics, the
 features and the violations all see the applied control. Everything else is the `highway` world,

@@ -554,7 +554,7 @@ class LavalandWorld:
 
     def difficulty(self, tasks: ArrayLike) -> NDArray[np.float64]:
         """Lava cells near a shortest lava-free path (N,) (`difficulty`; higher = harder); cached for
-        the devel set."""
+        the candidate set."""
         if tasks is self._sets_devel:
             return self._sets_devel_difficulty
         return difficulty(tasks, self.size)

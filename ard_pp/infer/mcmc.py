@@ -1,10 +1,10 @@
 """MCMC backends: BlackJAX NUTS with window adaptation on several chains, run until a target bulk
-ESS (`NUTSSettings`), and the original code's random-walk Metropolis on log weights (docs/model.md:
+ESS (`NUTSConfig`), and the original code's random-walk Metropolis on log weights (docs/model.md:
 proposal variance 3·0.7^(n−1), 200 warm-up, 40,000 draws, one chain) as the baseline.
 
 Both have the kernel API of every backend (key first, pure, no hidden jit; leading axis of states
-and infos: chains): NUTS `nuts_init(rng_key, data, model, settings)` (best-of-candidates starts
-and window adaptation) and `build_nuts_kernel(model, settings)` -> `step(rng_key, state, data)`,
+and infos: chains): NUTS `nuts_init(rng_key, data, model, config)` (best-of-candidates starts
+and window adaptation) and `build_nuts_kernel(model, config)` -> `step(rng_key, state, data)`,
 a block of `num_draws` draws per chain; RWM `rwm_init` and `build_rwm_kernel`, whose step is
 `num_warmup` moves and then `num_draws` kept draws per chain. `nuts_algorithm` / `rwm_algorithm`
 give the pairs as `Algorithm(init, step)`; `run_nuts` / `run_rwm` are the conveniences.
@@ -25,6 +25,7 @@ import scipy.fft
 import scipy.special
 import scipy.stats
 
+from ard_pp.deprecation import renamed_attribute
 from ard_pp.infer.common import Algorithm, check_positive, padded, prior_draws_unconstrained
 from ard_pp.infer.posterior import Posterior
 from ard_pp.model import ModelConfig, ObservationData, log_posterior, log_posterior_unconstrained, to_log_weights
@@ -32,10 +33,10 @@ from ard_pp.model import ModelConfig, ObservationData, log_posterior, log_poster
 __all__ = [
     "CHAIN_METHODS",
     "NUTSInfo",
-    "NUTSSettings",
+    "NUTSConfig",
     "NUTSState",
     "RWMInfo",
-    "RWMSettings",
+    "RWMConfig",
     "RWMState",
     "build_nuts_kernel",
     "build_rwm_kernel",
@@ -51,7 +52,7 @@ CHAIN_METHODS = ("auto", "vectorized", "sequential")
 
 
 @dataclass(frozen=True)
-class NUTSSettings:
+class NUTSConfig:
     """NUTS on several chains, run until every posterior mean is measured to a known precision.
 
     Each chain starts at the best of `num_init_candidates` prior draws, adapts its step size and
@@ -109,7 +110,7 @@ class NUTSSettings:
 
 
 @dataclass(frozen=True)
-class RWMSettings:
+class RWMConfig:
     """The original's random-walk Metropolis on θ with the box prior.
 
     Attributes:
@@ -145,10 +146,10 @@ def _best_starts(
     return candidates.reshape(num_chains, num_candidates, num_features)[jnp.arange(num_chains), best]
 
 
-def _over_chains[ChainsT](settings: NUTSSettings, chain_fn: Callable[..., ChainsT], *args: object) -> ChainsT:
+def _over_chains[ChainsT](config: NUTSConfig, chain_fn: Callable[..., ChainsT], *args: object) -> ChainsT:
     """`chain_fn` applied to each chain's slice of `args` (leading axis: chains), vectorised with
-    vmap or one chain after another with `lax.map` (see `NUTSSettings.chain_method`)."""
-    method = settings.chain_method
+    vmap or one chain after another with `lax.map` (see `NUTSConfig.chain_method`)."""
+    method = config.chain_method
     if method == "auto":
         method = "sequential" if jax.default_backend() == "cpu" else "vectorized"
     if method == "vectorized":
@@ -181,31 +182,31 @@ class NUTSInfo(NamedTuple):
     num_integration_steps: jax.Array
 
 
-def nuts_init(rng_key: jax.Array, data: ObservationData, model: ModelConfig, settings: NUTSSettings) -> NUTSState:
+def nuts_init(rng_key: jax.Array, data: ObservationData, model: ModelConfig, config: NUTSConfig) -> NUTSState:
     """Window adaptation of every chain from its best-of-candidates start (`data` padded)."""
     num_features = data.proxy_features.shape[-1]
     logdensity = lambda z: log_posterior_unconstrained(z, data, model)  # noqa: E731
     key_init, key_chains = jax.random.split(rng_key)
-    starts = _best_starts(key_init, logdensity, settings.num_chains, settings.num_init_candidates, num_features)
+    starts = _best_starts(key_init, logdensity, config.num_chains, config.num_init_candidates, num_features)
 
     def chain(key: jax.Array, start: jax.Array) -> NUTSState:
         warmup = blackjax.window_adaptation(
             blackjax.nuts,
             logdensity,
-            is_mass_matrix_diagonal=not settings.dense_mass,
-            target_acceptance_rate=settings.target_acceptance,
-            max_num_doublings=settings.max_num_doublings,
+            is_mass_matrix_diagonal=not config.dense_mass,
+            target_acceptance_rate=config.target_acceptance,
+            max_num_doublings=config.max_num_doublings,
         )
-        (state, parameters), _ = warmup.run(key, start, num_steps=settings.num_warmup)
+        (state, parameters), _ = warmup.run(key, start, num_steps=config.num_warmup)
         return NUTSState(state, parameters["step_size"], parameters["inverse_mass_matrix"])
 
-    return _over_chains(settings, chain, jax.random.split(key_chains, settings.num_chains), starts)
+    return _over_chains(config, chain, jax.random.split(key_chains, config.num_chains), starts)
 
 
 def build_nuts_kernel(
-    model: ModelConfig, settings: NUTSSettings
+    model: ModelConfig, config: NUTSConfig
 ) -> Callable[[jax.Array, NUTSState, ObservationData], tuple[NUTSState, NUTSInfo]]:
-    """`step(rng_key, state, data) -> (NUTSState, NUTSInfo)`: `settings.num_draws` NUTS draws per
+    """`step(rng_key, state, data) -> (NUTSState, NUTSInfo)`: `config.num_draws` NUTS draws per
     chain from where `state` left them, with its adapted step sizes and mass matrices."""
 
     def step(rng_key: jax.Array, adapted: NUTSState, data: ObservationData) -> tuple[NUTSState, NUTSInfo]:
@@ -216,7 +217,7 @@ def build_nuts_kernel(
                 logdensity,
                 step_size=chain_state.step_size,
                 inverse_mass_matrix=chain_state.inverse_mass_matrix,
-                max_num_doublings=settings.max_num_doublings,
+                max_num_doublings=config.max_num_doublings,
             )
 
             def one(state: blackjax.mcmc.hmc.HMCState, key: jax.Array) -> tuple[blackjax.mcmc.hmc.HMCState, NUTSInfo]:
@@ -225,34 +226,34 @@ def build_nuts_kernel(
                     state.position, info.acceptance_rate, info.is_divergent, info.num_integration_steps
                 )
 
-            state, outputs = jax.lax.scan(one, chain_state.state, jax.random.split(key, settings.num_draws))
+            state, outputs = jax.lax.scan(one, chain_state.state, jax.random.split(key, config.num_draws))
             return chain_state._replace(state=state), outputs
 
-        return _over_chains(settings, chain, jax.random.split(rng_key, settings.num_chains), adapted)
+        return _over_chains(config, chain, jax.random.split(rng_key, config.num_chains), adapted)
 
     return step
 
 
-def nuts_algorithm(model: ModelConfig, settings: NUTSSettings) -> Algorithm[NUTSState, NUTSInfo]:
+def nuts_algorithm(model: ModelConfig, config: NUTSConfig) -> Algorithm[NUTSState, NUTSInfo]:
     """NUTS as an `(init, step)` pair: `init(rng_key, data)` adapts the chains, each
     `step(rng_key, state, data)` draws a block of `num_draws` per chain."""
 
     def init_fn(rng_key: jax.Array, data: ObservationData) -> NUTSState:
-        return nuts_init(rng_key, data, model, settings)
+        return nuts_init(rng_key, data, model, config)
 
-    return Algorithm(init_fn, build_nuts_kernel(model, settings))
+    return Algorithm(init_fn, build_nuts_kernel(model, config))
 
 
 @partial(jax.jit, static_argnums=(0, 1))
-def _warmup(model: ModelConfig, settings: NUTSSettings, rng_key: jax.Array, data: ObservationData) -> NUTSState:
-    return nuts_init(rng_key, data, model, settings)
+def _warmup(model: ModelConfig, config: NUTSConfig, rng_key: jax.Array, data: ObservationData) -> NUTSState:
+    return nuts_init(rng_key, data, model, config)
 
 
 @partial(jax.jit, static_argnums=(0, 1))
 def _draw_block(
-    model: ModelConfig, settings: NUTSSettings, rng_key: jax.Array, data: ObservationData, adapted: NUTSState
+    model: ModelConfig, config: NUTSConfig, rng_key: jax.Array, data: ObservationData, adapted: NUTSState
 ) -> tuple[NUTSState, NUTSInfo]:
-    return build_nuts_kernel(model, settings)(rng_key, adapted, data)
+    return build_nuts_kernel(model, config)(rng_key, adapted, data)
 
 
 def _bulk_ess(draws: np.ndarray) -> np.ndarray:
@@ -300,7 +301,7 @@ def _bulk_ess(draws: np.ndarray) -> np.ndarray:
 
 
 def _nuts(
-    model: ModelConfig, settings: NUTSSettings, rng_key: jax.Array, data: ObservationData
+    model: ModelConfig, config: NUTSConfig, rng_key: jax.Array, data: ObservationData
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Warm up, then draw blocks of `num_draws` per chain until the smallest bulk ESS over the
     features reaches `min_ess` or another block would take the chains past `max_draws` each.
@@ -309,9 +310,9 @@ def _nuts(
     recompiles. Bulk ESS is rank-based: the same in z as in θ. Returns (z, acceptance, divergent,
     integration steps, step sizes).
     """
-    cap = max(settings.max_draws, settings.num_draws)
+    cap = max(config.max_draws, config.num_draws)
     # The stopping rule's fields do not change the compiled code: leave them out of the jit key.
-    compiled = replace(settings, min_ess=0.0, max_draws=1)
+    compiled = replace(config, min_ess=0.0, max_draws=1)
     key_warmup, key_draws = jax.random.split(rng_key)
     adapted = _warmup(model, compiled, key_warmup, data)
     blocks: list[tuple[np.ndarray, ...]] = []
@@ -319,9 +320,9 @@ def _nuts(
         adapted, outputs = _draw_block(model, compiled, jax.random.fold_in(key_draws, len(blocks)), data, adapted)
         blocks.append(tuple(np.asarray(x) for x in outputs))
         z = np.concatenate([block[0] for block in blocks], axis=1)
-        if settings.min_ess == 0 or (len(blocks) + 1) * settings.num_draws > cap:
+        if config.min_ess == 0 or (len(blocks) + 1) * config.num_draws > cap:
             break
-        if z.shape[1] >= 4 and float(np.min(_bulk_ess(z))) >= settings.min_ess:  # split chains need 2 draws
+        if z.shape[1] >= 4 and float(np.min(_bulk_ess(z))) >= config.min_ess:  # split chains need 2 draws
             break
     acceptance, divergent, steps = (np.concatenate([block[i] for block in blocks], axis=1) for i in (1, 2, 3))
     return z, acceptance, divergent, steps, np.asarray(adapted.step_size)
@@ -331,13 +332,13 @@ def run_nuts(
     rng_key: jax.Array,
     data: ObservationData,
     model: ModelConfig,
-    settings: NUTSSettings,
+    config: NUTSConfig,
     features: tuple[str, ...],
     previous: Posterior | None = None,
 ) -> Posterior:
     """NUTS draws (num_chains, S, F) of θ given every observation in `data`: S is a multiple of
-    `settings.num_draws`, at most `settings.max_draws` (see `NUTSSettings`)."""
-    z, acceptance, divergent, steps, step_size = _nuts(model, settings, rng_key, padded(data))
+    `config.num_draws`, at most `config.max_draws` (see `NUTSConfig`)."""
+    z, acceptance, divergent, steps, step_size = _nuts(model, config, rng_key, padded(data))
     log_weights = np.asarray(to_log_weights(jnp.asarray(z), model))
     num = log_weights.shape[0] * log_weights.shape[1]
     return Posterior(
@@ -370,34 +371,34 @@ class RWMInfo(NamedTuple):
     is_accepted: jax.Array
 
 
-def _rwm_sampler(model: ModelConfig, settings: RWMSettings, data: ObservationData) -> blackjax.SamplingAlgorithm:
+def _rwm_sampler(model: ModelConfig, config: RWMConfig, data: ObservationData) -> blackjax.SamplingAlgorithm:
     """The original's random walk on θ given `data`, its step sd √(variance · decay^(n−1)) for the
     n unmasked observations (per feature)."""
     num_features = data.proxy_features.shape[-1]
     logdensity = lambda theta: log_posterior(theta, data, model)  # noqa: E731
     # One sd per possible n, computed in double precision as the host does (exact float32 values).
-    variances = [settings.proposal_variance * settings.proposal_decay**i for i in range(data.mask.shape[0])]
+    variances = [config.proposal_variance * config.proposal_decay**i for i in range(data.mask.shape[0])]
     num_observations = jnp.sum(data.mask > 0).astype(jnp.int32)
     sigma = jnp.sqrt(jnp.asarray(variances, jnp.float32))[jnp.maximum(num_observations - 1, 0)]
     return blackjax.additive_step_random_walk.normal_random_walk(logdensity, sigma * jnp.ones(num_features))
 
 
-def rwm_init(rng_key: jax.Array, data: ObservationData, model: ModelConfig, settings: RWMSettings) -> RWMState:
+def rwm_init(rng_key: jax.Array, data: ObservationData, model: ModelConfig, config: RWMConfig) -> RWMState:
     """Each chain at a prior draw of θ (`data` padded)."""
     num_features = data.proxy_features.shape[-1]
-    starts = to_log_weights(prior_draws_unconstrained(rng_key, settings.num_chains, num_features), model)
-    state = jax.vmap(_rwm_sampler(model, settings, data).init)(starts)
+    starts = to_log_weights(prior_draws_unconstrained(rng_key, config.num_chains, num_features), model)
+    state = jax.vmap(_rwm_sampler(model, config, data).init)(starts)
     return RWMState(state.position, state.logdensity)
 
 
 def build_rwm_kernel(
-    model: ModelConfig, settings: RWMSettings
+    model: ModelConfig, config: RWMConfig
 ) -> Callable[[jax.Array, RWMState, ObservationData], tuple[RWMState, RWMInfo]]:
     """`step(rng_key, state, data) -> (RWMState, RWMInfo)`: per chain `num_warmup` moves, then
     `num_draws` kept ones (the original's run)."""
 
     def step(rng_key: jax.Array, state: RWMState, data: ObservationData) -> tuple[RWMState, RWMInfo]:
-        sampler = _rwm_sampler(model, settings, data)
+        sampler = _rwm_sampler(model, config, data)
 
         def chain(key: jax.Array, start: RWMState) -> tuple[RWMState, RWMInfo]:
             def one(
@@ -408,30 +409,30 @@ def build_rwm_kernel(
 
             initial = blackjax.mcmc.random_walk.RWState(start.position, start.logdensity)
             last, (positions, accepted) = jax.lax.scan(
-                one, initial, jax.random.split(key, settings.num_warmup + settings.num_draws)
+                one, initial, jax.random.split(key, config.num_warmup + config.num_draws)
             )
-            kept = RWMInfo(positions[settings.num_warmup :], accepted[settings.num_warmup :])
+            kept = RWMInfo(positions[config.num_warmup :], accepted[config.num_warmup :])
             return RWMState(last.position, last.logdensity), kept
 
-        moved: tuple[RWMState, RWMInfo] = jax.vmap(chain)(jax.random.split(rng_key, settings.num_chains), state)
+        moved: tuple[RWMState, RWMInfo] = jax.vmap(chain)(jax.random.split(rng_key, config.num_chains), state)
         return moved
 
     return step
 
 
-def rwm_algorithm(model: ModelConfig, settings: RWMSettings) -> Algorithm[RWMState, RWMInfo]:
+def rwm_algorithm(model: ModelConfig, config: RWMConfig) -> Algorithm[RWMState, RWMInfo]:
     """The original's random-walk Metropolis as an `(init, step)` pair (see `build_rwm_kernel`)."""
 
     def init_fn(rng_key: jax.Array, data: ObservationData) -> RWMState:
-        return rwm_init(rng_key, data, model, settings)
+        return rwm_init(rng_key, data, model, config)
 
-    return Algorithm(init_fn, build_rwm_kernel(model, settings))
+    return Algorithm(init_fn, build_rwm_kernel(model, config))
 
 
 @partial(jax.jit, static_argnums=(0, 1))
-def _rwm(model: ModelConfig, settings: RWMSettings, rng_key: jax.Array, data: ObservationData) -> RWMInfo:
+def _rwm(model: ModelConfig, config: RWMConfig, rng_key: jax.Array, data: ObservationData) -> RWMInfo:
     key_init, key_chains = jax.random.split(rng_key)
-    _, info = build_rwm_kernel(model, settings)(key_chains, rwm_init(key_init, data, model, settings), data)
+    _, info = build_rwm_kernel(model, config)(key_chains, rwm_init(key_init, data, model, config), data)
     return info
 
 
@@ -439,14 +440,14 @@ def run_rwm(
     rng_key: jax.Array,
     data: ObservationData,
     model: ModelConfig,
-    settings: RWMSettings,
+    config: RWMConfig,
     features: tuple[str, ...],
     previous: Posterior | None = None,
 ) -> Posterior:
     """The original's random-walk Metropolis given every observation in `data`."""
     num_observations = data.proxy_features.shape[0]
-    variance = settings.proposal_variance * settings.proposal_decay ** (num_observations - 1)
-    info = _rwm(model, settings, rng_key, padded(data))
+    variance = config.proposal_variance * config.proposal_decay ** (num_observations - 1)
+    info = _rwm(model, config, rng_key, padded(data))
     positions = np.asarray(info.position)
     num = positions.shape[0] * positions.shape[1]
     return Posterior(
@@ -457,3 +458,11 @@ def run_rwm(
         num_observations=num_observations,
         info={"acceptance_rate": np.asarray(info.is_accepted).mean(axis=1), "proposal_variance": np.asarray(variance)},
     )
+
+
+# The names of ard-pp <= 0.1 (pickles of them included), resolved for one release with a DeprecationWarning.
+_RENAMED = {"NUTSSettings": "NUTSConfig", "RWMSettings": "RWMConfig"}
+
+
+def __getattr__(name: str) -> object:
+    return renamed_attribute(__name__, _RENAMED, name, globals())

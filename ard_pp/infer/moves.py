@@ -5,7 +5,7 @@ A move kernel is a small frozen dataclass holding its own settings (`RandomWalk`
 `ClassVar`s, not settings. `kernel.build(with_likelihood)` returns a `MoveParts(step, init,
 fit_parameters)`: BlackJAX's move step and init, and `fit_parameters(z (N, F), weights (N,))`,
 which fits the shared parameters (step sizes, proposals) to the particles at every step. Pass your
-own kernel with the same `build` to `SMCSettings(kernel=...)` or `SIRSettings(rejuvenation=...)`.
+own kernel with the same `build` to `SMCConfig(kernel=...)` or `SIRConfig(rejuvenation=...)`.
 
 Every kernel but HMC moves `Particle`s, which carry their log likelihood so that only proposals
 evaluate it; HMC needs gradients and moves plain z.

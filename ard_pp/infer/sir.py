@@ -6,10 +6,10 @@ full posterior so far (any move kernel of `ard_pp.infer.moves`; by default indep
 per-feature histograms of the particles, as SMC's default kernel).
 
 Building blocks, BlackJAX-style (key first, pure, no hidden jit, so `jax.vmap` over seeds works):
-`init(rng_key, data, settings)` -> `SIRState`, and `build_kernel(model, settings)` ->
+`init(rng_key, data, config)` -> `SIRState`, and `build_kernel(model, config)` ->
 `step(rng_key, state, data)` -> `(SIRState, SIRInfo)`. The state carries the mask of the
 observations its particles have seen (as BlackJAX's `partial_posteriors_path` does), so a step
-conditions on exactly the rows of `data` that are new to it. `algorithm(model, settings)` gives
+conditions on exactly the rows of `data` that are new to it. `algorithm(model, config)` gives
 the pair as an `Algorithm(init, step)`; `run_sir` is the convenience that jits a step and returns
 a `Posterior`.
 """
@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from blackjax.smc.resampling import systematic
 
+from ard_pp.deprecation import renamed_attribute
 from ard_pp.infer.common import Algorithm, check_positive, padded, prior_draws_unconstrained
 from ard_pp.infer.moves import HistogramIMH, MoveKernel, MoveState, Particle, check_kernel, kernel_from_name
 from ard_pp.infer.posterior import Posterior
@@ -43,7 +44,7 @@ from ard_pp.model import (
 
 __all__ = [
     "SIRInfo",
-    "SIRSettings",
+    "SIRConfig",
     "SIRState",
     "algorithm",
     "build_kernel",
@@ -54,7 +55,7 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class SIRSettings:
+class SIRConfig:
     """Attributes:
     num_particles: particles kept.
     resample_threshold: resample when the weight ESS falls below this fraction of the particles
@@ -65,7 +66,7 @@ class SIRSettings:
       particles), `RandomWalk()`, `StudentTIMH()`, `HMC()` or your own.
     batch_size: particles reweighted and moved per vectorised block (0: all at once). Blocks of
       128 keep each likelihood evaluation's (particles × observations × K) intermediates in cache
-      (see `SMCSettings.batch_size`).
+      (see `SMCConfig.batch_size`).
 
     `rejuvenation_kernel="rmh" | "imh-histogram"` (ard-pp <= 0.1) still works with a
     DeprecationWarning.
@@ -92,14 +93,14 @@ class SIRSettings:
                     f"rejuvenation_kernel must be 'imh-histogram' or 'rmh', got {self.rejuvenation_kernel!r}"
                 )
             warnings.warn(
-                "SIRSettings(rejuvenation_kernel=...) is deprecated; pass rejuvenation=moves.RandomWalk() "
+                "SIRConfig(rejuvenation_kernel=...) is deprecated; pass rejuvenation=moves.RandomWalk() "
                 "or moves.HistogramIMH()",
                 DeprecationWarning,
                 stacklevel=3,
             )
             object.__setattr__(self, "rejuvenation", kernel_from_name(self.rejuvenation_kernel))
             object.__setattr__(self, "rejuvenation_kernel", None)
-        check_kernel(self.rejuvenation, "SIRSettings.rejuvenation")
+        check_kernel(self.rejuvenation, "SIRConfig.rejuvenation")
 
 
 class SIRState(NamedTuple):
@@ -138,17 +139,17 @@ class SIRInfo(NamedTuple):
     log_importance_weights_before_resampling: jax.Array
 
 
-def init(rng_key: jax.Array, data: ObservationData, settings: SIRSettings) -> SIRState:
-    """`settings.num_particles` equally weighted particles (N, F) from the box prior, conditioned
+def init(rng_key: jax.Array, data: ObservationData, config: SIRConfig) -> SIRState:
+    """`config.num_particles` equally weighted particles (N, F) from the box prior, conditioned
     on none of the rows of `data` (which gives F and the mask's length N_obs)."""
-    num_particles, num_features = settings.num_particles, data.proxy_features.shape[-1]
+    num_particles, num_features = config.num_particles, data.proxy_features.shape[-1]
     z = prior_draws_unconstrained(rng_key, num_particles, num_features)
     log_p = jnp.full(num_particles, -jnp.log(num_particles))
     return SIRState(z, log_p, jnp.zeros(()), jnp.zeros_like(data.mask))
 
 
 def build_kernel(
-    model: ModelConfig, settings: SIRSettings
+    model: ModelConfig, config: SIRConfig
 ) -> Callable[[jax.Array, SIRState, ObservationData], tuple[SIRState, SIRInfo]]:
     """`step(rng_key, state, data) -> (SIRState, SIRInfo)`: condition the particles on the rows of
     `data` they have not seen (`data.mask` and not `state.data_mask`), resample (BlackJAX
@@ -157,7 +158,7 @@ def build_kernel(
 
     `data`: every observation so far, padded (`ard_pp.infer.common.padded`) to the length of the
     state's mask. Pure, key first, no jit: vmap over seeds or jit an outer loop as you like."""
-    map_blocks = _block_map(settings.batch_size)
+    map_blocks = _block_map(config.batch_size)
 
     def step(rng_key: jax.Array, state: SIRState, data: ObservationData) -> tuple[SIRState, SIRInfo]:
         new_mask = data.mask * (1 - state.data_mask)
@@ -174,18 +175,18 @@ def build_kernel(
         weight_ess = 1.0 / jnp.sum(jnp.exp(2 * log_p_new))
 
         key_resample, key_move = jax.random.split(rng_key)
-        do_resample = weight_ess < settings.resample_threshold * num + 1e-6
+        do_resample = weight_ess < config.resample_threshold * num + 1e-6
         index = systematic(key_resample, jnp.exp(log_p_new), num)
         z = jnp.where(do_resample, state.z[index], state.z)
         log_p_kept = jnp.where(do_resample, jnp.full(num, -jnp.log(num)), log_p_new)
 
         acceptance = jnp.zeros(())
-        if settings.rejuvenation_steps:
+        if config.rejuvenation_steps:
             # Only a resampled (equally weighted) set may be moved: the weights of a weighted set
             # correct for where its particles are, which the moves would change.
             z, acceptance = jax.lax.cond(
                 do_resample,
-                lambda z: _rejuvenate(model, settings, key_move, z, jnp.exp(log_p_kept), data),
+                lambda z: _rejuvenate(model, config, key_move, z, jnp.exp(log_p_kept), data),
                 lambda z: (z, jnp.zeros(())),
                 z,
             )
@@ -195,13 +196,13 @@ def build_kernel(
     return step
 
 
-def algorithm(model: ModelConfig, settings: SIRSettings) -> Algorithm[SIRState, SIRInfo]:
+def algorithm(model: ModelConfig, config: SIRConfig) -> Algorithm[SIRState, SIRInfo]:
     """SIR as an `(init, step)` pair: `init(rng_key, data)` and `step(rng_key, state, data)`."""
 
     def init_fn(rng_key: jax.Array, data: ObservationData) -> SIRState:
-        return init(rng_key, data, settings)
+        return init(rng_key, data, config)
 
-    return Algorithm(init_fn, build_kernel(model, settings))
+    return Algorithm(init_fn, build_kernel(model, config))
 
 
 def _block_map(batch_size: int) -> Callable[[Callable[[jax.Array], jax.Array], jax.Array], jax.Array]:
@@ -219,13 +220,13 @@ def _block_map(batch_size: int) -> Callable[[Callable[[jax.Array], jax.Array], j
 
 def _rejuvenate(
     model: ModelConfig,
-    settings: SIRSettings,
+    config: SIRConfig,
     rng_key: jax.Array,
     z: jax.Array,
     probabilities: jax.Array,
     data: ObservationData,
 ) -> tuple[jax.Array, jax.Array]:
-    """`settings.rejuvenation_steps` moves of every particle z (N, F) on the full posterior; returns
+    """`config.rejuvenation_steps` moves of every particle z (N, F) on the full posterior; returns
     (moved z, mean acceptance rate)."""
 
     def evaluate(position: jax.Array) -> jax.Array:
@@ -234,7 +235,7 @@ def _rejuvenate(
     def with_likelihood(position: jax.Array) -> Particle:
         return Particle(position, evaluate(position))
 
-    kernel = settings.rejuvenation
+    kernel = config.rejuvenation
     parts = kernel.build(with_likelihood)
     shared = parts.fit_parameters(z, probabilities)
     if kernel.moves_particles:
@@ -270,14 +271,14 @@ def _rejuvenate(
             return position
 
     def move(key: jax.Array, position: jax.Array) -> tuple[jax.Array, jax.Array]:
-        keys = jax.random.split(key, settings.rejuvenation_steps)
+        keys = jax.random.split(key, config.rejuvenation_steps)
         state, rates = jax.lax.scan(one, start(position), keys)
         return position_of(state), jnp.mean(rates)
 
     num = z.shape[0]
     keys = jax.random.split(rng_key, num)
-    if settings.batch_size:
-        z, rates = jax.lax.map(lambda args: move(*args), (keys, z), batch_size=settings.batch_size)
+    if config.batch_size:
+        z, rates = jax.lax.map(lambda args: move(*args), (keys, z), batch_size=config.batch_size)
     else:
         z, rates = jax.vmap(move)(keys, z)
     return z, jnp.mean(rates)
@@ -285,9 +286,9 @@ def _rejuvenate(
 
 @partial(jax.jit, static_argnums=(0, 1))
 def _step_jit(
-    model: ModelConfig, settings: SIRSettings, rng_key: jax.Array, state: SIRState, data: ObservationData
+    model: ModelConfig, config: SIRConfig, rng_key: jax.Array, state: SIRState, data: ObservationData
 ) -> tuple[SIRState, SIRInfo]:
-    return build_kernel(model, settings)(rng_key, state, data)
+    return build_kernel(model, config)(rng_key, state, data)
 
 
 def to_posterior(
@@ -314,7 +315,7 @@ def run_sir(
     rng_key: jax.Array,
     data: ObservationData,
     model: ModelConfig,
-    settings: SIRSettings,
+    config: SIRConfig,
     features: tuple[str, ...],
     previous: Posterior | None = None,
 ) -> Posterior:
@@ -328,7 +329,7 @@ def run_sir(
     key_init, key_update = jax.random.split(rng_key)
     full = padded(data)
     if previous is None or previous.backend != "sir" or previous.features != features:
-        state = init(key_init, full, settings)
+        state = init(key_init, full, config)
     else:
         log_evidence = previous.info.get("log_evidence", 0.0) if previous.num_observations else 0.0
         seen = (jnp.arange(full.mask.shape[0]) < previous.num_observations) & (full.mask > 0)
@@ -341,5 +342,13 @@ def run_sir(
     seen_count = int(np.sum(np.asarray(state.data_mask) > 0))
     if num_observations <= seen_count:
         raise ValueError(f"no new observations: the posterior already conditions on {seen_count}")
-    state, info = _step_jit(model, settings, key_update, state, full)
+    state, info = _step_jit(model, config, key_update, state, full)
     return to_posterior(state, model, features, info)
+
+
+# The name of ard-pp <= 0.1 (pickles of it included), resolved for one release with a DeprecationWarning.
+_RENAMED = {"SIRSettings": "SIRConfig"}
+
+
+def __getattr__(name: str) -> object:
+    return renamed_attribute(__name__, _RENAMED, name, globals())

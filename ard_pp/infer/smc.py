@@ -3,9 +3,9 @@ passed as values (`ard_pp.infer.moves`) whose parameters are fitted to the parti
 tempering step.
 
 Building blocks, BlackJAX-style (key first, pure, no hidden jit), with the kernel API of every
-backend: `init(rng_key, data, model, settings)` -> `SMCState`, `build_kernel(model, settings)` ->
+backend: `init(rng_key, data, model, config)` -> `SMCState`, `build_kernel(model, config)` ->
 `step(rng_key, state, data)` -> `(SMCState, SMCInfo)`, one tempering step; `algorithm(model,
-settings)` gives the pair as an `Algorithm(init, step)`. `build_final_kernel(model, settings)` ->
+config)` gives the pair as an `Algorithm(init, step)`. `build_final_kernel(model, config)` ->
 `final(rng_key, state, data)` is the closing resample-move step, and `sample` a whole run (pure).
 `run_smc` jits `sample` and wraps the result as a `Posterior`. Tempering is along a fixed data
 set: step with the `data` the state was initialised with (its particles cache their likelihood).
@@ -33,6 +33,7 @@ from blackjax.smc.tempered import TemperedSMCState
 from blackjax.smc.waste_free import waste_free_smc
 from blackjax.types import ArrayTree
 
+from ard_pp.deprecation import renamed_attribute
 from ard_pp.infer.common import Algorithm, check_positive, padded, prior_draws_unconstrained
 from ard_pp.infer.moves import (
     HistogramIMH,
@@ -50,7 +51,7 @@ from ard_pp.model import ModelConfig, ObservationData, log_likelihood, log_prior
 __all__ = [
     "SMCInfo",
     "SMCRunInfo",
-    "SMCSettings",
+    "SMCConfig",
     "SMCState",
     "algorithm",
     "build_final_kernel",
@@ -62,7 +63,7 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class SMCSettings:
+class SMCConfig:
     """The tempering schedule and the inner moves of adaptive tempered SMC.
 
     The defaults (3000 particles, one histogram-IMH move per tempering step, target ESS 0.5, two
@@ -103,13 +104,13 @@ class SMCSettings:
     def __post_init__(self) -> None:
         if isinstance(self.kernel, str):
             warnings.warn(
-                f"SMCSettings(kernel={self.kernel!r}) is deprecated; pass a kernel value such as "
+                f"SMCConfig(kernel={self.kernel!r}) is deprecated; pass a kernel value such as "
                 f"moves.{type(kernel_from_name(self.kernel)).__name__}() (or moves.kernel_from_name)",
                 DeprecationWarning,
                 stacklevel=3,
             )
             object.__setattr__(self, "kernel", kernel_from_name(self.kernel))
-        check_kernel(self.kernel, "SMCSettings.kernel")
+        check_kernel(self.kernel, "SMCConfig.kernel")
         check_positive("num_particles", self.num_particles)
         check_positive("num_mcmc_steps", self.num_mcmc_steps)
         if not 0 < self.target_ess < 1:
@@ -177,15 +178,15 @@ class _Parts(NamedTuple):
     positions_of: Callable[[ArrayTree], jax.Array]
 
 
-def _parts(data: ObservationData, model: ModelConfig, settings: SMCSettings) -> _Parts:
+def _parts(data: ObservationData, model: ModelConfig, config: SMCConfig) -> _Parts:
     def evaluate(z: jax.Array) -> jax.Array:
         return log_likelihood(to_log_weights(z, model), data, model.beta)
 
     def with_likelihood(z: jax.Array) -> Particle:
         return Particle(z, evaluate(z))
 
-    moves = settings.kernel.build(with_likelihood)
-    if settings.kernel.moves_particles:
+    moves = config.kernel.build(with_likelihood)
+    if config.kernel.moves_particles:
 
         def particle_log_prior(particle: Particle) -> jax.Array:
             return log_prior_unconstrained(particle.z, model)
@@ -207,45 +208,45 @@ def _parts(data: ObservationData, model: ModelConfig, settings: SMCSettings) -> 
     return _Parts(moves, None, log_prior, evaluate, positions)
 
 
-def _update_options(settings: SMCSettings) -> dict[str, int | Callable[..., tuple[Callable[..., object], int]]]:
-    chain_length = settings.waste_free_chain_length
-    strategy = {"update_strategy": waste_free_smc(settings.num_particles, chain_length)} if chain_length else {}
-    return dict(batch_size=settings.batch_size, **strategy)
+def _update_options(config: SMCConfig) -> dict[str, int | Callable[..., tuple[Callable[..., object], int]]]:
+    chain_length = config.waste_free_chain_length
+    strategy = {"update_strategy": waste_free_smc(config.num_particles, chain_length)} if chain_length else {}
+    return dict(batch_size=config.batch_size, **strategy)
 
 
-def init(rng_key: jax.Array, data: ObservationData, model: ModelConfig, settings: SMCSettings) -> SMCState:
+def init(rng_key: jax.Array, data: ObservationData, model: ModelConfig, config: SMCConfig) -> SMCState:
     """Particles from the prior at λ = 0 (with their log likelihoods when the kernel moves
     `Particle`s). `data` should be padded to a bucket (`ard_pp.infer.common.padded`)."""
-    parts = _parts(data, model, settings)
+    parts = _parts(data, model, config)
     num_features = data.proxy_features.shape[-1]
-    prior_draws = prior_draws_unconstrained(rng_key, settings.num_particles, num_features)
+    prior_draws = prior_draws_unconstrained(rng_key, config.num_particles, num_features)
     particles: Particle | jax.Array
     if parts.with_likelihood is None:
         particles = prior_draws
     else:
-        particles = jax.lax.map(parts.with_likelihood, prior_draws, batch_size=settings.batch_size or None)
+        particles = jax.lax.map(parts.with_likelihood, prior_draws, batch_size=config.batch_size or None)
     zero = jnp.asarray(0.0)
     return SMCState(adaptive_tempered.init(particles), jnp.asarray(0), zero, zero)
 
 
 def build_kernel(
-    model: ModelConfig, settings: SMCSettings
+    model: ModelConfig, config: SMCConfig
 ) -> Callable[[jax.Array, SMCState, ObservationData], tuple[SMCState, SMCInfo]]:
     """`step(rng_key, state, data) -> (SMCState, SMCInfo)`: one adaptive tempering step (reweight
     to the next λ keeping `target_ess`, resample, `num_mcmc_steps` inner moves) towards the
     posterior of `data` (the data the state was initialised with). No jit: callers jit or vmap."""
-    num_mcmc_steps = None if settings.waste_free_chain_length else settings.num_mcmc_steps
-    options = _update_options(settings)
+    num_mcmc_steps = None if config.waste_free_chain_length else config.num_mcmc_steps
+    options = _update_options(config)
 
     def step(rng_key: jax.Array, state: SMCState, data: ObservationData) -> tuple[SMCState, SMCInfo]:
-        parts = _parts(data, model, settings)
+        parts = _parts(data, model, config)
         kernel = adaptive_tempered.build_kernel(
             parts.log_prior_fn,
             parts.log_likelihood_fn,
             parts.moves.step,
             parts.moves.init,
             systematic,
-            settings.target_ess,
+            config.target_ess,
             **options,
         )
         current = state.tempered
@@ -264,26 +265,26 @@ def build_kernel(
     return step
 
 
-def algorithm(model: ModelConfig, settings: SMCSettings) -> Algorithm[SMCState, SMCInfo]:
+def algorithm(model: ModelConfig, config: SMCConfig) -> Algorithm[SMCState, SMCInfo]:
     """Adaptive tempered SMC as an `(init, step)` pair: `init(rng_key, data)` and
     `step(rng_key, state, data)`, one tempering step (see `sample` for a whole run)."""
 
     def init_fn(rng_key: jax.Array, data: ObservationData) -> SMCState:
-        return init(rng_key, data, model, settings)
+        return init(rng_key, data, model, config)
 
-    return Algorithm(init_fn, build_kernel(model, settings))
+    return Algorithm(init_fn, build_kernel(model, config))
 
 
 def build_final_kernel(
-    model: ModelConfig, settings: SMCSettings
+    model: ModelConfig, config: SMCConfig
 ) -> Callable[[jax.Array, SMCState, ObservationData], SMCState]:
     """`final(rng_key, state, data) -> state`: resample and move `final_mcmc_steps` times at the
     λ reached; the increment is zero, so the particles come out equally weighted."""
-    options = _update_options(settings)
-    final_steps = None if settings.waste_free_chain_length else settings.final_mcmc_steps
+    options = _update_options(config)
+    final_steps = None if config.waste_free_chain_length else config.final_mcmc_steps
 
     def final(rng_key: jax.Array, state: SMCState, data: ObservationData) -> SMCState:
-        parts = _parts(data, model, settings)
+        parts = _parts(data, model, config)
         kernel = tempered.build_kernel(
             parts.log_prior_fn, parts.log_likelihood_fn, parts.moves.step, parts.moves.init, systematic, **options
         )
@@ -296,17 +297,17 @@ def build_final_kernel(
 
 
 def sample(
-    rng_key: jax.Array, data: ObservationData, model: ModelConfig, settings: SMCSettings
+    rng_key: jax.Array, data: ObservationData, model: ModelConfig, config: SMCConfig
 ) -> tuple[jax.Array, jax.Array, SMCRunInfo]:
     """A whole run: tempering steps until λ = 1 (or `max_tempering_steps`), then the final moves.
 
     Pure and not jitted (`run_smc` jits it). Returns (z (N, F), weights (N,), SMCRunInfo)."""
     key_init, key_loop, key_final = jax.random.split(rng_key, 3)
-    step = build_kernel(model, settings)
+    step = build_kernel(model, config)
 
     def cond(carry: tuple[SMCState, jax.Array]) -> jax.Array:
         state, _ = carry
-        going: jax.Array = (state.tempered.tempering_param < 1.0) & (state.num_steps < settings.max_tempering_steps)
+        going: jax.Array = (state.tempered.tempering_param < 1.0) & (state.num_steps < config.max_tempering_steps)
         return going
 
     def body(carry: tuple[SMCState, jax.Array]) -> tuple[SMCState, jax.Array]:
@@ -315,16 +316,16 @@ def sample(
         state, _ = step(key_step, state, data)
         return state, key
 
-    state, _ = jax.lax.while_loop(cond, body, (init(key_init, data, model, settings), key_loop))
-    if settings.final_mcmc_steps:
-        state = build_final_kernel(model, settings)(key_final, state, data)
+    state, _ = jax.lax.while_loop(cond, body, (init(key_init, data, model, config), key_loop))
+    if config.final_mcmc_steps:
+        state = build_final_kernel(model, config)(key_final, state, data)
     info = SMCRunInfo(
         tempering_steps=state.num_steps,
         final_tempering_param=state.tempered.tempering_param,
         log_evidence=state.log_evidence,
         acceptance_rate=state.acceptance_sum / jnp.maximum(state.num_steps, 1),
     )
-    return _parts(data, model, settings).positions_of(state.tempered.particles), state.tempered.weights, info
+    return _parts(data, model, config).positions_of(state.tempered.particles), state.tempered.weights, info
 
 
 _sample_jit = jax.jit(sample, static_argnums=(2, 3))
@@ -334,18 +335,26 @@ def run_smc(
     rng_key: jax.Array,
     data: ObservationData,
     model: ModelConfig,
-    settings: SMCSettings,
+    config: SMCConfig,
     features: tuple[str, ...],
     previous: Posterior | None = None,
 ) -> Posterior:
     """The posterior given every observation in `data`, tempered from the prior (`previous` unused)."""
-    z, weights, info = _sample_jit(rng_key, padded(data), model, settings)
+    z, weights, info = _sample_jit(rng_key, padded(data), model, config)
     log_p = np.log(np.maximum(np.asarray(weights, np.float64), 1e-300))
     return Posterior(
         log_reward_weights=np.asarray(to_log_weights(z, model))[None],
         log_importance_weights=(log_p - np.log(np.sum(np.exp(log_p))))[None],
-        backend=f"smc-{settings.kernel.name}",
+        backend=f"smc-{config.kernel.name}",
         features=features,
         num_observations=data.proxy_features.shape[0],
         info={name: np.asarray(value) for name, value in info._asdict().items()},
     )
+
+
+# The name of ard-pp <= 0.1 (pickles of it included), resolved for one release with a DeprecationWarning.
+_RENAMED = {"SMCSettings": "SMCConfig"}
+
+
+def __getattr__(name: str) -> object:
+    return renamed_attribute(__name__, _RENAMED, name, globals())

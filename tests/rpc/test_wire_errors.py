@@ -426,7 +426,7 @@ def test_an_empty_config_comes_back_with_the_documented_defaults(context):
 
 
 def test_library_value_errors_are_invalid_argument_and_unvalidated_ones_are_logged(caplog):
-    with caplog.at_level(logging.WARNING, logger="ard.service"):
+    with caplog.at_level(logging.WARNING, logger="ard_pp_service.handlers"):
         code, message = server_status_of(InvalidInputError("a map needs exactly one target cell", "[2]"))
         assert (code, message) == (grpc.StatusCode.INVALID_ARGUMENT, "a map needs exactly one target cell")
         assert SAFETY_NET not in caplog.text  # the library's own input error: expected
