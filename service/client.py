@@ -2,7 +2,7 @@
 
 from ard_pp_service.client import ArdClient
 with ArdClient("127.0.0.1:50051") as client:
-    session = client.create_session(num_normalisers=1000, mode="joint")
+    session = client.create_session(num_normalisers=1000, mode="joint")  # any SessionConfig field: planner="quick", ...
     answer = client.update_belief(session.session_id, proxy, [task])
     result = client.propose_environment(session.session_id, top_k=3)
 """

@@ -7,7 +7,7 @@ from ard_pp.acquire import AcquisitionConfig
 from ard_pp.env import World
 from ard_pp.infer import NUTSConfig, RWMConfig, SIRConfig, SMCConfig
 from ard_pp.model import ModelConfig
-from ard_pp_service.schemas import SessionSpec
+from ard_pp_service.schemas import SessionSpec, planner_named
 
 
 def design_config(spec: SessionSpec, world: World) -> design.DesignConfig:
@@ -24,6 +24,7 @@ def design_config(spec: SessionSpec, world: World) -> design.DesignConfig:
         inference = RWMConfig(num_draws=spec.num_particles or 40_000)
     return design.DesignConfig(
         world=world,
+        planner=planner_named(spec.planner, world),  # the session's preset
         model=ModelConfig(
             beta=spec.beta,
             prior_low=spec.prior_low,

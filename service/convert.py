@@ -57,6 +57,7 @@ def session_spec(config: pb.SessionConfig) -> SessionSpec:
         "seed": config.seed,
         "initial_environments": tuple(tuple(e.task) for e in config.initial_environments),
         "rejuvenation_steps": config.rejuvenation_steps if config.HasField("rejuvenation_steps") else None,
+        "planner": config.planner or None,
     }
     return SessionSpec(**{k: v for k, v in given.items() if v is not None})
 
@@ -78,6 +79,7 @@ def session_message(live: LiveSession) -> pb.Session:
         seed=spec.seed,
         initial_environments=[pb.Environment(task=list(t)) for t in spec.initial_environments],
         rejuvenation_steps=spec.rejuvenation_steps,
+        planner=spec.planner,
     )
     return pb.Session(
         session_id=live.session_id,

@@ -311,6 +311,7 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServiceServicer):
         spec = convert.render_spec(request)  # before any work
         live = await self.manager.get(owner, spec.session_id) if spec.session_id else None
         features, world_name = (live.features, live.spec.world) if live is not None else (None, DEFAULT_WORLD)
+        planner = live.spec.planner if live is not None else ""  # a session's pictures plan as it does
         if spec.task is None:
             assert live is not None  # RenderSpec: an environment id comes with a session_id
             task = self.manager.resolve(live, [("id", spec.environment_id)], ["environment"])[0]
@@ -318,5 +319,7 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServiceServicer):
         else:
             task, task_field = spec.task, "environment.environment.task"
         weights = list(spec.weights)
-        png = await self.manager.render(world_name, tuple(features or ()), task, weights, spec.title, task_field)
+        png = await self.manager.render(
+            world_name, tuple(features or ()), task, weights, spec.title, task_field, planner
+        )
         return pb.RenderResponse(png=png)

@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validat
 
 from ard_pp.env import DEFAULT_WORLD, World, installed_worlds, make_world, world_factory
 from ard_pp.errors import InvalidInputError
-from ard_pp_service.errors import InvalidArgument, echo, key_path
+from ard_pp_service.errors import InvalidArgument, echo, echo_all, key_path
 from ard_pp_service.remote_world import endpoint_of
 
 if TYPE_CHECKING:
@@ -42,6 +42,7 @@ MAX_WEIGHT_VECTORS = 64
 MAX_ID_LENGTH = 128  # session, request and environment ids, page tokens
 MAX_NAME_LENGTH = 256  # world names
 MAX_FEATURE_NAME_LENGTH = 64  # feature names (config.features, add_feature, weight keys)
+MAX_PLANNER_NAME_LENGTH = 64  # planner preset names (config.planner)
 MAX_LABEL_LENGTH = 100  # Weights.label
 MAX_TITLE_LENGTH = 200  # RenderRequest.title
 FLOAT32_MAX = float(np.finfo(np.float32).max)  # environments and weights are float32 in the library
@@ -57,7 +58,8 @@ def finite32(value: float) -> bool:
 
 class SessionSpec(BaseModel):
     """A session's configuration with defaults filled in (features: the world's defaults when empty;
-    num_particles: the backend's default when 0)."""
+    num_particles: the backend's default when 0; planner: the name of the world's default planner
+    when empty, which is also how a session stored before it had a planner reads back)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -75,6 +77,8 @@ class SessionSpec(BaseModel):
     seed: int = Field(0, ge=0, le=2**64 - 1)
     initial_environments: tuple[tuple[float, ...], ...] = ()
     rejuvenation_steps: int = Field(10, ge=0, le=1000)
+    # After `world`: its validator reads the world. Empty on a remote world until it is dialled.
+    planner: str = Field("", validate_default=True)
 
     @model_validator(mode="before")
     @classmethod
@@ -119,6 +123,19 @@ class SessionSpec(BaseModel):
         world = make_world(name)
         check_features(features, world)
         return features or tuple(world.features)
+
+    @field_validator("planner")
+    @classmethod
+    def _world_planner(cls, planner: str, info: ValidationInfo) -> str:
+        """One of the world's planner presets; empty: the name of the world's default planner."""
+        if len(planner) > MAX_PLANNER_NAME_LENGTH:
+            raise InvalidArgument(
+                f"planner names have at most {MAX_PLANNER_NAME_LENGTH} characters, got {len(planner)}", "planner"
+            )
+        name = info.data.get("world")
+        if name is None or endpoint_of(name) is not None:
+            return planner  # the world was refused, or is remote (checked once dialled)
+        return check_planner(planner, make_world(name))
 
     @field_validator("backend")
     @classmethod
@@ -199,6 +216,39 @@ def check_features(features: tuple[str, ...], world: World) -> None:
         seen.add(feature)
 
 
+def check_planner(planner: str, world: World) -> str:
+    """The preset name `planner` (the world's default planner's name when empty).
+
+    Raises:
+      InvalidArgument: at `planner`, unless it names one of the world's planner presets.
+    """
+    default = str(world.default_planner.name)
+    if not planner:
+        return default
+    if planner not in world.planner_presets and planner != default:
+        presets = echo_all(sorted(world.planner_presets))
+        raise InvalidArgument(
+            f"unknown planner {echo(planner)} on world {echo(world.name)}; its presets: {presets}", "planner"
+        )
+    return planner
+
+
+def planner_named(planner: str, world: World) -> Any:
+    """The planner settings of preset `planner` on `world`: a session's (`SessionSpec.planner`);
+    empty: the world's default planner (a remote session stored before sessions had a planner).
+
+    Raises:
+      InvalidArgument: at `config.planner`, where the world has no such preset (any more).
+    """
+    if planner in world.planner_presets:
+        return world.planner_presets[planner]
+    try:
+        check_planner(planner, world)  # "" or the default's own name pass
+    except InvalidArgument as error:
+        raise InvalidArgument(str(error), "config.planner") from error
+    return world.default_planner
+
+
 def check_environments(world: World, tasks: Sequence[Sequence[float]], paths: Sequence[str], field: str) -> None:
     """InvalidArgument naming the path (`paths[i]`) of the first of `tasks` that is not an
     environment of `world`: its length, finiteness, then the world's own `check_tasks`.
@@ -254,11 +304,12 @@ def check_against_world(spec: SessionSpec, world: World) -> SessionSpec:
     """
     try:
         check_features(spec.features, world)
+        planner = check_planner(spec.planner, world)
         if spec.initial_environments:
             check_initial_environments(spec, world)
     except InvalidArgument as error:
         raise InvalidArgument(str(error), f"config.{error.field}") from error
-    return spec if spec.features else spec.model_copy(update={"features": tuple(world.features)})
+    return spec.model_copy(update={"features": spec.features or tuple(world.features), "planner": planner})
 
 
 def check_weight_values(weights: Mapping[str, float], field: str) -> None:

@@ -58,6 +58,7 @@ from ard_pp_service.schemas import (
     SessionSpec,
     UpdateSpec,
     check_against_world,
+    planner_named,
 )
 from ard_pp_service.snapshots import state_from_bytes, state_to_bytes
 from ard_pp_service.storage import Storage, StoredUpdate
@@ -135,7 +136,7 @@ class SessionManager:
         # SQLite calls leave the event loop on their own thread, never queued behind planning.
         self._storage_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ard-storage")
         self._live: dict[str, LiveSession] = {}
-        self._references: dict[tuple[str, int], DeployReference] = {}
+        self._references: dict[tuple[str, str, int], DeployReference] = {}  # (world, planner preset, size)
         self._references_lock = threading.Lock()
 
     async def _io[*Ts, R](self, fn: Callable[[*Ts], R], *args: *Ts) -> R:
@@ -381,14 +382,15 @@ class SessionManager:
             raise PreconditionFailed("no posterior yet: call UpdateBelief with a proxy first")
         return live, state.posterior
 
-    def reference(self, world_name: str, num_tasks: int) -> DeployReference:
-        """The w* plans on the world's fixed deploy sample of `num_tasks` (computed once per world and size)."""
-        key = (world_name, num_tasks)
+    def reference(self, world_name: str, planner: str, num_tasks: int) -> DeployReference:
+        """The w* plans, by planner preset `planner` ("": the world's default), on the world's fixed
+        deploy sample of `num_tasks` (computed once per world, planner and size)."""
+        key = (world_name, planner, num_tasks)
         with self._references_lock:
             if key not in self._references:
                 world = self.worlds.resolve(world_name)
                 self._references[key] = build_deploy_reference(
-                    world, world.default_planner, num_tasks=num_tasks, executor=self.planning_executor
+                    world, planner_named(planner, world), num_tasks=num_tasks, executor=self.planning_executor
                 )
             return self._references[key]
 
@@ -406,7 +408,7 @@ class SessionManager:
                 tasks = np.array(spec.tasks, np.float32)
                 reference = build_deploy_reference(world, planner, tasks=tasks, executor=executor)
             else:
-                reference = self.reference(world.name, spec.num_deploy_tasks)
+                reference = self.reference(world.name, live.spec.planner, spec.num_deploy_tasks)
             results = [
                 (label, evaluate_weights(v[None], reference, world, planner, executor=executor)) for label, v in vectors
             ]
@@ -430,8 +432,10 @@ class SessionManager:
         weights: Sequence[tuple[str, dict[str, float]]],
         title: str,
         task_field: str = "environment.environment.task",
+        planner: str = "",
     ) -> bytes:
-        """A PNG of `task` (from request field `task_field`) with the plans of the labelled `weights`."""
+        """A PNG of `task` (from request field `task_field`) with the plans of the labelled `weights`,
+        planned by preset `planner` (a session's; "": the world's default planner)."""
         self.worlds.check_allowed(world_name)
         world = await self._run(self.worlds.resolve, world_name, world_features)
         remote = world if renders_itself(world) else None  # a world that draws its own pictures
@@ -439,6 +443,7 @@ class SessionManager:
             raise PreconditionFailed(f"world {world.name!r} cannot draw environments")
         check_render(world, task, task_field, weights)  # before any planning
         vectors = [weights_by_name(world, w) for _, w in weights]
+        settings = planner_named(planner, world)
 
         def compute() -> bytes:
             if remote is not None:
@@ -451,7 +456,7 @@ class SessionManager:
                 plans = plan_trajectories(
                     np.array(vectors),
                     np.tile(np.asarray(task, np.float32), (len(vectors), 1)),
-                    None,
+                    settings,
                     world,
                     executor=self.planning_executor,
                 )

@@ -2,8 +2,9 @@
 
 A snapshot is the pickled `ard_pp.design.DesignSession` (evidence with every planned normaliser,
 observations, posterior, history) with its world (and the world's planner settings) left out:
-they are written as references (name and active features) and resolved again on load, through
-the server's `WorldCatalog` (a remote world's connection is the server's, not the snapshot's).
+they are written as references (name and active features; a planner preset also by its name) and
+resolved again on load, through the server's `WorldCatalog` (a remote world's connection is the
+server's, not the snapshot's).
 The blob carries a format tag; a snapshot that cannot be read (another format, a changed class)
 is ignored and the session is replayed from its stored updates instead, which gives the same state.
 """
@@ -22,8 +23,9 @@ from ard_pp.env import World
 
 log = logging.getLogger(__name__)
 TAG = b"ard-design-state-v1\n"
-# A world reference: ("world" or "planner", world name, active features).
-Reference = tuple[str, str, tuple[str, ...]]
+# A world reference: ("world" or "planner", world name, active features), the planner being the
+# world's default; a planner preset's: ("planner", world name, active features, preset name).
+Reference = tuple[str, str, tuple[str, ...]] | tuple[str, str, tuple[str, ...], str]
 # (name, features) -> the world, as the server resolves session worlds.
 ResolveWorld = Callable[[str, tuple[str, ...]], World]
 
@@ -38,6 +40,9 @@ class _Pickler(pickle.Pickler):
             return ("world", obj.name, tuple(obj.features))
         if obj is self.world.default_planner:  # planner settings may hold closures (optax)
             return ("planner", self.world.name, tuple(self.world.features))
+        for name, preset in self.world.planner_presets.items():  # a session's chosen preset
+            if obj is preset:
+                return ("planner", self.world.name, tuple(self.world.features), name)
         return None
 
 
@@ -47,11 +52,12 @@ class _Unpickler(pickle.Unpickler):
         self.resolve_world = resolve_world
 
     def persistent_load(self, pid: Reference) -> object:
-        kind, name, features = pid
+        kind, name, features = pid[:3]
         if kind == "world":
             return self.resolve_world(name, features)
         if kind == "planner":
-            return self.resolve_world(name, features).default_planner
+            world = self.resolve_world(name, features)
+            return world.default_planner if len(pid) == 3 else world.planner_presets[pid[3]]
         raise pickle.UnpicklingError(f"unknown reference {kind!r}")
 
 

@@ -56,9 +56,8 @@ def rng() -> np.random.Generator:
 
 @pytest.fixture(scope="session")
 def fast_planner():
-    """A cheap planner for tests of what sits on top of planning (compiled once per session)."""
-    import dataclasses
+    """A cheap planner for tests of what sits on top of planning (compiled once per session): the
+    highway's `quick` preset, which the service tests' sessions name too (one compilation for both)."""
+    from ard_pp.env.highway import PRESETS
 
-    from ard_pp.env.highway import PAPER
-
-    return dataclasses.replace(PAPER, num_steps=20, chunk_sizes=(1, 16, 64), name="test-fast")
+    return PRESETS["quick"]

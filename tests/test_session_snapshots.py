@@ -78,3 +78,43 @@ def test_states_beyond_the_bound_are_dropped_and_come_back(tmp_path):
 
     kept, version = asyncio.run(run())
     assert kept == [False, True, True] and version == 1
+
+
+def test_a_sessions_planner_preset_is_stored_by_name_and_comes_back_as_the_same_object():
+    """Planner settings hold optax closures (not picklable): a snapshot names the session's preset."""
+    from ard_pp.env import make_world
+    from ard_pp.env.highway import PRESETS
+    from ard_pp_service.configs import design_config
+    from ard_pp_service.snapshots import state_from_bytes, state_to_bytes
+
+    resolved = []
+
+    def resolve(name, features):
+        resolved.append(name)
+        return make_world(name, features)
+
+    for planner in ("quick", "paper", ""):
+        spec = SessionSpec(world="highway", planner=planner, num_normalisers=30)
+        state = design.start_session(design_config(spec, spec.make_world()), seed=0)  # nothing planned yet
+        restored = state_from_bytes(state_to_bytes(state), resolve, version=0)
+        expected = PRESETS[planner or "screened-4x120"]
+        assert restored is not None and restored.config.planner is expected and restored.evidence.planner is expected
+    assert set(resolved) == {"highway"}
+
+
+def test_a_session_stored_before_sessions_had_a_planner_loads_with_the_worlds_default(tmp_path):
+    from ard_pp.env.highway import DEFAULT_PLANNER
+
+    spec = SessionSpec(world="highway", num_normalisers=30, num_particles=200)
+    stored = spec.model_dump(mode="json")
+    assert stored.pop("planner") == "screened-4x120"  # the default, filled in by name
+    storage = Storage(str(tmp_path / "ard.sqlite"))
+    storage.create_session("old", "", stored, "2026-01-01T00:00:00Z", [("env-0", [0.0] * 6)])
+
+    async def load():
+        manager = SessionManager(storage, ThreadPoolExecutor(1))
+        live = await manager.get("", "old")
+        return live.spec, await manager.materialise(live)  # no updates: a replay of none
+
+    loaded, state = asyncio.run(load())
+    assert loaded.planner == "screened-4x120" and state.config.planner is DEFAULT_PLANNER

@@ -212,6 +212,6 @@ def test_the_highway_default_planner_is_the_screened_preset_it_always_was():
     world = HighwayWorld()
     assert world.default_planner is highway.SCREENED and world.planner_presets is highway.PRESETS
     assert sorted(world.planner_presets) == sorted(
-        ["paper", "multistart-4x50", "multistart-7x200", "screened-4x120", "screened-fast"]
+        ["paper", "multistart-4x50", "multistart-7x200", "screened-4x120", "screened-fast", "quick"]
     )
     assert dataclasses.replace(highway.SCREENED_FAST, name="x") == highway.SCREENED_FAST  # labels never recompile

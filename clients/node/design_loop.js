@@ -4,6 +4,7 @@
 // evaluate, render, delete. Loads the .proto at run time (no generated JavaScript).
 //
 //   node design_loop.js 127.0.0.1:50051 [--token T] [--iterations 2] [--world highway|lavaland]
+//                       [--planner PRESET]   (one of the world's planner presets; default: its default)
 //
 // Exits 0 and prints "design loop ok" when every call behaved; non-zero with the error otherwise.
 "use strict";
@@ -27,14 +28,17 @@ const WORLDS = {
 };
 
 function parseArgs(argv) {
-  const args = { address: argv[0], token: "", iterations: 2, world: "highway" };
+  const args = { address: argv[0], token: "", iterations: 2, world: "highway", planner: "" };
   for (let i = 1; i < argv.length; i += 2) {
     if (argv[i] === "--token") args.token = argv[i + 1];
     else if (argv[i] === "--iterations") args.iterations = Number(argv[i + 1]);
     else if (argv[i] === "--world") args.world = argv[i + 1];
+    else if (argv[i] === "--planner") args.planner = argv[i + 1];
     else throw new Error(`unknown argument ${argv[i]}`);
   }
-  if (!args.address) throw new Error("usage: node design_loop.js HOST:PORT [--token T] [--iterations N] [--world W]");
+  if (!args.address) {
+    throw new Error("usage: node design_loop.js HOST:PORT [--token T] [--iterations N] [--world W] [--planner P]");
+  }
   if (!WORLDS[args.world]) throw new Error(`this client knows the worlds ${Object.keys(WORLDS)}, not ${args.world}`);
   return args;
 }
@@ -143,8 +147,11 @@ async function main() {
       num_proposal_particles: 8,
       seed: 7,
       initial_environments: (world.initial || []).map((task) => ({ task })),
+      planner: args.planner, // "": the world's default planner, echoed back by its preset name
     },
   });
+  const planner = created.session.config.planner;
+  check(planner && (!args.planner || planner === args.planner), `the session plans with ${planner}`);
   const id = created.session.session_id;
   const features = created.session.features;
   check(features.every((f) => f in trueWeights), `session features ${features} are this designer's`);

@@ -9,7 +9,6 @@ script on later code overwrites the pins: do so only when a change of the highwa
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 
@@ -18,12 +17,12 @@ import numpy as np
 from ard_pp import design
 from ard_pp.acquire import AcquisitionSettings
 from ard_pp.env.highway import DEFAULT_PLANNER as DEFAULT
-from ard_pp.env.highway import INITIAL_TASKS, PAPER, TRUE_WEIGHTS, HighwayWorld
+from ard_pp.env.highway import INITIAL_TASKS, PAPER, PRESETS, TRUE_WEIGHTS, HighwayWorld
 from ard_pp.infer import SIRSettings, SMCSettings
 from ard_pp.model import ModelConfig
 from ard_pp.plan import plan_trajectories
 
-FAST = dataclasses.replace(PAPER, num_steps=20, chunk_sizes=(1, 16, 64), name="test-fast")
+FAST = PRESETS["quick"]  # the paper's optimiser for 20 steps (the pins were written with exactly these settings)
 PARTICLES = {"sir": 500, "smc": 3000}  # 3000: SMCSettings' default, which wrote the pins
 
 

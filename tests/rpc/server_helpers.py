@@ -9,5 +9,7 @@ from ard_pp_service.launcher import SMALL_SESSION as SMALL
 from ard_pp_service.launcher import RunningServer, start_server  # noqa: F401  (re-exported for the tests)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-SMALL_SESSION = {**SMALL, "mode": "joint", "initial_environments": INITIAL_TASKS.tolist()}
+# The highway's `quick` planner (tests/conftest.py's fast_planner): the tests exercise the service,
+# not the default planner's plans, and share its compiled programs with the in-process tests.
+SMALL_SESSION = {**SMALL, "mode": "joint", "initial_environments": INITIAL_TASKS.tolist(), "planner": "quick"}
 TRUE_PROXY = dict(zip(FEATURES, TRUE_WEIGHTS.tolist()))

@@ -86,8 +86,9 @@ def test_the_node_client_drives_a_design_loop(server, world):
     node_modules = os.path.join(ROOT, "clients", "node", "node_modules")
     if shutil.which("node") is None or not os.path.isdir(node_modules):
         pytest.fail("Node.js and clients/node/node_modules are required (make installs them with npm ci)")
+    planner = ["--planner", "quick"] if world == "highway" else []  # the client, not the default planner
     result = subprocess.run(
-        ["node", os.path.join(ROOT, "clients", "node", "design_loop.js"), server.address, "--world", world],
+        ["node", os.path.join(ROOT, "clients", "node", "design_loop.js"), server.address, "--world", world, *planner],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert result.returncode == 0, result.stdout + result.stderr

@@ -69,6 +69,30 @@ def test_a_full_design_loop(client):
     assert code == grpc.StatusCode.NOT_FOUND and session.session_id in message
 
 
+def test_a_session_plans_with_the_planner_it_names(client):
+    """CreateSession echoes the session's planner preset (the world's default, by name, when it names
+    none), and Evaluate plans with it: the regret served is the library's under that preset."""
+    from ard_pp.env import make_world
+    from ard_pp.env.highway import PRESETS
+    from ard_pp.evaluate import build_deploy_reference, evaluate_weights
+    from ard_pp.validation import weights_by_name
+
+    unnamed = {k: v for k, v in SMALL_SESSION.items() if k != "planner"}
+    assert client.create_session(**unnamed).config.planner == "screened-4x120"
+    world = make_world("highway")
+    proxy = {**TRUE_PROXY, "dist_objects": TRUE_PROXY["dist_objects"] * 0.01}  # forgets the cones
+    regrets = {}
+    for planner in ("quick", "paper"):
+        session = client.create_session(**{**SMALL_SESSION, "planner": planner})
+        assert client.get_session(session.session_id).config.planner == planner
+        served = client.evaluate(session.session_id, {"proxy": proxy}, num_deploy_tasks=2).evaluations[0]
+        reference = build_deploy_reference(world, PRESETS[planner], num_tasks=2)
+        expected = evaluate_weights(weights_by_name(world, proxy)[None], reference, world, PRESETS[planner])
+        assert served.mean_regret == pytest.approx(expected.mean_regret, rel=1e-4, abs=1e-6)
+        regrets[planner] = served.mean_regret
+    assert regrets["quick"] != pytest.approx(regrets["paper"], rel=1e-3, abs=1e-4), regrets
+
+
 @pytest.fixture()
 def observed(client):
     """A session with one acknowledged update."""
@@ -185,7 +209,8 @@ def test_deadlines_are_honoured(client, observed):
 
 def test_restart_after_sigkill_loses_nothing(tmp_path):
     db = str(tmp_path / "ard.sqlite")
-    first = start_server(db)
+    # No warm-up: compiling the default planner in the background is no part of a restart.
+    first = start_server(db, "--warm-up", "none")
     try:
         with ArdClient(first.address) as client:
             session = client.create_session(**SMALL_SESSION).session_id
@@ -198,10 +223,11 @@ def test_restart_after_sigkill_loses_nothing(tmp_path):
                 list(stream)
     finally:
         first.stop()
-    second = start_server(db)
+    second = start_server(db, "--warm-up", "none")
     try:
         with ArdClient(second.address) as client:
             restored = client.get_session(session)
+            assert restored.config.planner == "quick"
             assert restored.version == 2
             assert [e.environment_id for e in restored.environments][:2] == ["env-0", "env-1"]
             # A retry of an acknowledged update answers from storage.

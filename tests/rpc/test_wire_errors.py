@@ -98,6 +98,19 @@ CASES = [
         "config.features[2]",
         "distinct",
     ),
+    (
+        "unknown planner",
+        lambda c: c.create(planner="fastest"),
+        "config.planner",
+        "unknown planner 'fastest' on world 'highway'; its presets: [",
+    ),
+    (
+        "another world's planner",
+        lambda c: c.create(world="lavaland", planner="quick"),
+        "config.planner",
+        "unknown planner 'quick' on world 'lavaland'; its presets: ['exact']",
+    ),
+    ("100 KiB planner", lambda c: c.create(planner=HUGE), "config.planner", "at most 64 characters"),
     ("prior low >= high", lambda c: c.create(prior_low=2.0, prior_high=1.0), "config.prior_low", "low < high"),
     ("prior high inf", lambda c: c.create(prior_high=math.inf), "config.prior_high", "must be finite"),
     ("beta 0", lambda c: c.create(beta=0.0), "config.beta", "beta must be positive"),
@@ -410,7 +423,7 @@ def test_render_draws_what_it_validated(context):
 def test_create_session_returns_its_defaults_filled_in(context, backend, expected):
     created = context.create(world="lavaland", backend=backend, num_normalisers=60).session
     assert created.config.num_particles == expected
-    assert created.config.backend == (backend or pb.BACKEND_SIR)
+    assert created.config.backend == (backend or pb.BACKEND_SIR) and created.config.planner == "exact"
     assert context.client.get_session(created.session_id).config.num_particles == expected
     explicit = context.create(world="lavaland", num_particles=400, num_normalisers=60).session
     assert explicit.config.num_particles == 400
@@ -423,6 +436,7 @@ def test_an_empty_config_comes_back_with_the_documented_defaults(context):
     assert (config.num_proposal_particles, config.rejuvenation_steps) == (500, 10)
     assert (config.prior_low, config.prior_high, config.beta) == (-15.0, 15.0, pytest.approx(0.1))
     assert len(config.features) == 6
+    assert config.planner == "screened-4x120"  # the highway's default planner, by its preset name
 
 
 def test_library_value_errors_are_invalid_argument_and_unvalidated_ones_are_logged(caplog):

@@ -82,7 +82,7 @@ class KnownEnvironment(_message.Message):
     def __init__(self, environment_id: _Optional[str] = ..., environment: _Optional[_Union[Environment, _Mapping]] = ...) -> None: ...
 
 class SessionConfig(_message.Message):
-    __slots__ = ("world", "features", "prior_low", "prior_high", "backend", "mode", "num_particles", "num_normalisers", "num_candidates", "num_proposal_particles", "beta", "seed", "initial_environments", "rejuvenation_steps")
+    __slots__ = ("world", "features", "prior_low", "prior_high", "backend", "mode", "num_particles", "num_normalisers", "num_candidates", "num_proposal_particles", "beta", "seed", "initial_environments", "rejuvenation_steps", "planner")
     WORLD_FIELD_NUMBER: _ClassVar[int]
     FEATURES_FIELD_NUMBER: _ClassVar[int]
     PRIOR_LOW_FIELD_NUMBER: _ClassVar[int]
@@ -97,6 +97,7 @@ class SessionConfig(_message.Message):
     SEED_FIELD_NUMBER: _ClassVar[int]
     INITIAL_ENVIRONMENTS_FIELD_NUMBER: _ClassVar[int]
     REJUVENATION_STEPS_FIELD_NUMBER: _ClassVar[int]
+    PLANNER_FIELD_NUMBER: _ClassVar[int]
     world: str
     features: _containers.RepeatedScalarFieldContainer[str]
     prior_low: float
@@ -111,7 +112,8 @@ class SessionConfig(_message.Message):
     seed: int
     initial_environments: _containers.RepeatedCompositeFieldContainer[Environment]
     rejuvenation_steps: int
-    def __init__(self, world: _Optional[str] = ..., features: _Optional[_Iterable[str]] = ..., prior_low: _Optional[float] = ..., prior_high: _Optional[float] = ..., backend: _Optional[_Union[Backend, str]] = ..., mode: _Optional[_Union[InferenceMode, str]] = ..., num_particles: _Optional[int] = ..., num_normalisers: _Optional[int] = ..., num_candidates: _Optional[int] = ..., num_proposal_particles: _Optional[int] = ..., beta: _Optional[float] = ..., seed: _Optional[int] = ..., initial_environments: _Optional[_Iterable[_Union[Environment, _Mapping]]] = ..., rejuvenation_steps: _Optional[int] = ...) -> None: ...
+    planner: str
+    def __init__(self, world: _Optional[str] = ..., features: _Optional[_Iterable[str]] = ..., prior_low: _Optional[float] = ..., prior_high: _Optional[float] = ..., backend: _Optional[_Union[Backend, str]] = ..., mode: _Optional[_Union[InferenceMode, str]] = ..., num_particles: _Optional[int] = ..., num_normalisers: _Optional[int] = ..., num_candidates: _Optional[int] = ..., num_proposal_particles: _Optional[int] = ..., beta: _Optional[float] = ..., seed: _Optional[int] = ..., initial_environments: _Optional[_Iterable[_Union[Environment, _Mapping]]] = ..., rejuvenation_steps: _Optional[int] = ..., planner: _Optional[str] = ...) -> None: ...
 
 class Session(_message.Message):
     __slots__ = ("session_id", "config", "version", "features", "environments", "create_time")
