@@ -277,9 +277,10 @@ SCREENED = mpc.PlannerConfig(
 # Faster, a little worse: 10 screening steps, 100 steps first, 40 re-planning.
 SCREENED_FAST = dataclasses.replace(SCREENED, num_steps=100, screen_steps=10, replan_num_steps=40, name="screened-fast")
 # For trying the plumbing and for tests: plans are poor. The paper's optimiser for 20 steps,
-# compiled for batches up to 64 (the test suite's planner: in-process tests and the servers they
-# start compile the same programs and share one compilation cache).
-QUICK = dataclasses.replace(PAPER, num_steps=20, chunk_sizes=(1, 16, 64), name="quick")
+# compiled for one batch size, 64 (every batch is padded to it: one program to compile, not three;
+# the test suite's planner: in-process tests and the servers they start compile the same program
+# and share one compilation cache). Per-row results do not depend on the bucket.
+QUICK = dataclasses.replace(PAPER, num_steps=20, chunk_sizes=(64,), name="quick")
 PRESETS: dict[str, mpc.PlannerConfig] = {
     c.name: c for c in (PAPER, MULTISTART_4, MULTISTART_7, SCREENED, SCREENED_FAST, QUICK)
 }

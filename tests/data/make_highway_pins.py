@@ -15,15 +15,15 @@ import os
 import numpy as np
 
 from ard_pp import design
-from ard_pp.acquire import AcquisitionSettings
+from ard_pp.acquire import AcquisitionConfig
 from ard_pp.env.highway import DEFAULT_PLANNER as DEFAULT
 from ard_pp.env.highway import INITIAL_TASKS, PAPER, PRESETS, TRUE_WEIGHTS, HighwayWorld
-from ard_pp.infer import SIRSettings, SMCSettings
+from ard_pp.infer import SIRConfig, SMCConfig
 from ard_pp.model import ModelConfig
 from ard_pp.plan import plan_trajectories
 
-FAST = PRESETS["quick"]  # the paper's optimiser for 20 steps (the pins were written with exactly these settings)
-PARTICLES = {"sir": 500, "smc": 3000}  # 3000: SMCSettings' default, which wrote the pins
+FAST = PRESETS["quick"]  # the paper's optimiser for 20 steps, as when the pins were written (buckets aside)
+PARTICLES = {"sir": 500, "smc": 3000}  # 3000: SMCConfig's default, which wrote the pins
 
 
 def pins() -> dict:
@@ -41,15 +41,15 @@ def pins() -> dict:
             "violations": {k: v.tolist() for k, v in plans.violations.items()},
         }
     for backend, settings in (
-        ("sir", SIRSettings(num_particles=PARTICLES["sir"], rejuvenation_steps=2)),
-        ("smc", SMCSettings(num_particles=PARTICLES["smc"])),
+        ("sir", SIRConfig(num_particles=PARTICLES["sir"], rejuvenation_steps=2)),
+        ("smc", SMCConfig(num_particles=PARTICLES["smc"])),
     ):
         config = design.DesignConfig(
             world=world,
             model=ModelConfig(num_normalisers=200, mode="joint"),
             planner=FAST,
             inference=settings,
-            acquisition=AcquisitionSettings(num_candidates=8, num_particles=32),
+            acquisition=AcquisitionConfig(num_candidates=8, num_particles=32),
         )
         session = design.start_session(config, seed=5)
         for task in INITIAL_TASKS:
