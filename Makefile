@@ -27,7 +27,7 @@ $(NODE_STAMP): clients/node/package.json clients/node/package-lock.json
 # functions and servers).
 test: $(STAMP) $(NODE_STAMP)
 	./scripts/typecheck
-	$(BIN)/python -m pytest -m "not slow" -q -n 2 --dist loadfile
+	$(BIN)/python -m pytest -m "not slow" -q -n 2 --dist loadfile --durations=25
 
 # The tests that compare with values computed elsewhere (pins from another machine, other processes,
 # Ray workers, the JavaScript world and client) once more under two other CPU configurations: XLA
