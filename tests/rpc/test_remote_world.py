@@ -43,6 +43,31 @@ def status_of(call):
     return error.value.code(), error.value.details()
 
 
+# How long the service may take to reach a world that (re)started on an endpoint it saw fail: its
+# channel waits up to 1 s between connection attempts (remote_connection), longer on a loaded machine.
+RECONNECT_S = 15.0
+
+
+def once_reachable(call):
+    """`call()`, repeated while the service answers UNAVAILABLE (the documented retryable code) for
+    up to RECONNECT_S seconds; returns its result or raises its last error."""
+    deadline = time.monotonic() + RECONNECT_S
+    while True:
+        try:
+            return call()
+        except grpc.RpcError as error:
+            if error.code() != grpc.StatusCode.UNAVAILABLE or time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+
+
+def status_once_reachable(call):
+    """`status_of(call)`, once the service reaches the world (see `once_reachable`)."""
+    with pytest.raises(grpc.RpcError) as error:
+        once_reachable(call)
+    return error.value.code(), error.value.details()
+
+
 def free_port() -> int:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
@@ -224,7 +249,7 @@ def test_a_world_killed_mid_update_leaves_the_session_as_it_was(fault_server, tm
 
         revived = start_world_server("lavaland", port=port)
         try:
-            reply = client.update_belief(sid, LAVA_BLIND, ["env-0"], request_id="first")
+            reply = once_reachable(lambda: client.update_belief(sid, LAVA_BLIND, ["env-0"], request_id="first"))
             assert reply.version == 1
             again = client.update_belief(sid, LAVA_BLIND, ["env-0"], request_id="first")
             assert again.SerializeToString() == reply.SerializeToString()  # applied once
@@ -234,7 +259,7 @@ def test_a_world_killed_mid_update_leaves_the_session_as_it_was(fault_server, tm
         # Another world on the same endpoint: described again after the lost connection, and refused.
         impostor = start_faulty_world("renamed", port=port)
         try:
-            code, message = status_of(lambda: client.update_belief(sid, TRUE, ["env-1"]))
+            code, message = status_once_reachable(lambda: client.update_belief(sid, TRUE, ["env-1"]))
             assert code == grpc.StatusCode.FAILED_PRECONDITION
             assert "different world" in message and "name" in message and f"127.0.0.1:{port}" in message
             assert client.get_session(sid).version == 1
@@ -255,7 +280,7 @@ def test_a_world_answering_wrong_replies_is_a_failed_precondition(fault_server):
         with ArdClient(ard.address) as client:
             for (fault, problem), port in zip(faults.items(), ports):
                 sid = client.create_session(**{**SMALL, "world": f"grpc://127.0.0.1:{port}"}).session_id
-                code, message = status_of(lambda sid=sid: client.update_belief(sid, LAVA_BLIND, ["env-0"]))
+                code, message = status_once_reachable(lambda sid=sid: client.update_belief(sid, LAVA_BLIND, ["env-0"]))
                 assert code == grpc.StatusCode.FAILED_PRECONDITION, fault
                 assert problem in message and f"127.0.0.1:{port}" in message, (fault, message)
                 assert client.get_session(sid).version == 0
