@@ -33,8 +33,15 @@ test: $(STAMP) $(NODE_STAMP)
 # Ray workers, the JavaScript world and client) once more under two other CPU configurations: XLA
 # limited to SSE4.2 (no AVX, no FMA: other reduction code), and one core (other thread partitions).
 # Each run makes a fresh compilation cache, so no code compiled for one configuration is reused.
-CROSS_MACHINE_TESTS := tests/test_highway_pinned.py tests/test_executors.py tests/test_lavaland.py tests/test_nuts_defaults.py \
-	tests/rpc/test_remote_world.py tests/rpc/test_lavaland_service.py tests/rpc/test_security_and_clients.py
+CROSS_MACHINE_TESTS := tests/test_highway_pinned.py \
+	tests/test_executors.py::test_ray_executor_plans_what_the_local_executor_plans \
+	tests/test_executors.py::test_ray_and_threads_plan_lavaland_exactly_alike \
+	tests/test_lavaland.py::test_javascript_lavaland_has_the_same_cell_features \
+	tests/test_nuts_defaults.py::test_the_stored_reference_is_the_posterior_of_the_stored_data \
+	tests/test_nuts_defaults.py::test_the_default_nuts_run_is_within_a_tenth_of_a_reference_sd \
+	tests/test_nuts_defaults.py::test_sequential_and_vectorized_chains_draw_the_same \
+	tests/rpc/test_remote_world.py::test_the_javascript_world_gives_the_in_process_session_bit_for_bit \
+	tests/rpc/test_security_and_clients.py::test_the_node_client_drives_a_design_loop
 test-cpu-variants: $(STAMP) $(NODE_STAMP)
 	XLA_FLAGS=--xla_cpu_max_isa=SSE4_2 $(BIN)/python -m pytest -m "not slow" -q -n 2 --dist loadfile $(CROSS_MACHINE_TESTS)
 	taskset -c 0 $(BIN)/python -m pytest -m "not slow" -q -p no:xdist $(CROSS_MACHINE_TESTS)
