@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow test-cpu-variants bench lint typecheck clean protos protos-check serve
+.PHONY: demo studio test test-slow test-cpu-variants bench lint typecheck clean protos protos-check serve
 
 $(STAMP): pyproject.toml constraints.txt
 	@PY=$$(./scripts/find-python) || exit 1; \
@@ -17,6 +17,18 @@ $(STAMP): pyproject.toml constraints.txt
 demo: $(STAMP)
 	$(BIN)/ard demo --out out/demo
 
+# The way in for a person: the designer's studio in the browser (prints its address).
+studio: $(STAMP)
+	$(BIN)/ard studio
+
+# The studio's browser tests drive the system's Chromium (Debian's package; Playwright's own
+# browser download cannot work offline). Installed when missing, as root, through apt.
+CHROMIUM := /usr/bin/chromium
+$(CHROMIUM):
+	@if [ "$$(id -u)" = 0 ]; then apt-get install -y --no-install-recommends chromium >/dev/null || \
+	  { apt-get update >/dev/null && apt-get install -y --no-install-recommends chromium >/dev/null; }; \
+	else echo "error: the studio's browser tests need Chromium at $(CHROMIUM): sudo apt-get install chromium"; exit 1; fi
+
 NODE_STAMP := clients/node/node_modules/.installed
 $(NODE_STAMP): clients/node/package.json clients/node/package-lock.json
 	@command -v npm >/dev/null || { echo "error: the service tests run the Node.js client: install Node.js >= 18 and npm"; exit 1; }
@@ -25,7 +37,7 @@ $(NODE_STAMP): clients/node/package.json clients/node/package-lock.json
 
 # The type check first; then two workers, one test file each at a time (files share their compiled
 # functions and servers).
-test: $(STAMP) $(NODE_STAMP)
+test: $(STAMP) $(NODE_STAMP) $(CHROMIUM)
 	./scripts/typecheck
 	$(BIN)/python -m pytest -m "not slow" -q -n 2 --dist loadfile --durations=25
 

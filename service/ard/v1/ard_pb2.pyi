@@ -1,5 +1,6 @@
 import datetime
 
+from ard_pp_service.ard.v1 import scene_pb2 as _scene_pb2
 from google.protobuf import timestamp_pb2 as _timestamp_pb2
 from google.protobuf.internal import containers as _containers
 from google.protobuf.internal import enum_type_wrapper as _enum_type_wrapper
@@ -116,20 +117,41 @@ class SessionConfig(_message.Message):
     def __init__(self, world: _Optional[str] = ..., features: _Optional[_Iterable[str]] = ..., prior_low: _Optional[float] = ..., prior_high: _Optional[float] = ..., backend: _Optional[_Union[Backend, str]] = ..., mode: _Optional[_Union[InferenceMode, str]] = ..., num_particles: _Optional[int] = ..., num_normalisers: _Optional[int] = ..., num_candidates: _Optional[int] = ..., num_proposal_particles: _Optional[int] = ..., beta: _Optional[float] = ..., seed: _Optional[int] = ..., initial_environments: _Optional[_Iterable[_Union[Environment, _Mapping]]] = ..., rejuvenation_steps: _Optional[int] = ..., planner: _Optional[str] = ...) -> None: ...
 
 class Session(_message.Message):
-    __slots__ = ("session_id", "config", "version", "features", "environments", "create_time")
+    __slots__ = ("session_id", "config", "version", "features", "environments", "create_time", "updates")
     SESSION_ID_FIELD_NUMBER: _ClassVar[int]
     CONFIG_FIELD_NUMBER: _ClassVar[int]
     VERSION_FIELD_NUMBER: _ClassVar[int]
     FEATURES_FIELD_NUMBER: _ClassVar[int]
     ENVIRONMENTS_FIELD_NUMBER: _ClassVar[int]
     CREATE_TIME_FIELD_NUMBER: _ClassVar[int]
+    UPDATES_FIELD_NUMBER: _ClassVar[int]
     session_id: str
     config: SessionConfig
     version: int
     features: _containers.RepeatedScalarFieldContainer[str]
     environments: _containers.RepeatedCompositeFieldContainer[KnownEnvironment]
     create_time: _timestamp_pb2.Timestamp
-    def __init__(self, session_id: _Optional[str] = ..., config: _Optional[_Union[SessionConfig, _Mapping]] = ..., version: _Optional[int] = ..., features: _Optional[_Iterable[str]] = ..., environments: _Optional[_Iterable[_Union[KnownEnvironment, _Mapping]]] = ..., create_time: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ...) -> None: ...
+    updates: _containers.RepeatedCompositeFieldContainer[SessionUpdate]
+    def __init__(self, session_id: _Optional[str] = ..., config: _Optional[_Union[SessionConfig, _Mapping]] = ..., version: _Optional[int] = ..., features: _Optional[_Iterable[str]] = ..., environments: _Optional[_Iterable[_Union[KnownEnvironment, _Mapping]]] = ..., create_time: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., updates: _Optional[_Iterable[_Union[SessionUpdate, _Mapping]]] = ...) -> None: ...
+
+class SessionUpdate(_message.Message):
+    __slots__ = ("version", "proxy", "environment_ids", "add_feature")
+    class ProxyEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    PROXY_FIELD_NUMBER: _ClassVar[int]
+    ENVIRONMENT_IDS_FIELD_NUMBER: _ClassVar[int]
+    ADD_FEATURE_FIELD_NUMBER: _ClassVar[int]
+    version: int
+    proxy: _containers.ScalarMap[str, float]
+    environment_ids: _containers.RepeatedScalarFieldContainer[str]
+    add_feature: str
+    def __init__(self, version: _Optional[int] = ..., proxy: _Optional[_Mapping[str, float]] = ..., environment_ids: _Optional[_Iterable[str]] = ..., add_feature: _Optional[str] = ...) -> None: ...
 
 class CreateSessionRequest(_message.Message):
     __slots__ = ("config",)
@@ -405,3 +427,130 @@ class RenderResponse(_message.Message):
     PNG_FIELD_NUMBER: _ClassVar[int]
     png: bytes
     def __init__(self, png: _Optional[bytes] = ...) -> None: ...
+
+class ListWorldsRequest(_message.Message):
+    __slots__ = ()
+    def __init__(self) -> None: ...
+
+class WorldInfo(_message.Message):
+    __slots__ = ("name", "features", "extra_features", "violation_names", "task_dim", "task_fields", "planners", "has_true_reward", "has_scene", "can_render", "has_difficulty", "horizon")
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    FEATURES_FIELD_NUMBER: _ClassVar[int]
+    EXTRA_FEATURES_FIELD_NUMBER: _ClassVar[int]
+    VIOLATION_NAMES_FIELD_NUMBER: _ClassVar[int]
+    TASK_DIM_FIELD_NUMBER: _ClassVar[int]
+    TASK_FIELDS_FIELD_NUMBER: _ClassVar[int]
+    PLANNERS_FIELD_NUMBER: _ClassVar[int]
+    HAS_TRUE_REWARD_FIELD_NUMBER: _ClassVar[int]
+    HAS_SCENE_FIELD_NUMBER: _ClassVar[int]
+    CAN_RENDER_FIELD_NUMBER: _ClassVar[int]
+    HAS_DIFFICULTY_FIELD_NUMBER: _ClassVar[int]
+    HORIZON_FIELD_NUMBER: _ClassVar[int]
+    name: str
+    features: _containers.RepeatedScalarFieldContainer[str]
+    extra_features: _containers.RepeatedScalarFieldContainer[str]
+    violation_names: _containers.RepeatedScalarFieldContainer[str]
+    task_dim: int
+    task_fields: _containers.RepeatedScalarFieldContainer[str]
+    planners: _containers.RepeatedScalarFieldContainer[str]
+    has_true_reward: bool
+    has_scene: bool
+    can_render: bool
+    has_difficulty: bool
+    horizon: int
+    def __init__(self, name: _Optional[str] = ..., features: _Optional[_Iterable[str]] = ..., extra_features: _Optional[_Iterable[str]] = ..., violation_names: _Optional[_Iterable[str]] = ..., task_dim: _Optional[int] = ..., task_fields: _Optional[_Iterable[str]] = ..., planners: _Optional[_Iterable[str]] = ..., has_true_reward: _Optional[bool] = ..., has_scene: _Optional[bool] = ..., can_render: _Optional[bool] = ..., has_difficulty: _Optional[bool] = ..., horizon: _Optional[int] = ...) -> None: ...
+
+class ListWorldsResponse(_message.Message):
+    __slots__ = ("worlds",)
+    WORLDS_FIELD_NUMBER: _ClassVar[int]
+    worlds: _containers.RepeatedCompositeFieldContainer[WorldInfo]
+    def __init__(self, worlds: _Optional[_Iterable[_Union[WorldInfo, _Mapping]]] = ...) -> None: ...
+
+class GetSceneRequest(_message.Message):
+    __slots__ = ("session_id", "environment")
+    SESSION_ID_FIELD_NUMBER: _ClassVar[int]
+    ENVIRONMENT_FIELD_NUMBER: _ClassVar[int]
+    session_id: str
+    environment: EnvironmentRef
+    def __init__(self, session_id: _Optional[str] = ..., environment: _Optional[_Union[EnvironmentRef, _Mapping]] = ...) -> None: ...
+
+class GetSceneResponse(_message.Message):
+    __slots__ = ("scene",)
+    SCENE_FIELD_NUMBER: _ClassVar[int]
+    scene: _scene_pb2.Scene
+    def __init__(self, scene: _Optional[_Union[_scene_pb2.Scene, _Mapping]] = ...) -> None: ...
+
+class PlanTrajectoriesRequest(_message.Message):
+    __slots__ = ("session_id", "environment", "weights", "num_posterior_samples", "seed")
+    SESSION_ID_FIELD_NUMBER: _ClassVar[int]
+    ENVIRONMENT_FIELD_NUMBER: _ClassVar[int]
+    WEIGHTS_FIELD_NUMBER: _ClassVar[int]
+    NUM_POSTERIOR_SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    session_id: str
+    environment: EnvironmentRef
+    weights: _containers.RepeatedCompositeFieldContainer[Weights]
+    num_posterior_samples: int
+    seed: int
+    def __init__(self, session_id: _Optional[str] = ..., environment: _Optional[_Union[EnvironmentRef, _Mapping]] = ..., weights: _Optional[_Iterable[_Union[Weights, _Mapping]]] = ..., num_posterior_samples: _Optional[int] = ..., seed: _Optional[int] = ...) -> None: ...
+
+class PlannedTrajectory(_message.Message):
+    __slots__ = ("label", "weights", "features", "violations", "reward", "positions")
+    class WeightsEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    class FeaturesEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    class ViolationsEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    LABEL_FIELD_NUMBER: _ClassVar[int]
+    WEIGHTS_FIELD_NUMBER: _ClassVar[int]
+    FEATURES_FIELD_NUMBER: _ClassVar[int]
+    VIOLATIONS_FIELD_NUMBER: _ClassVar[int]
+    REWARD_FIELD_NUMBER: _ClassVar[int]
+    POSITIONS_FIELD_NUMBER: _ClassVar[int]
+    label: str
+    weights: _containers.ScalarMap[str, float]
+    features: _containers.ScalarMap[str, float]
+    violations: _containers.ScalarMap[str, float]
+    reward: float
+    positions: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, label: _Optional[str] = ..., weights: _Optional[_Mapping[str, float]] = ..., features: _Optional[_Mapping[str, float]] = ..., violations: _Optional[_Mapping[str, float]] = ..., reward: _Optional[float] = ..., positions: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class FeatureSpread(_message.Message):
+    __slots__ = ("feature", "mean", "sd", "relative_spread")
+    FEATURE_FIELD_NUMBER: _ClassVar[int]
+    MEAN_FIELD_NUMBER: _ClassVar[int]
+    SD_FIELD_NUMBER: _ClassVar[int]
+    RELATIVE_SPREAD_FIELD_NUMBER: _ClassVar[int]
+    feature: str
+    mean: float
+    sd: float
+    relative_spread: float
+    def __init__(self, feature: _Optional[str] = ..., mean: _Optional[float] = ..., sd: _Optional[float] = ..., relative_spread: _Optional[float] = ...) -> None: ...
+
+class PlanTrajectoriesResponse(_message.Message):
+    __slots__ = ("trajectories", "spreads", "version", "compute_ms")
+    TRAJECTORIES_FIELD_NUMBER: _ClassVar[int]
+    SPREADS_FIELD_NUMBER: _ClassVar[int]
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    COMPUTE_MS_FIELD_NUMBER: _ClassVar[int]
+    trajectories: _containers.RepeatedCompositeFieldContainer[PlannedTrajectory]
+    spreads: _containers.RepeatedCompositeFieldContainer[FeatureSpread]
+    version: int
+    compute_ms: float
+    def __init__(self, trajectories: _Optional[_Iterable[_Union[PlannedTrajectory, _Mapping]]] = ..., spreads: _Optional[_Iterable[_Union[FeatureSpread, _Mapping]]] = ..., version: _Optional[int] = ..., compute_ms: _Optional[float] = ...) -> None: ...

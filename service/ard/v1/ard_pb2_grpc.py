@@ -80,6 +80,21 @@ class RewardDesignServiceStub:
                 request_serializer=ard_dot_v1_dot_ard__pb2.RenderRequest.SerializeToString,
                 response_deserializer=ard_dot_v1_dot_ard__pb2.RenderResponse.FromString,
                 _registered_method=True)
+        self.ListWorlds = channel.unary_unary(
+                '/ard.v1.RewardDesignService/ListWorlds',
+                request_serializer=ard_dot_v1_dot_ard__pb2.ListWorldsRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_ard__pb2.ListWorldsResponse.FromString,
+                _registered_method=True)
+        self.GetScene = channel.unary_unary(
+                '/ard.v1.RewardDesignService/GetScene',
+                request_serializer=ard_dot_v1_dot_ard__pb2.GetSceneRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_ard__pb2.GetSceneResponse.FromString,
+                _registered_method=True)
+        self.PlanTrajectories = channel.unary_unary(
+                '/ard.v1.RewardDesignService/PlanTrajectories',
+                request_serializer=ard_dot_v1_dot_ard__pb2.PlanTrajectoriesRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_ard__pb2.PlanTrajectoriesResponse.FromString,
+                _registered_method=True)
 
 
 class RewardDesignServiceServicer:
@@ -149,6 +164,32 @@ class RewardDesignServiceServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def ListWorlds(self, request, context):
+        """The worlds this server can create sessions in (installed ones), with their features, sizes,
+        planner presets and optional parts.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def GetScene(self, request, context):
+        """An environment of a session's world as vector shapes (scene.proto), for clients that draw it
+        themselves. FAILED_PRECONDITION where the world has no scene: draw with Render instead.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def PlanTrajectories(self, request, context):
+        """Plan weights (and optionally posterior draws) on one environment of a session, as the session
+        plans: each trajectory's feature sums, violations and, where the world has a scene, positions.
+        Interactive: planned apart from proposals, so one session's proposal never queues another's
+        plans behind it.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_RewardDesignServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -196,6 +237,21 @@ def add_RewardDesignServiceServicer_to_server(servicer, server):
                     servicer.Render,
                     request_deserializer=ard_dot_v1_dot_ard__pb2.RenderRequest.FromString,
                     response_serializer=ard_dot_v1_dot_ard__pb2.RenderResponse.SerializeToString,
+            ),
+            'ListWorlds': grpc.unary_unary_rpc_method_handler(
+                    servicer.ListWorlds,
+                    request_deserializer=ard_dot_v1_dot_ard__pb2.ListWorldsRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_ard__pb2.ListWorldsResponse.SerializeToString,
+            ),
+            'GetScene': grpc.unary_unary_rpc_method_handler(
+                    servicer.GetScene,
+                    request_deserializer=ard_dot_v1_dot_ard__pb2.GetSceneRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_ard__pb2.GetSceneResponse.SerializeToString,
+            ),
+            'PlanTrajectories': grpc.unary_unary_rpc_method_handler(
+                    servicer.PlanTrajectories,
+                    request_deserializer=ard_dot_v1_dot_ard__pb2.PlanTrajectoriesRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_ard__pb2.PlanTrajectoriesResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -442,6 +498,87 @@ class RewardDesignService:
             '/ard.v1.RewardDesignService/Render',
             ard_dot_v1_dot_ard__pb2.RenderRequest.SerializeToString,
             ard_dot_v1_dot_ard__pb2.RenderResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def ListWorlds(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/ard.v1.RewardDesignService/ListWorlds',
+            ard_dot_v1_dot_ard__pb2.ListWorldsRequest.SerializeToString,
+            ard_dot_v1_dot_ard__pb2.ListWorldsResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def GetScene(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/ard.v1.RewardDesignService/GetScene',
+            ard_dot_v1_dot_ard__pb2.GetSceneRequest.SerializeToString,
+            ard_dot_v1_dot_ard__pb2.GetSceneResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def PlanTrajectories(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/ard.v1.RewardDesignService/PlanTrajectories',
+            ard_dot_v1_dot_ard__pb2.PlanTrajectoriesRequest.SerializeToString,
+            ard_dot_v1_dot_ard__pb2.PlanTrajectoriesResponse.FromString,
             options,
             channel_credentials,
             insecure,

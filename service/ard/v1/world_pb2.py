@@ -22,9 +22,10 @@ _runtime_version.ValidateProtobufRuntimeVersion(
 _sym_db = _symbol_database.Default()
 
 
+from ard_pp_service.ard.v1 import scene_pb2 as ard_dot_v1_dot_scene__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x12\x61rd/v1/world.proto\x12\x06\x61rd.v1\"\x16\n\x14\x44\x65scribeWorldRequest\"\xa5\x03\n\x15\x44\x65scribeWorldResponse\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x10\n\x08\x66\x65\x61tures\x18\x02 \x03(\t\x12\x16\n\x0e\x65xtra_features\x18\x03 \x03(\t\x12\x1a\n\x12\x65nvironment_fields\x18\x04 \x03(\t\x12\x17\n\x0fviolation_names\x18\x05 \x03(\t\x12 \n\x18num_initial_environments\x18\x06 \x01(\r\x12\"\n\x1anum_candidate_environments\x18\x07 \x01(\r\x12\x1f\n\x17num_deploy_environments\x18\x08 \x01(\r\x12\x12\n\nreward_min\x18\t \x01(\x01\x12\x44\n\x0ctrue_weights\x18\n \x03(\x0b\x32..ard.v1.DescribeWorldResponse.TrueWeightsEntry\x12\x16\n\x0ehas_difficulty\x18\x0b \x01(\x08\x12\x12\n\ncan_render\x18\x0c \x01(\x08\x1a\x32\n\x10TrueWeightsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\"h\n\x16GetEnvironmentsRequest\x12/\n\x0f\x65nvironment_set\x18\x01 \x01(\x0e\x32\x16.ard.v1.EnvironmentSet\x12\x0e\n\x06offset\x18\x02 \x01(\r\x12\r\n\x05limit\x18\x03 \x01(\r\"\\\n\x17GetEnvironmentsResponse\x12\x0e\n\x06offset\x18\x01 \x01(\r\x12\r\n\x05\x63ount\x18\x02 \x01(\r\x12\x0e\n\x06values\x18\x03 \x03(\x01\x12\x12\n\ndifficulty\x18\x04 \x03(\x01\"V\n\x12\x45nvironmentIndices\x12/\n\x0f\x65nvironment_set\x18\x01 \x01(\x0e\x32\x16.ard.v1.EnvironmentSet\x12\x0f\n\x07indices\x18\x02 \x03(\r\"#\n\x11\x45nvironmentValues\x12\x0e\n\x06values\x18\x01 \x03(\x01\"x\n\x10PlanEnvironments\x12+\n\x06values\x18\x01 \x01(\x0b\x32\x19.ard.v1.EnvironmentValuesH\x00\x12-\n\x07indices\x18\x02 \x01(\x0b\x32\x1a.ard.v1.EnvironmentIndicesH\x00\x42\x08\n\x06source\"\x84\x01\n\x0bPlanRequest\x12\x10\n\x08\x66\x65\x61tures\x18\x01 \x03(\t\x12\x0f\n\x07weights\x18\x02 \x03(\x01\x12.\n\x0c\x65nvironments\x18\x03 \x01(\x0b\x32\x18.ard.v1.PlanEnvironments\x12\"\n\x06layout\x18\x04 \x01(\x0e\x32\x12.ard.v1.PlanLayout\"u\n\x0cPlanResponse\x12\x11\n\tfirst_row\x18\x01 \x01(\x04\x12\x10\n\x08num_rows\x18\x02 \x01(\r\x12\x10\n\x08\x66\x65\x61tures\x18\x03 \x03(\t\x12\x14\n\x0c\x66\x65\x61ture_sums\x18\x04 \x03(\x01\x12\x18\n\x10violation_counts\x18\x05 \x03(\x01\"\x87\x01\n\x0fLabelledWeights\x12\x35\n\x07weights\x18\x01 \x03(\x0b\x32$.ard.v1.LabelledWeights.WeightsEntry\x12\r\n\x05label\x18\x02 \x01(\t\x1a.\n\x0cWeightsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\"h\n\x18RenderEnvironmentRequest\x12\x13\n\x0b\x65nvironment\x18\x01 \x03(\x01\x12(\n\x07weights\x18\x02 \x03(\x0b\x32\x17.ard.v1.LabelledWeights\x12\r\n\x05title\x18\x03 \x01(\t\"(\n\x19RenderEnvironmentResponse\x12\x0b\n\x03png\x18\x01 \x01(\x0c*\x89\x01\n\x0e\x45nvironmentSet\x12\x1f\n\x1b\x45NVIRONMENT_SET_UNSPECIFIED\x10\x00\x12\x1b\n\x17\x45NVIRONMENT_SET_INITIAL\x10\x01\x12\x1d\n\x19\x45NVIRONMENT_SET_CANDIDATE\x10\x02\x12\x1a\n\x16\x45NVIRONMENT_SET_DEPLOY\x10\x03*Y\n\nPlanLayout\x12\x1b\n\x17PLAN_LAYOUT_UNSPECIFIED\x10\x00\x12\x15\n\x11PLAN_LAYOUT_PAIRS\x10\x01\x12\x17\n\x13PLAN_LAYOUT_PRODUCT\x10\x02\x32\xbf\x02\n\x0cWorldService\x12L\n\rDescribeWorld\x12\x1c.ard.v1.DescribeWorldRequest\x1a\x1d.ard.v1.DescribeWorldResponse\x12R\n\x0fGetEnvironments\x12\x1e.ard.v1.GetEnvironmentsRequest\x1a\x1f.ard.v1.GetEnvironmentsResponse\x12\x33\n\x04Plan\x12\x13.ard.v1.PlanRequest\x1a\x14.ard.v1.PlanResponse0\x01\x12X\n\x11RenderEnvironment\x12 .ard.v1.RenderEnvironmentRequest\x1a!.ard.v1.RenderEnvironmentResponseb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x12\x61rd/v1/world.proto\x12\x06\x61rd.v1\x1a\x12\x61rd/v1/scene.proto\"\x16\n\x14\x44\x65scribeWorldRequest\"\xb8\x03\n\x15\x44\x65scribeWorldResponse\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x10\n\x08\x66\x65\x61tures\x18\x02 \x03(\t\x12\x16\n\x0e\x65xtra_features\x18\x03 \x03(\t\x12\x1a\n\x12\x65nvironment_fields\x18\x04 \x03(\t\x12\x17\n\x0fviolation_names\x18\x05 \x03(\t\x12 \n\x18num_initial_environments\x18\x06 \x01(\r\x12\"\n\x1anum_candidate_environments\x18\x07 \x01(\r\x12\x1f\n\x17num_deploy_environments\x18\x08 \x01(\r\x12\x12\n\nreward_min\x18\t \x01(\x01\x12\x44\n\x0ctrue_weights\x18\n \x03(\x0b\x32..ard.v1.DescribeWorldResponse.TrueWeightsEntry\x12\x16\n\x0ehas_difficulty\x18\x0b \x01(\x08\x12\x12\n\ncan_render\x18\x0c \x01(\x08\x12\x11\n\thas_scene\x18\r \x01(\x08\x1a\x32\n\x10TrueWeightsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\"h\n\x16GetEnvironmentsRequest\x12/\n\x0f\x65nvironment_set\x18\x01 \x01(\x0e\x32\x16.ard.v1.EnvironmentSet\x12\x0e\n\x06offset\x18\x02 \x01(\r\x12\r\n\x05limit\x18\x03 \x01(\r\"\\\n\x17GetEnvironmentsResponse\x12\x0e\n\x06offset\x18\x01 \x01(\r\x12\r\n\x05\x63ount\x18\x02 \x01(\r\x12\x0e\n\x06values\x18\x03 \x03(\x01\x12\x12\n\ndifficulty\x18\x04 \x03(\x01\"V\n\x12\x45nvironmentIndices\x12/\n\x0f\x65nvironment_set\x18\x01 \x01(\x0e\x32\x16.ard.v1.EnvironmentSet\x12\x0f\n\x07indices\x18\x02 \x03(\r\"#\n\x11\x45nvironmentValues\x12\x0e\n\x06values\x18\x01 \x03(\x01\"x\n\x10PlanEnvironments\x12+\n\x06values\x18\x01 \x01(\x0b\x32\x19.ard.v1.EnvironmentValuesH\x00\x12-\n\x07indices\x18\x02 \x01(\x0b\x32\x1a.ard.v1.EnvironmentIndicesH\x00\x42\x08\n\x06source\"\x9f\x01\n\x0bPlanRequest\x12\x10\n\x08\x66\x65\x61tures\x18\x01 \x03(\t\x12\x0f\n\x07weights\x18\x02 \x03(\x01\x12.\n\x0c\x65nvironments\x18\x03 \x01(\x0b\x32\x18.ard.v1.PlanEnvironments\x12\"\n\x06layout\x18\x04 \x01(\x0e\x32\x12.ard.v1.PlanLayout\x12\x19\n\x11include_positions\x18\x05 \x01(\x08\"\x88\x01\n\x0cPlanResponse\x12\x11\n\tfirst_row\x18\x01 \x01(\x04\x12\x10\n\x08num_rows\x18\x02 \x01(\r\x12\x10\n\x08\x66\x65\x61tures\x18\x03 \x03(\t\x12\x14\n\x0c\x66\x65\x61ture_sums\x18\x04 \x03(\x01\x12\x18\n\x10violation_counts\x18\x05 \x03(\x01\x12\x11\n\tpositions\x18\x06 \x03(\x01\"\x87\x01\n\x0fLabelledWeights\x12\x35\n\x07weights\x18\x01 \x03(\x0b\x32$.ard.v1.LabelledWeights.WeightsEntry\x12\r\n\x05label\x18\x02 \x01(\t\x1a.\n\x0cWeightsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\"h\n\x18RenderEnvironmentRequest\x12\x13\n\x0b\x65nvironment\x18\x01 \x03(\x01\x12(\n\x07weights\x18\x02 \x03(\x0b\x32\x17.ard.v1.LabelledWeights\x12\r\n\x05title\x18\x03 \x01(\t\"(\n\x19RenderEnvironmentResponse\x12\x0b\n\x03png\x18\x01 \x01(\x0c\"+\n\x14\x44\x65scribeSceneRequest\x12\x13\n\x0b\x65nvironment\x18\x01 \x03(\x01\"5\n\x15\x44\x65scribeSceneResponse\x12\x1c\n\x05scene\x18\x01 \x01(\x0b\x32\r.ard.v1.Scene*\x89\x01\n\x0e\x45nvironmentSet\x12\x1f\n\x1b\x45NVIRONMENT_SET_UNSPECIFIED\x10\x00\x12\x1b\n\x17\x45NVIRONMENT_SET_INITIAL\x10\x01\x12\x1d\n\x19\x45NVIRONMENT_SET_CANDIDATE\x10\x02\x12\x1a\n\x16\x45NVIRONMENT_SET_DEPLOY\x10\x03*Y\n\nPlanLayout\x12\x1b\n\x17PLAN_LAYOUT_UNSPECIFIED\x10\x00\x12\x15\n\x11PLAN_LAYOUT_PAIRS\x10\x01\x12\x17\n\x13PLAN_LAYOUT_PRODUCT\x10\x02\x32\x8d\x03\n\x0cWorldService\x12L\n\rDescribeWorld\x12\x1c.ard.v1.DescribeWorldRequest\x1a\x1d.ard.v1.DescribeWorldResponse\x12R\n\x0fGetEnvironments\x12\x1e.ard.v1.GetEnvironmentsRequest\x1a\x1f.ard.v1.GetEnvironmentsResponse\x12\x33\n\x04Plan\x12\x13.ard.v1.PlanRequest\x1a\x14.ard.v1.PlanResponse0\x01\x12X\n\x11RenderEnvironment\x12 .ard.v1.RenderEnvironmentRequest\x1a!.ard.v1.RenderEnvironmentResponse\x12L\n\rDescribeScene\x12\x1c.ard.v1.DescribeSceneRequest\x1a\x1d.ard.v1.DescribeSceneResponseb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -35,38 +36,42 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_DESCRIBEWORLDRESPONSE_TRUEWEIGHTSENTRY']._serialized_options = b'8\001'
   _globals['_LABELLEDWEIGHTS_WEIGHTSENTRY']._loaded_options = None
   _globals['_LABELLEDWEIGHTS_WEIGHTSENTRY']._serialized_options = b'8\001'
-  _globals['_ENVIRONMENTSET']._serialized_start=1466
-  _globals['_ENVIRONMENTSET']._serialized_end=1603
-  _globals['_PLANLAYOUT']._serialized_start=1605
-  _globals['_PLANLAYOUT']._serialized_end=1694
-  _globals['_DESCRIBEWORLDREQUEST']._serialized_start=30
-  _globals['_DESCRIBEWORLDREQUEST']._serialized_end=52
-  _globals['_DESCRIBEWORLDRESPONSE']._serialized_start=55
-  _globals['_DESCRIBEWORLDRESPONSE']._serialized_end=476
-  _globals['_DESCRIBEWORLDRESPONSE_TRUEWEIGHTSENTRY']._serialized_start=426
-  _globals['_DESCRIBEWORLDRESPONSE_TRUEWEIGHTSENTRY']._serialized_end=476
-  _globals['_GETENVIRONMENTSREQUEST']._serialized_start=478
-  _globals['_GETENVIRONMENTSREQUEST']._serialized_end=582
-  _globals['_GETENVIRONMENTSRESPONSE']._serialized_start=584
-  _globals['_GETENVIRONMENTSRESPONSE']._serialized_end=676
-  _globals['_ENVIRONMENTINDICES']._serialized_start=678
-  _globals['_ENVIRONMENTINDICES']._serialized_end=764
-  _globals['_ENVIRONMENTVALUES']._serialized_start=766
-  _globals['_ENVIRONMENTVALUES']._serialized_end=801
-  _globals['_PLANENVIRONMENTS']._serialized_start=803
-  _globals['_PLANENVIRONMENTS']._serialized_end=923
-  _globals['_PLANREQUEST']._serialized_start=926
-  _globals['_PLANREQUEST']._serialized_end=1058
-  _globals['_PLANRESPONSE']._serialized_start=1060
-  _globals['_PLANRESPONSE']._serialized_end=1177
-  _globals['_LABELLEDWEIGHTS']._serialized_start=1180
-  _globals['_LABELLEDWEIGHTS']._serialized_end=1315
-  _globals['_LABELLEDWEIGHTS_WEIGHTSENTRY']._serialized_start=1269
-  _globals['_LABELLEDWEIGHTS_WEIGHTSENTRY']._serialized_end=1315
-  _globals['_RENDERENVIRONMENTREQUEST']._serialized_start=1317
-  _globals['_RENDERENVIRONMENTREQUEST']._serialized_end=1421
-  _globals['_RENDERENVIRONMENTRESPONSE']._serialized_start=1423
-  _globals['_RENDERENVIRONMENTRESPONSE']._serialized_end=1463
-  _globals['_WORLDSERVICE']._serialized_start=1697
-  _globals['_WORLDSERVICE']._serialized_end=2016
+  _globals['_ENVIRONMENTSET']._serialized_start=1652
+  _globals['_ENVIRONMENTSET']._serialized_end=1789
+  _globals['_PLANLAYOUT']._serialized_start=1791
+  _globals['_PLANLAYOUT']._serialized_end=1880
+  _globals['_DESCRIBEWORLDREQUEST']._serialized_start=50
+  _globals['_DESCRIBEWORLDREQUEST']._serialized_end=72
+  _globals['_DESCRIBEWORLDRESPONSE']._serialized_start=75
+  _globals['_DESCRIBEWORLDRESPONSE']._serialized_end=515
+  _globals['_DESCRIBEWORLDRESPONSE_TRUEWEIGHTSENTRY']._serialized_start=465
+  _globals['_DESCRIBEWORLDRESPONSE_TRUEWEIGHTSENTRY']._serialized_end=515
+  _globals['_GETENVIRONMENTSREQUEST']._serialized_start=517
+  _globals['_GETENVIRONMENTSREQUEST']._serialized_end=621
+  _globals['_GETENVIRONMENTSRESPONSE']._serialized_start=623
+  _globals['_GETENVIRONMENTSRESPONSE']._serialized_end=715
+  _globals['_ENVIRONMENTINDICES']._serialized_start=717
+  _globals['_ENVIRONMENTINDICES']._serialized_end=803
+  _globals['_ENVIRONMENTVALUES']._serialized_start=805
+  _globals['_ENVIRONMENTVALUES']._serialized_end=840
+  _globals['_PLANENVIRONMENTS']._serialized_start=842
+  _globals['_PLANENVIRONMENTS']._serialized_end=962
+  _globals['_PLANREQUEST']._serialized_start=965
+  _globals['_PLANREQUEST']._serialized_end=1124
+  _globals['_PLANRESPONSE']._serialized_start=1127
+  _globals['_PLANRESPONSE']._serialized_end=1263
+  _globals['_LABELLEDWEIGHTS']._serialized_start=1266
+  _globals['_LABELLEDWEIGHTS']._serialized_end=1401
+  _globals['_LABELLEDWEIGHTS_WEIGHTSENTRY']._serialized_start=1355
+  _globals['_LABELLEDWEIGHTS_WEIGHTSENTRY']._serialized_end=1401
+  _globals['_RENDERENVIRONMENTREQUEST']._serialized_start=1403
+  _globals['_RENDERENVIRONMENTREQUEST']._serialized_end=1507
+  _globals['_RENDERENVIRONMENTRESPONSE']._serialized_start=1509
+  _globals['_RENDERENVIRONMENTRESPONSE']._serialized_end=1549
+  _globals['_DESCRIBESCENEREQUEST']._serialized_start=1551
+  _globals['_DESCRIBESCENEREQUEST']._serialized_end=1594
+  _globals['_DESCRIBESCENERESPONSE']._serialized_start=1596
+  _globals['_DESCRIBESCENERESPONSE']._serialized_end=1649
+  _globals['_WORLDSERVICE']._serialized_start=1883
+  _globals['_WORLDSERVICE']._serialized_end=2280
 # @@protoc_insertion_point(module_scope)

@@ -1,3 +1,4 @@
+from ard_pp_service.ard.v1 import scene_pb2 as _scene_pb2
 from google.protobuf.internal import containers as _containers
 from google.protobuf.internal import enum_type_wrapper as _enum_type_wrapper
 from google.protobuf import descriptor as _descriptor
@@ -32,7 +33,7 @@ class DescribeWorldRequest(_message.Message):
     def __init__(self) -> None: ...
 
 class DescribeWorldResponse(_message.Message):
-    __slots__ = ("name", "features", "extra_features", "environment_fields", "violation_names", "num_initial_environments", "num_candidate_environments", "num_deploy_environments", "reward_min", "true_weights", "has_difficulty", "can_render")
+    __slots__ = ("name", "features", "extra_features", "environment_fields", "violation_names", "num_initial_environments", "num_candidate_environments", "num_deploy_environments", "reward_min", "true_weights", "has_difficulty", "can_render", "has_scene")
     class TrueWeightsEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -52,6 +53,7 @@ class DescribeWorldResponse(_message.Message):
     TRUE_WEIGHTS_FIELD_NUMBER: _ClassVar[int]
     HAS_DIFFICULTY_FIELD_NUMBER: _ClassVar[int]
     CAN_RENDER_FIELD_NUMBER: _ClassVar[int]
+    HAS_SCENE_FIELD_NUMBER: _ClassVar[int]
     name: str
     features: _containers.RepeatedScalarFieldContainer[str]
     extra_features: _containers.RepeatedScalarFieldContainer[str]
@@ -64,7 +66,8 @@ class DescribeWorldResponse(_message.Message):
     true_weights: _containers.ScalarMap[str, float]
     has_difficulty: bool
     can_render: bool
-    def __init__(self, name: _Optional[str] = ..., features: _Optional[_Iterable[str]] = ..., extra_features: _Optional[_Iterable[str]] = ..., environment_fields: _Optional[_Iterable[str]] = ..., violation_names: _Optional[_Iterable[str]] = ..., num_initial_environments: _Optional[int] = ..., num_candidate_environments: _Optional[int] = ..., num_deploy_environments: _Optional[int] = ..., reward_min: _Optional[float] = ..., true_weights: _Optional[_Mapping[str, float]] = ..., has_difficulty: _Optional[bool] = ..., can_render: _Optional[bool] = ...) -> None: ...
+    has_scene: bool
+    def __init__(self, name: _Optional[str] = ..., features: _Optional[_Iterable[str]] = ..., extra_features: _Optional[_Iterable[str]] = ..., environment_fields: _Optional[_Iterable[str]] = ..., violation_names: _Optional[_Iterable[str]] = ..., num_initial_environments: _Optional[int] = ..., num_candidate_environments: _Optional[int] = ..., num_deploy_environments: _Optional[int] = ..., reward_min: _Optional[float] = ..., true_weights: _Optional[_Mapping[str, float]] = ..., has_difficulty: _Optional[bool] = ..., can_render: _Optional[bool] = ..., has_scene: _Optional[bool] = ...) -> None: ...
 
 class GetEnvironmentsRequest(_message.Message):
     __slots__ = ("environment_set", "offset", "limit")
@@ -111,30 +114,34 @@ class PlanEnvironments(_message.Message):
     def __init__(self, values: _Optional[_Union[EnvironmentValues, _Mapping]] = ..., indices: _Optional[_Union[EnvironmentIndices, _Mapping]] = ...) -> None: ...
 
 class PlanRequest(_message.Message):
-    __slots__ = ("features", "weights", "environments", "layout")
+    __slots__ = ("features", "weights", "environments", "layout", "include_positions")
     FEATURES_FIELD_NUMBER: _ClassVar[int]
     WEIGHTS_FIELD_NUMBER: _ClassVar[int]
     ENVIRONMENTS_FIELD_NUMBER: _ClassVar[int]
     LAYOUT_FIELD_NUMBER: _ClassVar[int]
+    INCLUDE_POSITIONS_FIELD_NUMBER: _ClassVar[int]
     features: _containers.RepeatedScalarFieldContainer[str]
     weights: _containers.RepeatedScalarFieldContainer[float]
     environments: PlanEnvironments
     layout: PlanLayout
-    def __init__(self, features: _Optional[_Iterable[str]] = ..., weights: _Optional[_Iterable[float]] = ..., environments: _Optional[_Union[PlanEnvironments, _Mapping]] = ..., layout: _Optional[_Union[PlanLayout, str]] = ...) -> None: ...
+    include_positions: bool
+    def __init__(self, features: _Optional[_Iterable[str]] = ..., weights: _Optional[_Iterable[float]] = ..., environments: _Optional[_Union[PlanEnvironments, _Mapping]] = ..., layout: _Optional[_Union[PlanLayout, str]] = ..., include_positions: _Optional[bool] = ...) -> None: ...
 
 class PlanResponse(_message.Message):
-    __slots__ = ("first_row", "num_rows", "features", "feature_sums", "violation_counts")
+    __slots__ = ("first_row", "num_rows", "features", "feature_sums", "violation_counts", "positions")
     FIRST_ROW_FIELD_NUMBER: _ClassVar[int]
     NUM_ROWS_FIELD_NUMBER: _ClassVar[int]
     FEATURES_FIELD_NUMBER: _ClassVar[int]
     FEATURE_SUMS_FIELD_NUMBER: _ClassVar[int]
     VIOLATION_COUNTS_FIELD_NUMBER: _ClassVar[int]
+    POSITIONS_FIELD_NUMBER: _ClassVar[int]
     first_row: int
     num_rows: int
     features: _containers.RepeatedScalarFieldContainer[str]
     feature_sums: _containers.RepeatedScalarFieldContainer[float]
     violation_counts: _containers.RepeatedScalarFieldContainer[float]
-    def __init__(self, first_row: _Optional[int] = ..., num_rows: _Optional[int] = ..., features: _Optional[_Iterable[str]] = ..., feature_sums: _Optional[_Iterable[float]] = ..., violation_counts: _Optional[_Iterable[float]] = ...) -> None: ...
+    positions: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, first_row: _Optional[int] = ..., num_rows: _Optional[int] = ..., features: _Optional[_Iterable[str]] = ..., feature_sums: _Optional[_Iterable[float]] = ..., violation_counts: _Optional[_Iterable[float]] = ..., positions: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class LabelledWeights(_message.Message):
     __slots__ = ("weights", "label")
@@ -166,3 +173,15 @@ class RenderEnvironmentResponse(_message.Message):
     PNG_FIELD_NUMBER: _ClassVar[int]
     png: bytes
     def __init__(self, png: _Optional[bytes] = ...) -> None: ...
+
+class DescribeSceneRequest(_message.Message):
+    __slots__ = ("environment",)
+    ENVIRONMENT_FIELD_NUMBER: _ClassVar[int]
+    environment: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, environment: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class DescribeSceneResponse(_message.Message):
+    __slots__ = ("scene",)
+    SCENE_FIELD_NUMBER: _ClassVar[int]
+    scene: _scene_pb2.Scene
+    def __init__(self, scene: _Optional[_Union[_scene_pb2.Scene, _Mapping]] = ...) -> None: ...

@@ -55,6 +55,11 @@ class WorldServiceStub:
                 request_serializer=ard_dot_v1_dot_world__pb2.RenderEnvironmentRequest.SerializeToString,
                 response_deserializer=ard_dot_v1_dot_world__pb2.RenderEnvironmentResponse.FromString,
                 _registered_method=True)
+        self.DescribeScene = channel.unary_unary(
+                '/ard.v1.WorldService/DescribeScene',
+                request_serializer=ard_dot_v1_dot_world__pb2.DescribeSceneRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_world__pb2.DescribeSceneResponse.FromString,
+                _registered_method=True)
 
 
 class WorldServiceServicer:
@@ -103,6 +108,17 @@ class WorldServiceServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def DescribeScene(self, request, context):
+        """Optional: an environment as vector shapes (scene.proto), for clients that draw it themselves. A
+        world that says has_scene = false in DescribeWorld is never asked (the service's GetScene is
+        then FAILED_PRECONDITION and clients fall back to Render); such a world should answer
+        UNIMPLEMENTED. A world with a scene also answers PlanRequest.include_positions. Each call may
+        take `--world-render-timeout` seconds.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_WorldServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -125,6 +141,11 @@ def add_WorldServiceServicer_to_server(servicer, server):
                     servicer.RenderEnvironment,
                     request_deserializer=ard_dot_v1_dot_world__pb2.RenderEnvironmentRequest.FromString,
                     response_serializer=ard_dot_v1_dot_world__pb2.RenderEnvironmentResponse.SerializeToString,
+            ),
+            'DescribeScene': grpc.unary_unary_rpc_method_handler(
+                    servicer.DescribeScene,
+                    request_deserializer=ard_dot_v1_dot_world__pb2.DescribeSceneRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_world__pb2.DescribeSceneResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -236,6 +257,33 @@ class WorldService:
             '/ard.v1.WorldService/RenderEnvironment',
             ard_dot_v1_dot_world__pb2.RenderEnvironmentRequest.SerializeToString,
             ard_dot_v1_dot_world__pb2.RenderEnvironmentResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def DescribeScene(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/ard.v1.WorldService/DescribeScene',
+            ard_dot_v1_dot_world__pb2.DescribeSceneRequest.SerializeToString,
+            ard_dot_v1_dot_world__pb2.DescribeSceneResponse.FromString,
             options,
             channel_credentials,
             insecure,
