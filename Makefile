@@ -35,9 +35,17 @@ $(NODE_STAMP): clients/node/package.json clients/node/package-lock.json
 	cd clients/node && npm ci --no-audit --no-fund --loglevel=error
 	@touch $(NODE_STAMP)
 
+# The studio page's vendored libraries (studio/static/vendor/, copied by scripts/vendor-studio):
+# tests/studio/test_vendored.py compares them with what npm installs from the lock file.
+STUDIO_NODE_STAMP := studio/frontend/node_modules/.installed
+$(STUDIO_NODE_STAMP): studio/frontend/package.json studio/frontend/package-lock.json
+	@command -v npm >/dev/null || { echo "error: the studio's vendoring test runs npm: install Node.js >= 18 and npm"; exit 1; }
+	cd studio/frontend && npm ci --no-audit --no-fund --loglevel=error
+	@touch $(STUDIO_NODE_STAMP)
+
 # The type check first; then two workers, one test file each at a time (files share their compiled
 # functions and servers).
-test: $(STAMP) $(NODE_STAMP) $(CHROMIUM)
+test: $(STAMP) $(NODE_STAMP) $(STUDIO_NODE_STAMP) $(CHROMIUM)
 	./scripts/typecheck
 	$(BIN)/python -m pytest -m "not slow" -q -n 2 --dist loadfile --durations=25
 
@@ -75,7 +83,7 @@ serve: $(STAMP)
 	$(BIN)/ard serve
 
 clean:
-	rm -rf $(VENV) out .pytest_cache clients/node/node_modules
+	rm -rf $(VENV) out .pytest_cache clients/node/node_modules studio/frontend/node_modules
 
 # Generated gRPC code: `make protos` regenerates it; `make protos-check` fails when it is stale.
 protos: $(STAMP)
