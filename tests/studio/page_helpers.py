@@ -56,7 +56,8 @@ def last_redraw(page: Page) -> Redraw:
     return Redraw(float(marks[0] or "nan"), float(marks[1] or "nan"))
 
 
-def _wait_next_redraw(page: Page, before: Redraw | None, timeout_ms: float) -> Redraw:
+def wait_next_redraw(page: Page, before: Redraw | None, timeout_ms: float = TIMEOUT_MS) -> Redraw:
+    """Wait for the redraw after `before` (`current_redraw` taken before the release)."""
     # The redraw for the latest request: both marks moved on and the drawing is not older than it
     # (a response to an earlier request drawn late does not count).
     old = ["", ""] if before is None else [repr(before.requested_at), repr(before.drawn_at)]
@@ -75,7 +76,8 @@ def _wait_next_redraw(page: Page, before: Redraw | None, timeout_ms: float) -> R
     return last_redraw(page)
 
 
-def _current_redraw(page: Page) -> Redraw | None:
+def current_redraw(page: Page) -> Redraw | None:
+    """The marks of the last redraw, or None before the first."""
     if page.query_selector(f"{TRAJECTORY}[data-drawn-at]") is None:
         return None
     return last_redraw(page)
@@ -86,18 +88,18 @@ def move_slider_by_keyboard(
 ) -> Redraw:
     """Focus the feature's slider, press `key` `presses` times (each press is a release), and wait for
     the trajectory of the last one."""
-    before = _current_redraw(page)
+    before = current_redraw(page)
     handle = page.locator(slider(feature))
     handle.focus()
     for _ in range(presses):
         handle.press(key)
-    return _wait_next_redraw(page, before, timeout_ms)
+    return wait_next_redraw(page, before, timeout_ms)
 
 
 def move_slider_by_mouse(page: Page, feature: str, fraction: float, timeout_ms: float = TIMEOUT_MS) -> Redraw:
     """Drag the feature's slider thumb to `fraction` (0..1) of its track, release, and wait for the
     trajectory of the release."""
-    before = _current_redraw(page)
+    before = current_redraw(page)
     handle = page.locator(slider(feature))
     handle.scroll_into_view_if_needed()
     box = handle.bounding_box()
@@ -117,15 +119,15 @@ def move_slider_by_mouse(page: Page, feature: str, fraction: float, timeout_ms: 
     page.mouse.down()
     page.mouse.move(x_of(fraction), y, steps=4)
     page.mouse.up()
-    return _wait_next_redraw(page, before, timeout_ms)
+    return wait_next_redraw(page, before, timeout_ms)
 
 
 def set_slider(page: Page, feature: str, value: float, timeout_ms: float = TIMEOUT_MS) -> Redraw:
     """Set the feature's slider to `value` (its input and change events, as one release) and wait for
     the redraw."""
-    before = _current_redraw(page)
+    before = current_redraw(page)
     page.locator(slider(feature)).fill(repr(float(value)))
-    return _wait_next_redraw(page, before, timeout_ms)
+    return wait_next_redraw(page, before, timeout_ms)
 
 
 def slider_features(page: Page) -> list[str]:
