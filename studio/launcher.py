@@ -1,0 +1,153 @@
+"""Running the studio: its own `ard serve` when no service is given, then uvicorn on a bound socket.
+
+The studio's address is written to stdout once it accepts connections, twice: a line for tools
+("ard studio serving on HOST:PORT", the form ard_pp_service.launcher.start_process waits for) and
+the link to open, with the admin token in the fragment (never sent to a server, kept by the page).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import ipaddress
+import logging
+import os
+import secrets
+import socket
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import uvicorn
+
+from ard_pp_studio.context import StudioSettings
+
+logger = logging.getLogger(__name__)
+
+SERVICE_DB = "ard.sqlite"
+HEALTH_TIMEOUT_S = 600.0
+
+
+@dataclass(frozen=True)
+class StudioOptions:
+    """`ard studio`'s options (cli.parse_options)."""
+
+    host: str = "127.0.0.1"
+    port: int = 8765
+    service: str | None = None  # "HOST:PORT" of a running `ard serve`; None: start one
+    home: Path = Path("~/.local/share/ard-pp/studio").expanduser()
+    admin_token: str | None = None  # None: a fresh one
+    service_token: str | None = None
+    warm_up: tuple[str, ...] = ()  # worlds the studio's own service compiles at start
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def bind(host: str, port: int) -> socket.socket:
+    """A listening TCP socket on host:port (0: a free port), so the port is known before serving."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    return socket.create_server((host, port), family=family, backlog=128)
+
+
+def url_of(host: str, port: int) -> str:
+    shown = "127.0.0.1" if host in ("0.0.0.0", "") else f"[{host}]" if ":" in host else host
+    return f"http://{shown}:{port}/"
+
+
+class OwnService:
+    """An `ard serve` of the studio's own over HOME/ard.sqlite on a free loopback port, with a fresh
+    token passed in its environment (not on its command line, where `ps` would show it)."""
+
+    def __init__(self, home: Path, warm_up: tuple[str, ...]) -> None:
+        from ard_pp_service.launcher import start_process
+
+        self.token = secrets.token_urlsafe(24)
+        args = [sys.executable, "-m", "ard_pp.cli", "serve", "--host", "127.0.0.1", "--port", "0"]
+        args += ["--db", str(home / SERVICE_DB)]
+        for world in warm_up or ("none",):
+            args += ["--warm-up", world]
+        logger.info("starting the studio's own service over %s", home / SERVICE_DB)
+        self.process, self.address, self.output = start_process(
+            args, what="ard serve", env={**os.environ, "ARD_TOKEN": self.token}
+        )
+        logger.info("the service listens on %s", self.address)
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            logger.info("stopping the studio's service")
+            self.process.terminate()
+            try:
+                self.process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(timeout=30)
+
+    def log_tail(self, lines: int = 20) -> str:
+        return "".join(list(self.output)[-lines:])
+
+
+def wait_for_service(address: str, token: str | None, timeout: float = HEALTH_TIMEOUT_S) -> None:
+    """Block until the service reports SERVING (it compiles its warm-up worlds first)."""
+    from ard_pp_service.client import ArdClient
+
+    logger.info("waiting for the service at %s to be healthy", address)
+    with ArdClient(address, token) as client:
+        if not client.wait_until_healthy(timeout=timeout):
+            raise RuntimeError(f"the service at {address} was not healthy within {timeout:.0f} s")
+    logger.info("the service at %s is healthy", address)
+
+
+async def serve(settings: StudioSettings, listener: socket.socket, url: str) -> None:
+    """Serve the studio on `listener` until interrupted (SIGINT, SIGTERM)."""
+    from ard_pp_studio.app import create_app
+
+    config = uvicorn.Config(create_app(settings), log_config=None, access_log=False, timeout_graceful_shutdown=5)
+    server = uvicorn.Server(config)
+    task = asyncio.create_task(server.serve(sockets=[listener]))
+    while not server.started and not task.done():
+        await asyncio.sleep(0.05)
+    if server.started:
+        host, port = listener.getsockname()[:2]
+        sys.stdout.write(f"ard studio serving on {host}:{port}\n")
+        sys.stdout.write(f"open {url}#token={settings.admin_token}\n")
+        sys.stdout.flush()
+    await task
+
+
+def run(options: StudioOptions) -> int:
+    """Run the studio (and its own service, stopped on the way out); the exit status."""
+    options.home.mkdir(parents=True, exist_ok=True)
+    listener = bind(options.host, options.port)
+    port = listener.getsockname()[1]
+    own: OwnService | None = None
+    try:
+        if options.service is None:
+            own = OwnService(options.home, options.warm_up)
+            address, token = own.address, own.token
+        else:
+            address, token = options.service, options.service_token
+        wait_for_service(address, token)
+        settings = StudioSettings(
+            service=address,
+            home=options.home,
+            admin_token=options.admin_token or secrets.token_urlsafe(24),
+            service_token=token,
+        )
+        asyncio.run(serve(settings, listener, url_of(options.host, port)))
+    except RuntimeError as error:
+        logger.error("%s", error)
+        if own is not None:
+            logger.error("the service's last lines:\n%s", own.log_tail())
+        return 1
+    finally:
+        listener.close()
+        if own is not None:
+            own.stop()
+    return 0
