@@ -411,13 +411,15 @@ class StudioStore:
         next_step: StepRow,
         answer: AnswerRow | None = None,
         rating: RatingRow | None = None,
+        ended_at: float | None = None,
     ) -> bool:
-        """End step ``expected_step``, store its answer or rating and begin ``next_step``, atomically.
+        """End step ``expected_step`` (at ``ended_at``, default now), store its answer or rating and begin
+        ``next_step``, atomically.
 
         Returns False (and changes nothing) when ``expected_step`` is not the current step: the caller
         answers 409, and a retry of an answer already taken changes nothing.
         """
-        now = time.time()
+        now = time.time() if ended_at is None else ended_at
         with self._write() as db:
             row = db.execute(
                 "SELECT step_index, ended_at FROM steps WHERE participant_id = ? ORDER BY step_index DESC LIMIT 1",

@@ -1,0 +1,285 @@
+"""Study mode through the real HTTP API of a real `ard studio` over a real `ard serve` (lavaland, small
+sizes): Latin squares, the participant's step machine, two participants interleaved, token isolation,
+idempotent steps (expected_step), SIGKILLs of the studio and of the service mid-study, and the
+export and report of what was answered."""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import math
+import socket
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from ard_pp_service.launcher import SMALL_SESSION, RunningServer, start_server
+from ard_pp_studio import export, report
+from ard_pp_studio.storage import StudioStore
+from ard_pp_studio.studies import block_order, is_carryover_balanced, latin_square, plan_steps
+from tests.studio.studio_stack import ApiError, Studio, start_studio
+
+ADMIN = "admin-token-of-the-study-tests"
+ACQUISITIONS = ["max_info", "random"]
+ROUNDS = 1
+SESSION = {
+    k: SMALL_SESSION[k] for k in ("num_particles", "num_normalisers", "num_candidates", "num_proposal_particles")
+}
+FEATURES = ("target", "dirt", "grass", "lava")
+
+
+# ---- Latin squares and the step plan (pure) ----------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 6])
+def test_latin_square_is_latin_and_balanced_where_possible(n):
+    rows = latin_square(n)
+    assert len(rows) == (2 * n if n % 2 == 1 and n > 1 else n)
+    assert all(sorted(r) == list(range(n)) for r in rows)
+    # The first n rows alone: each condition once in each position.
+    for position in range(n):
+        assert sorted(r[position] for r in rows[:n]) == list(range(n))
+    pairs = Counter((r[i], r[i + 1]) for r in rows for i in range(n - 1))
+    expected = 1 if n % 2 == 0 else 2  # odd n: over the 2n rows (square, then reversed)
+    assert all(pairs[(a, b)] == expected for a, b in itertools.permutations(range(n), 2))
+    assert is_carryover_balanced(n) == (n == 1 or n % 2 == 0)
+
+
+def test_participants_get_their_row_of_the_square():
+    acquisitions = ["max_info", "random", "difficult"]
+    rows = latin_square(3)
+    orders = [block_order(i, acquisitions) for i in range(7)]
+    assert orders[0] == ["max_info", "random", "difficult"]
+    assert [[acquisitions.index(a) for a in o] for o in orders[:6]] == rows
+    assert orders[6] == orders[0]  # participant i gets row i mod 2n
+    assert block_order(1, ["random", "max_info"]) == ["max_info", "random"]
+
+
+def test_plan_steps():
+    plan = plan_steps(2, 2)
+    assert [(s.kind, s.block, s.round) for s in plan] == [
+        ("design", 1, 0), ("rate", 1, 1), ("design", 1, 1), ("rate", 1, 2), ("design", 1, 2),
+        ("design", 2, 0), ("rate", 2, 1), ("design", 2, 1), ("rate", 2, 2), ("design", 2, 2),
+        ("done", 2, 2),
+    ]  # fmt: skip
+    assert [s.index for s in plan] == list(range(11))
+
+
+# ---- the real stack ------------------------------------------------------------------------------
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Stack:
+    """A service on a fixed port (so a restart keeps its address) and a studio over it."""
+
+    def __init__(self, home: Path) -> None:
+        self.home = home
+        self.port = free_port()
+        self.service = self.start_service()
+        self.studio = self.start_studio()
+
+    def start_service(self) -> RunningServer:
+        return start_server(str(self.home / "ard.sqlite"), "--warm-up", "none", port=self.port)
+
+    def start_studio(self) -> Studio:
+        return start_studio(str(self.home), "--service", self.service.address, "--admin-token", ADMIN)
+
+    def kill_studio(self) -> None:
+        self.studio.kill()
+        self.studio = self.start_studio()
+
+    def kill_service(self) -> None:
+        self.service.kill()
+        self.service = self.start_service()
+
+    def stop(self) -> None:
+        self.studio.stop()
+        self.service.stop()
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    running = Stack(tmp_path_factory.mktemp("studio-home"))
+    yield running
+    running.stop()
+
+
+def api(stack: Stack, method: str, path: str, body: Any = None, token: str | None = None) -> Any:
+    return stack.studio.api(method, path, body, token=token)
+
+
+def refused(stack: Stack, method: str, path: str, body: Any = None, token: str | None = None) -> ApiError:
+    with pytest.raises(ApiError) as error:
+        api(stack, method, path, body, token)
+    return error.value
+
+
+def proxy_for(position: int, step: int) -> dict[str, float]:
+    """A distinct, plausible proxy per participant and step (so the export's values are checkable)."""
+    return {"target": 1.0 + 0.1 * position, "dirt": 0.1, "grass": 0.3 + 0.05 * step, "lava": 2.0 + position}
+
+
+def ratings_for(position: int, step: int) -> list[int]:
+    return [1 + (position + step) % 7, 1 + (2 * position + step) % 7]
+
+
+class Walker:
+    """One participant walking their steps through the API, remembering what they answered."""
+
+    def __init__(self, stack: Stack, token: str, position: int) -> None:
+        self.stack, self.token, self.position = stack, token, position
+        self.answers: dict[int, dict[str, float]] = {}
+        self.ratings: dict[int, list[int]] = {}
+
+    def me(self) -> dict[str, Any]:
+        return api(self.stack, "GET", "/api/me", token=self.token)
+
+    def act(self) -> dict[str, Any]:
+        """Do the current step; the next step."""
+        step = self.me()["step"]
+        if step is None:
+            return api(self.stack, "POST", "/api/me/start", {}, self.token)
+        index = step["index"]
+        if step["kind"] == "design":
+            self.answers[index] = proxy_for(self.position, index)
+            body = {"proxy": self.answers[index], "expected_step": index}
+            return api(self.stack, "POST", "/api/me/answers", body, self.token)
+        assert step["kind"] == "rate"
+        self.ratings[index] = ratings_for(self.position, index)
+        return api(self.stack, "POST", "/api/me/ratings", {"ratings": self.ratings[index], "expected_step": index},
+                   self.token)  # fmt: skip
+
+
+def test_a_study_through_the_api(stack, tmp_path):
+    created = api(stack, "POST", "/api/studies", {
+        "name": "pilot", "world": "lavaland", "acquisitions": ACQUISITIONS, "rounds": ROUNDS, "participants": 2,
+        "session": SESSION,
+    })  # fmt: skip
+    assert created["name"] == "pilot" and len(created["statements"]) == 2
+    people = created["participants"]
+    assert [p["order"] for p in people] == [ACQUISITIONS, ACQUISITIONS[::-1]]
+    assert all(p["link"].endswith(f"/#token={p['token']}") for p in people)
+    tokens = [p["token"] for p in people]
+    one, two = (Walker(stack, t, i) for i, t in enumerate(tokens))
+
+    # Before the start: no step; the study as the participant sees it is blinded.
+    seen = one.me()
+    assert seen["step"] is None and seen["study"]["blocks"] == 2 and seen["study"]["rounds"] == ROUNDS
+    first = one.act()
+    assert first == {**first, "index": 0, "kind": "design", "block": 1, "block_label": "A", "round": 0,
+                     "environment_id": "env-0"}  # fmt: skip
+    assert api(stack, "POST", "/api/me/start", {}, one.token) == first  # start is idempotent
+    assert two.act()["index"] == 0
+
+    # Token isolation: the other's design, the admin's study list, no token, a wrong token.
+    design_one = first["design_id"]
+    assert api(stack, "GET", f"/api/designs/{design_one}", token=one.token)["id"] == design_one
+    assert refused(stack, "GET", f"/api/designs/{design_one}", token=two.token).status == 403
+    assert refused(stack, "GET", "/api/studies", token=one.token).status == 403
+    assert refused(stack, "GET", f"/api/studies/{created['id']}", token=two.token).status == 403
+    assert refused(stack, "GET", "/api/me", token="not-a-token").status == 401
+    assert refused(stack, "GET", "/api/me").status == 403  # the admin has no step
+
+    # Participant one answers step 0; the block's acquisition proposes: a rate step on a new environment.
+    rate = one.act()
+    assert (rate["index"], rate["kind"], rate["round"]) == (1, "rate", 1) and rate["environment_id"] != "env-0"
+    # A retry of the same answer is answered with the current step and adds nothing; a different
+    # answer for the stale step, or an answer at a rate step, is 409.
+    retry = {"proxy": one.answers[0], "expected_step": 0}
+    assert api(stack, "POST", "/api/me/answers", retry, one.token) == rate
+    stale = {"proxy": proxy_for(5, 5), "expected_step": 0}
+    assert refused(stack, "POST", "/api/me/answers", stale, one.token).status == 409
+    wrong_kind = {"proxy": proxy_for(5, 5), "expected_step": 1}
+    assert refused(stack, "POST", "/api/me/answers", wrong_kind, one.token).status == 409
+    assert refused(stack, "POST", "/api/me/ratings", {"ratings": [1, 2], "expected_step": 0}, one.token).status == 409
+    bad = refused(stack, "POST", "/api/me/ratings", {"ratings": [1, 8], "expected_step": 1}, one.token)
+    assert bad.status == 400 and bad.body["error"]["field"] == "body.ratings.1"
+    assert refused(stack, "POST", "/api/me/ratings", {"ratings": [1], "expected_step": 1}, one.token).status == 400
+    # Two's answers are two's: one's design has one answer.
+    assert len(api(stack, "GET", f"/api/designs/{design_one}", token=one.token)["answers"]) == 1
+
+    # Interleaved: two answers, one rates.
+    two.act()
+    one.act()
+
+    # SIGKILL of the studio mid-study: every step and answer is still there after a restart.
+    before = one.me()["step"]
+    stack.kill_studio()
+    assert one.me()["step"] == before and two.me()["step"]["index"] == 1
+    store = StudioStore(stack.home / "studio.sqlite")
+    try:
+        assert [a.proxy for a in store.answers(people[0]["id"])] == [one.answers[0]]
+        assert [r.ratings for r in store.ratings(people[0]["id"])] == [one.ratings[1]]
+    finally:
+        store.close()
+
+    # SIGKILL of the service mid-study: its sessions come back from its database.
+    stack.kill_service()
+    assert one.act()["kind"] == "design"  # step 2 answered: the end of block A, block B begins
+
+    # Walk both to the end, interleaved.
+    plan = plan_steps(len(ACQUISITIONS), ROUNDS)
+    while True:
+        steps = [w.me()["step"] for w in (one, two)]
+        if all(s["kind"] == "done" for s in steps):
+            break
+        for walker, step in zip((one, two), steps):
+            if step["kind"] != "done":
+                walker.act()
+    assert one.me()["step"]["index"] == len(plan) - 1
+    # Blinded: nothing the participant sees names an acquisition.
+    for walker in (one, two):
+        text = json.dumps(walker.me())
+        assert not any(a in text for a in ("max_info", "random", "difficult"))
+
+    study = api(stack, "GET", f"/api/studies/{created['id']}")
+    progress = [p["progress"] for p in study["participants"]]
+    assert all(p["done"] and p["num_answers"] == 4 and p["num_ratings"] == 2 for p in progress)
+    assert "token" not in json.dumps(study["participants"])
+
+    # The export: one row per answer, with the values given.
+    out = tmp_path / "out"
+    args = [created["id"], "--home", str(stack.home), "--service", stack.service.address, "--out", str(out),
+            "--num-deploy-tasks", "4"]  # fmt: skip
+    assert export.main(args) == 0
+    rows = list(csv.DictReader((out / "pilot.csv").open()))
+    document = json.loads((out / "pilot.json").read_text())
+    assert len(rows) == len(document["rows"]) == len(one.answers) + len(two.answers) == 8
+    for walker, person in zip((one, two), people):
+        mine = [r for r in document["rows"] if r["participant"] == person["id"]]
+        assert [r["step"] for r in mine] == sorted(walker.answers)
+        for row in mine:
+            assert {f: row[f"w_{f}"] for f in FEATURES} == walker.answers[row["step"]]
+            assert row["acquisition"] == person["order"][row["block"] - 1]
+            assert row["design_seconds"] > 0 and math.isfinite(row["violations_total"])
+            assert len(json.loads(row["environment"])) == 102
+            if row["round"] == 0:
+                assert row["rating_1"] is None and row["rating_seconds"] is None
+            else:
+                assert [row["rating_1"], row["rating_2"]] == walker.ratings[row["step"] - 1]
+                assert row["rating_seconds"] > 0
+
+    # The report: the figure and its numbers.
+    assert report.main([*args, "--input", str(out / "pilot.json")]) == 0
+    assert (out / "pilot.png").read_bytes()[:4] == b"\x89PNG"
+    summary = json.loads((out / "pilot-summary.json").read_text())
+    assert {(v["acquisition"], v["round"]) for v in summary["violations"]} == {
+        (a, r) for a in ACQUISITIONS for r in range(ROUNDS + 1)
+    }
+    assert all(v["n"] == 2 for v in summary["violations"])
+
+    def score(walker: Walker, person: dict[str, Any], acquisition: str) -> float:
+        values = [(r - 1) / 6 for i, given in walker.ratings.items()
+                  if person["order"][plan[i].block - 1] == acquisition for r in given]  # fmt: skip
+        return sum(values) / len(values)
+
+    expected = {a: (score(one, people[0], a) + score(two, people[1], a)) / 2 for a in ACQUISITIONS}
+    assert {s["acquisition"]: s["mean"] for s in summary["rating_score"]} == pytest.approx(expected, abs=1e-12)
