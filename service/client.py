@@ -18,7 +18,7 @@ import grpc
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 from ard_pp_service.ard.v1 import ard_pb2 as pb
-from ard_pp_service.ard.v1 import ard_pb2_grpc
+from ard_pp_service.ard.v1 import ard_pb2_grpc, scene_pb2
 from ard_pp_service.enums import ACQUISITIONS, BACKENDS, MODES, to_wire
 
 # The name health checking reports the service under (NOT_SERVING while the server warms up).
@@ -248,3 +248,41 @@ class ArdClient:
         )
         response: pb.RenderResponse = self.stub.Render(request, metadata=self.metadata, timeout=timeout)
         return response.png
+
+    def list_worlds(self, timeout: float | None = None) -> list[pb.WorldInfo]:
+        """The server's installed worlds (features, sizes, planner presets with the default first, optional parts)."""
+        response: pb.ListWorldsResponse = self.stub.ListWorlds(
+            pb.ListWorldsRequest(), metadata=self.metadata, timeout=timeout
+        )
+        return list(response.worlds)
+
+    def get_scene(
+        self, session_id: str, environment: str | Sequence[float], timeout: float | None = None
+    ) -> scene_pb2.Scene:
+        """An environment of the session's world as vector shapes."""
+        request = pb.GetSceneRequest(session_id=session_id, environment=environment_ref(environment))
+        response: pb.GetSceneResponse = self.stub.GetScene(request, metadata=self.metadata, timeout=timeout)
+        return response.scene
+
+    def plan_trajectories(
+        self,
+        session_id: str,
+        environment: str | Sequence[float],
+        weights: Mapping[str, Mapping[str, float]] | None = None,
+        num_posterior_samples: int = 0,
+        seed: int | None = None,
+        timeout: float | None = None,
+    ) -> pb.PlanTrajectoriesResponse:
+        """Plan labelled weights (label -> feature -> weight) and posterior draws on one environment."""
+        request = pb.PlanTrajectoriesRequest(
+            session_id=session_id,
+            environment=environment_ref(environment),
+            weights=[pb.Weights(label=label, weights=dict(w)) for label, w in (weights or {}).items()],
+            num_posterior_samples=num_posterior_samples,
+        )
+        if seed is not None:
+            request.seed = seed
+        response: pb.PlanTrajectoriesResponse = self.stub.PlanTrajectories(
+            request, metadata=self.metadata, timeout=timeout
+        )
+        return response

@@ -15,11 +15,22 @@ from ard_pp import design, diagnostics
 from ard_pp.acquire import Proposal
 from ard_pp.evaluate import Evaluation
 from ard_pp.infer import Posterior
+from ard_pp.scene import Scene
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.enums import ACQUISITIONS, BACKENDS, MODES, from_wire, to_wire
 from ard_pp_service.errors import InvalidArgument
-from ard_pp_service.schemas import MAX_ID_LENGTH, EvaluateSpec, ProposeSpec, RenderSpec, SessionSpec, UpdateSpec
-from ard_pp_service.sessions import EnvironmentRef, LiveSession
+from ard_pp_service.scenes import scene_message
+from ard_pp_service.schemas import (
+    MAX_ID_LENGTH,
+    EnvironmentSpec,
+    EvaluateSpec,
+    PlanSpec,
+    ProposeSpec,
+    RenderSpec,
+    SessionSpec,
+    UpdateSpec,
+)
+from ard_pp_service.sessions import EnvironmentRef, LiveSession, PlannedSet, WorldSummary
 
 
 class FeatureRow(TypedDict):
@@ -88,6 +99,12 @@ def session_message(live: LiveSession) -> pb.Session:
         features=list(live.features),
         environments=known_environments(live.environments),
         create_time=timestamp(live.create_time),
+        updates=[
+            pb.SessionUpdate(
+                version=u.version, proxy=u.proxy, environment_ids=list(u.environment_ids), add_feature=u.add_feature
+            )
+            for u in live.updates
+        ],
     )
 
 
@@ -253,3 +270,58 @@ def summary_rows(posterior: Posterior) -> tuple[list[FeatureRow], list[str]]:
             }
         )
     return rows, diagnostics.warnings(posterior)
+
+
+def environment_spec(request: pb.GetSceneRequest | pb.PlanTrajectoriesRequest) -> EnvironmentSpec:
+    """A request's required `environment` (by id or by value), validated."""
+    ref = request.environment
+    kind = ref.WhichOneof("ref") if request.HasField("environment") else None
+    return EnvironmentSpec(
+        environment_id=ref.environment_id if kind == "environment_id" else "",
+        task=tuple(ref.environment.task) if kind == "environment" else None,
+    )
+
+
+def plan_spec(request: pb.PlanTrajectoriesRequest) -> PlanSpec:
+    """A PlanTrajectoriesRequest, validated (before any work).
+
+    Raises:
+      InvalidArgument, pydantic.ValidationError: at the request's field paths.
+    """
+    environment = environment_spec(request)
+    return PlanSpec(
+        environment=environment,
+        weights=tuple((w.label or f"weights {i}", dict(w.weights)) for i, w in enumerate(request.weights)),
+        num_posterior_samples=request.num_posterior_samples,
+        seed=request.seed if request.HasField("seed") else None,
+    )
+
+
+def scene_response(scene: Scene) -> pb.GetSceneResponse:
+    return pb.GetSceneResponse(scene=scene_message(scene))
+
+
+def plan_response(planned: PlannedSet) -> pb.PlanTrajectoriesResponse:
+    trajectories = []
+    for i, (label, weights) in enumerate(planned.labelled_weights):
+        features = planned.features[i]
+        trajectories.append(
+            pb.PlannedTrajectory(
+                label=label,
+                weights=dict(zip(planned.feature_names, map(float, weights))),
+                features=dict(zip(planned.feature_names, map(float, features))),
+                violations={name: float(counts[i]) for name, counts in planned.violations.items()},
+                reward=float(np.dot(np.asarray(weights, np.float64), np.asarray(features, np.float64))),
+                positions=planned.positions[i].ravel().tolist() if planned.positions is not None else [],
+            )
+        )
+    return pb.PlanTrajectoriesResponse(
+        trajectories=trajectories,
+        spreads=[pb.FeatureSpread(**row) for row in planned.spreads],
+        version=planned.version,
+        compute_ms=planned.compute_ms,
+    )
+
+
+def list_worlds_response(worlds: Sequence[WorldSummary]) -> pb.ListWorldsResponse:
+    return pb.ListWorldsResponse(worlds=[pb.WorldInfo(**w._asdict()) for w in worlds])

@@ -323,3 +323,25 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServiceServicer):
             world_name, tuple(features or ()), task, weights, spec.title, task_field, planner
         )
         return pb.RenderResponse(png=png)
+
+    @unary
+    async def ListWorlds(
+        self, request: pb.ListWorldsRequest, context: grpc.aio.ServicerContext, owner: str
+    ) -> pb.ListWorldsResponse:
+        return convert.list_worlds_response(await self.manager.list_worlds())
+
+    @unary
+    async def GetScene(
+        self, request: pb.GetSceneRequest, context: grpc.aio.ServicerContext, owner: str
+    ) -> pb.GetSceneResponse:
+        environment = convert.environment_spec(request)  # before any work
+        scene = await self.manager.scene(owner, request.session_id, environment)
+        return convert.scene_response(scene)
+
+    @unary
+    async def PlanTrajectories(
+        self, request: pb.PlanTrajectoriesRequest, context: grpc.aio.ServicerContext, owner: str
+    ) -> pb.PlanTrajectoriesResponse:
+        spec = convert.plan_spec(request)  # before any work
+        planned = await self.manager.plan_trajectories(owner, request.session_id, spec)
+        return convert.plan_response(planned)

@@ -458,3 +458,53 @@ class RenderSpec(BaseModel):
         if len(self.title) > MAX_TITLE_LENGTH:
             raise InvalidArgument(f"titles have at most {MAX_TITLE_LENGTH} characters, got {len(self.title)}", "title")
         return self
+
+
+# PlanTrajectories: interactive, so its batches stay small.
+MAX_PLAN_POSTERIOR_SAMPLES = 64
+
+
+class EnvironmentSpec(BaseModel):
+    """One environment of a request (GetScene, PlanTrajectories): by the session's id or by value."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    environment_id: str = ""
+    task: tuple[float, ...] | None = None
+
+    @model_validator(mode="after")
+    def _given(self) -> EnvironmentSpec:
+        if self.task is None and not self.environment_id:
+            raise InvalidArgument(
+                "an environment is required: set environment.environment or environment.environment_id", "environment"
+            )
+        if len(self.environment_id) > MAX_ID_LENGTH:
+            raise InvalidArgument(
+                f"environment ids have at most {MAX_ID_LENGTH} characters, got {len(self.environment_id)}",
+                "environment.environment_id",
+            )
+        check_finite(self.task or (), "environment.environment.task")
+        return self
+
+    @property
+    def path(self) -> str:
+        """The request field that holds it."""
+        return "environment.environment.task" if self.task is not None else "environment.environment_id"
+
+
+class PlanSpec(BaseModel):
+    """A PlanTrajectories request: labelled weights and posterior draws to plan on one environment."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    environment: EnvironmentSpec
+    weights: tuple[LabelledWeights, ...] = ()
+    num_posterior_samples: int = Field(0, ge=0, le=MAX_PLAN_POSTERIOR_SAMPLES)
+    seed: int | None = Field(None, ge=0, le=2**64 - 1)
+
+    @model_validator(mode="after")
+    def _something_to_plan(self) -> PlanSpec:
+        if not self.weights and not self.num_posterior_samples:
+            raise InvalidArgument("nothing to plan: give weights or num_posterior_samples > 0", "weights")
+        check_labelled_weights(self.weights)
+        return self

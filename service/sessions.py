@@ -8,6 +8,11 @@ version, so either way it is the session that was acknowledged, and proposes the
 environments. Updates of one session are serialised by its lock; different sessions run
 concurrently. Every planning call on the compute threads is given the manager's planning executor
 (`ard_pp.executors`) explicitly.
+
+Interactive calls (GetScene, PlanTrajectories, ListWorlds) run on a small pool of their own, never
+queued behind the proposals and updates of the compute threads, and read a session's state
+without its lock (states are immutable values, replaced whole): a proposal that holds one
+session's lock for seconds delays no plan, not even its own session's.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import builtins
 import contextvars
 import hashlib
 import json
+import logging
 import threading
 import time
 import uuid
@@ -24,14 +30,14 @@ from collections import OrderedDict
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ard_pp import design
 from ard_pp.acquire import Proposal
-from ard_pp.env import can_draw, renders_itself
+from ard_pp.env import World, can_draw, has_scene, installed_worlds, make_world, renders_itself, supports_difficulty
 from ard_pp.evaluate import DeployReference, Evaluation, build_deploy_reference, evaluate_weights
 from ard_pp.evidence import task_key
 from ard_pp.executors import Executor as PlanningExecutor
@@ -39,8 +45,10 @@ from ard_pp.executors import LocalExecutor
 from ard_pp.infer import Posterior
 from ard_pp.plan import plan_trajectories
 from ard_pp.render import render_environment_png
+from ard_pp.scene import Scene
 from ard_pp.validation import weights_by_name
-from ard_pp_service.checks import check_evaluate, check_proposal, check_render, check_update
+from ard_pp_service.ard.v1 import ard_pb2 as pb
+from ard_pp_service.checks import check_evaluate, check_proposal, check_render, check_update, check_weights
 from ard_pp_service.configs import design_config
 from ard_pp_service.errors import (
     Cancelled,
@@ -51,13 +59,17 @@ from ard_pp_service.errors import (
     VersionConflict,
     echo,
 )
+from ard_pp_service.interactive import InlineExecutor
 from ard_pp_service.schemas import (
     MAX_ID_LENGTH,
+    EnvironmentSpec,
     EvaluateSpec,
+    PlanSpec,
     ProposeSpec,
     SessionSpec,
     UpdateSpec,
     check_against_world,
+    check_environments,
     planner_named,
 )
 from ard_pp_service.snapshots import state_from_bytes, state_to_bytes
@@ -66,8 +78,102 @@ from ard_pp_service.worlds import WorldCatalog
 
 DEFAULT_PAGE_SIZE = 50
 MAX_PAGE_SIZE = 500
+# Threads of the interactive calls (GetScene, PlanTrajectories, ListWorlds): a few people at once.
+INTERACTIVE_THREADS = 4
+log = logging.getLogger(__name__)
 # A request's reference to an environment: ("id", "env-3") or ("task", [numbers]).
 EnvironmentRef = tuple[Literal["id"], str] | tuple[Literal["task"], list[float]]
+
+
+@dataclass(frozen=True)
+class AcknowledgedUpdate:
+    """One acknowledged UpdateBelief: the version it made, its proxy, the ids of the environments it
+    counted for (in joint mode every earlier one too) and the feature it added ("" if none)."""
+
+    version: int
+    proxy: dict[str, float]
+    environment_ids: tuple[str, ...]
+    add_feature: str
+
+
+def acknowledged(version: int, request: Mapping[str, object], response: bytes) -> AcknowledgedUpdate:
+    """An update as stored: its request's JSON (an `UpdateSpec`) and its reply's bytes (an
+    UpdateBeliefResponse, which names the environments it counted for)."""
+    spec = UpdateSpec(**request)
+    reply = pb.UpdateBeliefResponse.FromString(response)
+    ids = tuple(e.environment_id for e in reply.environments)
+    return AcknowledgedUpdate(version, dict(spec.proxy), ids, spec.add_feature)
+
+
+class WorldSummary(NamedTuple):
+    """An installed world as ListWorlds describes it (the fields of a pb.WorldInfo)."""
+
+    name: str
+    features: list[str]
+    extra_features: list[str]
+    violation_names: list[str]
+    task_dim: int
+    task_fields: list[str]
+    planners: list[str]
+    has_true_reward: bool
+    has_scene: bool
+    can_render: bool
+    has_difficulty: bool
+    horizon: int
+
+
+def world_summary(name: str, world: World) -> WorldSummary:
+    """`world` (installed as `name`) for ListWorlds; its planner presets with the default first."""
+    default = str(world.default_planner.name)
+    return WorldSummary(
+        name=name,
+        features=list(world.features),
+        extra_features=list(world.extra_features),
+        violation_names=list(world.violation_names),
+        task_dim=world.task_dim,
+        task_fields=list(world.task_fields),
+        planners=[default, *sorted(p for p in world.planner_presets if p != default)],
+        has_true_reward=world.true_weights is not None,
+        has_scene=has_scene(world),
+        can_render=world.can_render if renders_itself(world) else can_draw(world),
+        has_difficulty=supports_difficulty(world),
+        horizon=world.horizon,
+    )
+
+
+class PlannedSet(NamedTuple):
+    """PlanTrajectories' outcome for N trajectories (the request's weights, then posterior draws).
+
+    Attributes:
+      labelled_weights: (label, weights (F,)) per trajectory.
+      feature_names: the session's active features (F).
+      features: feature sums (N, F); violations: name -> counts (N,).
+      positions: scene positions (N, H + 1, 2), or None where the world has no scene.
+      spreads: with posterior draws, one pb.FeatureSpread's fields per feature.
+      version: the session version the draws came from; compute_ms: the planning time.
+    """
+
+    labelled_weights: list[tuple[str, NDArray[np.float32]]]
+    feature_names: tuple[str, ...]
+    features: NDArray[np.float32]
+    violations: dict[str, NDArray[np.int32]]
+    positions: NDArray[np.float64] | None
+    spreads: list[dict[str, float | str]]
+    version: int
+    compute_ms: float
+
+
+def feature_spreads(features: tuple[str, ...], sums: NDArray[np.floating]) -> list[dict[str, float | str]]:
+    """How far posterior draws' plans disagree, per feature: mean, sd (over the draws, ddof 0) and
+    sd / (|mean| + sd) (0 where every draw's sum is 0) of feature sums (S, F)."""
+    values = np.asarray(sums, np.float64)
+    means, sds = values.mean(axis=0), values.std(axis=0)
+    scale = np.abs(means) + sds
+    relative = np.divide(sds, scale, out=np.zeros_like(sds), where=scale > 0)
+    return [
+        {"feature": f, "mean": float(m), "sd": float(d), "relative_spread": float(r)}
+        for f, m, d, r in zip(features, means, sds, relative)
+    ]
 
 
 @dataclass
@@ -82,6 +188,7 @@ class LiveSession:
     version: int = 0
     state: design.DesignSession | None = None
     lock: asyncio.Lock = field(default_factory=asyncio.Lock)
+    updates: list[AcknowledgedUpdate] = field(default_factory=list)  # oldest first
 
     def environment_id(self, task: ArrayLike) -> str | None:
         key = task_key(np.asarray(task, np.float32))
@@ -138,6 +245,9 @@ class SessionManager:
         self._live: dict[str, LiveSession] = {}
         self._references: dict[tuple[str, str, int], DeployReference] = {}  # (world, planner preset, size)
         self._references_lock = threading.Lock()
+        self._interactive = ThreadPoolExecutor(max_workers=INTERACTIVE_THREADS, thread_name_prefix="ard-interactive")
+        self._inline = InlineExecutor()  # interactive plans run on the interactive thread itself
+        self._world_summaries: list[WorldSummary] | None = None
 
     async def _io[*Ts, R](self, fn: Callable[[*Ts], R], *args: *Ts) -> R:
         return await asyncio.get_running_loop().run_in_executor(self._storage_thread, fn, *args)
@@ -146,6 +256,11 @@ class SessionManager:
         # The caller's context (its planning deadline) goes with the work to the compute thread.
         context = contextvars.copy_context()
         return await asyncio.get_running_loop().run_in_executor(self.executor, context.run, fn, *args)
+
+    async def _run_interactive[*Ts, R](self, fn: Callable[[*Ts], R], *args: *Ts) -> R:
+        # Interactive calls have their own threads: never queued behind proposals and updates.
+        context = contextvars.copy_context()
+        return await asyncio.get_running_loop().run_in_executor(self._interactive, context.run, fn, *args)
 
     # --- lifecycle --------------------------------------------------------------------------------
 
@@ -185,6 +300,8 @@ class SessionManager:
             environments = await self._io(self.storage.environments, session_id)
             live = LiveSession(session_id, stored_owner, SessionSpec(**config), create_time, environments)
             live.version = await self._io(self.storage.latest_version, session_id)
+            stored_updates = await self._io(self.storage.updates, session_id)
+            live.updates = [acknowledged(u.version, u.request, u.response) for u in stored_updates]
             live = self._live.setdefault(session_id, live)
         if live.owner != owner:
             raise NotFound(f"no session {echo(session_id)}")  # another token's session is invisible
@@ -329,6 +446,7 @@ class SessionManager:
                 raise
             live.state = new_state
             live.version += 1
+            live.updates.append(acknowledged(live.version, record.request, response))
             self._touch(live)
             return response, compute_seconds
 
@@ -464,3 +582,103 @@ class SessionManager:
             return render_environment_png(np.asarray(task, np.float32), trajectories, title=title or None, world=world)
 
         return await self._run(compute)
+
+    # --- interactive calls (their own threads; no session lock held while they work) -----------
+
+    async def list_worlds(self) -> list[WorldSummary]:
+        """Every installed world that loads, by entry-point name (as `ard worlds` lists them)."""
+        if self._world_summaries is None:
+            self._world_summaries = await self._run_interactive(self._summarise_worlds)
+        return self._world_summaries
+
+    @staticmethod
+    def _summarise_worlds() -> list[WorldSummary]:
+        summaries = []
+        for name in installed_worlds():
+            try:
+                summaries.append(world_summary(name, make_world(name)))
+            except ValueError as error:  # a broken plug-in is not listed (`ard worlds` says why)
+                log.warning("world %r cannot load, not listed: %s", name, error)
+        return summaries
+
+    async def current(self, owner: str, session_id: str) -> tuple[LiveSession, design.DesignSession, int]:
+        """A session, its current design state and version, read without waiting for its lock
+        (a proposal holds it for seconds; states are replaced whole, with the version, between two
+        awaits). Only a state not in memory (after a restart or an eviction) waits to be loaded."""
+        live = await self.get(owner, session_id)
+        state, version = live.state, live.version
+        if state is None:
+            async with live.lock:
+                state, version = await self.materialise(live), live.version
+        else:
+            self._touch(live)
+        return live, state, version
+
+    def _environment(self, live: LiveSession, world: World, spec: EnvironmentSpec) -> tuple[float, ...]:
+        """The task of a request's environment, checked against the session's world."""
+        task = self.resolve(live, [convert_ref(spec)], ["environment"])[0]
+        check_environments(world, [task], [spec.path], "environment")
+        return task
+
+    async def scene(self, owner: str, session_id: str, environment: EnvironmentSpec) -> Scene:
+        """The scene of an environment of the session's world (PreconditionFailed: it has none)."""
+        live, state, _ = await self.current(owner, session_id)
+        world = state.world
+        if not has_scene(world):
+            raise PreconditionFailed(
+                f"world {world.name[:200]!r} has no scene: draw its environments with Render instead"
+            )
+        task = self._environment(live, world, environment)
+        return await self._run_interactive(world.scene, np.asarray(task, np.float32))
+
+    async def plan_trajectories(self, owner: str, session_id: str, spec: PlanSpec) -> PlannedSet:
+        """Plan the spec's weights, then its posterior draws, on one environment, as the session plans."""
+        live, state, version = await self.current(owner, session_id)
+        world, planner = state.world, positions_planner(state.world, state.config.planner)
+        task = self._environment(live, world, spec.environment)
+        for i, (_, weights) in enumerate(spec.weights):
+            check_weights(world, weights, f"weights[{i}].weights")
+        if spec.num_posterior_samples and state.posterior is None:
+            raise PreconditionFailed("no posterior yet to draw samples from: call UpdateBelief with a proxy first")
+
+        def compute() -> PlannedSet:
+            labelled = [(label, weights_by_name(world, w)) for label, w in spec.weights]
+            if spec.num_posterior_samples:
+                draws = posterior_draws(state, spec.num_posterior_samples, spec.seed)
+                labelled += [(f"posterior {i}", w) for i, w in enumerate(draws)]
+            vectors = np.stack([w for _, w in labelled]).astype(np.float32)
+            tasks = np.tile(np.asarray(task, np.float32), (len(vectors), 1))
+            started = time.perf_counter()
+            plans = plan_trajectories(vectors, tasks, planner, world, executor=self._inline)
+            positions = world.scene_positions(plans.states) if has_scene(world) else None
+            compute_ms = (time.perf_counter() - started) * 1000
+            features = np.asarray(plans.features, np.float32)
+            drawn = features[len(spec.weights) :]
+            spreads = feature_spreads(world.features, drawn) if spec.num_posterior_samples else []
+            return PlannedSet(
+                labelled, world.features, features, plans.violations, positions, spreads, version, compute_ms
+            )
+
+        return await self._run_interactive(compute)
+
+
+def convert_ref(spec: EnvironmentSpec) -> EnvironmentRef:
+    """An `EnvironmentSpec` as the reference `SessionManager.resolve` takes."""
+    if spec.task is not None:
+        return ("task", list(spec.task))
+    return ("id", spec.environment_id)
+
+
+def posterior_draws(state: design.DesignSession, num_samples: int, seed: int | None) -> NDArray[np.float32]:
+    """Equal-weight draws of w (num_samples, F): Evaluate's draws at this version (seed None), else
+    those of `seed`."""
+    if seed is None:
+        return np.asarray(design.posterior_weight_samples(state, num_samples), np.float32)
+    assert state.posterior is not None  # checked by the caller
+    return np.asarray(np.exp(state.posterior.resample(design.seed_key(seed), num_samples)), np.float32)
+
+
+def positions_planner(world: World, planner: object) -> object:
+    """The session's planner, asked for scene positions where the world plans remotely with a scene
+    (a remote world returns positions only when asked: `RemotePlanner.include_positions`)."""
+    return planner

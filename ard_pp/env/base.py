@@ -35,6 +35,7 @@ works everywhere else; nothing above this module probes a world for them):
 | `plan_batch(...)` | `plans_batches` | batches cut into chunks for an executor | plan |
 | `plan_product(...)` | `plans_products` | products planned as explicit pairs | plan |
 | `render_png(...)`, `can_render` | `renders_itself` | `draw` (if any) | service Render |
+| `scene(task)`, `scene_positions(states)` | `has_scene` | no scenes or positions | service |
 
 The rollout helpers at the bottom serve worlds with dynamics (`DynamicsWorld`): written for one
 (state, control, task), batched by callers with `jax.vmap`.
@@ -51,6 +52,8 @@ import jax.numpy as jnp
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from typing_extensions import TypeVar  # PEP 696 defaults: a bare `World` is a world of any planner
+
+from ard_pp.scene import Scene
 
 # A batch handed to or returned by a world: a NumPy array on the host or a JAX array (the
 # executors pass NumPy chunks, or JAX arrays already sharded over devices).
@@ -280,6 +283,21 @@ class SelfRenderingWorld(World, Protocol):
         ...
 
 
+class SceneWorld(World, Protocol):
+    """A world that describes environments as vector shapes (`ard_pp.scene`), for clients that draw
+    them themselves; `has_scene` tells them apart."""
+
+    def scene(self, task: ArrayLike) -> Scene:
+        """Environment `task` (task_dim,) as a `Scene`: its view, shapes (moving ones with a track
+        of H + 1 offsets), horizon H, seconds per step and the robot's marker size."""
+        ...
+
+    def scene_positions(self, states: ArrayLike) -> NDArray[np.float64]:
+        """The robot's position in the scene's plane at each time step: states (N, H + 1,
+        state_dim) as `plan_chunk` returns them -> (N, H + 1, 2) (x, y) in scene units."""
+        ...
+
+
 def _has_method(world: object, name: str) -> bool:
     # The one place optional parts are probed. A property may return None (a remote world
     # without the part), hence callable() rather than hasattr().
@@ -324,6 +342,11 @@ def plans_products[P: Planner](world: World[P]) -> TypeGuard[ProductPlanningWorl
 def renders_itself(world: World) -> TypeGuard[SelfRenderingWorld]:
     """Whether the world draws its own pictures (`SelfRenderingWorld.render_png`)."""
     return _has_method(world, "render_png")
+
+
+def has_scene(world: World) -> TypeGuard[SceneWorld]:
+    """Whether the world describes environments as shapes and trajectories as scene positions."""
+    return _has_method(world, "scene") and _has_method(world, "scene_positions")
 
 
 def figure_size_of(world: World) -> tuple[float, float]:
@@ -413,6 +436,7 @@ def describe(world: World) -> dict[str, Any]:
         "reward_min": world.reward_min,
         "difficulty": supports_difficulty(world),
         "can_draw": can_draw(world),
+        "has_scene": has_scene(world),
         "can_rescore": can_rescore(world),
         "planners": sorted(world.planner_presets),
         "default_planner": world.default_planner.name,

@@ -25,7 +25,8 @@ from ard_pp import mpc
 from ard_pp.env.base import HostOrDeviceArray, batched_feature_sums, check_feature_names
 
 if TYPE_CHECKING:
-    from ard_pp.env.base import GuessingWorld, World
+    from ard_pp.env.base import GuessingWorld, SceneWorld, World
+    from ard_pp.scene import Scene
 
 # --- geometry (docs/highway.md) -----------------------------------------------------------------
 LANE_WIDTH = 0.13
@@ -375,6 +376,19 @@ class HighwayWorld:
 
         return draw_highway(ax, task, trajectories)
 
+    def scene(self, task: ArrayLike) -> Scene:
+        """The environment `task` (6,) as shapes: road, lanes, fences, the moving cars, cones, the ego start
+        (`ard_pp.env.highway_scene`: scene x is the driving direction, y downwards the driver's right)."""
+        from ard_pp.env.highway_scene import highway_scene
+
+        return highway_scene(task, self.horizon)
+
+    def scene_positions(self, states: ArrayLike) -> NDArray[np.float64]:
+        """Scene positions (N, H + 1, 2) of ego states (N, H + 1, 4): (y, x) per step."""
+        from ard_pp.env.highway_scene import highway_positions
+
+        return highway_positions(states)
+
     def initial_state(self, task: jax.Array) -> jax.Array:
         """The ego start state (4,); the same for every task."""
         return jnp.asarray(EGO_START, dtype=jnp.result_type(task.dtype, jnp.float32))
@@ -497,3 +511,4 @@ def feature_sums(tasks: ArrayLike, controls: ArrayLike, world: HighwayWorld | No
 if TYPE_CHECKING:  # the highway follows the contract, with the MPC's settings as its planner type
     _contract: World[mpc.PlannerConfig] = HighwayWorld()
     _guessing: GuessingWorld = HighwayWorld()
+    _scene: SceneWorld = HighwayWorld()

@@ -31,7 +31,8 @@ from ard_pp.env.base import HostOrDeviceArray, check_chunk_sizes, check_feature_
 from ard_pp.errors import InvalidInputError
 
 if TYPE_CHECKING:
-    from ard_pp.env.base import World
+    from ard_pp.env.base import SceneWorld, World
+    from ard_pp.scene import Scene
 
 DIRT, GRASS, LAVA, TARGET = 0, 1, 2, 3
 TERRAINS = ("dirt", "grass", "lava", "target")
@@ -559,6 +560,19 @@ class LavalandWorld:
             return self._sets_devel_difficulty
         return difficulty(tasks, self.size)
 
+    def scene(self, task: ArrayLike) -> Scene:
+        """The map `task` (D,) as shapes: a square per cell by terrain, the start marked
+        (`ard_pp.env.lavaland_scene`: x = column, y = row, one unit per cell)."""
+        from ard_pp.env.lavaland_scene import lavaland_scene
+
+        return lavaland_scene(task, self.size, self.horizon)
+
+    def scene_positions(self, states: ArrayLike) -> NDArray[np.float64]:
+        """Scene positions (N, H + 1, 2) of walks' cells (N, H + 1, 2): the visited cells' centres."""
+        from ard_pp.env.lavaland_scene import lavaland_positions
+
+        return lavaland_positions(states)
+
     def draw(self, ax: Any, task: NDArray[Any], trajectories: Mapping[str, NDArray[Any]]) -> Any:
         """Draw the terrain, the start, the target and walks (label -> cells (H + 1, 2)) on `ax`."""
         from ard_pp.env.lavaland_drawing import draw_lavaland
@@ -568,3 +582,4 @@ class LavalandWorld:
 
 if TYPE_CHECKING:  # Lavaland follows the contract, with its exact planner's settings as its planner type
     _contract: World[ExactPlanner] = LavalandWorld()
+    _scene: SceneWorld = LavalandWorld()

@@ -1,0 +1,306 @@
+"""The studio's calls through the real server: ListWorlds, GetScene, PlanTrajectories (positions,
+features equal to the library's plans, posterior draws and their spreads, refusals with field
+paths), Session.updates, and plans answered while a long proposal runs on another session."""
+
+import math
+import statistics
+import threading
+import time
+
+import grpc
+import numpy as np
+import pytest
+
+from ard_pp.env import installed_worlds, make_world
+from ard_pp.env.highway import FEATURES, TRUE_WEIGHTS
+from ard_pp.plan import plan_trajectories
+from ard_pp_service.ard.v1 import ard_pb2 as pb
+from ard_pp_service.ard.v1 import scene_pb2 as spb
+from ard_pp_service.client import ArdClient, field_violations
+
+from .server_helpers import SMALL
+
+LAVA_TRUE = {"target": 1.0, "dirt": 0.1, "grass": 0.4, "lava": 4.0}
+LAVA_BLIND = {**LAVA_TRUE, "lava": 0.01}
+ROAD_TRUE = dict(zip(FEATURES, TRUE_WEIGHTS.tolist()))
+
+
+def refusal(call):
+    with pytest.raises(grpc.RpcError) as raised:
+        call()
+    return raised.value
+
+
+@pytest.fixture(scope="module")
+def lavaland(server):
+    with ArdClient(server.address) as client:
+        yield client, client.create_session(**{**SMALL, "world": "lavaland"})
+
+
+@pytest.fixture(scope="module")
+def road(server):
+    with ArdClient(server.address) as client:
+        yield client, client.create_session(**{**SMALL, "world": "highway", "planner": "quick"})
+
+
+def test_list_worlds_describes_every_installed_world(client):
+    worlds = {w.name: w for w in client.list_worlds()}
+    assert list(worlds) == list(installed_worlds())
+    grid = worlds["lavaland"]
+    assert list(grid.features) == list(LAVA_TRUE) and list(grid.extra_features) == ["near_lava"]
+    assert list(grid.violation_names) == ["lava", "missed_target"] and list(grid.planners) == ["exact"]
+    assert (grid.task_dim, len(grid.task_fields), grid.task_fields[-1], grid.horizon) == (102, 102, "start_col", 20)
+    assert grid.has_true_reward and grid.has_scene and grid.can_render and grid.has_difficulty
+    highway = worlds["highway"]
+    world = make_world("highway")
+    assert list(highway.planners)[0] == world.default_planner.name  # the default first
+    assert sorted(highway.planners) == sorted(world.planner_presets)
+    assert (highway.horizon, highway.task_dim, list(highway.features)) == (10, 6, list(FEATURES))
+    assert worlds["highway-bounded"].has_scene
+
+
+def test_get_scene_of_a_lavaland_map_by_id_and_by_value(lavaland):
+    client, session = lavaland
+    task = list(session.environments[1].environment.task)
+    scene = client.get_scene(session.session_id, "env-1")
+    assert scene == client.get_scene(session.session_id, task)
+    assert (scene.view.width, scene.view.height, scene.horizon) == (10, 10, 20)
+    cells = [s for s in scene.shapes if s.kind == spb.SHAPE_KIND_RECT]
+    assert len(cells) == 100
+    terrains = ("dirt", "grass", "lava", "target")
+    assert [c.label for c in cells] == [terrains[int(code)] for code in task[:100]]
+    (start,) = [s for s in scene.shapes if s.label == "start"]
+    assert list(start.points) == [task[101] + 0.5, task[100] + 0.5]
+
+
+def test_get_scene_of_a_highway_environment_has_moving_cars(road):
+    client, session = road
+    task = list(session.environments[0].environment.task)
+    scene = client.get_scene(session.session_id, "env-0")
+    assert (scene.horizon, scene.time_step) == (10, 0.25)
+    cars = [s for s in scene.shapes if s.label.startswith("car ")]
+    assert len(cars) == 2 and all(len(car.track) == 22 for car in cars)
+    for car, start_y in zip(cars, task[:2]):
+        assert math.isclose(np.mean(car.points[0::2]), start_y, abs_tol=1e-6)  # scene x = the world's y
+        assert math.isclose(car.track[-2], 0.5 * 0.25 * 10)  # constant speed over the horizon
+    assert len([s for s in scene.shapes if s.label.startswith("cone")]) == 2
+    assert any(s.kind == spb.SHAPE_KIND_TEXT and s.text == "goal lane" for s in scene.shapes)
+    assert all(s.dash for s in scene.shapes if s.label == "lane line")
+
+
+def test_plan_trajectories_gives_the_library_plans_with_positions(lavaland):
+    client, session = lavaland
+    world = make_world("lavaland")
+    task = np.array(session.environments[0].environment.task, np.float32)
+    weights = {"true": LAVA_TRUE, "blind": LAVA_BLIND}
+    reply = client.plan_trajectories(session.session_id, "env-0", weights)
+    vectors = np.array([[w[f] for f in world.features] for w in weights.values()], np.float32)
+    expected = plan_trajectories(vectors, np.tile(task, (2, 1)), None, world)
+    assert [t.label for t in reply.trajectories] == ["true", "blind"]
+    for i, trajectory in enumerate(reply.trajectories):
+        assert [trajectory.features[f] for f in world.features] == expected.features[i].tolist()  # bit for bit
+        assert {k: trajectory.violations[k] for k in world.violation_names} == {
+            k: float(v[i]) for k, v in expected.violations.items()
+        }
+        positions = np.array(trajectory.positions).reshape(world.horizon + 1, 2)
+        np.testing.assert_array_equal(positions, expected.states[i][:, ::-1] + 0.5)  # cell centres, (x, y)
+        assert trajectory.reward == pytest.approx(float(vectors[i] @ expected.features[i]))
+    assert reply.compute_ms > 0 and not reply.spreads
+
+
+def test_plan_trajectories_on_the_highway_matches_the_library_bit_for_bit(road, fast_planner):
+    client, session = road
+    world = make_world("highway")
+    task = np.array(session.environments[1].environment.task, np.float32)
+    reply = client.plan_trajectories(session.session_id, task.tolist(), {"true": ROAD_TRUE})
+    expected = plan_trajectories(TRUE_WEIGHTS[None], task[None], fast_planner, world)
+    (trajectory,) = reply.trajectories
+    assert [trajectory.features[f] for f in FEATURES] == expected.features[0].tolist()
+    positions = np.array(trajectory.positions).reshape(11, 2)
+    np.testing.assert_array_equal(positions, expected.states[0][:, [1, 0]].astype(np.float64))
+
+
+def test_posterior_draws_are_planned_with_their_spreads(server):
+    with ArdClient(server.address) as client:
+        session = client.create_session(**{**SMALL, "world": "lavaland"})
+        sid = session.session_id
+        refused = refusal(lambda: client.plan_trajectories(sid, "env-0", num_posterior_samples=4))
+        assert refused.code() == grpc.StatusCode.FAILED_PRECONDITION and "no posterior" in refused.details()
+        client.update_belief(sid, LAVA_BLIND, ["env-0"])
+        reply = client.plan_trajectories(sid, "env-1", {"proxy": LAVA_BLIND}, num_posterior_samples=8)
+        assert reply.version == 1
+        assert [t.label for t in reply.trajectories] == ["proxy"] + [f"posterior {i}" for i in range(8)]
+        particles = np.exp(np.array(client.get_posterior(sid).log_weights).reshape(-1, 4))
+        draws = reply.trajectories[1:]
+        for draw in draws:
+            vector = np.array([draw.weights[f] for f in LAVA_TRUE])
+            assert np.isclose(particles, vector, rtol=1e-6).all(axis=1).any()  # a posterior particle
+        sums = np.array([[d.features[f] for f in LAVA_TRUE] for d in draws])
+        assert [s.feature for s in reply.spreads] == list(LAVA_TRUE)
+        for spread, column in zip(reply.spreads, sums.T):
+            assert spread.mean == pytest.approx(column.mean()) and spread.sd == pytest.approx(column.std())
+            scale = abs(column.mean()) + column.std()
+            assert spread.relative_spread == pytest.approx(column.std() / scale if scale else 0.0)
+        # The default draws are Evaluate's, fixed by the version; a seed picks others, reproducibly.
+        again = client.plan_trajectories(sid, "env-1", num_posterior_samples=8)
+        assert [t.weights for t in again.trajectories] == [t.weights for t in draws]
+        seeded = [client.plan_trajectories(sid, "env-1", num_posterior_samples=8, seed=5) for _ in range(2)]
+        assert [t.weights for t in seeded[0].trajectories] == [t.weights for t in seeded[1].trajectories]
+
+
+def test_session_updates_list_every_acknowledged_update(server):
+    with ArdClient(server.address) as client:
+        session = client.create_session(**{**SMALL, "world": "lavaland", "mode": "joint"})
+        sid = session.session_id
+        assert not session.updates
+        client.update_belief(sid, LAVA_BLIND, ["env-0"])
+        client.update_belief(sid, {**LAVA_TRUE, "near_lava": 0.5}, ["env-1"], add_feature="near_lava")
+        updates = client.get_session(sid).updates
+        assert [u.version for u in updates] == [1, 2]
+        assert dict(updates[0].proxy) == LAVA_BLIND and list(updates[0].environment_ids) == ["env-0"]
+        assert list(updates[1].environment_ids) == ["env-0", "env-1"]  # joint: every environment so far
+        assert (updates[0].add_feature, updates[1].add_feature) == ("", "near_lava")
+        listed = {s.session_id: s for s in client.list_sessions()}[sid]
+        assert list(listed.updates) == list(updates)
+
+
+def test_a_session_loaded_from_storage_lists_its_updates(tmp_path):
+    from .server_helpers import start_server
+
+    database = str(tmp_path / "ard.sqlite")
+    first = start_server(database, "--warm-up", "none")
+    try:
+        with ArdClient(first.address) as client:
+            sid = client.create_session(**{**SMALL, "world": "lavaland"}).session_id
+            client.update_belief(sid, LAVA_BLIND, ["env-1"])
+            before = client.get_session(sid).updates
+    finally:
+        first.stop()
+    second = start_server(database, "--warm-up", "none")
+    try:
+        with ArdClient(second.address) as client:
+            assert list(client.get_session(sid).updates) == list(before)
+            assert list(before[0].environment_ids) == ["env-1"]
+    finally:
+        second.stop()
+
+
+def with_weights(values, label="w"):
+    return pb.Weights(weights=values, label=label)
+
+
+def plan_request(sid, **fields):
+    fields.setdefault("environment", pb.EnvironmentRef(environment_id="env-0"))
+    fields.setdefault("weights", [with_weights(LAVA_TRUE)])
+    return pb.PlanTrajectoriesRequest(session_id=sid, **fields)
+
+
+PLAN_CASES = [
+    ("65 weight sets", {"weights": [with_weights(LAVA_TRUE)] * 65}, "weights", "at most 64 weight sets"),
+    ("65 draws", {"num_posterior_samples": 65}, "num_posterior_samples", "less than or equal to 64"),
+    ("negative draws", {"num_posterior_samples": -1}, "num_posterior_samples", "greater than or equal to 0"),
+    ("nothing to plan", {"weights": []}, "weights", "nothing to plan"),
+    ("no environment", {"environment": None}, "environment", "an environment is required"),
+    (
+        "unknown environment id",
+        {"environment": pb.EnvironmentRef(environment_id="env-99")},
+        "environment.environment_id",
+        "unknown environment id 'env-99'",
+    ),
+    (
+        "short environment",
+        {"environment": pb.EnvironmentRef(environment=pb.Environment(task=[0.0] * 6))},
+        "environment.environment.task",
+        "102 finite numbers",
+    ),
+    (
+        "non-finite environment",
+        {"environment": pb.EnvironmentRef(environment=pb.Environment(task=[math.nan] * 102))},
+        "environment.environment.task",
+        "non-finite",
+    ),
+    (
+        "missing feature",
+        {"weights": [with_weights({k: v for k, v in LAVA_TRUE.items() if k != "lava"})]},
+        'weights[0].weights["lava"]',
+        "missing weight",
+    ),
+    (
+        "inactive feature",
+        {"weights": [with_weights(LAVA_TRUE), with_weights({**LAVA_TRUE, "near_lava": 1.0})]},
+        'weights[1].weights["near_lava"]',
+        "not active",
+    ),
+    ("weight 0", {"weights": [with_weights({**LAVA_TRUE, "dirt": 0.0})]}, 'weights[0].weights["dirt"]', "positive"),
+    ("long label", {"weights": [with_weights(LAVA_TRUE, "q" * 101)]}, "weights[0].label", "at most 100 characters"),
+]
+
+
+@pytest.mark.parametrize("fields, path, reason", [c[1:] for c in PLAN_CASES], ids=[c[0] for c in PLAN_CASES])
+def test_plan_trajectories_refusals_name_their_field(lavaland, fields, path, reason):
+    client, session = lavaland
+    request = plan_request(session.session_id, **{k: v for k, v in fields.items() if v is not None})
+    if fields.get("environment", 0) is None:
+        request.ClearField("environment")
+    error = refusal(lambda: client.stub.PlanTrajectories(request))
+    assert error.code() == grpc.StatusCode.INVALID_ARGUMENT, error.details()
+    assert [p for p, _ in field_violations(error)] == [path]
+    assert reason in error.details()
+
+
+def test_get_scene_refusals(lavaland):
+    client, session = lavaland
+    stub, sid = client.stub, session.session_id
+    error = refusal(lambda: stub.GetScene(pb.GetSceneRequest(session_id=sid)))
+    assert error.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert [p for p, _ in field_violations(error)] == ["environment"]
+    bad_map = pb.EnvironmentRef(environment=pb.Environment(task=[7.0] * 102))
+    error = refusal(lambda: stub.GetScene(pb.GetSceneRequest(session_id=sid, environment=bad_map)))
+    assert [p for p, _ in field_violations(error)] == ["environment.environment.task"]
+    assert "terrain codes" in error.details()
+    error = refusal(lambda: client.get_scene("nosuchsession", "env-0"))
+    assert error.code() == grpc.StatusCode.NOT_FOUND
+
+
+def test_plans_are_answered_while_a_long_proposal_runs(server):
+    """A proposal holds its session's lock and the compute threads for seconds; plans of another
+    session, and of its own, are answered meanwhile in milliseconds."""
+    with ArdClient(server.address) as client, ArdClient(server.address) as other:
+        busy = client.create_session(
+            **{**SMALL, "world": "lavaland", "num_candidates": 256, "num_proposal_particles": 500}
+        )
+        calm = other.create_session(**{**SMALL, "world": "lavaland"})
+        client.update_belief(busy.session_id, LAVA_BLIND, ["env-0"])
+        for sid in (calm.session_id, busy.session_id):  # warm
+            other.plan_trajectories(sid, "env-1", {"w": LAVA_TRUE})
+        started = threading.Event()
+        proposal: dict[str, float] = {}
+
+        def propose():
+            begun = time.perf_counter()
+            client.propose_environment(busy.session_id, on_progress=lambda done, total: started.set())
+            proposal["seconds"] = time.perf_counter() - begun
+            proposal["end"] = time.perf_counter()
+
+        thread = threading.Thread(target=propose)
+        thread.start()
+        assert started.wait(60)
+        latencies = {calm.session_id: [], busy.session_id: []}
+        while thread.is_alive() and len(latencies[calm.session_id]) < 20:
+            for sid, seconds in latencies.items():
+                begun = time.perf_counter()
+                reply = other.plan_trajectories(sid, "env-1", {"w": LAVA_TRUE})
+                if "end" not in proposal:  # answered while the proposal ran
+                    seconds.append(time.perf_counter() - begun)
+                assert len(reply.trajectories[0].positions) == 42
+        thread.join()
+        calm_ms = [s * 1000 for s in latencies[calm.session_id]]
+        busy_ms = [s * 1000 for s in latencies[busy.session_id]]
+        assert len(calm_ms) >= 3 and busy_ms, (calm_ms, proposal)
+        print(
+            f"proposal {proposal['seconds']:.1f} s; plans meanwhile (ms): other session median "
+            f"{statistics.median(calm_ms):.1f}, max {max(calm_ms):.1f}; own session median "
+            f"{statistics.median(busy_ms):.1f}"
+        )
+        assert max(calm_ms) < 1000 * proposal["seconds"] / 4
+        assert statistics.median(calm_ms) < 250 and statistics.median(busy_ms) < 250
