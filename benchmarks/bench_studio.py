@@ -1,0 +1,233 @@
+"""The studio as a person feels it: from a slider's release to the redrawn trajectory in real
+Chromium (the page's own clock: `data-requested-at` -> `data-drawn-at` on `path#trajectory`), one
+user per world, then several participants at once while some of them ask for proposals.
+
+Starts a real `ard studio` (which starts its own `ard serve`) on free ports over a temporary home.
+Goal: p95 <= 100 ms for one user, <= 200 ms with 8 at once.
+
+    python -m benchmarks.bench_studio --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from playwright.sync_api import Browser, Page, Response, sync_playwright
+
+from ard_pp_service.launcher import SMALL_SESSION
+from tests.studio.browser_fixtures import VIEWPORT, launch_chromium
+from tests.studio.page_helpers import current_redraw, open_studio, slider, wait_drawn, wait_next_redraw
+from tests.studio.studio_stack import ApiError, Studio, percentiles, propose, start_studio
+
+from .common import emit, provenance
+
+OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "studio.json")
+GOAL_SINGLE_P95_MS = 100.0
+WARM_UP_MOVES = 6
+# The designs that ask for proposals meanwhile are small (the service benchmark's sizes), so each
+# takes several answer-and-proposal rounds during the moves instead of one long one.
+PROPOSER_SIZES = {k: v for k, v in SMALL_SESSION.items() if k != "seed"}
+
+
+@dataclass
+class Failures:
+    """The page's refused or failed API requests (status >= 400, or no answer), but for the page's
+    probe of who is calling (GET /api/me answers the admin 403: not a participant)."""
+
+    requests: list[str] = field(default_factory=list)
+
+    def watch(self, page: Page) -> None:
+        def answered(response: Response) -> None:
+            probe = response.status == 403 and response.request.method == "GET" and response.url.endswith("/api/me")
+            if "/api/" in response.url and response.status >= 400 and not probe:
+                self.requests.append(f"{response.status} {response.request.method} {response.url}")
+
+        page.on("response", answered)
+        page.on("requestfailed", lambda r: self.requests.append(f"failed {r.method} {r.url}: {r.failure}"))
+
+
+def create_design(studio: Studio, world: str, seed: int, sizes: dict[str, int] | None = None) -> dict[str, Any]:
+    """A design on `world` with its default planner (and the service's default sizes unless given)."""
+    body = {"world": world, "mode": "independent", **(sizes or {}), "seed": seed}
+    design: dict[str, Any] = studio.api("POST", "/api/designs", body)
+    return design
+
+
+def open_design(page: Page, studio: Studio, design_id: str) -> None:
+    open_studio(page, studio.base_url, f"{studio.admin_token}&design={design_id}")
+    wait_drawn(page, 300_000)  # a world's first plan may compile
+
+
+def moves_for(features: list[str], count: int) -> list[tuple[str, str]]:
+    """`count` single-step slider moves that stay near the start: each feature right then left."""
+    pattern = [(f, key) for f in features for key in ("ArrowRight", "ArrowLeft")]
+    return [pattern[i % len(pattern)] for i in range(count)]
+
+
+def single_user(browser: Browser, studio: Studio, world: str, moves: int) -> dict[str, Any]:
+    design = create_design(studio, world, seed=1)
+    context = browser.new_context(viewport=VIEWPORT)
+    failures = Failures()
+    try:
+        page = context.new_page()
+        failures.watch(page)
+        started = time.perf_counter()
+        open_design(page, studio, design["id"])
+        first_draw_s = time.perf_counter() - started
+        latencies = []
+        for index, (feature, key) in enumerate(moves_for(design["features"], WARM_UP_MOVES + moves)):
+            before = current_redraw(page)
+            page.locator(slider(feature)).press(key)
+            redraw = wait_next_redraw(page, before, 60_000)
+            if index >= WARM_UP_MOVES:
+                latencies.append(redraw.latency_ms)
+    finally:
+        context.close()
+    return {
+        "world": world,
+        "planner": "default",
+        "first_draw_s": round(first_draw_s, 2),
+        "release_to_redraw": percentiles(latencies),
+        "failed_requests": failures.requests,
+    }
+
+
+def concurrent_users(
+    browser: Browser, studio: Studio, world: str, participants: int, moves: int, proposers: int
+) -> dict[str, Any]:
+    """`participants` contexts on as many designs; each round every page releases a slider at once,
+    then each redraw is awaited; meanwhile `proposers` of the designs take answers and ask for
+    proposals through the API in threads of their own."""
+    designs = [
+        create_design(studio, world, seed=10 + i, sizes=PROPOSER_SIZES if i < proposers else None)
+        for i in range(participants)
+    ]
+    failures = Failures()
+    contexts = [browser.new_context(viewport=VIEWPORT) for _ in designs]
+    pages = [context.new_page() for context in contexts]
+    for page, design in zip(pages, designs):
+        failures.watch(page)
+        open_design(page, studio, design["id"])
+    for page, design in zip(pages, designs):  # warm: every page once
+        for feature, key in moves_for(design["features"], 2):
+            before = current_redraw(page)
+            page.locator(slider(feature)).press(key)
+            wait_next_redraw(page, before, 60_000)
+
+    stop = threading.Event()
+    proposal_seconds: list[float] = []
+    api_failures: list[str] = []
+
+    def ask(design: dict[str, Any]) -> None:
+        # Answer with the prior's centre on the current environment, then ask for the next one.
+        proxy = {f: 1.0 for f in design["features"]}
+        environment = design.get("current_environment_id") or design["environments"][0]["id"]
+        while not stop.is_set():
+            try:
+                state = studio.api(
+                    "POST", f"/api/designs/{design['id']}/answers", {"environment_id": environment, "proxy": proxy}
+                )
+                started = time.perf_counter()
+                proposal = propose(studio, design["id"])
+                proposal_seconds.append(time.perf_counter() - started)
+                environment = proposal["environment_id"] or state["current_environment_id"]
+            except (ApiError, OSError) as error:
+                api_failures.append(repr(error)[:300])
+                time.sleep(0.5)
+
+    threads = [threading.Thread(target=ask, args=(d,), daemon=True) for d in designs[:proposers]]
+    for thread in threads:
+        thread.start()
+    latencies = []
+    started = time.perf_counter()
+    try:
+        plans = [moves_for(d["features"], moves) for d in designs]
+        for step in range(moves):
+            befores = [current_redraw(page) for page in pages]
+            for page, plan in zip(pages, plans):
+                feature, key = plan[step]
+                page.locator(slider(feature)).press(key)
+            for page, before in zip(pages, befores):
+                latencies.append(wait_next_redraw(page, before, 120_000).latency_ms)
+    finally:
+        stop.set()
+        for thread in threads:
+            thread.join(timeout=600)
+        for context in contexts:
+            context.close()
+    return {
+        "world": world,
+        "participants": participants,
+        "moves_each": moves,
+        "asking_for_proposals": proposers,
+        "proposer_sizes": PROPOSER_SIZES,
+        "seconds": round(time.perf_counter() - started, 1),
+        "release_to_redraw": percentiles(latencies),
+        "proposals": {"count": len(proposal_seconds), **percentiles([s * 1000 for s in proposal_seconds])},
+        "failed_requests": len(failures.requests) + len(api_failures),
+        "failures": (failures.requests + api_failures)[:20],
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--out", default=OUT, help="where the report goes ('' for nowhere)")
+    parser.add_argument("--worlds", default="lavaland,highway", help="comma-separated")
+    parser.add_argument("--moves", type=int, default=50, help="timed slider releases per world, one user")
+    parser.add_argument("--participants", type=int, default=8)
+    parser.add_argument("--participant-moves", type=int, default=12, help="releases per participant at once")
+    parser.add_argument("--proposers", type=int, default=2, help="participants asking for proposals meanwhile")
+    parser.add_argument("--concurrent-world", default="lavaland")
+    args = parser.parse_args()
+
+    with tempfile.TemporaryDirectory(prefix="ard-bench-studio-") as home:
+        studio = start_studio(home)
+        try:
+            with sync_playwright() as playwright:
+                browser = launch_chromium(playwright)
+                single = [single_user(browser, studio, w, args.moves) for w in args.worlds.split(",") if w]
+                together = concurrent_users(
+                    browser, studio, args.concurrent_world, args.participants, args.participant_moves, args.proposers
+                )
+                browser.close()
+        finally:
+            studio.stop()
+
+    worst_single = max((row["release_to_redraw"].get("p95_ms", float("inf")) for row in single), default=0.0)
+    report = {
+        "benchmark": "studio",
+        "what": "slider release -> redrawn trajectory in Chromium, page clock (performance.now)",
+        "goal": {"single_p95_ms": GOAL_SINGLE_P95_MS, "concurrent_p95_ms": 2 * GOAL_SINGLE_P95_MS},
+        "single_user": single,
+        "concurrent": together,
+        "meets_goal": {
+            "single": worst_single <= GOAL_SINGLE_P95_MS,
+            "concurrent": together["release_to_redraw"].get("p95_ms", float("inf")) <= 2 * GOAL_SINGLE_P95_MS,
+        },
+        **provenance(),
+    }
+
+    def table() -> None:
+        for row in single:
+            r = row["release_to_redraw"]
+            print(f"{row['world']:>9}, 1 user: p50 {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms (n={r['n']})")
+        r = together["release_to_redraw"]
+        print(
+            f"{together['world']:>9}, {together['participants']} at once: p50 {r['p50_ms']:.1f} ms, "
+            f"p95 {r['p95_ms']:.1f} ms (n={r['n']}), {together['proposals']['count']} proposals, "
+            f"{together['failed_requests']} failed requests"
+        )
+
+    emit(report, args.out or None, args.json, table)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
