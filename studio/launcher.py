@@ -25,6 +25,7 @@ from ard_pp_studio.context import StudioSettings
 logger = logging.getLogger(__name__)
 
 SERVICE_DB = "ard.sqlite"
+SERVICE_TOKEN_FILE = "service-token"
 HEALTH_TIMEOUT_S = 600.0
 
 
@@ -61,14 +62,32 @@ def url_of(host: str, port: int) -> str:
     return f"http://{shown}:{port}/"
 
 
+def own_service_token(home: Path) -> str:
+    """The token of the studio's own service, made once and kept in HOME/service-token (mode 0600): the
+    service owns each session by its token's digest, so a fresh token per start would hide every
+    session (every participant's design) after a restart."""
+    path = home / SERVICE_TOKEN_FILE
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        kept = path.read_text().strip()
+        if kept:
+            return kept
+        fd = os.open(path, os.O_WRONLY | os.O_TRUNC)  # left empty by a crash while it was made
+    with os.fdopen(fd, "w") as file:
+        token = secrets.token_urlsafe(24)
+        file.write(token + "\n")
+    return token
+
+
 class OwnService:
-    """An `ard serve` of the studio's own over HOME/ard.sqlite on a free loopback port, with a fresh
-    token passed in its environment (not on its command line, where `ps` would show it)."""
+    """An `ard serve` of the studio's own over HOME/ard.sqlite on a free loopback port, with its token
+    (own_service_token) passed in its environment (not on its command line, where `ps` would show it)."""
 
     def __init__(self, home: Path, warm_up: tuple[str, ...]) -> None:
         from ard_pp_service.launcher import start_process
 
-        self.token = secrets.token_urlsafe(24)
+        self.token = own_service_token(home)
         args = [sys.executable, "-m", "ard_pp.cli", "serve", "--host", "127.0.0.1", "--port", "0"]
         args += ["--db", str(home / SERVICE_DB)]
         for world in warm_up or ("none",):

@@ -16,6 +16,7 @@ from typing import Any
 
 import pytest
 
+from ard_pp_service.client import ArdClient
 from ard_pp_service.launcher import SMALL_SESSION, RunningServer, start_server
 from ard_pp_studio import export, report
 from ard_pp_studio.storage import StudioStore
@@ -225,6 +226,20 @@ def test_a_study_through_the_api(stack, tmp_path):
     stack.kill_service()
     assert one.act()["kind"] == "design"  # step 2 answered: the end of block A, block B begins
 
+    # A crash between the service's acknowledgement and the studio's commit: the service took step 2's
+    # answer (same request id as the studio's) but the studio never recorded it. The retry, even with
+    # another proxy, takes the answer that counted, and the design has it once.
+    assert two.act()["index"] == 2
+    step = two.me()["step"]
+    landed = proxy_for(9, 2)
+    with ArdClient(stack.service.address) as client:
+        before = client.get_session(step["design_id"]).version
+        client.update_belief(step["design_id"], landed, [step["environment_id"]], request_id=f"{people[1]['id']}:2")
+        assert two.act()["index"] == 3
+        session = client.get_session(step["design_id"])
+    assert session.version == before + 1 and dict(session.updates[-1].proxy) == landed
+    two.answers[2] = landed
+
     # Walk both to the end, interleaved.
     plan = plan_steps(len(ACQUISITIONS), ROUNDS)
     while True:
@@ -283,3 +298,21 @@ def test_a_study_through_the_api(stack, tmp_path):
 
     expected = {a: (score(one, people[0], a) + score(two, people[1], a)) / 2 for a in ACQUISITIONS}
     assert {s["acquisition"]: s["mean"] for s in summary["rating_score"]} == pytest.approx(expected, abs=1e-12)
+
+
+def test_the_studios_own_service_keeps_a_participants_design_across_a_sigkill(tmp_path):
+    # Without --service the studio starts its own `ard serve`; the service owns sessions by its token,
+    # so the token must outlive a restart for the participant's design to stay visible.
+    home = str(tmp_path / "home")
+    studio = start_studio(home, "--admin-token", ADMIN)
+    try:
+        body = {"name": "own", "world": "lavaland", "acquisitions": ["random"], "rounds": 1, "participants": 1,
+                "session": SESSION}  # fmt: skip
+        token = studio.api("POST", "/api/studies", body)["participants"][0]["token"]
+        step = studio.api("POST", "/api/me/start", {}, token=token)
+        studio.kill()
+        studio = start_studio(home, "--admin-token", ADMIN)
+        assert studio.api("GET", "/api/me", token=token)["step"] == step
+        assert studio.api("GET", f"/api/designs/{step['design_id']}", token=token)["version"] == 0
+    finally:
+        studio.stop()
