@@ -317,7 +317,7 @@ def plan_response(planned: PlannedSet) -> pb.PlanTrajectoriesResponse:
         )
     return pb.PlanTrajectoriesResponse(
         trajectories=trajectories,
-        spreads=[pb.FeatureSpread(**row) for row in planned.spreads],
+        spreads=[pb.FeatureSpread(**row._asdict()) for row in planned.spreads],
         version=planned.version,
         compute_ms=planned.compute_ms,
     )

@@ -41,6 +41,7 @@ class WorldDescription:
     true_weights: tuple[tuple[str, float], ...] | None
     has_difficulty: bool
     can_render: bool
+    has_scene: bool = False
 
     @property
     def all_features(self) -> tuple[str, ...]:
@@ -106,6 +107,7 @@ def describe_reply(reply: wpb.DescribeWorldResponse) -> WorldDescription:
         true_weights=tuple(sorted(true_weights.items())) if true_weights else None,
         has_difficulty=reply.has_difficulty,
         can_render=reply.can_render,
+        has_scene=reply.has_scene,
     )
 
 

@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ard_pp.env.base import SelfRenderingWorld, World, check_feature_names, renders_itself
 from ard_pp.errors import InvalidInputError, WorldError
+from ard_pp.scene import Scene
 from ard_pp_service.ard.v1 import world_pb2 as wpb
 from ard_pp_service.remote_calls import (
     WorldDeadlineExceeded,
@@ -40,6 +41,7 @@ from ard_pp_service.remote_connection import WorldConnection
 from ard_pp_service.remote_description import WorldDescription, describe_reply
 from ard_pp_service.remote_plan import PlanJob, RemotePlanner, check_block, run_jobs
 from ard_pp_service.remote_settings import SCHEME, WorldCallPolicy, endpoint_of, parse_endpoint
+from ard_pp_service.scenes import scene_from_message
 
 __all__ = [
     "SCHEME",
@@ -61,8 +63,9 @@ __all__ = [
     "renders_itself",
 ]
 
-# A plan's outputs for B pairs: controls (B, 1, n_all), states (B, 1, 0), feature sums Φ (B, F),
-# violation counts (B, V) (the world contract's ChunkOutputs, as NumPy arrays).
+# A plan's outputs for B pairs: controls (B, 1, n_all), states (B, 1, 0) (with positions asked for:
+# the scene positions (B, H + 1, 2)), feature sums Φ (B, F), violation counts (B, V) (the world
+# contract's ChunkOutputs, as NumPy arrays).
 PlanOutputs = tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32], NDArray[np.int32]]
 
 
@@ -206,6 +209,7 @@ class RemoteWorld:
         size = (planner or self.planner).max_pairs_per_request
         all_weights = self._all_feature_weights(weights)
         blocks = [(start, min(start + size, len(tasks))) for start in range(0, len(tasks), size)]
+        include_positions = self._positions_asked(planner)
 
         def request(start: int, stop: int) -> wpb.PlanRequest:
             return wpb.PlanRequest(
@@ -213,11 +217,11 @@ class RemoteWorld:
                 weights=all_weights[start:stop].ravel(),
                 environments=self.connection.environment_source(tasks[start:stop]),
                 layout=wpb.PLAN_LAYOUT_PAIRS,
+                include_positions=include_positions,
             )
 
         jobs: list[PlanJob] = [(request, b, b[1] - b[0]) for b in blocks]
-        sums, counts = self._run(planner, jobs, len(tasks), progress)
-        return self._outputs(sums, counts)
+        return self._outputs(*self._run(planner, jobs, len(tasks), progress))
 
     def plan_product(
         self,
@@ -233,17 +237,19 @@ class RemoteWorld:
         all_weights = self._all_feature_weights(weights).ravel()
         blocks = [(start, min(start + per_request, len(tasks))) for start in range(0, len(tasks), per_request)]
 
+        include_positions = self._positions_asked(planner)
+
         def request(start: int, stop: int) -> wpb.PlanRequest:
             return wpb.PlanRequest(
                 features=self.description.all_features,
                 weights=all_weights,
                 environments=self.connection.environment_source(tasks[start:stop]),
                 layout=wpb.PLAN_LAYOUT_PRODUCT,
+                include_positions=include_positions,
             )
 
         jobs: list[PlanJob] = [(request, b, (b[1] - b[0]) * num_weights) for b in blocks]
-        sums, counts = self._run(planner, jobs, len(tasks) * num_weights, progress)
-        return self._outputs(sums, counts)
+        return self._outputs(*self._run(planner, jobs, len(tasks) * num_weights, progress))
 
     def _all_feature_weights(self, weights: NDArray[Any]) -> NDArray[np.float64]:
         # The world is asked for every feature's sum (feature augmentation re-scores from them), so
@@ -261,15 +267,23 @@ class RemoteWorld:
         jobs: list[PlanJob],
         total_rows: int,
         progress: Callable[[int, int], None] | None,
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None]:
         num_violations = len(self.violation_names)
         return run_jobs(self.connection, planner or self.planner, jobs, total_rows, num_violations, progress)
 
-    def _outputs(self, sums: np.ndarray, counts: np.ndarray) -> PlanOutputs:
+    def _positions_asked(self, planner: RemotePlanner | None) -> bool:
+        """Whether to ask for positions: the planner says so, and the world has a scene."""
+        if not (planner or self.planner).include_positions:
+            return False
+        if not self.description.has_scene:
+            raise WorldError(f"world {self.name} has no scene: its plans have no positions")
+        return True
+
+    def _outputs(self, sums: np.ndarray, counts: np.ndarray, positions: np.ndarray | None = None) -> PlanOutputs:
         columns = [self.description.all_features.index(f) for f in self.features]
         features = sums[:, columns].astype(np.float32)
         controls = sums.astype(np.float32)[:, None, :]
-        states = np.zeros((len(sums), 1, 0), np.float32)
+        states = np.zeros((len(sums), 1, 0), np.float32) if positions is None else positions.astype(np.float32)
         return controls, states, features, counts.astype(np.int32)
 
     def rescore(self, tasks: ArrayLike, controls: ArrayLike) -> NDArray[np.float32]:
@@ -295,6 +309,37 @@ class RemoteWorld:
         limit = self.connection.policy.render_timeout_s
         reply: wpb.RenderEnvironmentResponse = self.connection.call("RenderEnvironment", request, limit=limit)
         return reply.png
+
+    # --- scenes (only where the world says has_scene) -------------------------------------------
+
+    @property
+    def scene(self) -> Callable[[ArrayLike], Scene] | None:
+        """The world's scene of an environment (DescribeScene), or None where it has none."""
+        return self._scene if self.description.has_scene else None
+
+    @property
+    def scene_positions(self) -> Callable[[ArrayLike], NDArray[np.float64]] | None:
+        """Positions (N, H + 1, 2) of plans made with `RemotePlanner(include_positions=True)` (their
+        states), or None where the world has no scene."""
+        return self._scene_positions if self.description.has_scene else None
+
+    def _scene(self, task: ArrayLike) -> Scene:
+        request = wpb.DescribeSceneRequest(environment=np.asarray(task, np.float64).ravel())
+        limit = self.connection.policy.render_timeout_s
+        reply: wpb.DescribeSceneResponse = self.connection.call("DescribeScene", request, limit=limit)
+        try:
+            return scene_from_message(reply.scene)
+        except InvalidInputError as error:
+            raise WorldReplyError(f"world endpoint {self.endpoint} answered an invalid scene: {error}") from None
+
+    def _scene_positions(self, states: ArrayLike) -> NDArray[np.float64]:
+        positions = np.asarray(states, np.float64)
+        if positions.ndim != 3 or positions.shape[-1] != 2:
+            raise WorldError(
+                f"plans of world {self.name} carry positions only when planned with include_positions, "
+                f"got states of shape {positions.shape}"
+            )
+        return positions
 
 
 if TYPE_CHECKING:  # a remote world follows the contract, with RemotePlanner as its planner type

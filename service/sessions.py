@@ -29,8 +29,8 @@ import uuid
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Executor, ThreadPoolExecutor
-from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal, NamedTuple, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -60,6 +60,7 @@ from ard_pp_service.errors import (
     echo,
 )
 from ard_pp_service.interactive import InlineExecutor
+from ard_pp_service.remote_plan import RemotePlanner
 from ard_pp_service.schemas import (
     MAX_ID_LENGTH,
     EnvironmentSpec,
@@ -96,7 +97,7 @@ class AcknowledgedUpdate:
     add_feature: str
 
 
-def acknowledged(version: int, request: Mapping[str, object], response: bytes) -> AcknowledgedUpdate:
+def acknowledged(version: int, request: Mapping[str, Any], response: bytes) -> AcknowledgedUpdate:
     """An update as stored: its request's JSON (an `UpdateSpec`) and its reply's bytes (an
     UpdateBeliefResponse, which names the environments it counted for)."""
     spec = UpdateSpec(**request)
@@ -141,6 +142,15 @@ def world_summary(name: str, world: World) -> WorldSummary:
     )
 
 
+class FeatureSpread(NamedTuple):
+    """How far posterior draws' plans disagree on one feature (the fields of a pb.FeatureSpread)."""
+
+    feature: str
+    mean: float
+    sd: float
+    relative_spread: float
+
+
 class PlannedSet(NamedTuple):
     """PlanTrajectories' outcome for N trajectories (the request's weights, then posterior draws).
 
@@ -149,7 +159,7 @@ class PlannedSet(NamedTuple):
       feature_names: the session's active features (F).
       features: feature sums (N, F); violations: name -> counts (N,).
       positions: scene positions (N, H + 1, 2), or None where the world has no scene.
-      spreads: with posterior draws, one pb.FeatureSpread's fields per feature.
+      spreads: with posterior draws, one row per active feature (else empty).
       version: the session version the draws came from; compute_ms: the planning time.
     """
 
@@ -158,22 +168,19 @@ class PlannedSet(NamedTuple):
     features: NDArray[np.float32]
     violations: dict[str, NDArray[np.int32]]
     positions: NDArray[np.float64] | None
-    spreads: list[dict[str, float | str]]
+    spreads: list[FeatureSpread]
     version: int
     compute_ms: float
 
 
-def feature_spreads(features: tuple[str, ...], sums: NDArray[np.floating]) -> list[dict[str, float | str]]:
+def feature_spreads(features: tuple[str, ...], sums: NDArray[np.floating]) -> list[FeatureSpread]:
     """How far posterior draws' plans disagree, per feature: mean, sd (over the draws, ddof 0) and
     sd / (|mean| + sd) (0 where every draw's sum is 0) of feature sums (S, F)."""
     values = np.asarray(sums, np.float64)
     means, sds = values.mean(axis=0), values.std(axis=0)
     scale = np.abs(means) + sds
     relative = np.divide(sds, scale, out=np.zeros_like(sds), where=scale > 0)
-    return [
-        {"feature": f, "mean": float(m), "sd": float(d), "relative_spread": float(r)}
-        for f, m, d, r in zip(features, means, sds, relative)
-    ]
+    return [FeatureSpread(f, float(m), float(d), float(r)) for f, m, d, r in zip(features, means, sds, relative)]
 
 
 @dataclass
@@ -585,14 +592,14 @@ class SessionManager:
 
     # --- interactive calls (their own threads; no session lock held while they work) -----------
 
-    async def list_worlds(self) -> list[WorldSummary]:
+    async def list_worlds(self) -> builtins.list[WorldSummary]:
         """Every installed world that loads, by entry-point name (as `ard worlds` lists them)."""
         if self._world_summaries is None:
             self._world_summaries = await self._run_interactive(self._summarise_worlds)
         return self._world_summaries
 
     @staticmethod
-    def _summarise_worlds() -> list[WorldSummary]:
+    def _summarise_worlds() -> builtins.list[WorldSummary]:
         summaries = []
         for name in installed_worlds():
             try:
@@ -678,7 +685,9 @@ def posterior_draws(state: design.DesignSession, num_samples: int, seed: int | N
     return np.asarray(np.exp(state.posterior.resample(design.seed_key(seed), num_samples)), np.float32)
 
 
-def positions_planner(world: World, planner: object) -> object:
+def positions_planner[P](world: World, planner: P) -> P:
     """The session's planner, asked for scene positions where the world plans remotely with a scene
     (a remote world returns positions only when asked: `RemotePlanner.include_positions`)."""
+    if isinstance(planner, RemotePlanner) and has_scene(world):
+        return cast(P, replace(planner, include_positions=True))
     return planner

@@ -18,11 +18,12 @@ import numpy as np
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from numpy.typing import NDArray
 
-from ard_pp.env import World, can_draw, difficulty_of, make_world, supports_difficulty
+from ard_pp.env import World, can_draw, difficulty_of, has_scene, make_world, supports_difficulty
 from ard_pp.plan import plan_product, plan_trajectories
 from ard_pp_service.ard.v1 import world_pb2 as wpb
 from ard_pp_service.ard.v1 import world_pb2_grpc
 from ard_pp_service.auth import UNAUTHENTICATED_DETAILS, Authenticator
+from ard_pp_service.scenes import scene_message
 
 log = logging.getLogger(__name__)
 SERVICE_NAME = wpb.DESCRIPTOR.services_by_name["WorldService"].full_name
@@ -80,6 +81,7 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
             true_weights=true_weights,
             has_difficulty=supports_difficulty(world),
             can_render=can_draw(world),
+            has_scene=has_scene(world),
         )
 
     def GetEnvironments(
@@ -114,7 +116,7 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
             return tasks[index]
         raise InvalidRequest("the request names no environments")
 
-    def _plan(self, request: wpb.PlanRequest) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
+    def _plan(self, request: wpb.PlanRequest) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, np.ndarray | None]:
         features = tuple(request.features)
         unknown = [f for f in features if f not in self.all_features]
         if not features or unknown or len(set(features)) != len(features):
@@ -131,6 +133,8 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
                 f"weights must be finite and non-negative, got {weights[index]} "
                 f"(row {index // len(features)}, feature {features[index % len(features)]!r})"
             )
+        if request.include_positions and not has_scene(world):
+            raise InvalidRequest(f"world {world.name!r} has no scene: include_positions cannot be answered")
         weights = weights.astype(np.float32)
         weights = weights.reshape(-1, len(features))
         tasks = self._environments(request.environments)
@@ -148,22 +152,26 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
         except ValueError as error:  # the library's checks of weights and environments
             raise InvalidRequest(str(error)[:1000]) from None
         counts = np.stack([result.violations[name] for name in world.violation_names], axis=1)
-        return features, result.features, counts
+        positions = world.scene_positions(result.states) if request.include_positions and has_scene(world) else None
+        return features, result.features, counts, positions
 
     def Plan(self, request: wpb.PlanRequest, context: grpc.ServicerContext) -> Iterator[wpb.PlanResponse]:
         self._authorise(context)
         try:
-            features, sums, counts = self._plan(request)
+            features, sums, counts, positions = self._plan(request)
         except InvalidRequest as error:
             context.abort(grpc.StatusCode.INVALID_ARGUMENT, str(error))
-        for start in range(0, len(sums), ROWS_PER_BLOCK):
-            stop = min(start + ROWS_PER_BLOCK, len(sums))
+        # Positions are (H + 1) * 2 numbers a row where counts are a few: fewer rows per block.
+        rows_per_block = ROWS_PER_BLOCK if positions is None else max(1, ROWS_PER_BLOCK // positions.shape[1])
+        for start in range(0, len(sums), rows_per_block):
+            stop = min(start + rows_per_block, len(sums))
             yield wpb.PlanResponse(
                 first_row=start,
                 num_rows=stop - start,
                 features=features,
                 feature_sums=sums[start:stop].ravel().astype(np.float64),
                 violation_counts=counts[start:stop].ravel().astype(np.float64),
+                positions=positions[start:stop].ravel() if positions is not None else [],
             )
 
     def RenderEnvironment(
@@ -187,6 +195,23 @@ class WorldServicer(world_pb2_grpc.WorldServiceServicer):
             context.abort(grpc.StatusCode.INVALID_ARGUMENT, str(error)[:1000])
         png = render_environment_png(task[0], trajectories, title=request.title or None, world=self.world)
         return wpb.RenderEnvironmentResponse(png=png)
+
+    def DescribeScene(
+        self, request: wpb.DescribeSceneRequest, context: grpc.ServicerContext
+    ) -> wpb.DescribeSceneResponse:
+        self._authorise(context)
+        world = self.world
+        if not has_scene(world):
+            context.abort(grpc.StatusCode.UNIMPLEMENTED, f"world {world.name!r} has no scene")
+            raise AssertionError("ServicerContext.abort returned")  # it raises (grpc has no NoReturn)
+        from ard_pp.validation import check_tasks
+
+        try:
+            task = check_tasks(world, np.asarray(request.environment, np.float32).reshape(1, -1), "environment")
+            scene = world.scene(task[0])
+        except ValueError as error:
+            context.abort(grpc.StatusCode.INVALID_ARGUMENT, str(error)[:1000])
+        return wpb.DescribeSceneResponse(scene=scene_message(scene))
 
 
 def build_world_server(

@@ -304,3 +304,78 @@ def test_plans_are_answered_while_a_long_proposal_runs(server):
         )
         assert max(calm_ms) < 1000 * proposal["seconds"] / 4
         assert statistics.median(calm_ms) < 250 and statistics.median(busy_ms) < 250
+
+
+@pytest.fixture(scope="module")
+def remote(tmp_path_factory):
+    """`ard world serve --world lavaland` (a world with a scene), the JavaScript Lavaland (none) and
+    an ard server that may dial both."""
+    from ard_pp_service.launcher import start_server, start_world_server
+
+    from .test_remote_world import start_js_world
+
+    python_world, js_world = start_world_server("lavaland"), start_js_world()
+    allowed = ["--allow-world-endpoint", python_world.address, "--allow-world-endpoint", js_world.address]
+    ard = start_server(str(tmp_path_factory.mktemp("scenes") / "ard.sqlite"), "--warm-up", "none", *allowed)
+    try:
+        with ArdClient(ard.address) as client:
+            yield client, python_world.address, js_world.address
+    finally:
+        ard.stop()
+        python_world.stop()
+        js_world.stop()
+
+
+def test_a_remote_world_serves_its_scene_and_positions(remote, lavaland):
+    client, python_world, _ = remote
+    local_client, local = lavaland
+    session = client.create_session(**{**SMALL, "world": f"grpc://{python_world}"})
+    task = list(session.environments[0].environment.task)
+    assert client.get_scene(session.session_id, "env-0") == local_client.get_scene(local.session_id, task)
+    weights = {"true": LAVA_TRUE, "blind": LAVA_BLIND}
+    remote_plan = client.plan_trajectories(session.session_id, "env-0", weights)
+    local_plan = local_client.plan_trajectories(local.session_id, task, weights)
+    for far, near in zip(remote_plan.trajectories, local_plan.trajectories):
+        assert len(far.positions) == 42 and list(far.positions) == list(near.positions)
+        assert dict(far.features) == dict(near.features) and dict(far.violations) == dict(near.violations)
+
+
+def test_a_remote_world_without_a_scene_is_refused_and_plans_without_positions(remote):
+    client, _, js_world = remote
+    session = client.create_session(**{**SMALL, "world": f"grpc://{js_world}"})
+    error = refusal(lambda: client.get_scene(session.session_id, "env-0"))
+    assert error.code() == grpc.StatusCode.FAILED_PRECONDITION
+    assert f"grpc://{js_world}" in error.details() and "Render" in error.details()
+    (planned,) = client.plan_trajectories(session.session_id, "env-0", {"w": LAVA_TRUE}).trajectories
+    assert not planned.positions and planned.features["target"] >= 0
+
+
+def test_the_world_server_answers_describe_scene_and_positions(remote):
+    from ard_pp_service.ard.v1 import world_pb2 as wpb
+    from ard_pp_service.ard.v1 import world_pb2_grpc
+
+    _, python_world, _ = remote
+    world = make_world("lavaland")
+    task = world.initial_tasks()[0]
+    with grpc.insecure_channel(python_world) as channel:
+        stub = world_pb2_grpc.WorldServiceStub(channel)
+        assert stub.DescribeWorld(wpb.DescribeWorldRequest(), timeout=30).has_scene
+        reply = stub.DescribeScene(wpb.DescribeSceneRequest(environment=task.tolist()), timeout=30)
+        assert len(reply.scene.shapes) == 101 and reply.scene.horizon == 20
+        error = refusal(lambda: stub.DescribeScene(wpb.DescribeSceneRequest(environment=[1.0] * 5), timeout=30))
+        assert error.code() == grpc.StatusCode.INVALID_ARGUMENT
+        vector = [LAVA_TRUE[f] for f in world.features] + [0.0]  # near_lava: 0
+        request = wpb.PlanRequest(
+            features=[*world.features, "near_lava"],
+            weights=vector * 2,
+            environments=wpb.PlanEnvironments(values=wpb.EnvironmentValues(values=np.tile(task, 2).tolist())),
+            layout=wpb.PLAN_LAYOUT_PAIRS,
+            include_positions=True,
+        )
+        (block,) = stub.Plan(request, timeout=30)
+        expected = plan_trajectories(np.array([vector[:4]] * 2, np.float32), np.tile(task, (2, 1)), None, world)
+        np.testing.assert_array_equal(
+            np.array(block.positions).reshape(2, 21, 2), world.scene_positions(expected.states)
+        )
+        request.include_positions = False
+        assert not next(iter(stub.Plan(request, timeout=30))).positions
