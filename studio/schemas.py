@@ -7,10 +7,9 @@ service's to refuse, and its field path comes back translated to these bodies (`
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 # The service's own limits (protos/ard/v1/ard.proto), checked here first for clearer paths.
 MAX_ID = 128
@@ -26,16 +25,10 @@ EnvironmentId = Annotated[str, Field(min_length=1, max_length=MAX_ID)]
 FeatureName = Annotated[str, Field(min_length=1, max_length=MAX_FEATURE)]
 
 
-def _positive_finite(weights: dict[str, float]) -> dict[str, float]:
-    for feature, weight in weights.items():
-        if not (math.isfinite(weight) and weight > 0):
-            # The message names the feature; pydantic adds the path up to the dictionary.
-            raise ValueError(f"the weight of {feature!r} must be a positive finite number, got {weight!r}")
-    return weights
-
-
-# Reward weights: feature -> positive finite weight (the page's sliders move log weights).
-WeightMap = Annotated[dict[FeatureName, float], AfterValidator(_positive_finite), Field(max_length=256)]
+# Reward weights: feature -> positive finite weight (the page's sliders move log weights); a bad
+# weight's error names its key ("body.proxy.lava").
+PositiveWeight = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+WeightMap = Annotated[dict[FeatureName, PositiveWeight], Field(max_length=256)]
 
 
 class Request(BaseModel):

@@ -1,0 +1,52 @@
+"""The studio's test fixtures: a real `ard serve` and a real `ard studio` on free ports (one each per
+test process), and Playwright's browser fixtures (browser_fixtures) for the page's tests."""
+
+from __future__ import annotations
+
+import secrets
+from collections.abc import Iterator
+
+import pytest
+
+from ard_pp_service.launcher import RunningServer, start_server
+
+from .browser_fixtures import *  # noqa: F401,F403
+from .studio_stack import Studio, start_studio
+
+# Small enough that a proposal takes seconds: the tests check the studio, not the inference.
+SMALL_DESIGN = {
+    "world": "lavaland",
+    "num_particles": 200,
+    "num_normalisers": 100,
+    "num_candidates": 8,
+    "num_proposal_particles": 32,
+    "rejuvenation_steps": 2,
+    "seed": 3,
+}
+
+
+@pytest.fixture(scope="session")
+def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RunningServer]:
+    """`ard serve` over a temporary database, nothing compiled up front (each world on first use)."""
+    folder = tmp_path_factory.mktemp("studio-service")
+    server = start_server(str(folder / "ard.sqlite"), "--warm-up", "none", "--compilation-cache", "none")
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+@pytest.fixture(scope="session")
+def admin_token() -> str:
+    return secrets.token_urlsafe(16)
+
+
+@pytest.fixture(scope="session")
+def studio(service: RunningServer, admin_token: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
+    """`ard studio` over the service, with a temporary home (its store) and a known admin token."""
+    home = tmp_path_factory.mktemp("studio-home")
+    running = start_studio(str(home), "--service", service.address, "--admin-token", admin_token)
+    try:
+        yield running
+    finally:
+        running.stop()
