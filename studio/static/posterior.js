@@ -67,7 +67,7 @@ export class PosteriorPanel {
       return;
     }
     if (!uPlotModule) uPlotModule = (await import("./vendor/uPlot.esm.js")).default;
-    this._chart(rounds, features, probability);
+    this._chart(rounds, features, probability, prior);
   }
 
   _table(latest, probability, prior) {
@@ -96,36 +96,56 @@ export class PosteriorPanel {
     );
   }
 
-  _chart(rounds, features, probability) {
+  _chart(rounds, features, probability, prior) {
     const xs = rounds.map((_, i) => i + 1);
     const data = [xs];
     const series = [{ label: "round" }];
-    const bands = [];
+    const intervals = []; // per feature: [low per round, high per round]
     features.forEach((feature, i) => {
       const rows = rounds.map((round) => round.summary.features.find((row) => row.feature === feature) || null);
-      const base = data.length;
       data.push(rows.map((row) => (row ? row.mean : null)));
-      data.push(rows.map((row) => (row ? row.interval_high : null)));
-      data.push(rows.map((row) => (row ? row.interval_low : null)));
-      series.push(
-        { label: `${feature} mean`, stroke: colour(i), width: 2, points: { show: true, size: 6 } },
-        { label: `${feature} ${probability} % high`, stroke: translucent(colour(i), 0.4), width: 1 },
-        { label: `${feature} ${probability} % low`, stroke: translucent(colour(i), 0.4), width: 1 },
-      );
-      bands.push({ series: [base + 1, base + 2], fill: translucent(colour(i), 0.12) });
+      intervals.push([rows.map((row) => (row ? row.interval_low : null)), rows.map((row) => (row ? row.interval_high : null))]);
+      series.push({ label: `${feature} mean`, stroke: colour(i), width: 2, points: { show: true, size: 7, fill: colour(i) } });
     });
+    // Each round's interval as a whisker per feature, side by side (a band needs two rounds).
+    const whiskers = (u) => {
+      const ctx = u.ctx;
+      const ratio = window.devicePixelRatio || 1;
+      ctx.save();
+      ctx.lineWidth = 2 * ratio;
+      features.forEach((_, i) => {
+        const offset = (i - (features.length - 1) / 2) * 8 * ratio;
+        ctx.strokeStyle = translucent(colour(i), 0.6);
+        const [lows, highs] = intervals[i];
+        xs.forEach((x, k) => {
+          if (lows[k] === null) return;
+          const left = u.valToPos(x, "x", true) + offset;
+          const top = u.valToPos(highs[k], "y", true);
+          const bottom = u.valToPos(lows[k], "y", true);
+          ctx.beginPath();
+          ctx.moveTo(left, top);
+          ctx.lineTo(left, bottom);
+          ctx.moveTo(left - 3 * ratio, top);
+          ctx.lineTo(left + 3 * ratio, top);
+          ctx.moveTo(left - 3 * ratio, bottom);
+          ctx.lineTo(left + 3 * ratio, bottom);
+          ctx.stroke();
+        });
+      });
+      ctx.restore();
+    };
     const options = {
       width: this._width(),
       height: 220,
       legend: { show: false },
       cursor: { drag: { x: false, y: false } },
-      scales: { x: { time: false, range: () => [0.5, xs.length + 0.5] } },
+      scales: { x: { time: false, range: () => [0.5, xs.length + 0.5] }, y: { range: () => prior } },
       axes: [
         { label: "round", incrs: [1], values: (_, ticks) => ticks.map((t) => (Number.isInteger(t) ? String(t) : "")) },
         { label: "log weight" },
       ],
       series,
-      bands,
+      hooks: { draw: [whiskers] },
     };
     if (this.chart) this.chart.destroy();
     this.chartBox.replaceChildren();

@@ -99,6 +99,7 @@ export class SceneView {
   setScene(scene) {
     const [x, y, width, height] = viewOf(scene);
     this.svg.setAttribute("viewBox", `${x} ${y} ${width} ${height}`);
+    this.svg.style.aspectRatio = `${width} / ${height}`; // CSSOM: allowed by the studio's CSP
     this.horizon = Number(scene.horizon || 0);
     this.agentSize = Number(scene.agent_size || 0) || Math.min(width, height) / 30;
     this.moving = [];
