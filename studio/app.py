@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 import logging
 import os
-from collections.abc import AsyncIterator, MutableMapping
+from collections.abc import AsyncIterator, MutableMapping, Sequence
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
@@ -107,7 +107,7 @@ class Guard:
         await self.app(scope, receive, send_with_headers)
 
 
-def validation_field(location: tuple[int | str, ...] | list[int | str]) -> str:
+def validation_field(location: Sequence[object]) -> str:
     """A pydantic error location as a dotted path: ("body", "proxy", "lava") -> "body.proxy.lava"."""
     return ".".join(str(part) for part in location)
 

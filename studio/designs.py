@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import AsyncIterator, Mapping
+from collections.abc import AsyncGenerator, Mapping
 from typing import Any
 
 from ard_pp_service.ard.v1 import ard_pb2 as pb
@@ -152,7 +152,7 @@ async def reason(studio: StudioContext, design_id: str, environment_id: str) -> 
 
 async def propose(
     studio: StudioContext, design_id: str, acquisition: str = "max_info", num_candidates: int = 0
-) -> AsyncIterator[ProposalEvent]:
+) -> AsyncGenerator[ProposalEvent]:
     """ProposeEnvironment's progress, then the proposal with its reason (recorded as the design's
     latest). Raises ApiError (ServiceError) as the service refuses or fails."""
     result: pb.ProposeEnvironmentResult | None = None

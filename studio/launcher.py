@@ -147,6 +147,7 @@ def run(options: StudioOptions) -> int:
     port = listener.getsockname()[1]
     own: OwnService | None = None
     try:
+        token: str | None
         if options.service is None:
             own = OwnService(options.home, options.warm_up)
             address, token = own.address, own.token

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import re
 import uuid
-from collections.abc import AsyncIterator, Mapping, Sequence
+from collections.abc import AsyncGenerator, Mapping, Sequence
+from typing import cast
 
 import grpc
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 from ard_pp_service.ard.v1 import ard_pb2 as pb
-from ard_pp_service.ard.v1 import ard_pb2_grpc
+from ard_pp_service.ard.v1 import ard_pb2_grpc, scene_pb2
 from ard_pp_service.client import SERVICE_NAME, field_violations
 from ard_pp_studio.errors import ApiError
 
@@ -229,10 +230,14 @@ class ServiceClient:
 
     async def propose(
         self, session_id: str, acquisition: int, num_candidates: int = 0
-    ) -> AsyncIterator[pb.ProposeEnvironmentResponse]:
+    ) -> AsyncGenerator[pb.ProposeEnvironmentResponse]:
         """ProposeEnvironment's events (progress, then one result); closing the iterator cancels the call."""
         request = pb.ProposeEnvironmentRequest(
-            session_id=session_id, acquisition=acquisition, num_candidates=num_candidates, top_k=1
+            # proto3 enums are open: any number is the enum's wire value (the service checks it).
+            session_id=session_id,
+            acquisition=cast(pb.Acquisition, acquisition),
+            num_candidates=num_candidates,
+            top_k=1,
         )
         call = self.stub.ProposeEnvironment(request, metadata=self.metadata)
         try:
@@ -266,13 +271,13 @@ class ServiceClient:
             raise service_error(error, fields if fields is not None else plan_fields(0)) from None
         return response
 
-    async def get_scene(self, session_id: str, environment_id: str) -> pb.Scene:
+    async def get_scene(self, session_id: str, environment_id: str) -> scene_pb2.Scene:
         request = pb.GetSceneRequest(session_id=session_id, environment=environment_ref(environment_id))
         try:
             response = await self.stub.GetScene(request, metadata=self.metadata, timeout=self.timeout)
         except grpc.RpcError as error:
             raise service_error(error, {"environment": "query.environment_id!"}) from None
-        scene: pb.Scene = response.scene
+        scene: scene_pb2.Scene = response.scene
         return scene
 
     async def render(self, session_id: str, environment_id: str, weights: Mapping[str, float] | None) -> bytes:
