@@ -22,6 +22,35 @@ function safeLink(link) {
   }
 }
 
+// Optional inference sizes (empty: the service's defaults), as CreateDesign / a study's session take them.
+const SIZES = [
+  ["num_particles", "Particles"],
+  ["num_normalisers", "Normalisers"],
+  ["num_candidates", "Candidates per proposal"],
+  ["num_proposal_particles", "Particles per proposal"],
+  ["seed", "Seed"],
+];
+
+function sizeFields(prefix) {
+  const inputs = SIZES.map(([name, text]) => [
+    name,
+    text,
+    el("input", { type: "number", id: `${prefix}-${name.replace(/_/g, "-")}`, min: name === "seed" ? 0 : 1, step: 1, "data-size": name }),
+  ]);
+  const box = el(
+    "fieldset",
+    { class: "sizes" },
+    el("legend", { text: "Inference sizes (empty: the service's defaults)" }),
+    inputs.map(([, text, input]) => field(input.id, text, input)),
+  );
+  const values = () => {
+    const result = {};
+    for (const [name, , input] of inputs) if (input.value !== "") result[name] = Number(input.value);
+    return result;
+  };
+  return [box, values];
+}
+
 function field(id, text, control) {
   return el("div", { class: "field" }, el("label", { for: id, text }), control);
 }
@@ -54,6 +83,8 @@ export class AdminView {
     this.planner = el("select", { id: "design-planner" });
     this.world.addEventListener("change", () => this._showPlanners());
     const create = el("button", { type: "submit", id: "create-design", text: "Start a design" });
+    const [designSizes, designSizeValues] = sizeFields("design");
+    this.designSizes = designSizeValues;
     const designForm = el(
       "form",
       { id: "new-design", "aria-labelledby": "new-design-title" },
@@ -61,6 +92,7 @@ export class AdminView {
       field("design-world", "World", this.world),
       field("design-mode", "Mode", this.mode),
       field("design-planner", "Planner", this.planner),
+      designSizes,
       create,
     );
     designForm.addEventListener("submit", (event) => {
@@ -92,6 +124,8 @@ export class AdminView {
     this.studyMode = el("select", { id: "study-mode" }, ["independent", "joint"].map((m) => el("option", { value: m, text: m })));
     this.statements = el("textarea", { id: "study-statements", rows: 4, cols: 60 });
     this.statements.value = STATEMENTS.join("\n");
+    const [studySizes, studySizeValues] = sizeFields("study");
+    this.studySizes = studySizeValues;
     const studyForm = el(
       "form",
       { id: "new-study", "aria-labelledby": "new-study-title" },
@@ -109,6 +143,7 @@ export class AdminView {
       field("study-participants", "Participants", this.participants),
       field("study-mode", "Mode", this.studyMode),
       field("study-statements", "Statements to rate, one per line (1 = strongly disagree, 7 = strongly agree)", this.statements),
+      studySizes,
       el("button", { type: "submit", id: "create-study", text: "Create the study" }),
     );
     studyForm.addEventListener("submit", (event) => {
@@ -203,7 +238,7 @@ export class AdminView {
 
   async _createDesign() {
     clearMessage();
-    const body = { world: this.world.value, mode: this.mode.value };
+    const body = { world: this.world.value, mode: this.mode.value, ...this.designSizes() };
     if (this.planner.value) body.planner = this.planner.value;
     const design = await request("POST", "/api/designs", body);
     this.onOpenDesign(design.id);
@@ -223,7 +258,8 @@ export class AdminView {
         .map((line) => line.trim())
         .filter(Boolean),
     };
-    if (this.studyPlanner.value) body.session = { planner: this.studyPlanner.value };
+    body.session = { ...this.studySizes() };
+    if (this.studyPlanner.value) body.session.planner = this.studyPlanner.value;
     const study = await request("POST", "/api/studies", body);
     // Links with tokens come only in the answer that created the study: show them now.
     this.created = study;

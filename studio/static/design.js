@@ -80,12 +80,15 @@ export class DesignView {
       { id: "acquisition" },
       ACQUISITIONS.map(([value, text]) => el("option", { value, text })),
     );
-    this.acquisitionRow = el(
-      "div",
-      { class: "field", hidden: this.blinded || readOnly },
-      el("label", { for: "acquisition", text: "Propose the next environment by" }),
-      this.acquisition,
-    );
+    // Participants are blinded to the acquisition: no choice of it is on their page at all.
+    this.acquisitionRow = this.blinded
+      ? null
+      : el(
+          "div",
+          { class: "field", hidden: readOnly },
+          el("label", { for: "acquisition", text: "Propose the next environment by" }),
+          this.acquisition,
+        );
     this.submit = el("button", { type: "button", id: "submit", text: "Submit", hidden: readOnly });
     this.submit.addEventListener("click", () => this._submit());
     this.progress = el("progress", { id: "proposal-progress", max: 1, value: 0, hidden: true, "aria-label": "proposal progress" });

@@ -263,3 +263,82 @@ def test_the_highway_draws_with_moving_cars(studio: Studio, new_context: NewCont
     assert cars.first.get_attribute("transform") != start
     move_slider_by_keyboard(page, "speed", "End")
     assert_draws_the_plan(page, studio, did, "env-0")
+
+
+def test_the_admin_starts_designs_and_studies_and_a_participant_designs_and_rates_blinded(
+    studio: Studio, new_context: NewContext
+) -> None:
+    admin = new_context().new_page()
+    open_studio(admin, studio.base_url, studio.admin_token)
+
+    # A free design from the page: it opens at once, drawn.
+    admin.select_option("#design-world", "lavaland")
+    for name in ("num_particles", "num_normalisers", "seed"):
+        admin.fill(f'#new-design input[data-size="{name}"]', str(SMALL_DESIGN[name]))
+    admin.click("#create-design")
+    admin.wait_for_selector('body[data-view="design"]')
+    wait_drawn(admin, PROPOSAL_MS)
+    design_id = re.search(r"design=([\w-]+)", admin.url).group(1)  # type: ignore[union-attr]
+    assert studio.api("GET", f"/api/designs/{design_id}")["world"] == "lavaland"
+
+    # A study from the page; its name and statements are the admin's text, shown as text.
+    name = '<img src=x onerror="document.title=1"> study & "co"'
+    statements = ["It does <b>what</b> I meant.", "I would deploy it."]
+    admin.click("#home")
+    admin.wait_for_selector('body[data-view="admin"]')
+    wait_idle(admin)
+    admin.fill("#study-name", name)
+    admin.select_option("#study-world", "lavaland")
+    admin.uncheck("#study-acquisition-max_info")
+    admin.uncheck("#study-acquisition-difficult")
+    admin.fill("#study-rounds", "1")
+    admin.fill("#study-participants", "1")
+    admin.fill("#study-statements", "\n".join(statements))
+    for size in ("num_particles", "num_normalisers", "num_candidates", "num_proposal_particles"):
+        admin.fill(f'#new-study input[data-size="{size}"]', str(SMALL_DESIGN[size]))
+    admin.click("#create-study")
+    link = admin.wait_for_selector("a.participant-link").get_attribute("href") or ""
+    assert "#token=" in link
+
+    person = new_context().new_page()
+    person.goto(link)
+    person.wait_for_selector('body[data-view="participant"][data-step="design"]')
+    wait_drawn(person, PROPOSAL_MS)
+    wait_idle(person)
+    assert person.text_content("main h1") == name and person.locator("main img").count() == 0
+    assert person.title() == "ard studio"
+    text = person.inner_text("body") + person.content()
+    assert "random" not in text and "max_info" not in text  # blinded: the block's letter only
+    assert "Block A" in (person.text_content("#design-title") or "")
+    assert person.locator("#acquisition").count() == 0
+
+    person.click("button#submit")
+    person.wait_for_selector('body[data-step="rate"]', timeout=PROPOSAL_MS)
+    wait_drawn(person, PROPOSAL_MS)
+    wait_idle(person)
+    legends = person.locator("fieldset.rating legend").all_text_contents()
+    assert legends == statements
+    for i in range(len(statements)):
+        radios = person.locator(f'fieldset.rating input[type=radio][name="rating-{i}"]')
+        assert [radios.nth(k).get_attribute("value") for k in range(radios.count())] == [str(v) for v in range(1, 8)]
+    person.check('input[type=radio][name="rating-0"][value="6"]')
+    # The second by keyboard: focus its first radio, arrow to 3 (arrows select within a group).
+    person.focus('input[type=radio][name="rating-1"][value="1"]')
+    person.keyboard.press("Space")
+    person.keyboard.press("ArrowRight")
+    person.keyboard.press("ArrowRight")
+    assert person.is_checked('input[type=radio][name="rating-1"][value="3"]')
+    person.click("button#submit-rating")
+    person.wait_for_selector('body[data-step="design"]', timeout=PROPOSAL_MS)
+    wait_drawn(person, PROPOSAL_MS)
+    wait_idle(person)
+    person.click("button#submit")
+    person.wait_for_selector('body[data-step="done"]', timeout=PROPOSAL_MS)
+    assert alert_text(person) == ""
+
+    # The admin sees the participant's progress.
+    admin.click(".study button.refresh-study")
+    admin.wait_for_selector(".study td:text-is('done')")
+    (study,) = [s for s in studio.api("GET", "/api/studies")["studies"] if s["name"] == name]
+    (progress,) = [p["progress"] for p in studio.api("GET", f"/api/studies/{study['id']}")["participants"]]
+    assert progress["done"] and progress["num_answers"] == 2 and progress["num_ratings"] == 1
