@@ -139,10 +139,12 @@ def collect(store: StudioStore, service: ExportService, study: StudyRow, num_dep
                 "environment_id": answer.environment_id,
                 "environment": json.dumps(environments.get(answer.environment_id)),
             }
-            for feature, weight in proxy.items():
-                row[f"w_{feature}"] = weight
-                if feature not in features:
-                    features.append(feature)
+            # The session's feature order (the service's map has none).
+            for feature in [*session.features, *sorted(set(proxy) - set(session.features))]:
+                if feature in proxy:
+                    row[f"w_{feature}"] = proxy[feature]
+                    if feature not in features:
+                        features.append(feature)
             for i, name in enumerate(statements):
                 row[name] = rating.ratings[i] if rating is not None else math.nan
             row["design_seconds"] = seconds(step)
@@ -191,6 +193,9 @@ def write(export: Export, out: Path, name: str) -> tuple[Path, Path]:
     out.mkdir(parents=True, exist_ok=True)
     csv_path, json_path = out / f"{name}.csv", out / f"{name}.json"
     frame = pd.DataFrame(export.rows, columns=export.columns)
+    for column in export.columns:
+        if column.startswith("rating_") and column != "rating_seconds":
+            frame[column] = frame[column].astype("Int64")  # whole numbers, empty at round 0
     frame.to_csv(csv_path, index=False)
     rows = [{c: _json_value(row.get(c, math.nan)) for c in export.columns} for row in export.rows]
     document = {"study": export.study, "columns": export.columns, "rows": rows}

@@ -105,7 +105,8 @@ def figure(summary: dict[str, Any]) -> Any:
         x = [p["round"] for p in points]
         mean = [p["mean"] for p in points]
         left.plot(x, mean, marker="o", label=a)
-        left.fill_between(x, [p["low"] for p in points], [p["high"] for p in points], alpha=0.2)
+        # Counts are never negative: the band is drawn from 0 up (the summary keeps the interval as is).
+        left.fill_between(x, [max(p["low"], 0.0) for p in points], [p["high"] for p in points], alpha=0.2)
     left.set_xlabel("round (0: the initial environment)")
     left.set_ylabel("violations on deploy (per trajectory)")
     left.set_title("Proxies' violations on the deploy sample")
@@ -114,9 +115,10 @@ def figure(summary: dict[str, Any]) -> Any:
     left.set_xticks(rounds)
     scores = summary["rating_score"]
     means = [s["mean"] for s in scores]
+    # Scores lie in [0, 1]: the error bars are drawn within it (few participants give wide t-intervals).
     errors = [
-        [s["mean"] - s["low"] if math.isfinite(s["low"]) else 0.0 for s in scores],
-        [s["high"] - s["mean"] if math.isfinite(s["high"]) else 0.0 for s in scores],
+        [s["mean"] - max(s["low"], 0.0) if math.isfinite(s["low"]) else 0.0 for s in scores],
+        [min(s["high"], 1.0) - s["mean"] if math.isfinite(s["high"]) else 0.0 for s in scores],
     ]
     right.bar(acquisitions, means, yerr=errors, capsize=6, color=["C0", "C1", "C2"][: len(acquisitions)])
     right.set_ylim(0, 1)

@@ -321,10 +321,7 @@ class Studies:
         pid = participant.participant_id
         current = self._current(participant)
         if current.step_index != expected_step or current.kind != "design":
-            taken = next((a for a in self.store.answers(pid) if a.step_index == expected_step), None)
-            if taken is not None and _same_weights(taken.proxy, proxy):
-                return current  # a retry of an answer already taken
-            raise _stale(current, expected_step, "design")
+            return self._answered(participant, proxy, expected_step)
         assert current.design_id is not None and current.environment_id is not None
         config = self.config_of(participant)
         design_id, environment_id = current.design_id, current.environment_id
@@ -349,7 +346,7 @@ class Studies:
             pid, current.step_index, design_id, int(response.version), environment_id, dict(sent), received
         )
         if not self.store.advance(pid, expected_step, next_step, answer=answer, ended_at=received):
-            raise _stale(self._current(participant), expected_step, "design")
+            return self._answered(participant, proxy, expected_step)  # a concurrent request took the step
         return next_step
 
     async def rate(self, participant: Participant, ratings: Sequence[int], expected_step: int) -> StepRow:
@@ -366,10 +363,7 @@ class Studies:
                 raise ApiError(400, f"ratings are {RATING_MIN} to {RATING_MAX}, got {r}", f"body.ratings.{i}")
         current = self._current(participant)
         if current.step_index != expected_step or current.kind != "rate":
-            taken = next((r for r in self.store.ratings(pid) if r.step_index == expected_step), None)
-            if taken is not None and taken.ratings == list(ratings):
-                return current
-            raise _stale(current, expected_step, "rate")
+            return self._rated(participant, ratings, expected_step)
         assert current.design_id is not None and current.environment_id is not None
         next_step = StepRow(
             pid,
@@ -384,10 +378,26 @@ class Studies:
         )
         rating = RatingRow(pid, current.step_index, current.design_id, current.environment_id, list(ratings), received)
         if not self.store.advance(pid, expected_step, next_step, rating=rating, ended_at=received):
-            raise _stale(self._current(participant), expected_step, "rate")
+            return self._rated(participant, ratings, expected_step)
         return next_step
 
     # ---- internals ----
+
+    def _answered(self, participant: Participant, proxy: Mapping[str, float], expected_step: int) -> StepRow:
+        """The current step when step ``expected_step`` already took this very proxy (a retry); else 409."""
+        current = self._current(participant)
+        taken = next((a for a in self.store.answers(participant.participant_id) if a.step_index == expected_step), None)
+        if taken is not None and _same_weights(taken.proxy, proxy):
+            return current
+        raise _stale(current, expected_step, "design")
+
+    def _rated(self, participant: Participant, ratings: Sequence[int], expected_step: int) -> StepRow:
+        """The current step when step ``expected_step`` already took these very ratings (a retry); else 409."""
+        current = self._current(participant)
+        taken = next((r for r in self.store.ratings(participant.participant_id) if r.step_index == expected_step), None)
+        if taken is not None and taken.ratings == list(ratings):
+            return current
+        raise _stale(current, expected_step, "rate")
 
     def _current(self, participant: Participant) -> StepRow:
         current = self.store.current_step(participant.participant_id)

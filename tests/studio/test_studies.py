@@ -11,6 +11,7 @@ import json
 import math
 import socket
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,7 @@ import pytest
 
 from ard_pp_service.client import ArdClient
 from ard_pp_service.launcher import SMALL_SESSION, RunningServer, start_server
-from ard_pp_studio import export, report
+from ard_pp_studio import cli, report
 from ard_pp_studio.storage import StudioStore
 from ard_pp_studio.studies import block_order, is_carryover_balanced, latin_square, plan_steps
 from tests.studio.studio_stack import ApiError, Studio, start_studio
@@ -30,6 +31,7 @@ SESSION = {
     k: SMALL_SESSION[k] for k in ("num_particles", "num_normalisers", "num_candidates", "num_proposal_particles")
 }
 FEATURES = ("target", "dirt", "grass", "lava")
+DEPLOY = 8  # deploy environments per evaluation in the export
 
 
 # ---- Latin squares and the step plan (pure) ----------------------------------------------------
@@ -124,8 +126,10 @@ def refused(stack: Stack, method: str, path: str, body: Any = None, token: str |
 
 
 def proxy_for(position: int, step: int) -> dict[str, float]:
-    """A distinct, plausible proxy per participant and step (so the export's values are checkable)."""
-    return {"target": 1.0 + 0.1 * position, "dirt": 0.1, "grass": 0.3 + 0.05 * step, "lava": 2.0 + position}
+    """A distinct proxy per participant and step (so the export's values are checkable); participant 1
+    starts each block blind to lava (so the violations on deploy differ between rows)."""
+    lava = 0.01 if position == 1 and step in (0, 3) else 2.0 + position
+    return {"target": 1.0 + 0.1 * position, "dirt": 0.1, "grass": 0.3 + 0.05 * step, "lava": lava}
 
 
 def ratings_for(position: int, step: int) -> list[int]:
@@ -226,6 +230,15 @@ def test_a_study_through_the_api(stack, tmp_path):
     stack.kill_service()
     assert one.act()["kind"] == "design"  # step 2 answered: the end of block A, block B begins
 
+    # A double submission (two requests at once, same answer): one answer, the same next step for both.
+    step = one.me()["step"]
+    one.answers[step["index"]] = proxy_for(0, step["index"])
+    body = {"proxy": one.answers[step["index"]], "expected_step": step["index"]}
+    with ThreadPoolExecutor(2) as pool:
+        both = list(pool.map(lambda _: api(stack, "POST", "/api/me/answers", body, one.token), range(2)))
+    assert both[0] == both[1] and both[0]["index"] == step["index"] + 1
+    assert len(api(stack, "GET", f"/api/designs/{step['design_id']}", token=one.token)["answers"]) == 1
+
     # A crash between the service's acknowledgement and the studio's commit: the service took step 2's
     # answer (same request id as the studio's) but the studio never recorded it. The retry, even with
     # another proxy, takes the answer that counted, and the design has it once.
@@ -263,11 +276,19 @@ def test_a_study_through_the_api(stack, tmp_path):
     # The export: one row per answer, with the values given.
     out = tmp_path / "out"
     args = [created["id"], "--home", str(stack.home), "--service", stack.service.address, "--out", str(out),
-            "--num-deploy-tasks", "4"]  # fmt: skip
-    assert export.main(args) == 0
+            "--num-deploy-tasks", str(DEPLOY)]  # fmt: skip
+    assert cli.main(["export", *args]) == 0
     rows = list(csv.DictReader((out / "pilot.csv").open()))
     document = json.loads((out / "pilot.json").read_text())
     assert len(rows) == len(document["rows"]) == len(one.answers) + len(two.answers) == 8
+    for from_csv, from_json in zip(rows, document["rows"], strict=True):
+        assert from_csv["participant"] == from_json["participant"] and int(from_csv["step"]) == from_json["step"]
+        assert {f: float(from_csv[f"w_{f}"]) for f in FEATURES} == {f: from_json[f"w_{f}"] for f in FEATURES}
+        assert float(from_csv["violations_total"]) == from_json["violations_total"]
+    # Lava-blind proxies (participant 2's first answers) violate more on deploy than careful ones.
+    blind = [r["violations_total"] for r in document["rows"] if r["w_lava"] < 0.1]
+    careful = [r["violations_total"] for r in document["rows"] if r["w_lava"] > 1]
+    assert len(blind) == 2 and min(blind) > max(careful)
     for walker, person in zip((one, two), people):
         mine = [r for r in document["rows"] if r["participant"] == person["id"]]
         assert [r["step"] for r in mine] == sorted(walker.answers)
@@ -282,14 +303,31 @@ def test_a_study_through_the_api(stack, tmp_path):
                 assert [row["rating_1"], row["rating_2"]] == walker.ratings[row["step"] - 1]
                 assert row["rating_seconds"] > 0
 
-    # The report: the figure and its numbers.
+    # Every evaluation is cached in the store per (design, version, deploy size).
+    store = StudioStore(stack.home / "studio.sqlite")
+    try:
+        for row in document["rows"]:
+            cached = store.cached_evaluation(row["design_id"], row["version"], DEPLOY)
+            assert cached is not None and sum(cached["violations"].values()) == row["violations_total"]
+    finally:
+        store.close()
+
+    # The report (from the export's JSON, and exporting again from the cache): the figure and its numbers.
     assert report.main([*args, "--input", str(out / "pilot.json")]) == 0
+    from_input = json.loads((out / "pilot-summary.json").read_text())
+    (out / "pilot.png").unlink()
+    assert cli.main(["report", *args]) == 0
     assert (out / "pilot.png").read_bytes()[:4] == b"\x89PNG"
     summary = json.loads((out / "pilot-summary.json").read_text())
+    assert summary == from_input
+    for point in summary["violations"]:
+        values = [r["violations_total"] for r in document["rows"]
+                  if (r["acquisition"], r["round"]) == (point["acquisition"], point["round"])]  # fmt: skip
+        assert point["n"] == len(values) == 2 and point["mean"] == pytest.approx(sum(values) / 2, abs=1e-12)
+        assert point["low"] <= point["mean"] <= point["high"]
     assert {(v["acquisition"], v["round"]) for v in summary["violations"]} == {
         (a, r) for a in ACQUISITIONS for r in range(ROUNDS + 1)
     }
-    assert all(v["n"] == 2 for v in summary["violations"])
 
     def score(walker: Walker, person: dict[str, Any], acquisition: str) -> float:
         values = [(r - 1) / 6 for i, given in walker.ratings.items()
