@@ -12,6 +12,7 @@ import ipaddress
 import logging
 import os
 import secrets
+import signal
 import socket
 import subprocess
 import sys
@@ -140,12 +141,26 @@ async def serve(settings: StudioSettings, listener: socket.socket, url: str) -> 
     await task
 
 
+class Stopped(Exception):
+    """SIGTERM reached the studio: it stops, and its own service with it."""
+
+
+def _raise_stopped(signum: int, frame: object) -> None:
+    raise Stopped
+
+
 def run(options: StudioOptions) -> int:
-    """Run the studio (and its own service, stopped on the way out); the exit status."""
+    """Run the studio (and its own service, stopped on the way out); the exit status.
+
+    SIGINT and SIGTERM stop it gracefully (uvicorn finishes its requests, then re-raises the signal
+    it caught: SIGTERM then raises Stopped here rather than ending the process on the spot, so the
+    own service is stopped too).
+    """
     options.home.mkdir(parents=True, exist_ok=True)
     listener = bind(options.host, options.port)
     port = listener.getsockname()[1]
     own: OwnService | None = None
+    previous = signal.signal(signal.SIGTERM, _raise_stopped)
     try:
         token: str | None
         if options.service is None:
@@ -161,12 +176,15 @@ def run(options: StudioOptions) -> int:
             service_token=token,
         )
         asyncio.run(serve(settings, listener, url_of(options.host, port)))
+    except (Stopped, KeyboardInterrupt):
+        logger.info("the studio stops")
     except RuntimeError as error:
         logger.error("%s", error)
         if own is not None:
             logger.error("the service's last lines:\n%s", own.log_tail())
         return 1
     finally:
+        signal.signal(signal.SIGTERM, previous)
         listener.close()
         if own is not None:
             own.stop()

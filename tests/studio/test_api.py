@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import re
+import socket
 import subprocess
 import sys
 import threading
@@ -369,3 +371,26 @@ def test_a_design_survives_a_studio_restart(service: RunningServer, tmp_path: Pa
     finally:
         second.stop()
     assert after == before and after["proposal"] == proposal and len(after["rounds"]) == 1
+
+
+def test_without_a_service_the_studio_runs_its_own_and_stops_it(tmp_path: Path) -> None:
+    first = start_studio(str(tmp_path), "--admin-token", "own-token")
+    try:
+        assert first.api("GET", "/api/health") == {"studio": "serving", "service": "serving"}
+        did = first.api("POST", "/api/designs", SMALL_DESIGN)["id"]
+        match = re.search(r"the service listens on 127\.0\.0\.1:(\d+)", first.log())
+        assert match, first.log()
+        service_port = int(match.group(1))
+    finally:
+        first.process.terminate()  # the studio alone: it must stop its service itself
+        first.process.wait(timeout=60)
+        first.stop()
+    assert first.process.returncode == 0, first.log()
+    with pytest.raises(OSError):
+        socket.create_connection(("127.0.0.1", service_port), timeout=5).close()
+    assert (tmp_path / "ard.sqlite").exists() and (tmp_path / "studio.sqlite").exists()
+    second = start_studio(str(tmp_path), "--admin-token", "own-token")
+    try:  # the sessions of its own service are kept in HOME/ard.sqlite
+        assert second.api("GET", f"/api/designs/{did}")["world"] == "lavaland"
+    finally:
+        second.stop()
