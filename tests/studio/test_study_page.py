@@ -1,0 +1,105 @@
+"""A study through the page: two participants in two browser contexts at once (two acquisitions,
+one round each), who move sliders, submit and rate; then `ard studio export` has every answer the
+pages sent, with the ratings given before it, and nothing else."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from ard_pp_service.launcher import RunningServer
+
+from .browser_fixtures import NewContext
+from .conftest import SMALL_DESIGN
+from .studio_stack import Studio
+from .study_driver import PageParticipant, run_participants
+
+STUDY_SESSION = {k: v for k, v in SMALL_DESIGN.items() if k != "world"}
+
+
+def create_study(studio: Studio, name: str, participants: int, acquisitions: list[str], rounds: int) -> dict[str, Any]:
+    study: dict[str, Any] = studio.api(
+        "POST",
+        "/api/studies",
+        {
+            "name": name,
+            "world": "lavaland",
+            "acquisitions": acquisitions,
+            "rounds": rounds,
+            "participants": participants,
+            "session": STUDY_SESSION,
+        },
+    )
+    return study
+
+
+def export(home: str, study: str, out: Path, *service: str) -> dict[str, Any]:
+    """`ard studio export STUDY` (through the CLI, as a person runs it); the export's JSON."""
+    args = [sys.executable, "-m", "ard_pp.cli", "studio", "export", study, "--home", home, "--out", str(out)]
+    args += [*service, "--num-deploy-tasks", "3"]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout + done.stderr
+    files = sorted(out.glob("*.json"))
+    assert len(files) == 1 and files[0].with_suffix(".csv").exists(), [p.name for p in out.iterdir()]
+    document: dict[str, Any] = json.loads(files[0].read_text())
+    return document
+
+
+def check_export(document: dict[str, Any], study: dict[str, Any], people: list[PageParticipant]) -> None:
+    """Every answer a page sent is one row of the export, with its proxy, and the ratings the page
+    sent at the rate step before it (none in round 0); no other rows."""
+    rows = document["rows"]
+    blocks, rounds = len(study["acquisitions"]), study["rounds"]
+    assert len(rows) == len(people) * blocks * (rounds + 1)
+    ids = {p["position"]: p["id"] for p in study["participants"]}
+    orders = {p["position"]: p["order"] for p in study["participants"]}
+    for person in people:
+        mine = sorted((r for r in rows if r["participant"] == ids[person.position]), key=lambda r: r["step"])
+        answers = [body for kind, body in person.sent if kind == "answers"]
+        ratings = [body for kind, body in person.sent if kind == "ratings"]
+        assert [r["step"] for r in mine] == [body["expected_step"] for body in answers]
+        for row, body in zip(mine, answers):
+            for feature, weight in body["proxy"].items():
+                assert math.isclose(row[f"w_{feature}"], weight, rel_tol=1e-9), (feature, row, body)
+            assert row["acquisition"] == orders[person.position][row["block"] - 1]
+            rated = [b["ratings"] for b in ratings if b["expected_step"] == row["step"] - 1]
+            names = sorted(k for k in row if k.startswith("rating_") and k != "rating_seconds")
+            if row["round"] == 0:
+                assert rated == [] and all(row[n] is None for n in names)
+            else:
+                assert [[row[n] for n in names]] == rated
+            assert row["violations_total"] is not None and row["design_seconds"] > 0
+        # What the page sent is what the studio kept: every submitted step is in the export.
+        assert [s.index for s in person.submitted if s.kind == "design"] == [r["step"] for r in mine]
+
+
+def test_two_participants_at_once_rate_and_every_answer_is_exported(
+    studio: Studio, service: RunningServer, new_context: NewContext, tmp_path: Path
+) -> None:
+    study = create_study(studio, "page-two", participants=2, acquisitions=["max_info", "random"], rounds=1)
+    people = [PageParticipant(studio, p["token"], new_context(), p["position"]) for p in study["participants"]]
+    run_participants(people)
+    for person in people:
+        assert person.failures == [], person.failures
+        assert person.step() is not None and person.done()
+        assert person.page.locator("#main #done").is_visible()
+    progress = studio.api("GET", f"/api/studies/{study['id']}")
+    assert all(p["progress"]["done"] for p in progress["participants"])
+    document = export(studio.home, study["id"], tmp_path, "--service", service.address)
+    check_export(document, study, people)
+
+
+@pytest.mark.parametrize("token", ["", "not-a-token"])
+def test_a_participant_page_without_a_valid_token_shows_why(
+    studio: Studio, new_context: NewContext, token: str
+) -> None:
+    page = new_context().new_page()
+    page.goto(f"{studio.base_url}/#token={token}" if token else studio.base_url + "/")
+    page.wait_for_function("document.getElementById('message').textContent.length > 0", timeout=30_000)
+    assert "token" in (page.text_content("#message[role=alert]") or "").lower()
