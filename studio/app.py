@@ -25,7 +25,7 @@ from starlette.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from ard_pp_studio import routes
-from ard_pp_studio.auth import check_csrf
+from ard_pp_studio.auth import SAFE_METHODS, check_csrf
 from ard_pp_studio.context import StudioContext, StudioSettings
 from ard_pp_studio.errors import ApiError, error_body
 from ard_pp_studio.rpc import ServiceClient
@@ -34,6 +34,8 @@ from ard_pp_studio.storage import StudioStore
 logger = logging.getLogger(__name__)
 
 STATIC = Path(__file__).parent / "static"
+# The largest request body taken (a design's JSON is a few kilobytes).
+MAX_BODY_BYTES = 1024 * 1024
 # Only the studio's own files: no inline scripts or styles, no framing, no plugins. Images may be
 # data: URLs (Render's PNG fallback arrives as one).
 CONTENT_SECURITY_POLICY = (
@@ -78,9 +80,23 @@ class FrontEnd(StaticFiles):
         return response
 
 
+def check_size(request: Request) -> ApiError | None:
+    """Why a request body is refused, or None: a state-changing request must declare its length
+    (Content-Length; browsers' fetch and HTTP clients do), at most MAX_BODY_BYTES."""
+    if request.method in SAFE_METHODS:
+        return None
+    length = request.headers.get("content-length")
+    if length is None or not length.isdigit():
+        return ApiError(411, "a request body needs a Content-Length (chunked bodies are not taken)")
+    if int(length) > MAX_BODY_BYTES:
+        return ApiError(413, f"request body of {int(length)} bytes; at most {MAX_BODY_BYTES}")
+    return None
+
+
 class Guard:
-    """ASGI middleware: refuses cross-site state changes (auth.check_csrf) and adds the security
-    headers (and `no-store` on the API's answers) to every response, streamed ones included."""
+    """ASGI middleware: refuses cross-site state changes (auth.check_csrf) and bodies without a length
+    or too large (check_size), and adds the security headers (and `no-store` on the API's answers)
+    to every response, streamed ones included."""
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
@@ -89,7 +105,8 @@ class Guard:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        refusal = check_csrf(Request(scope))
+        request = Request(scope)
+        refusal = check_csrf(request) or check_size(request)
         api = str(scope.get("path", "")).startswith("/api/")
 
         async def send_with_headers(message: MutableMapping[str, Any]) -> None:

@@ -3,7 +3,8 @@ environments, take an answer, propose the next environment with its reason.
 
 The routes (HTTP) and the study routes call these; they talk to the service (rpc) and record what
 the service does not keep (the posterior summary shown each round, the proposals with their reasons)
-in the studio's store.
+in the studio's store. The store's writes wait for the disk (synchronous=FULL), so they run on a
+thread: the event loop, and every other design's plans, never wait for an fsync.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ def session_config(body: schemas.CreateDesign) -> pb.SessionConfig:
 async def create(studio: StudioContext, body: schemas.CreateDesign, owner: str) -> schemas.Design:
     """A new session, recorded as `owner`'s design."""
     session = await studio.service.create_session(session_config(body))
-    studio.store.add_design(session.session_id, owner)
+    await asyncio.to_thread(studio.store.add_design, session.session_id, owner)
     logger.info("design %s created (%s, %s) for %s", session.session_id, body.world, body.mode, owner)
     return await state(studio, session.session_id, owner, session)
 
@@ -134,7 +135,9 @@ async def answer(
     reply = await studio.service.update_belief(
         design_id, body.proxy, [body.environment_id], body.add_feature, body.expected_version
     )
-    studio.store.record_round(design_id, reply.version, views.summary(reply.summary).model_dump())
+    await asyncio.to_thread(
+        studio.store.record_round, design_id, reply.version, views.summary(reply.summary).model_dump()
+    )
     return await state(studio, design_id, owner)
 
 
@@ -169,7 +172,7 @@ async def propose(
         raise ApiError(503, "the service's proposal stream ended without a proposal")
     best = result.proposals[0]
     proposal = views.proposal(result, await reason(studio, design_id, best.environment_id))
-    studio.store.record_proposal(design_id, proposal.model_dump())
+    await asyncio.to_thread(studio.store.record_proposal, design_id, proposal.model_dump())
     logger.info("design %s: proposed %s (%s)", design_id, best.environment_id, proposal.acquisition)
     yield "proposal", proposal.model_dump()
 

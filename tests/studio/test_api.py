@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import http.client
 import json
 import re
 import socket
@@ -394,3 +395,18 @@ def test_without_a_service_the_studio_runs_its_own_and_stops_it(tmp_path: Path) 
         assert second.api("GET", f"/api/designs/{did}")["world"] == "lavaland"
     finally:
         second.stop()
+
+
+def test_request_bodies_need_a_length_within_the_limit(studio: Studio) -> None:
+    headers = {"Authorization": f"Bearer {studio.admin_token}", "Content-Type": "application/json"}
+    big = json.dumps({"world": "lavaland", "features": ["x" * 60] * 20_000}).encode()  # 1.3 MB
+    status, _, answer = raw(studio, "POST", "/api/designs", big, headers)
+    assert status == 413 and "at most" in json.loads(answer)["error"]["message"]
+    host, port = studio.base_url.removeprefix("http://").split(":")
+    connection = http.client.HTTPConnection(host, int(port), timeout=30)
+    try:
+        connection.request("POST", "/api/designs", body=iter([b'{"world": ', b'"lavaland"}']), headers=headers)
+        response = connection.getresponse()  # http.client sends an iterable body chunked, without a length
+        assert response.status == 411 and "Content-Length" in json.loads(response.read())["error"]["message"]
+    finally:
+        connection.close()
