@@ -1,11 +1,13 @@
 """A study through the page: two participants in two browser contexts at once (two acquisitions,
 one round each), who move sliders, submit and rate; then `ard studio export` has every answer the
-pages sent, with the ratings given before it, and nothing else."""
+pages sent, with the ratings given before it, and nothing else. And a participant who goes on in
+the same browser after the studio and its service are SIGKILLed mid-answer and between steps."""
 
 from __future__ import annotations
 
 import json
 import math
+import secrets
 import subprocess
 import sys
 from pathlib import Path
@@ -17,7 +19,7 @@ from ard_pp_service.launcher import RunningServer
 
 from .browser_fixtures import NewContext
 from .conftest import SMALL_DESIGN
-from .studio_stack import Studio
+from .studio_stack import Studio, start_studio
 from .study_driver import PageParticipant, run_participants
 
 STUDY_SESSION = {k: v for k, v in SMALL_DESIGN.items() if k != "world"}
@@ -103,3 +105,58 @@ def test_a_participant_page_without_a_valid_token_shows_why(
     page.goto(f"{studio.base_url}/#token={token}" if token else studio.base_url + "/")
     page.wait_for_function("document.getElementById('message').textContent.length > 0", timeout=30_000)
     assert "token" in (page.text_content("#message[role=alert]") or "").lower()
+
+
+def restart(studio: Studio, admin_token: str) -> Studio:
+    """SIGKILL the studio and its own service (nothing flushed or closed), then start both again on
+    the same home and port (the page's address)."""
+    port = int(studio.base_url.rsplit(":", 1)[1])
+    studio.kill()
+    return start_studio(studio.home, "--admin-token", admin_token, port=port)
+
+
+def test_a_participant_continues_in_the_browser_after_the_studio_and_its_service_are_killed(
+    new_context: NewContext, tmp_path: Path
+) -> None:
+    admin_token = secrets.token_urlsafe(16)
+    studio = start_studio(str(tmp_path / "home"), "--admin-token", admin_token)
+    try:
+        study = create_study(studio, "restart", participants=1, acquisitions=["max_info"], rounds=1)
+        person = PageParticipant(studio, study["participants"][0]["token"], new_context(), 0)
+        person.open()
+        # Killed while the first answer is on its way (the answer, then the proposal): the page
+        # says the studio cannot be reached; the same page submits again once it is back.
+        first = person.act()
+        person.page.wait_for_selector("body[data-busy]", state="attached", timeout=10_000)
+        studio = person.studio = restart(studio, admin_token)
+        person.page.wait_for_function("document.getElementById('message').textContent.length > 0", timeout=30_000)
+        step = person.step()
+        assert step is not None and step["index"] in (first.index, first.index + 1)
+        if step["index"] == first.index:
+            person.acting_on = None
+            person.page.click("button#submit")
+            person.acting_on = first.index
+        person.settle()
+        # Killed between steps: a reload of the page shows the step the participant was at.
+        at = person.step()
+        assert at is not None and at["kind"] == "rate"
+        studio = person.studio = restart(studio, admin_token)
+        person.page.reload()
+        person.wait_shown(at)
+        assert person.step() == at
+        while not person.done():
+            person.act()
+            person.settle()
+        lost = [f for f in person.failures if "/api/me/answers" not in f]
+        assert lost == [], person.failures
+    finally:
+        studio.stop()
+    document = export(studio.home, study["id"], tmp_path / "export")
+    rows = document["rows"]
+    assert [r["step"] for r in rows] == [0, 2] and [r["round"] for r in rows] == [0, 1]
+    sent = [body for kind, body in person.sent if kind == "answers"]
+    for row in rows:
+        body = next(b for b in sent if b["expected_step"] == row["step"])
+        assert all(math.isclose(row[f"w_{f}"], w, rel_tol=1e-9) for f, w in body["proxy"].items())
+    ratings = [body["ratings"] for kind, body in person.sent if kind == "ratings"]
+    assert [rows[1][n] for n in ("rating_1", "rating_2")] == ratings[-1]
