@@ -145,21 +145,22 @@ export async function stream(path, body, onEvent) {
   }
 }
 
+/** Read a stream of events to its end (an `error` event rejects). */
 async function readEvents(reader, status, onEvent) {
-    let text = "";
-    for (;;) {
-      const { value, done } = await reader.read();
-      if (value) text += value;
-      const blocks = text.split(/\r?\n\r?\n/);
-      text = done ? "" : blocks.pop();
-      for (const { event, data } of parseEvents(blocks)) {
-        const payload = JSON.parse(data);
-        if (event === "error") {
-          const error = payload.error || payload;
-          throw new ApiError(status, String(error.message ?? "the proposal failed"), error.field ?? null);
-        }
-        onEvent(event, payload);
+  let text = "";
+  for (;;) {
+    const { value, done } = await reader.read();
+    if (value) text += value;
+    const blocks = text.split(/\r?\n\r?\n/);
+    text = done ? "" : blocks.pop();
+    for (const { event, data } of parseEvents(blocks)) {
+      const payload = JSON.parse(data);
+      if (event === "error") {
+        const error = payload.error || payload;
+        throw new ApiError(status, String(error.message ?? "the proposal failed"), error.field ?? null);
       }
-      if (done) break;
+      onEvent(event, payload);
     }
+    if (done) break;
+  }
 }

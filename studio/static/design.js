@@ -69,6 +69,8 @@ export class DesignView {
     this.weightsBox = el("div", { id: "weights" });
     this.controls = new WeightControls(this.weightsBox, (requestedAt) => this._weightsChanged(requestedAt));
     this.addFeature = el("select", { id: "add-feature" });
+    // An added feature gets its control at once: its weight goes with the answer that adds it.
+    this.addFeature.addEventListener("change", () => this._pendingFeature());
     this.addFeatureRow = el(
       "div",
       { class: "field", hidden: true },
@@ -153,6 +155,7 @@ export class DesignView {
     }
     this.controls.disabled = Boolean(this.options.readOnly);
     this._buildAddFeature();
+    this._pendingFeature();
     renderProposal(this.proposalBox, this.proposal, this.blinded);
     renderHistory(this.history, design.answers, this.revisit ? this.revisit.index : null, (answer, i) =>
       this._revisit(answer, i),
@@ -187,6 +190,28 @@ export class DesignView {
     );
     if (extra.includes(keep)) this.addFeature.value = keep;
     this.addFeatureRow.hidden = this.blinded || Boolean(this.options.readOnly) || !extra.length;
+  }
+
+  /** Show a control for the feature chosen to add (or take it away when none is). */
+  _pendingFeature() {
+    const adding = this.addFeature.value;
+    const features = adding ? [...this.design.features, adding] : this.design.features;
+    const shown = [...this.controls.rows.keys()];
+    if (shown.join("\n") === features.join("\n")) return;
+    const weights = this.controls.weights;
+    this.controls.build(features, this.design.prior_low, this.design.prior_high, weights);
+    this.controls.disabled = Boolean(this.options.readOnly);
+    if (adding) {
+      const row = this.controls.rows.get(adding).slider.closest(".weight");
+      row.classList.add("pending");
+      row.append(el("span", { class: "pending-note", text: `${adding} joins with your next answer` }));
+    }
+  }
+
+  /** The weights planned: the design's active features only (an added one counts from the answer on). */
+  _planWeights() {
+    const all = this.controls.weights;
+    return Object.fromEntries(this.design.features.map((f) => [f, all[f]]));
   }
 
   /** The environments drawn: the shown one, and in joint mode every environment so far. */
@@ -267,7 +292,7 @@ export class DesignView {
   async _plan(requestedAt) {
     const sequence = ++this.planSequence;
     const ids = this._drawnIds();
-    const weights = this.controls.weights;
+    const weights = this._planWeights();
     let answer;
     try {
       answer = await request("POST", `/api/designs/${encodeURIComponent(this.designId)}/plan`, {
@@ -421,10 +446,7 @@ export class DesignView {
         }
         throw error;
       }
-      if (body.add_feature) {
-        // The new feature starts at the prior box's centre; the others keep their weights.
-        sessionStorage.removeItem(weightsKey(this.designId));
-      }
+      sessionStorage.setItem(weightsKey(this.designId), JSON.stringify(weights));
       this.design = design;
       renderHistory(this.history, design.answers, null, (a, i) => this._revisit(a, i));
       this.posterior.show(design.rounds, design.features, [design.prior_low, design.prior_high]).catch(showError);

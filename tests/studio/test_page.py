@@ -78,6 +78,13 @@ def assert_draws_the_plan(page: Page, studio: Studio, design_id: str, environmen
     )
 
 
+def wait_for(page: Page, selector: str, timeout_ms: float = PROPOSAL_MS) -> None:
+    """Wait for `selector`, failing at once with the page's alert should one come first."""
+    page.wait_for_selector(f"{selector}, #message:not(:empty)", state="attached", timeout=timeout_ms)
+    assert alert_text(page) == ""
+    page.wait_for_selector(selector, state="attached", timeout=timeout_ms)
+
+
 def focus_by_tab(page: Page, selector: str, limit: int = 60) -> None:
     """Press Tab until the element `selector` has the focus."""
     for _ in range(limit):
@@ -166,16 +173,26 @@ def test_by_keyboard_alone_a_round_then_reload_and_history(studio: Studio, new_c
     page.keyboard.press("ArrowRight")
     page.keyboard.press("ArrowRight")
     wait_next_redraw(page, before)
+    # The focused control is visibly marked.
+    assert page.eval_on_selector(slider("target"), "e => getComputedStyle(e).outlineStyle") != "none"
+    # Feature augmentation: the world's extra feature joins with this answer, with a control of its
+    # own at once (at the prior box's centre, weight 1) whose weight the answer carries.
+    weights = page_weights(page)
+    focus_by_tab(page, "select#add-feature")
+    page.keyboard.press("ArrowDown")
+    assert page.input_value("select#add-feature") == "near_lava"
     proxy = page_weights(page)
+    assert proxy == {**weights, "near_lava": 1.0}
     focus_by_tab(page, "button#submit")
     page.keyboard.press("Enter")
-    page.wait_for_selector("#proposal-score", timeout=PROPOSAL_MS)
+    wait_for(page, "#proposal-score")
     wait_idle(page, PROPOSAL_MS)
-    assert alert_text(page) == ""
 
     state = studio.api("GET", f"/api/designs/{did}")
     proposal = state["proposal"]
-    assert state["answers"][0]["proxy"] == proxy and proposal is not None
+    assert state["answers"][0]["proxy"] == proxy and state["answers"][0]["add_feature"] == "near_lava"
+    assert proposal is not None and state["features"] == [*design["features"], "near_lava"]
+    assert page_weights(page) == proxy and page.locator(".weight.pending").count() == 0
     score = page.text_content("#proposal-score") or ""
     assert "expected information gain" in score and "±" in score
     assert page.text_content("#proposal-targets") == ", ".join(proposal["targets"])
@@ -261,6 +278,12 @@ def test_the_highway_draws_with_moving_cars(studio: Studio, new_context: NewCont
     start = cars.first.get_attribute("transform")
     page.fill("input[type=range]#time", page.get_attribute("input[type=range]#time", "max") or "0")
     assert cars.first.get_attribute("transform") != start
+    # Play runs the time steps to the end, then stops.
+    page.fill("input[type=range]#time", "0")
+    page.click("button#play")
+    assert page.get_attribute("button#play", "aria-pressed") == "true"
+    page.wait_for_selector('button#play[aria-pressed="false"]', timeout=30_000)
+    assert page.input_value("input[type=range]#time") == page.get_attribute("input[type=range]#time", "max")
     move_slider_by_keyboard(page, "speed", "End")
     assert_draws_the_plan(page, studio, did, "env-0")
 
@@ -313,7 +336,7 @@ def test_the_admin_starts_designs_and_studies_and_a_participant_designs_and_rate
     assert person.locator("#acquisition").count() == 0
 
     person.click("button#submit")
-    person.wait_for_selector('body[data-step="rate"]', timeout=PROPOSAL_MS)
+    wait_for(person, 'body[data-step="rate"]')
     wait_drawn(person, PROPOSAL_MS)
     wait_idle(person)
     legends = person.locator("fieldset.rating legend").all_text_contents()
@@ -329,11 +352,11 @@ def test_the_admin_starts_designs_and_studies_and_a_participant_designs_and_rate
     person.keyboard.press("ArrowRight")
     assert person.is_checked('input[type=radio][name="rating-1"][value="3"]')
     person.click("button#submit-rating")
-    person.wait_for_selector('body[data-step="design"]', timeout=PROPOSAL_MS)
+    wait_for(person, 'body[data-step="design"]')
     wait_drawn(person, PROPOSAL_MS)
     wait_idle(person)
     person.click("button#submit")
-    person.wait_for_selector('body[data-step="done"]', timeout=PROPOSAL_MS)
+    wait_for(person, 'body[data-step="done"]')
     assert alert_text(person) == ""
 
     # The admin sees the participant's progress.
