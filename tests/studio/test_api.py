@@ -410,3 +410,24 @@ def test_request_bodies_need_a_length_within_the_limit(studio: Studio) -> None:
         assert response.status == 411 and "Content-Length" in json.loads(response.read())["error"]["message"]
     finally:
         connection.close()
+
+
+def test_leaving_a_proposal_cancels_it(studio: Studio) -> None:
+    design = create(studio, num_candidates=256)
+    did = design["id"]
+    studio.api("POST", f"/api/designs/{did}/answers", {"environment_id": "env-0", "proxy": BOLD})
+    host, port = studio.base_url.removeprefix("http://").split(":")
+    connection = http.client.HTTPConnection(host, int(port), timeout=120)
+    headers = {"Authorization": f"Bearer {studio.admin_token}", "Content-Type": "application/json"}
+    connection.request("POST", f"/api/designs/{did}/proposals", body=b'{"acquisition": "max_info"}', headers=headers)
+    response = connection.getresponse()
+    assert response.status == 200 and response.headers["content-type"].startswith("text/event-stream")
+    while not response.readline().startswith(b"event: progress"):
+        pass
+    connection.close()  # the page went away after the first progress event
+    # An answer waits for the session's lock, which the proposal holds until it ends: cancelled, it
+    # ends without registering its environment or being recorded.
+    state = studio.api("POST", f"/api/designs/{did}/answers", {"environment_id": "env-0", "proxy": CAREFUL})
+    assert state["version"] == 2
+    assert [e["id"] for e in state["environments"]] == [e["id"] for e in design["environments"]]
+    assert state["proposal"] is None
