@@ -8,7 +8,6 @@ the store are opened in the lifespan, inside the server's event loop.
 
 from __future__ import annotations
 
-import importlib
 import logging
 import os
 from collections.abc import AsyncIterator, MutableMapping, Sequence
@@ -24,7 +23,7 @@ from starlette.responses import Response
 from starlette.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from ard_pp_studio import routes
+from ard_pp_studio import routes, study_routes
 from ard_pp_studio.auth import SAFE_METHODS, check_csrf
 from ard_pp_studio.context import StudioContext, StudioSettings
 from ard_pp_studio.errors import ApiError, error_body
@@ -156,18 +155,6 @@ async def http_error(request: Request, error: Exception) -> Response:
     )
 
 
-def study_router() -> Any:
-    """The study routes' router (H6's study_routes), or None while that module does not exist."""
-    try:
-        module = importlib.import_module("ard_pp_studio.study_routes")
-    except ModuleNotFoundError as error:
-        if error.name != "ard_pp_studio.study_routes":
-            raise  # the module exists but imports something missing: a real error
-        logger.warning("ard_pp_studio.study_routes is not there: the study API is off")
-        return None
-    return module.router
-
-
 def create_app(settings: StudioSettings) -> FastAPI:
     """The studio as an ASGI application over `settings` (serve it with uvicorn)."""
 
@@ -187,9 +174,7 @@ def create_app(settings: StudioSettings) -> FastAPI:
     app.add_exception_handler(RequestValidationError, invalid_request)
     app.add_exception_handler(StarletteHTTPException, http_error)
     app.include_router(routes.router)
-    studies = study_router()
-    if studies is not None:
-        app.include_router(studies)
+    app.include_router(study_routes.router)
 
     @app.api_route("/api/{path:path}", methods=["GET", "POST", "PUT", "DELETE", "PATCH"], include_in_schema=False)
     async def unknown_api(path: str) -> Response:

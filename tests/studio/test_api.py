@@ -62,7 +62,8 @@ def events(studio: Studio, design_id: str, body: dict[str, Any]) -> list[tuple[s
 def test_importing_the_studio_imports_no_jax() -> None:
     code = (
         "import sys\n"
-        "import ard_pp_studio.app, ard_pp_studio.cli, ard_pp_studio.launcher, ard_pp_studio.routes\n"
+        "import ard_pp_studio.app, ard_pp_studio.cli, ard_pp_studio.launcher\n"
+        "import ard_pp_studio.export, ard_pp_studio.report\n"
         "import ard_pp.cli\n"
         "science = sorted(m for m in sys.modules if m == 'jax' or m.startswith(('jax.', 'ard_pp.')))\n"
         "assert science == ['ard_pp.cli'], science\n"
