@@ -28,6 +28,7 @@ const SIZES = [
   ["num_normalisers", "Normalisers"],
   ["num_candidates", "Candidates per proposal"],
   ["num_proposal_particles", "Particles per proposal"],
+  ["rejuvenation_steps", "Rejuvenation steps"],
   ["seed", "Seed"],
 ];
 
@@ -35,7 +36,7 @@ function sizeFields(prefix) {
   const inputs = SIZES.map(([name, text]) => [
     name,
     text,
-    el("input", { type: "number", id: `${prefix}-${name.replace(/_/g, "-")}`, min: name === "seed" ? 0 : 1, step: 1, "data-size": name }),
+    el("input", { type: "number", id: `${prefix}-${name.replace(/_/g, "-")}`, min: name === "seed" || name === "rejuvenation_steps" ? 0 : 1, step: 1, "data-size": name }),
   ]);
   const box = el(
     "fieldset",

@@ -26,7 +26,8 @@ function weightsKey(designId) {
 /** The design view.
  * options: {role: "admin" | "participant", title?: string (participants: "Block A, round 1"),
  *   submit?: async (weights) => void (participants: the study's answer), readOnly?: bool (rating:
- *   the controls show the proxy but do not change), environmentId?: string (the step's)}. */
+ *   the controls show the proxy but do not change), environmentId?: string (the step's),
+ *   aside?: Element (shown beside the scene, under the controls: a participant's rating form)}. */
 export class DesignView {
   constructor(root, designId, options = {}) {
     this.root = root;
@@ -128,6 +129,7 @@ export class DesignView {
           this.addFeatureRow,
           this.acquisitionRow,
           el("div", { class: "actions" }, this.submit, this.progress),
+          this.options.aside || null,
           this.proposalBox,
         ),
       ),
@@ -156,6 +158,7 @@ export class DesignView {
     this.controls.disabled = Boolean(this.options.readOnly);
     this._buildAddFeature();
     this._pendingFeature();
+    this.proposalBox.hidden = Boolean(this.options.readOnly) && !this.proposal;
     renderProposal(this.proposalBox, this.proposal, this.blinded);
     renderHistory(this.history, design.answers, this.revisit ? this.revisit.index : null, (answer, i) =>
       this._revisit(answer, i),

@@ -48,9 +48,12 @@ export class ParticipantView {
     if (step.kind === "rate") {
       ratingForm = this._ratingForm(step);
       parts.unshift(
-        el("p", { class: "instructions", text: "This is a new environment. Look at what your reward makes the robot do here, then rate it." }),
+        el("h1", { text: this.study.name }),
+        el("p", {
+          class: "instructions",
+          text: "This is a new environment. Look at what your reward makes the robot do here (play it), then rate it.",
+        }),
       );
-      parts.push(ratingForm);
     } else {
       const first = step.index === 0;
       parts.unshift(
@@ -71,6 +74,7 @@ export class ParticipantView {
       title,
       environmentId: step.environment_id,
       readOnly: step.kind === "rate",
+      aside: ratingForm,
       submit: async (weights) => {
         const next = await request("POST", "/api/me/answers", { proxy: weights, expected_step: step.index });
         await this._step(next);

@@ -317,7 +317,7 @@ def test_the_admin_starts_designs_and_studies_and_a_participant_designs_and_rate
     admin.fill("#study-rounds", "1")
     admin.fill("#study-participants", "1")
     admin.fill("#study-statements", "\n".join(statements))
-    for size in ("num_particles", "num_normalisers", "num_candidates", "num_proposal_particles"):
+    for size in ("num_particles", "num_normalisers", "num_candidates", "num_proposal_particles", "rejuvenation_steps"):
         admin.fill(f'#new-study input[data-size="{size}"]', str(SMALL_DESIGN[size]))
     admin.click("#create-study")
     link = admin.wait_for_selector("a.participant-link").get_attribute("href") or ""
