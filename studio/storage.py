@@ -1,9 +1,10 @@
 """The studio's store: designs, posterior summaries shown, proposals, studies, participants, steps.
 
-One SQLite file in WAL mode. One connection shared by every thread behind a lock (SQLite's own
-locking is per connection; the studio's writes are small and few, so a lock costs nothing worth a
-pool). Every write is its own committed transaction with ``synchronous=FULL``, so once a method
-returns, the row is on disk: a SIGKILL of the studio afterwards loses nothing that was answered.
+One SQLite file in WAL mode, with two connections shared by every thread: one writes (behind a
+lock; the studio's writes are small and few), one reads (behind its own lock; WAL readers never wait
+for the writer). Every write is its own committed transaction with ``synchronous=FULL``, so once a
+method returns, the row is on disk: a SIGKILL of the studio afterwards loses nothing that was
+answered. Writes wait for the disk: async callers run them on a thread (asyncio.to_thread).
 
 Tokens are stored as their sha256 hex digest only; a lookup hashes the token presented, finds the
 row by digest and compares the digests again in constant time.
@@ -191,7 +192,11 @@ class StudioStore:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        # One connection writes (behind _lock, which a write holds through its fsync); another reads
+        # (behind _read_lock): in WAL mode readers never wait for the writer, so a read on the event
+        # loop is never held up by another request's commit on a thread.
         self._lock = threading.RLock()
+        self._read_lock = threading.Lock()
         # isolation_level=None: transactions are explicit (BEGIN IMMEDIATE in _write).
         self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=30.0)
         self._db.row_factory = sqlite3.Row
@@ -200,10 +205,13 @@ class StudioStore:
         self._db.execute("PRAGMA synchronous=FULL")
         self._db.execute("PRAGMA foreign_keys=ON")
         self._migrate()
+        self._reader = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=30.0)
+        self._reader.row_factory = sqlite3.Row
 
     def close(self) -> None:
         """Close the connection (the store is unusable afterwards)."""
-        with self._lock:
+        with self._lock, self._read_lock:
+            self._reader.close()
             self._db.close()
 
     @property
@@ -239,8 +247,8 @@ class StudioStore:
             self._db.execute("COMMIT")
 
     def _read(self, sql: str, args: Sequence[Any] = ()) -> list[sqlite3.Row]:
-        with self._lock:
-            return list(self._db.execute(sql, args).fetchall())
+        with self._read_lock:
+            return list(self._reader.execute(sql, args).fetchall())
 
     # Designs -------------------------------------------------------------------------------------
 

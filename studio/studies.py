@@ -16,7 +16,7 @@ acknowledgement and the store's commit takes the answer that counted instead of 
 
 from __future__ import annotations
 
-import hmac
+import asyncio
 import logging
 import math
 import time
@@ -308,7 +308,7 @@ class Studies:
             return current
         design_id = await self._block_design(participant, 1)
         first = StepRow(participant.participant_id, 0, "design", 1, 0, design_id, "env-0", time.time(), None)
-        return self.store.begin_first_step(first)
+        return await asyncio.to_thread(self.store.begin_first_step, first)
 
     async def answer(self, participant: Participant, proxy: Mapping[str, float], expected_step: int) -> StepRow:
         """Take the proxy of design step ``expected_step``; returns the next step.
@@ -340,12 +340,13 @@ class Studies:
         response = await self.service.update_belief(
             design_id, sent, [environment_id], expected_version=before, request_id=request_id
         )
-        self.store.record_round(design_id, response.version, views.summary(response.summary).model_dump())
+        summary = views.summary(response.summary).model_dump()
+        await asyncio.to_thread(self.store.record_round, design_id, response.version, summary)
         next_step = await self._after_design(participant, config, current)
         answer = AnswerRow(
             pid, current.step_index, design_id, int(response.version), environment_id, dict(sent), received
         )
-        if not self.store.advance(pid, expected_step, next_step, answer=answer, ended_at=received):
+        if not await asyncio.to_thread(self.store.advance, pid, expected_step, next_step, answer, None, received):
             return self._answered(participant, proxy, expected_step)  # a concurrent request took the step
         return next_step
 
@@ -377,7 +378,7 @@ class Studies:
             None,
         )
         rating = RatingRow(pid, current.step_index, current.design_id, current.environment_id, list(ratings), received)
-        if not self.store.advance(pid, expected_step, next_step, rating=rating, ended_at=received):
+        if not await asyncio.to_thread(self.store.advance, pid, expected_step, next_step, None, rating, received):
             return self._rated(participant, ratings, expected_step)
         return next_step
 
@@ -412,7 +413,9 @@ class Studies:
             return existing
         config = self.config_of(participant)
         session = await self.service.create_session(config.session_config(participant.position, block))
-        return self.store.set_block_design(participant.participant_id, block, session.session_id)
+        return await asyncio.to_thread(
+            self.store.set_block_design, participant.participant_id, block, session.session_id
+        )
 
     async def _after_design(self, participant: Participant, config: StudyConfig, current: StepRow) -> StepRow:
         """The step after a design step: the acquisition's proposal to rate, the next block, or done."""
@@ -456,8 +459,3 @@ def _stale(current: StepRow, expected_step: int, kind: str) -> ApiError:
         f" ({current.kind})",
         "body.expected_step",
     )
-
-
-def same_token(a: str, b: str) -> bool:
-    """Constant-time equality of two tokens."""
-    return hmac.compare_digest(a.encode(), b.encode())

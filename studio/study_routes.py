@@ -6,6 +6,7 @@ their own study (blinded: block letters, never the acquisition) and steps (/api/
 
 from __future__ import annotations
 
+import asyncio
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Request
@@ -143,7 +144,7 @@ async def create_study(body: CreateStudy, request: Request, studio: Studio, _: A
         session=body.session.model_dump(exclude_none=True, exclude_defaults=True),
     )
     studies = Studies(studio.store, studio.service)
-    created = studies.create(config)
+    created = await asyncio.to_thread(studies.create, config)  # its writes wait for the disk
     tokens = {p.participant_id: token for p, token in created.participants}
     return study_json(studies, created.study.study_id, request, tokens=tokens, progress=True)
 

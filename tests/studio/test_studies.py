@@ -20,7 +20,7 @@ import pytest
 from ard_pp_service.client import ArdClient
 from ard_pp_service.launcher import SMALL_SESSION, RunningServer, start_server
 from ard_pp_studio import cli, report
-from ard_pp_studio.storage import StudioStore
+from ard_pp_studio.storage import SCHEMA_VERSION, AnswerRow, StepRow, StudioStore, hash_token
 from ard_pp_studio.studies import block_order, is_carryover_balanced, latin_square, plan_steps
 from tests.studio.studio_stack import ApiError, Studio, start_studio
 
@@ -69,6 +69,33 @@ def test_plan_steps():
         ("done", 2, 2),
     ]  # fmt: skip
     assert [s.index for s in plan] == list(range(11))
+
+
+def test_the_store_keeps_token_digests_and_ends_a_step_once(tmp_path):
+    path = tmp_path / "studio.sqlite"
+    store = StudioStore(path)
+    token = "a-participant-token-0123456789"
+    store.add_study("s1", "pilot", {"name": "pilot"}, [("s1-p1", token, ["random", "max_info"])])
+    assert store.schema_version == SCHEMA_VERSION
+    found = store.participant_by_token(token)
+    assert found is not None and found.acquisitions == ("random", "max_info")
+    assert store.participant_by_token(token + "x") is None and store.participant_by_token("") is None
+    first = StepRow("s1-p1", 0, "design", 1, 0, "d1", "env-0", 1.0, None)
+    assert store.begin_first_step(first) == first
+    assert store.begin_first_step(StepRow("s1-p1", 0, "design", 1, 0, "d2", "env-0", 2.0, None)) == first
+    rate = StepRow("s1-p1", 1, "rate", 1, 1, "d1", "env-2", 3.0, None)
+    answer = AnswerRow("s1-p1", 0, "d1", 1, "env-0", {"lava": 2.0}, 2.5)
+    assert store.advance("s1-p1", 0, rate, answer=answer, ended_at=2.5)
+    assert not store.advance("s1-p1", 0, rate, answer=answer)  # stale: nothing changes
+    assert not store.advance("s1-p1", 5, rate)
+    store.close()
+    # Reopened (as after a restart): everything is there, and the token only as its digest.
+    store = StudioStore(path)
+    assert [s.step_index for s in store.steps("s1-p1")] == [0, 1] and store.steps("s1-p1")[0].ended_at == 2.5
+    assert [a.proxy for a in store.answers("s1-p1")] == [{"lava": 2.0}]
+    store.close()
+    stored = b"".join(p.read_bytes() for p in tmp_path.iterdir())
+    assert token.encode() not in stored and hash_token(token).encode() in stored
 
 
 # ---- the real stack ------------------------------------------------------------------------------
@@ -263,9 +290,17 @@ def test_a_study_through_the_api(stack, tmp_path):
             if step["kind"] != "done":
                 walker.act()
     assert one.me()["step"]["index"] == len(plan) - 1
-    # Blinded: nothing the participant sees names an acquisition.
-    for walker in (one, two):
-        text = json.dumps(walker.me())
+    # Blinded: nothing the participant sees names an acquisition, their designs included.
+    for walker, person in zip((one, two), people):
+        seen = [walker.me()]
+        store = StudioStore(stack.home / "studio.sqlite")
+        try:
+            designs = set(store.block_designs(person["id"]).values())
+        finally:
+            store.close()
+        assert len(designs) == len(ACQUISITIONS)
+        seen += [api(stack, "GET", f"/api/designs/{d}", token=walker.token) for d in designs]
+        text = json.dumps(seen)
         assert not any(a in text for a in ("max_info", "random", "difficult"))
 
     study = api(stack, "GET", f"/api/studies/{created['id']}")
