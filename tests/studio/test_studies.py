@@ -218,6 +218,14 @@ def test_a_study_through_the_api(stack, tmp_path):
     assert refused(stack, "GET", "/api/studies", token=one.token).status == 403
     assert refused(stack, "GET", f"/api/studies/{created['id']}", token=two.token).status == 403
     assert refused(stack, "GET", "/api/me", token="not-a-token").status == 401
+    plan_body = {"environment_ids": ["env-0"], "weights": proxy_for(1, 0)}
+    assert refused(stack, "POST", f"/api/designs/{design_one}/plan", plan_body, two.token).status == 403
+    assert api(stack, "POST", f"/api/designs/{design_one}/plan", plan_body, one.token)["plans"]
+    # Answers and proposals go through the steps only, not the design routes (not even one's own).
+    answer = {"environment_id": "env-0", "proxy": proxy_for(1, 0)}
+    assert refused(stack, "POST", f"/api/designs/{design_one}/answers", answer, two.token).status == 403
+    assert refused(stack, "POST", f"/api/designs/{design_one}/answers", answer, one.token).status == 403
+    assert refused(stack, "POST", f"/api/designs/{design_one}/proposals", {}, one.token).status == 403
     assert refused(stack, "GET", "/api/me").status == 403  # the admin has no step
 
     # Participant one answers step 0; the block's acquisition proposes: a rate step on a new environment.
