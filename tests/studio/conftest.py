@@ -27,9 +27,11 @@ SMALL_DESIGN = {
 
 @pytest.fixture(scope="session")
 def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RunningServer]:
-    """`ard serve` over a temporary database, nothing compiled up front (each world on first use)."""
+    """`ard serve` over a temporary database, nothing compiled up front (each world on first use). It
+    and the studios' own services share the run's JAX compilation cache (ARD_COMPILATION_CACHE, set
+    by tests/conftest.py), so what one compiled the next loads."""
     folder = tmp_path_factory.mktemp("studio-service")
-    server = start_server(str(folder / "ard.sqlite"), "--warm-up", "none", "--compilation-cache", "none")
+    server = start_server(str(folder / "ard.sqlite"), "--warm-up", "none")
     try:
         yield server
     finally:

@@ -119,9 +119,13 @@ def test_state_changes_need_json_from_the_studios_own_origin(studio: Studio) -> 
     json_headers = {**auth, "Content-Type": "application/json"}
     status, _, answer = raw(studio, "POST", "/api/designs", body, {**json_headers, "Origin": "http://evil.example"})
     assert status == 403 and "Origin" in json.loads(answer)["error"]["message"]
-    # The studio's own origin (and no Origin at all, as from a script) passes on to validation.
+    # The studio's own origin (and no Origin at all, as from a script) passes on to validation; so does
+    # the https:// origin of a TLS proxy on this machine that says so (X-Forwarded-Proto).
     own = studio.base_url
-    for headers in ({**json_headers, "Origin": own}, json_headers):
+    behind_proxy = {**json_headers, "Origin": own.replace("http://", "https://"), "X-Forwarded-Proto": "https"}
+    status, _, _ = raw(studio, "POST", "/api/designs", body, {**json_headers, "Origin": behind_proxy["Origin"]})
+    assert status == 403
+    for headers in ({**json_headers, "Origin": own}, json_headers, behind_proxy):
         status, _, answer = raw(studio, "POST", "/api/designs", body, headers)
         assert status == 400 and json.loads(answer)["error"]["field"] == "body.num_particles"
 
