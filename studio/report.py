@@ -100,13 +100,15 @@ def figure(summary: dict[str, Any]) -> Any:
     fig = Figure(figsize=(10, 4), layout="constrained")
     left, right = fig.subplots(1, 2)
     acquisitions = [r["acquisition"] for r in summary["rating_score"]]
-    for a in acquisitions:
+    for k, a in enumerate(acquisitions):
         points = [p for p in summary["violations"] if p["acquisition"] == a]
-        x = [p["round"] for p in points]
+        # Side by side around each round, so equal values of two acquisitions stay visible.
+        x = [p["round"] + 0.08 * (k - (len(acquisitions) - 1) / 2) for p in points]
         mean = [p["mean"] for p in points]
-        left.plot(x, mean, marker="o", label=a)
-        # Counts are never negative: the band is drawn from 0 up (the summary keeps the interval as is).
-        left.fill_between(x, [max(p["low"], 0.0) for p in points], [p["high"] for p in points], alpha=0.2)
+        # Counts are never negative: the bars are drawn from 0 up (the summary keeps the interval as is).
+        below = [m - max(p["low"], 0.0) if math.isfinite(p["low"]) else 0.0 for m, p in zip(mean, points)]
+        above = [p["high"] - m if math.isfinite(p["high"]) else 0.0 for m, p in zip(mean, points)]
+        left.errorbar(x, mean, yerr=[below, above], marker="o", capsize=4, label=a)
     left.set_xlabel("round (0: the initial environment)")
     left.set_ylabel("violations on deploy (per trajectory)")
     left.set_title("Proxies' violations on the deploy sample")

@@ -98,6 +98,30 @@ def test_the_store_keeps_token_digests_and_ends_a_step_once(tmp_path):
     assert token.encode() not in stored and hash_token(token).encode() in stored
 
 
+def test_the_report_of_a_known_export(tmp_path):
+    # 3 participants x 2 acquisitions x rounds 0..1; violations_total = participant index + round (so
+    # per cell the values are r, r + 1, r + 2: mean r + 1, sd 1), ratings known per row.
+    columns = ["participant", "acquisition", "round", "rating_1", "rating_2", "rating_seconds", "violations_total"]
+    rows = [
+        {"participant": f"p{i}", "acquisition": a, "round": r, "violations_total": float(i + r),
+         "rating_1": None if r == 0 else 1 + i, "rating_2": None if r == 0 else (7 if a == "random" else 1),
+         "rating_seconds": None if r == 0 else 1.0}
+        for i in range(3) for a in ACQUISITIONS for r in (0, 1)
+    ]  # fmt: skip
+    document = {"study": {"name": "known", "acquisitions": ACQUISITIONS}, "columns": columns, "rows": rows}
+    summary = report.summarise(document)
+    half = 4.302652729911275 / math.sqrt(3)  # t(0.975, 2) * sd / sqrt(n), sd = 1
+    for point in summary["violations"]:
+        assert point["n"] == 3 and point["mean"] == pytest.approx(point["round"] + 1)
+        assert (point["low"], point["high"]) == pytest.approx((point["mean"] - half, point["mean"] + half))
+    scores = {s["acquisition"]: s for s in summary["rating_score"]}
+    # Participant i: ((1 + i - 1) / 6 + x) / 2 with x = 1 (random: 7) or 0 (max_info: 1).
+    assert scores["random"]["mean"] == pytest.approx(sum((i / 6 + 1) / 2 for i in range(3)) / 3)
+    assert scores["max_info"]["mean"] == pytest.approx(sum((i / 6) / 2 for i in range(3)) / 3)
+    png, data = report.write(summary, tmp_path, "known")
+    assert png.read_bytes()[:4] == b"\x89PNG" and json.loads(data.read_text())["interval"] == 0.95
+
+
 # ---- the real stack ------------------------------------------------------------------------------
 
 
