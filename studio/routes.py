@@ -100,9 +100,10 @@ async def propose(
     events = designs.propose(studio, design_id, body.acquisition or "max_info", body.num_candidates or 0)
     first = asyncio.ensure_future(anext(events))
     await asyncio.wait({first}, timeout=FIRST_EVENT_WAIT_S)
-    if first.done() and first.exception() is not None:
+    refusal = first.exception() if first.done() else None
+    if refusal is not None:  # an ApiError (or a bug) as an HTTP answer
         await events.aclose()
-        raise first.exception()  # type: ignore[misc]  # an ApiError (or a bug) as an HTTP answer
+        raise refusal
 
     async def stream() -> AsyncIterator[bytes]:
         try:
