@@ -13,6 +13,8 @@ where the world has a true reward). Proxies are read from the service's session 
 them); evaluations are cached in the studio's store per (design, version, deploy size).
 
 Writes OUT/STUDY.csv and OUT/STUDY.json (``{"study": ..., "columns": [...], "rows": [...]}``).
+Without --service it starts an `ard serve` of its own over HOME/ard.sqlite with the studio's kept
+token: run it after the studio stopped, or point --service at the service the studio uses.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
+
+import grpc
 
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_studio.storage import StepRow, StudioStore, StudyRow
@@ -273,8 +277,11 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         export, name = export_study(args)
-    except ValueError as error:
+    except (ValueError, RuntimeError) as error:  # RuntimeError: the own service did not start
         logger.error("%s", error)
+        return 1
+    except grpc.RpcError as error:
+        logger.error("the service refused or failed: %s %s", error.code().name, error.details())
         return 1
     csv_path, json_path = write(export, Path(args.out), name)
     sys.stdout.write(f"{len(export.rows)} answers: {csv_path} {json_path}\n")

@@ -21,6 +21,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import grpc
+
 from ard_pp_studio.export import export_study, parser
 from ard_pp_studio.studies import RATING_MAX, RATING_MIN
 
@@ -153,8 +155,11 @@ def main(argv: list[str] | None = None) -> int:
         else:
             export, name = export_study(args)
             document = {"study": export.study, "columns": export.columns, "rows": export.rows}
-    except ValueError as error:
+    except (ValueError, RuntimeError) as error:
         logger.error("%s", error)
+        return 1
+    except grpc.RpcError as error:
+        logger.error("the service refused or failed: %s %s", error.code().name, error.details())
         return 1
     png, data = write(summarise(document), Path(args.out), name)
     sys.stdout.write(f"{png} {data}\n")

@@ -19,7 +19,7 @@ import pytest
 
 from ard_pp_service.client import ArdClient
 from ard_pp_service.launcher import SMALL_SESSION, RunningServer, start_server
-from ard_pp_studio import cli, report
+from ard_pp_studio import cli, export, report
 from ard_pp_studio.storage import SCHEMA_VERSION, AnswerRow, StepRow, StudioStore, hash_token
 from ard_pp_studio.studies import block_order, is_carryover_balanced, latin_square, plan_steps
 from tests.studio.studio_stack import ApiError, Studio, start_studio
@@ -120,6 +120,15 @@ def test_the_report_of_a_known_export(tmp_path):
     assert scores["max_info"]["mean"] == pytest.approx(sum((i / 6) / 2 for i in range(3)) / 3)
     png, data = report.write(summary, tmp_path, "known")
     assert png.read_bytes()[:4] == b"\x89PNG" and json.loads(data.read_text())["interval"] == 0.95
+
+
+def test_export_refuses_an_unknown_study_or_home(tmp_path):
+    StudioStore(tmp_path / "studio.sqlite").close()
+    base = ["--home", str(tmp_path), "--service", "127.0.0.1:9", "--out", str(tmp_path / "out")]
+    assert export.main(["no-such-study", *base]) == 1
+    assert export.main(["x", "--home", str(tmp_path / "none"), "--service", "127.0.0.1:9"]) == 1
+    assert report.main(["no-such-study", *base]) == 1
+    assert not (tmp_path / "out").exists()
 
 
 # ---- the real stack ------------------------------------------------------------------------------
