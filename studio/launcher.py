@@ -18,10 +18,10 @@ import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import uvicorn
-
-from ard_pp_studio.context import StudioSettings
+if TYPE_CHECKING:  # imported where used: `ard studio --help` needs neither grpc nor uvicorn
+    from ard_pp_studio.context import StudioSettings
 
 logger = logging.getLogger(__name__)
 
@@ -126,6 +126,8 @@ def wait_for_service(address: str, token: str | None, timeout: float = HEALTH_TI
 
 async def serve(settings: StudioSettings, listener: socket.socket, url: str) -> None:
     """Serve the studio on `listener` until interrupted (SIGINT, SIGTERM)."""
+    import uvicorn
+
     from ard_pp_studio.app import create_app
 
     config = uvicorn.Config(create_app(settings), log_config=None, access_log=False, timeout_graceful_shutdown=5)
@@ -169,6 +171,8 @@ def run(options: StudioOptions) -> int:
         else:
             address, token = options.service, options.service_token
         wait_for_service(address, token)
+        from ard_pp_studio.context import StudioSettings
+
         settings = StudioSettings(
             service=address,
             home=options.home,

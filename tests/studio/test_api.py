@@ -72,10 +72,18 @@ def test_importing_the_studio_imports_no_jax() -> None:
 
 
 def test_ard_studio_help_is_instant_and_ard_help_lists_it() -> None:
-    started = time.monotonic()
-    result = subprocess.run([sys.executable, "-m", "ard_pp.cli", "studio", "--help"], capture_output=True, text=True)
-    assert result.returncode == 0 and "--service HOST:PORT" in result.stdout
-    assert time.monotonic() - started < 10
+    code = (
+        "import sys\n"
+        "from ard_pp.cli import main\n"
+        "try:\n"
+        "    main(['studio', '--help'])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "heavy = [m for m in ('jax', 'numpy', 'grpc', 'uvicorn', 'fastapi') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0 and "--service HOST:PORT" in result.stdout, result.stderr
     listing = subprocess.run([sys.executable, "-m", "ard_pp.cli", "--help"], capture_output=True, text=True)
     assert "studio" in listing.stdout
 
