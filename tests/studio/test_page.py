@@ -3,7 +3,7 @@
 What a person does: move a weight (mouse and keyboard) and see the plan of those weights drawn;
 submit by keyboard alone and see the next proposal with its reason; reload and find the same
 state; revisit the history; every control has an accessible name; the highway and Lavaland draw;
-the admin starts a design from the page; a participant designs and rates, blinded.
+the admin starts a design and a study from the page; its participant designs and rates, blinded.
 """
 
 from __future__ import annotations
@@ -288,7 +288,7 @@ def test_the_highway_draws_with_moving_cars(studio: Studio, new_context: NewCont
     assert_draws_the_plan(page, studio, did, "env-0")
 
 
-def test_the_admin_starts_designs_and_studies_and_a_participant_designs_and_rates_blinded(
+def test_the_admin_starts_a_design_and_a_study_whose_participant_designs_and_rates_blinded(
     studio: Studio, new_context: NewContext
 ) -> None:
     admin = new_context().new_page()
@@ -352,16 +352,16 @@ def test_the_admin_starts_designs_and_studies_and_a_participant_designs_and_rate
     person.keyboard.press("ArrowRight")
     assert person.is_checked('input[type=radio][name="rating-1"][value="3"]')
     person.click("button#submit-rating")
+    # On to tune the proxy on the proposed environment (its last step, and done, are
+    # test_study_page's).
     wait_for(person, 'body[data-step="design"]')
     wait_drawn(person, PROPOSAL_MS)
     wait_idle(person)
-    person.click("button#submit")
-    wait_for(person, 'body[data-step="done"]')
-    assert alert_text(person) == ""
+    assert "round 1 of 1" in (person.text_content("#design-title") or "")
 
     # The admin sees the participant's progress.
     admin.click(".study button.refresh-study")
-    admin.wait_for_selector(".study td:text-is('done')")
+    admin.wait_for_selector(".study td:text-is('step 3 of 4 (design, block A)')")
     (study,) = [s for s in studio.api("GET", "/api/studies")["studies"] if s["name"] == name]
     (progress,) = [p["progress"] for p in studio.api("GET", f"/api/studies/{study['id']}")["participants"]]
-    assert progress["done"] and progress["num_answers"] == 2 and progress["num_ratings"] == 1
+    assert progress["num_answers"] == 1 and progress["num_ratings"] == 1 and not progress["done"]
