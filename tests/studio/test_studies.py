@@ -229,6 +229,11 @@ def test_a_study_through_the_api(stack, tmp_path):
         "session": SESSION,
     })  # fmt: skip
     assert created["name"] == "pilot" and len(created["statements"]) == 2
+    no_world = refused(stack, "POST", "/api/studies", {"name": "x", "world": "atlantis"})
+    assert no_world.status == 400 and no_world.body["error"]["field"] == "body.world"
+    unknown = refused(stack, "POST", "/api/studies", {"name": "x", "world": "lavaland", "acquisitions": ["best"]})
+    assert unknown.status == 400 and unknown.body["error"]["field"] == "body.acquisitions.0"
+    assert refused(stack, "POST", "/api/studies", {"name": "x", "world": "lavaland", "rounds": 0}).status == 400
     people = created["participants"]
     assert [p["order"] for p in people] == [ACQUISITIONS, ACQUISITIONS[::-1]]
     assert all(p["link"].endswith(f"/#token={p['token']}") for p in people)
@@ -249,6 +254,7 @@ def test_a_study_through_the_api(stack, tmp_path):
     assert api(stack, "GET", f"/api/designs/{design_one}", token=one.token)["id"] == design_one
     assert refused(stack, "GET", f"/api/designs/{design_one}", token=two.token).status == 403
     assert refused(stack, "GET", "/api/studies", token=one.token).status == 403
+    assert refused(stack, "POST", "/api/studies", {"name": "x", "world": "lavaland"}, one.token).status == 403
     assert refused(stack, "GET", f"/api/studies/{created['id']}", token=two.token).status == 403
     assert refused(stack, "GET", "/api/me", token="not-a-token").status == 401
     plan_body = {"environment_ids": ["env-0"], "weights": proxy_for(1, 0)}
