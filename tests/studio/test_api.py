@@ -18,7 +18,7 @@ from typing import Any
 import pytest
 
 from ard_pp_service.client import ArdClient
-from ard_pp_service.launcher import RunningServer
+from ard_pp_service.launcher import RunningServer, start_server
 from ard_pp_studio.storage import StudioStore
 
 from .conftest import SMALL_DESIGN
@@ -444,3 +444,17 @@ def test_leaving_a_proposal_cancels_it(studio: Studio) -> None:
     assert state["version"] == 2
     assert [e["id"] for e in state["environments"]] == [e["id"] for e in design["environments"]]
     assert state["proposal"] is None
+
+
+def test_a_service_gone_is_503(tmp_path: Path) -> None:
+    server = start_server(str(tmp_path / "ard.sqlite"), "--warm-up", "none")
+    try:
+        studio = start_studio(str(tmp_path / "home"), "--service", server.address, "--admin-token", "gone")
+    finally:
+        server.stop()
+    try:
+        error = refused(studio, "GET", "/api/worlds")
+        assert error.status == 503 and error.body["error"]["message"], error.body
+        assert studio.api("GET", "/api/health") == {"studio": "serving", "service": "not serving"}
+    finally:
+        studio.stop()
