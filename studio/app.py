@@ -177,9 +177,10 @@ def create_app(settings: StudioSettings) -> FastAPI:
     app.include_router(study_routes.router)
 
     @app.api_route("/api/{path:path}", methods=["GET", "POST", "PUT", "DELETE", "PATCH"], include_in_schema=False)
-    async def unknown_api(path: str) -> Response:
-        # Before the front end's mount: an unknown API path is a JSON 404, never a static lookup.
-        raise ApiError(404, f"no such API path: /api/{path[:128]}")
+    async def unknown_api(path: str, request: Request) -> Response:
+        # Before the front end's mount: an unknown API path (or a known one with another method) is
+        # a JSON 404, never a static lookup.
+        raise ApiError(404, f"no API call {request.method} /api/{path[:128]}")
 
     app.mount("/", FrontEnd(directory=STATIC, html=True, check_dir=False), name="static")
     app.add_middleware(Guard)
