@@ -43,6 +43,7 @@ export class DesignView {
     this.timer = null;
     this.frameMs = DEFAULT_FRAME_MS;
     this.proposal = null;
+    this.sceneReady = Promise.resolve();
   }
 
   /** Build the page and show the design; resolves when the first plan is drawn. */
@@ -163,9 +164,9 @@ export class DesignView {
     renderHistory(this.history, design.answers, this.revisit ? this.revisit.index : null, (answer, i) =>
       this._revisit(answer, i),
     );
-    const posterior = this.posterior.show(design.rounds, design.features, [design.prior_low, design.prior_high]);
+    // The trajectory first, then the chart (uPlot's drawing would hold up the trajectory's).
     await this._drawEnvironments(performance.now());
-    await posterior;
+    await this.posterior.show(design.rounds, design.features, [design.prior_low, design.prior_high]);
   }
 
   /** The weights to start from: those being edited before a reload, else the last answer's proxy,
@@ -235,7 +236,12 @@ export class DesignView {
   /** Draw the scenes of the drawn environments, then plan the weights on them. */
   async _drawEnvironments(requestedAt) {
     const ids = this._drawnIds();
-    const scenes = await Promise.all(ids.map((id) => this._scene(id)));
+    // The plan is asked for at once, beside the scenes; every plan draws after the scenes are drawn.
+    this.sceneReady = Promise.all(ids.map((id) => this._scene(id))).then((scenes) => this._drawScenes(ids, scenes));
+    await this._plan(requestedAt);
+  }
+
+  _drawScenes(ids, scenes) {
     const main = scenes[0];
     if (main.scene) {
       this.sceneView.setScene(main.scene);
@@ -270,7 +276,6 @@ export class DesignView {
       this.jointBox.hidden = true;
     }
     this._drawFan();
-    await this._plan(requestedAt);
   }
 
   async _showEnvironment(environmentId) {
@@ -296,12 +301,15 @@ export class DesignView {
     const sequence = ++this.planSequence;
     const ids = this._drawnIds();
     const weights = this._planWeights();
+    const planned = request("POST", `/api/designs/${encodeURIComponent(this.designId)}/plan`, {
+      environment_ids: ids,
+      weights,
+    });
+    planned.catch(() => {}); // handled below, after the scenes
     let answer;
     try {
-      answer = await request("POST", `/api/designs/${encodeURIComponent(this.designId)}/plan`, {
-        environment_ids: ids,
-        weights,
-      });
+      await this.sceneReady;
+      answer = await planned;
     } catch (error) {
       if (sequence === this.planSequence) showError(error);
       return;
