@@ -120,10 +120,12 @@ def test_plan_trajectories_on_the_highway_matches_the_library_bit_for_bit(road, 
     np.testing.assert_array_equal(positions, expected.states[0][:, [1, 0]].astype(np.float64))
 
 
-def test_posterior_draws_are_planned_with_their_spreads(server):
+def test_posterior_draws_are_planned_with_their_spreads_and_updates_are_listed(server):
+    world = make_world("lavaland")
     with ArdClient(server.address) as client:
-        session = client.create_session(**{**SMALL, "world": "lavaland"})
+        session = client.create_session(**{**SMALL, "world": "lavaland", "mode": "joint"})
         sid = session.session_id
+        assert not session.updates
         refused = refusal(lambda: client.plan_trajectories(sid, "env-0", num_posterior_samples=4))
         assert refused.code() == grpc.StatusCode.FAILED_PRECONDITION and "no posterior" in refused.details()
         client.update_belief(sid, LAVA_BLIND, ["env-0"])
@@ -132,10 +134,13 @@ def test_posterior_draws_are_planned_with_their_spreads(server):
         assert [t.label for t in reply.trajectories] == ["proxy"] + [f"posterior {i}" for i in range(8)]
         particles = np.exp(np.array(client.get_posterior(sid).log_weights).reshape(-1, 4))
         draws = reply.trajectories[1:]
-        for draw in draws:
-            vector = np.array([draw.weights[f] for f in LAVA_TRUE])
+        vectors = np.array([[d.weights[f] for f in LAVA_TRUE] for d in draws], np.float32)
+        for vector in vectors:
             assert np.isclose(particles, vector, rtol=1e-6).all(axis=1).any()  # a posterior particle
+        task = np.array(session.environments[1].environment.task, np.float32)
+        expected = plan_trajectories(vectors, np.tile(task, (8, 1)), None, world)
         sums = np.array([[d.features[f] for f in LAVA_TRUE] for d in draws])
+        np.testing.assert_array_equal(sums, expected.features)
         assert [s.feature for s in reply.spreads] == list(LAVA_TRUE)
         for spread, column in zip(reply.spreads, sums.T):
             assert spread.mean == pytest.approx(column.mean()) and spread.sd == pytest.approx(column.std())
@@ -146,14 +151,8 @@ def test_posterior_draws_are_planned_with_their_spreads(server):
         assert [t.weights for t in again.trajectories] == [t.weights for t in draws]
         seeded = [client.plan_trajectories(sid, "env-1", num_posterior_samples=8, seed=5) for _ in range(2)]
         assert [t.weights for t in seeded[0].trajectories] == [t.weights for t in seeded[1].trajectories]
+        assert [t.weights for t in seeded[0].trajectories] != [t.weights for t in draws]
 
-
-def test_session_updates_list_every_acknowledged_update(server):
-    with ArdClient(server.address) as client:
-        session = client.create_session(**{**SMALL, "world": "lavaland", "mode": "joint"})
-        sid = session.session_id
-        assert not session.updates
-        client.update_belief(sid, LAVA_BLIND, ["env-0"])
         client.update_belief(sid, {**LAVA_TRUE, "near_lava": 0.5}, ["env-1"], add_feature="near_lava")
         updates = client.get_session(sid).updates
         assert [u.version for u in updates] == [1, 2]
@@ -162,6 +161,9 @@ def test_session_updates_list_every_acknowledged_update(server):
         assert (updates[0].add_feature, updates[1].add_feature) == ("", "near_lava")
         listed = {s.session_id: s for s in client.list_sessions()}[sid]
         assert list(listed.updates) == list(updates)
+        # Plans after add_feature are over the five features.
+        planned = client.plan_trajectories(sid, "env-1", {"w": {**LAVA_TRUE, "near_lava": 1.0}}).trajectories[0]
+        assert sorted(planned.features) == sorted([*LAVA_TRUE, "near_lava"])
 
 
 def test_a_session_loaded_from_storage_lists_its_updates(tmp_path):
@@ -302,8 +304,11 @@ def test_plans_are_answered_while_a_long_proposal_runs(server):
             f"{statistics.median(calm_ms):.1f}, max {max(calm_ms):.1f}; own session median "
             f"{statistics.median(busy_ms):.1f}"
         )
+        # Queued behind the proposal, a plan would wait for all of it; on a quiet machine plans
+        # meanwhile take milliseconds (the bounds leave room for a loaded one).
         assert max(calm_ms) < 1000 * proposal["seconds"] / 4
-        assert statistics.median(calm_ms) < 250 and statistics.median(busy_ms) < 250
+        for latencies_ms in (calm_ms, busy_ms):
+            assert statistics.median(latencies_ms) < min(500, 1000 * proposal["seconds"] / 10)
 
 
 @pytest.fixture(scope="module")
