@@ -333,7 +333,7 @@ class Studies:
         if session.version > before:
             # This step's answer reached the service before a crash: the one that counted stands.
             landed = session.updates[before]
-            sent, environment_id = dict(landed.proxy), current.environment_id
+            sent = dict(landed.proxy)
             logger.info(
                 "participant %s step %d: the answer the service took before a restart stands", pid, expected_step
             )
