@@ -64,7 +64,9 @@ export class WeightControls {
           return;
         }
         number.removeAttribute("aria-invalid");
-        this._set(feature, Math.log(weight), false);
+        // A weight outside the prior box is clamped to it, and the field then shows the clamped one.
+        const log = Math.log(weight);
+        this._set(feature, log, this.clamp(log) !== log);
         this.onChange(requestedAt);
       });
       this.rows.set(feature, { slider, number });

@@ -140,6 +140,14 @@ def test_first_paint_and_moving_weights_redraws_their_plan(studio: Studio, new_c
     page.press('input[type=number][data-feature-number="lava"]', "Enter")
     wait_next_redraw(page, before_typed)
     assert math.isclose(page_weights(page)["lava"], 0.25, rel_tol=0.06)  # the slider snaps to its steps
+    # One beyond the prior box is clamped to it, and the field says so.
+    before_typed = current_redraw(page)
+    page.fill('input[type=number][data-feature-number="lava"]', "1e9")
+    page.press('input[type=number][data-feature-number="lava"]', "Enter")
+    wait_next_redraw(page, before_typed)
+    top = math.exp(design["prior_high"])
+    assert math.isclose(page_weights(page)["lava"], top, rel_tol=1e-9)
+    assert math.isclose(float(page.input_value('input[type=number][data-feature-number="lava"]')), top, rel_tol=1e-3)
 
     # The time scrubber moves the robot's marker along the trajectory.
     last = len(drawn_points(page)) - 1
