@@ -23,8 +23,6 @@ CONE_COLOUR = "darkorange"
 FENCE_COLOUR = "firebrick"
 # Margin (world units) around what the scene shows in the driving direction.
 MARGIN = 0.3
-# How far the ego car gets in the horizon at its start speed: the view reaches at least that far.
-EGO_REACH = highway.EGO_START[3] * highway.DT * highway.HORIZON
 HALF_HEIGHT = 0.3  # the view's half height across the road: the fences (0.26) and a margin
 
 
@@ -60,7 +58,9 @@ def highway_scene(task: ArrayLike, horizon: int = highway.HORIZON) -> Scene:
     if task.shape != (6,):
         raise InvalidInputError(f"a highway environment has 6 numbers, got {task.shape}")
     car_travel = highway.OTHER_CAR_SPEED * highway.DT
-    ends = [0.0, EGO_REACH, *task[:2], *(task[:2] + car_travel * horizon), task[3], task[5]]
+    # The view reaches at least as far as the ego car gets in the horizon at its start speed.
+    ego_reach = highway.EGO_START[3] * highway.DT * horizon
+    ends = [0.0, ego_reach, *task[:2], *(task[:2] + car_travel * horizon), task[3], task[5]]
     left, right = min(ends) - MARGIN, max(ends) + MARGIN
     low, high = highway.ROAD_EDGES
     goal = highway.LANE_CENTRES[highway.GOAL_LANE]
