@@ -499,7 +499,8 @@ export class DesignView {
 
   /** Stop timers (the view is being replaced). */
   close() {
-    this._stop();
+    if (this.timer) this._stop();
+    if (this.posterior) this.posterior.close();
   }
 }
 

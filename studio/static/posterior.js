@@ -39,6 +39,13 @@ export class PosteriorPanel {
     window.addEventListener("resize", this._resize);
   }
 
+  /** Stop following the window's size (the view is being replaced). */
+  close() {
+    window.removeEventListener("resize", this._resize);
+    if (this.chart) this.chart.destroy();
+    this.chart = null;
+  }
+
   _width() {
     return Math.max(240, this.chartBox.clientWidth || 420);
   }

@@ -23,13 +23,14 @@ export class ParticipantView {
     await this._step(me.step || (await request("POST", "/api/me/start", {})));
   }
 
-  _close() {
+  /** Stop the shown step's view (the page is being replaced). */
+  close() {
     if (this.view) this.view.close();
     this.view = null;
   }
 
   async _step(step) {
-    this._close();
+    this.close();
     clearMessage();
     // body[data-view="participant"] throughout; data-step says which step is shown.
     document.body.dataset.step = step.kind;
