@@ -442,7 +442,9 @@ export class DesignView {
         await this.options.submit(weights);
         return;
       }
-      const body = { environment_id: this.shownId, proxy: weights, expected_version: this.design.version };
+      // The design's current environment (in joint mode the answer counts for all of them, whichever is shown).
+      const environmentId = this.design.current_environment_id;
+      const body = { environment_id: environmentId, proxy: weights, expected_version: this.design.version };
       if (this.addFeature.value) body.add_feature = this.addFeature.value;
       const id = encodeURIComponent(this.designId);
       let design;
