@@ -38,15 +38,23 @@ PROPOSER_SIZES = {k: v for k, v in SMALL_SESSION.items() if k != "seed"}
 @dataclass
 class Failures:
     """The page's refused or failed API requests (status >= 400, or no answer), but for the page's
-    probe of who is calling (GET /api/me answers the admin 403: not a participant)."""
+    probe of who is calling (GET /api/me answers the admin 403: not a participant); and its plan
+    answers, whose `compute_ms` is the service's share of each redraw."""
 
     requests: list[str] = field(default_factory=list)
+    plans: list[Response] = field(default_factory=list)
+
+    def compute_ms(self) -> list[float]:
+        """The service's compute time of each plan the pages got (read before their pages close)."""
+        return [float(r.json()["compute_ms"]) for r in self.plans if r.ok]
 
     def watch(self, page: Page) -> None:
         def answered(response: Response) -> None:
             probe = response.status == 403 and response.request.method == "GET" and response.url.endswith("/api/me")
             if "/api/" in response.url and response.status >= 400 and not probe:
                 self.requests.append(f"{response.status} {response.request.method} {response.url}")
+            elif response.request.method == "POST" and response.url.endswith("/plan"):
+                self.plans.append(response)
 
         page.on("response", answered)
         page.on("requestfailed", lambda r: self.requests.append(f"failed {r.method} {r.url}: {r.failure}"))
@@ -60,7 +68,7 @@ def create_design(studio: Studio, world: str, seed: int, sizes: dict[str, int] |
 
 
 def open_design(page: Page, studio: Studio, design_id: str) -> None:
-    open_studio(page, studio.base_url, f"{studio.admin_token}&design={design_id}")
+    open_studio(page, studio.base_url, f"{studio.admin_token}&design={design_id}", timeout_ms=300_000)
     wait_drawn(page, 300_000)  # a world's first plan may compile
 
 
@@ -82,11 +90,14 @@ def single_user(browser: Browser, studio: Studio, world: str, moves: int) -> dic
         first_draw_s = time.perf_counter() - started
         latencies = []
         for index, (feature, key) in enumerate(moves_for(design["features"], WARM_UP_MOVES + moves)):
+            if index == WARM_UP_MOVES:
+                failures.plans.clear()
             before = current_redraw(page)
             page.locator(slider(feature)).press(key)
             redraw = wait_next_redraw(page, before, 60_000)
             if index >= WARM_UP_MOVES:
                 latencies.append(redraw.latency_ms)
+        compute = failures.compute_ms()
     finally:
         context.close()
     return {
@@ -94,6 +105,7 @@ def single_user(browser: Browser, studio: Studio, world: str, moves: int) -> dic
         "planner": "default",
         "first_draw_s": round(first_draw_s, 2),
         "release_to_redraw": percentiles(latencies),
+        "service_plan_compute": percentiles(compute),
         "failed_requests": failures.requests,
     }
 
@@ -120,6 +132,7 @@ def concurrent_users(
             page.locator(slider(feature)).press(key)
             wait_next_redraw(page, before, 60_000)
 
+    failures.plans.clear()
     stop = threading.Event()
     proposal_seconds: list[float] = []
     api_failures: list[str] = []
@@ -155,6 +168,7 @@ def concurrent_users(
                 page.locator(slider(feature)).press(key)
             for page, before in zip(pages, befores):
                 latencies.append(wait_next_redraw(page, before, 120_000).latency_ms)
+        compute = failures.compute_ms()
     finally:
         stop.set()
         for thread in threads:
@@ -169,6 +183,7 @@ def concurrent_users(
         "proposer_sizes": PROPOSER_SIZES,
         "seconds": round(time.perf_counter() - started, 1),
         "release_to_redraw": percentiles(latencies),
+        "service_plan_compute": percentiles(compute),
         "proposals": {"count": len(proposal_seconds), **percentiles([s * 1000 for s in proposal_seconds])},
         "failed_requests": len(failures.requests) + len(api_failures),
         "failures": (failures.requests + api_failures)[:20],
@@ -187,15 +202,20 @@ def main() -> int:
     parser.add_argument("--concurrent-world", default="lavaland")
     args = parser.parse_args()
 
+    load_at_start = [round(x, 2) for x in os.getloadavg()]
     with tempfile.TemporaryDirectory(prefix="ard-bench-studio-") as home:
         studio = start_studio(home)
         try:
             with sync_playwright() as playwright:
                 browser = launch_chromium(playwright)
                 single = [single_user(browser, studio, w, args.moves) for w in args.worlds.split(",") if w]
-                together = concurrent_users(
-                    browser, studio, args.concurrent_world, args.participants, args.participant_moves, args.proposers
-                )
+                # Plans alone, then with some participants' answers and proposals computing meanwhile.
+                together = [
+                    concurrent_users(
+                        browser, studio, args.concurrent_world, args.participants, args.participant_moves, proposers
+                    )
+                    for proposers in sorted({0, args.proposers})
+                ]
                 browser.close()
         finally:
             studio.stop()
@@ -209,8 +229,12 @@ def main() -> int:
         "concurrent": together,
         "meets_goal": {
             "single": worst_single <= GOAL_SINGLE_P95_MS,
-            "concurrent": together["release_to_redraw"].get("p95_ms", float("inf")) <= 2 * GOAL_SINGLE_P95_MS,
+            "concurrent": all(
+                row["release_to_redraw"].get("p95_ms", float("inf")) <= 2 * GOAL_SINGLE_P95_MS for row in together
+            ),
         },
+        # The machine's load (1, 5, 15 min) before and after: the benchmark shares its cores.
+        "load_average": {"start": load_at_start, "end": [round(x, 2) for x in os.getloadavg()]},
         **provenance(),
     }
 
@@ -218,12 +242,13 @@ def main() -> int:
         for row in single:
             r = row["release_to_redraw"]
             print(f"{row['world']:>9}, 1 user: p50 {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms (n={r['n']})")
-        r = together["release_to_redraw"]
-        print(
-            f"{together['world']:>9}, {together['participants']} at once: p50 {r['p50_ms']:.1f} ms, "
-            f"p95 {r['p95_ms']:.1f} ms (n={r['n']}), {together['proposals']['count']} proposals, "
-            f"{together['failed_requests']} failed requests"
-        )
+        for row in together:
+            r = row["release_to_redraw"]
+            print(
+                f"{row['world']:>9}, {row['participants']} at once, {row['asking_for_proposals']} asking for "
+                f"proposals: p50 {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms (n={r['n']}), "
+                f"{row['proposals']['count']} proposals, {row['failed_requests']} failed requests"
+            )
 
     emit(report, args.out or None, args.json, table)
     return 0
