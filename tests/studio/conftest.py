@@ -47,7 +47,8 @@ def admin_token() -> str:
 def studio(service: RunningServer, admin_token: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
     """`ard studio` over the service, with a temporary home (its store) and a known admin token."""
     home = tmp_path_factory.mktemp("studio-home")
-    running = start_studio(str(home), "--service", service.address, "--admin-token", admin_token)
+    # "--admin-token=T": a token may start with "-", which argparse would take for an option.
+    running = start_studio(str(home), "--service", service.address, f"--admin-token={admin_token}")
     try:
         yield running
     finally:
