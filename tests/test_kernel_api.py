@@ -63,13 +63,17 @@ def test_every_backend_has_the_same_pair_and_it_vmaps_over_seeds(backend):
     assert not np.allclose(first[0], first[1])
 
 
+# One SIR step's settings for the tests that jit a step by hand (one compiled program for both).
+SIR_STEP = SIRConfig(num_particles=300, resample_threshold=0.5, rejuvenation_steps=2)
+
+
 def test_sir_state_carries_its_data_mask_and_a_step_conditions_only_on_new_rows():
     """Stepping the state by hand through 1, 2, 3 observations gives what infer() gives with
     `previous` (the same keys): the state knows what it has seen, so the caller passes all the data.
     Not bit for bit: infer() rebuilds z from the posterior's θ, which rounds, and a rare MH
     decision of the moves flips, so almost all particles are equal."""
     full = toy_data("joint")
-    settings = SIRConfig(num_particles=500, resample_threshold=0.5, rejuvenation_steps=2)
+    settings = SIR_STEP  # compiled once here, reused by the next test
     init, step = sir.algorithm(CONFIG, settings)
     step = jax.jit(step)
     previous, state = None, None
@@ -93,8 +97,9 @@ def test_sir_state_carries_its_data_mask_and_a_step_conditions_only_on_new_rows(
 def test_sir_block_size_comes_from_its_settings():
     data = padded(toy_data("joint"))
     results = []
+    assert SIR_STEP.num_particles == 300 and SIR_STEP.batch_size == 128  # blocks with a remainder
     for batch_size in (0, 128):  # all at once, and blocks with a remainder (300 = 2 · 128 + 44)
-        settings = SIRConfig(num_particles=300, rejuvenation_steps=2, batch_size=batch_size)
+        settings = dataclasses.replace(SIR_STEP, batch_size=batch_size)
         init, step = sir.algorithm(CONFIG, settings)
         state, _ = jax.jit(step)(jax.random.key(2), init(jax.random.key(1), data), data)
         results.append(np.asarray(state.z))

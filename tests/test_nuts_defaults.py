@@ -107,7 +107,7 @@ def toy():
 
 def test_a_run_stops_at_the_first_block_whose_ess_reaches_min_ess():
     data, config, features = toy()
-    settings = NUTSConfig(num_warmup=100, num_draws=50, min_ess=800.0, max_draws=2000)
+    settings = NUTSConfig(num_warmup=100, num_draws=50, min_ess=800.0, max_draws=2000)  # TOY_RUN below
     posterior = infer("mcmc", jax.random.key(3), data, config, features, settings)
     z = posterior.log_reward_weights
     num_blocks = z.shape[1] // settings.num_draws
@@ -127,19 +127,26 @@ def test_the_stopping_rule_estimates_ess_as_blackjax_does():
         for t in range(num_samples):  # AR(1) chains; the last feature skewed, ranks must not care
             draws[:, t] = noise[:, t] + (rho * draws[:, t - 1] if t else 0.0)
         draws[..., 2] = np.exp(draws[..., 2])
-        np.testing.assert_allclose(_bulk_ess(draws), bjd.ess_bulk(draws), rtol=1e-4)
+        # BlackJAX's estimator jitted: one program per shape (~1.7 s each) rather than one per
+        # primitive and shape, as it runs eagerly (~5 s each).
+        np.testing.assert_allclose(_bulk_ess(draws), jax.jit(bjd.ess_bulk)(draws), rtol=1e-4)
     np.testing.assert_array_equal(_bulk_ess(np.ones((4, 100, 2))), 0.0)
+
+
+# The toy runs below warm up and draw as the one above (TOY_RUN), so all of them run the same two
+# compiled functions (the stopping rule's fields are not part of what is compiled).
+TOY_RUN = {"num_warmup": 100, "num_draws": 50}
 
 
 def test_min_ess_zero_gives_one_block_and_an_unreachable_target_stops_at_the_cap():
     data, config, features = toy()
-    fixed = NUTSConfig(num_warmup=50, num_draws=40, min_ess=0.0)
-    assert infer("mcmc", jax.random.key(0), data, config, features, fixed).log_reward_weights.shape == (4, 40, 2)
-    capped = NUTSConfig(num_warmup=50, num_draws=40, min_ess=1e9, max_draws=130)
-    assert infer("mcmc", jax.random.key(0), data, config, features, capped).log_reward_weights.shape == (4, 120, 2)
+    fixed = NUTSConfig(**TOY_RUN, min_ess=0.0)
+    assert infer("mcmc", jax.random.key(0), data, config, features, fixed).log_reward_weights.shape == (4, 50, 2)
+    capped = NUTSConfig(**TOY_RUN, min_ess=1e9, max_draws=130)
+    assert infer("mcmc", jax.random.key(0), data, config, features, capped).log_reward_weights.shape == (4, 100, 2)
     # num_draws above max_draws: one block, as asked.
-    longer = NUTSConfig(num_warmup=50, num_draws=40, min_ess=1e9, max_draws=10)
-    assert infer("mcmc", jax.random.key(0), data, config, features, longer).log_reward_weights.shape == (4, 40, 2)
+    longer = NUTSConfig(**TOY_RUN, min_ess=1e9, max_draws=10)
+    assert infer("mcmc", jax.random.key(0), data, config, features, longer).log_reward_weights.shape == (4, 50, 2)
 
 
 def test_sequential_and_vectorized_chains_draw_the_same():
@@ -151,7 +158,7 @@ def test_sequential_and_vectorized_chains_draw_the_same():
             data,
             config,
             features,
-            NUTSConfig(num_warmup=100, num_draws=100, min_ess=0.0, chain_method=method),
+            NUTSConfig(**TOY_RUN, min_ess=0.0, chain_method=method),
         )
         for method in ("sequential", "vectorized")
     ]

@@ -98,7 +98,7 @@ def test_smc_building_blocks_step_by_step_equal_the_whole_run():
     from ard_pp.infer.common import padded
 
     data = padded(toy_data())
-    settings = SMCConfig(num_particles=500)
+    settings = SMCConfig(num_particles=600)  # the run above compiled `sample` for these settings
     z, weights, info = jax.jit(smc.sample, static_argnums=(2, 3))(jax.random.key(4), data, CONFIG, settings)
     key_init, key_loop, key_final = jax.random.split(jax.random.key(4), 3)
     init, step = smc.algorithm(CONFIG, settings)
