@@ -5,6 +5,9 @@ with ArdClient("127.0.0.1:50051") as client:
     session = client.create_session(num_normalisers=1000, mode="joint")  # any SessionConfig field: planner="quick", ...
     answer = client.update_belief(session.session_id, proxy, [task])
     result = client.propose_environment(session.session_id, top_k=3)
+    worlds = client.list_worlds()  # what CreateSession's world may be, with features and planner presets
+    scene = client.get_scene(session.session_id, "env-0")  # vector shapes, where the world has a scene
+    plans = client.plan_trajectories(session.session_id, "env-0", {"proxy": proxy}, num_posterior_samples=8)
 """
 
 from __future__ import annotations
