@@ -2,7 +2,9 @@
 
 The page marks `body[data-busy]` while a request is pending and sets `data-requested-at` /
 `data-drawn-at` (performance.now() values, ms) on `path#trajectory` after each redraw; these helpers
-wait on those marks rather than on sleeps.
+wait on those marks rather than on sleeps. The studio's Content-Security-Policy forbids eval: give
+`wait_for_function` a function (`"() => ..."`), never a bare expression (Playwright evals those on
+each poll, which the page refuses).
 """
 
 from __future__ import annotations

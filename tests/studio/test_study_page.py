@@ -103,7 +103,7 @@ def test_a_participant_page_without_a_valid_token_shows_why(
 ) -> None:
     page = new_context().new_page()
     page.goto(f"{studio.base_url}/#token={token}" if token else studio.base_url + "/")
-    page.wait_for_function("document.getElementById('message').textContent.length > 0", timeout=30_000)
+    page.wait_for_selector("#message[role=alert]:not(:empty)", timeout=30_000)
     assert "token" in (page.text_content("#message[role=alert]") or "").lower()
 
 
@@ -129,7 +129,7 @@ def test_a_participant_continues_in_the_browser_after_the_studio_and_its_service
         first = person.act()
         person.page.wait_for_selector("body[data-busy]", state="attached", timeout=10_000)
         studio = person.studio = restart(studio, admin_token)
-        person.page.wait_for_function("document.getElementById('message').textContent.length > 0", timeout=30_000)
+        person.page.wait_for_selector("#message[role=alert]:not(:empty)", timeout=30_000)
         step = person.step()
         assert step is not None and step["index"] in (first.index, first.index + 1)
         if step["index"] == first.index:
