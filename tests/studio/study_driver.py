@@ -154,7 +154,10 @@ class PageParticipant:
         elif kind == "rate":
             statements = len(self.me()["study"]["statements"])
             for i in range(statements):
-                value = rating if rating is not None else 1 + (self.position + step["index"] + i) % 7
+                # Varied by participant, block and round, so each acquisition gets its own mean.
+                value = (
+                    rating if rating is not None else 1 + (self.position + 2 * step["block"] + step["round"] + i) % 7
+                )
                 self.page.check(f'input[type=radio][name="rating-{i}"][value="{value}"]')
                 record.ratings.append(value)
             self.page.click("button#submit-rating")

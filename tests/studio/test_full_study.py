@@ -84,7 +84,10 @@ def run_full_study(browser: Browser, work: Path) -> dict[str, Any]:
     assert len(list(out.glob("*.png"))) == 1
     report = json.loads(next(out.glob("*-summary.json")).read_text())
     scores = {row["acquisition"]: row for row in report["rating_score"]}
-    for acquisition, expected in expected_rating_scores(study, people).items():
+    expected_scores = expected_rating_scores(study, people)
+    # The ratings differ by block, so a score reported under another acquisition would be caught.
+    assert len({round(v, 9) for v in expected_scores.values()}) == len(ACQUISITIONS)
+    for acquisition, expected in expected_scores.items():
         assert scores[acquisition]["n"] == PARTICIPANTS
         assert math.isclose(scores[acquisition]["mean"], expected, rel_tol=1e-9), (acquisition, scores, expected)
     cells = {(row["acquisition"], row["round"]): row["n"] for row in report["violations"]}
