@@ -46,7 +46,15 @@ def test_the_readme_python_example_runs_small_on_lavaland(tmp_path, monkeypatch,
     for old, new in [
         ('make_world("highway")', 'make_world("lavaland")'),
         ("num_normalisers=3000", "num_normalisers=16"),
-        ("SIRConfig(rejuvenation_steps=10)", "SIRConfig(num_particles=500, rejuvenation_steps=2)"),
+        (
+            "from ard_pp.infer import SIRConfig",
+            "from ard_pp.acquire import AcquisitionConfig\nfrom ard_pp.infer import SIRConfig",
+        ),
+        # Max-info scores its candidates with 16 posterior particles (the default: 500).
+        (
+            "SIRConfig(rejuvenation_steps=10),",
+            "SIRConfig(num_particles=500, rejuvenation_steps=2), acquisition=AcquisitionConfig(num_particles=16),",
+        ),
         ('"max_info", top_k=3)', '"max_info", top_k=3, num_candidates=8)'),
         ("config.planner, 100)", "config.planner, 4)"),
         ('"speed_over"', '"near_lava"'),
