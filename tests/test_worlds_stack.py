@@ -17,8 +17,12 @@ from ard_pp.infer import NUTSConfig, RWMConfig, SIRConfig, SMCConfig
 from ard_pp.model import ModelConfig
 
 WORLDS = ["highway", "lavaland"]
+# The sizes of the experiment runner's "tiny" preset (100 normalisers, SIR with 500 particles and 2
+# moves, 4 candidates scored with 16 particles, 4 draws evaluated on 12 deploy environments), so the
+# runner's test below reuses the programs the loop compiled.
+TINY = PRESETS_BY_NAME["tiny"]
 BACKENDS = {
-    "sir": SIRConfig(num_particles=1000, rejuvenation_steps=2),
+    "sir": SIRConfig(num_particles=TINY.num_sir_particles, rejuvenation_steps=TINY.rejuvenation_steps),
     "smc": SMCConfig(num_particles=500),
     "mcmc": NUTSConfig(num_chains=2, num_warmup=100, num_draws=100, min_ess=0.0),  # plumbing: fixed length
     "rwm": RWMConfig(num_draws=2000),
@@ -39,10 +43,12 @@ def planner(world, fast_planner):
 def config_for(world, planner, backend="sir", mode="joint"):
     return design.DesignConfig(
         world=world,
-        model=ModelConfig(num_normalisers=100, mode=mode),
+        model=ModelConfig(num_normalisers=TINY.num_normalisers, mode=mode),
         planner=planner,
         inference=BACKENDS[backend],
-        acquisition=AcquisitionConfig(num_candidates=6, num_particles=16, num_difficult=50),
+        acquisition=AcquisitionConfig(
+            num_candidates=TINY.num_candidates, num_particles=TINY.num_particles, num_difficult=50
+        ),
     )
 
 
@@ -73,8 +79,8 @@ def test_every_acquisition_proposes_valid_environments(session, acquisition):
 
 
 def test_evaluation_and_diagnostics(session, world, planner):
-    reference = build_deploy_reference(world, planner, num_tasks=12)
-    report = design.evaluate(session, reference, num_samples=4)
+    reference = build_deploy_reference(world, planner, num_tasks=TINY.num_deploy_tasks)
+    report = design.evaluate(session, reference, num_samples=TINY.num_eval_samples)
     assert 0 <= report["posterior"].mean_regret <= 1.0 + 1e-6
     assert set(report["proxy"].violations) == set(world.violation_names)
     # w* itself has no regret (exactly so where planning is exact).
@@ -94,7 +100,10 @@ def test_adding_a_feature(session):
     assert grown.posterior.features[-1] == extra
     num_features = len(grown.world.features)
     assert grown.posterior.log_reward_weights.shape[-1] == num_features
-    assert grown.evidence.normaliser_log_weights.shape == (100, num_features)  # redrawn in F + 1 dimensions
+    assert grown.evidence.normaliser_log_weights.shape == (
+        TINY.num_normalisers,
+        num_features,
+    )  # redrawn in F + 1 dimensions
     assert grown.evidence.num_observations == session.evidence.num_observations
     assert design.propose(grown).tasks.shape == (1, session.world.task_dim)
     # The old proxies' trajectories are re-scored, not re-planned: their old features are unchanged.
@@ -103,9 +112,9 @@ def test_adding_a_feature(session):
 
 
 def test_the_experiment_runner(world, tmp_path):
-    preset = dataclasses.replace(PRESETS_BY_NAME["tiny"], num_iterations=1)
-    if world.name == "highway":
-        preset = dataclasses.replace(preset, planner="paper")
+    preset = dataclasses.replace(TINY, num_iterations=1)
+    if world.name == "highway":  # the cheap preset the loop above planned with, not the default planner
+        preset = dataclasses.replace(preset, planner="quick")
     path = str(tmp_path / "runs.json")
     record = run_experiment([RunSpec(0, "max_info", "joint")], preset, path, log=lambda m: None, world=world)
     run = record.runs["joint/max_info/seed0"]
