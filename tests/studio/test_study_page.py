@@ -112,14 +112,14 @@ def restart(studio: Studio, admin_token: str) -> Studio:
     the same home and port (the page's address)."""
     port = int(studio.base_url.rsplit(":", 1)[1])
     studio.kill()
-    return start_studio(studio.home, "--admin-token", admin_token, port=port)
+    return start_studio(studio.home, f"--admin-token={admin_token}", port=port)
 
 
 def test_a_participant_continues_in_the_browser_after_the_studio_and_its_service_are_killed(
     new_context: NewContext, tmp_path: Path
 ) -> None:
     admin_token = secrets.token_urlsafe(16)
-    studio = start_studio(str(tmp_path / "home"), "--admin-token", admin_token)
+    studio = start_studio(str(tmp_path / "home"), f"--admin-token={admin_token}")  # "=": a token may start with "-"
     try:
         study = create_study(studio, "restart", participants=1, acquisitions=["max_info"], rounds=1)
         person = PageParticipant(studio, study["participants"][0]["token"], new_context(), 0)
