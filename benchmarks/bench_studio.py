@@ -37,8 +37,7 @@ PROPOSER_SIZES = {k: v for k, v in SMALL_SESSION.items() if k != "seed"}
 
 @dataclass
 class Failures:
-    """The page's refused or failed API requests (status >= 400, or no answer), but for the page's
-    probe of who is calling (GET /api/me answers the admin 403: not a participant); and its plan
+    """The page's refused or failed API requests (status >= 400, or no answer); and its plan
     answers, whose `compute_ms` is the service's share of each redraw."""
 
     requests: list[str] = field(default_factory=list)
@@ -50,8 +49,7 @@ class Failures:
 
     def watch(self, page: Page) -> None:
         def answered(response: Response) -> None:
-            probe = response.status == 403 and response.request.method == "GET" and response.url.endswith("/api/me")
-            if "/api/" in response.url and response.status >= 400 and not probe:
+            if "/api/" in response.url and response.status >= 400:
                 self.requests.append(f"{response.status} {response.request.method} {response.url}")
             elif response.request.method == "POST" and response.url.endswith("/plan"):
                 self.plans.append(response)

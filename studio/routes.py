@@ -40,6 +40,12 @@ async def health(studio: Studio) -> dict[str, Any]:
     return {"studio": "serving", "service": "serving" if await studio.service.healthy() else "not serving"}
 
 
+@router.get("/caller")
+async def caller_role(caller: AnyCaller) -> schemas.Role:
+    """Whose token this is, so the page shows the admin's or the participant's view."""
+    return schemas.Role(role=caller.kind)
+
+
 @router.get("/worlds")
 async def worlds(studio: Studio, _: AnyCaller) -> schemas.Worlds:
     return schemas.Worlds(worlds=[views.world_info(w) for w in await studio.service.list_worlds()])

@@ -31,6 +31,12 @@ PositiveWeight = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 WeightMap = Annotated[dict[FeatureName, PositiveWeight], Field(max_length=256)]
 
 
+class Role(BaseModel):
+    """Who a token belongs to: "admin" or "participant" (GET /api/caller)."""
+
+    role: Literal["admin", "participant"]
+
+
 class Request(BaseModel):
     """A request body: unknown fields are errors (a typo must not pass silently)."""
 

@@ -18,18 +18,11 @@ function setView(view) {
   document.getElementById("nav").hidden = view === "participant";
 }
 
-/** "admin" or "participant", asked once per token (a participant has a study step, the admin not). */
+/** "admin" or "participant", asked once per token. */
 async function role(fresh) {
   const known = sessionStorage.getItem(ROLE_KEY);
   if (known && !fresh) return known;
-  let who;
-  try {
-    await request("GET", "/api/me");
-    who = "participant";
-  } catch (error) {
-    if (!(error instanceof ApiError) || error.status !== 403) throw error;
-    who = "admin";
-  }
+  const who = (await request("GET", "/api/caller")).role;
   sessionStorage.setItem(ROLE_KEY, who);
   return who;
 }

@@ -30,8 +30,9 @@ export class WeightControls {
     this.rows.clear();
     this.logWeights.clear();
     const step = (high - low) / STEPS;
-    const rows = features.map((feature) => {
-      const id = `weight-${safeId(feature)}`;
+    const rows = features.map((feature, index) => {
+      // The index keeps ids distinct when two names differ only in characters an id cannot hold.
+      const id = `weight-${index}-${safeId(feature)}`;
       const slider = el("input", {
         type: "range",
         id,

@@ -76,7 +76,7 @@ class PageParticipant:
 
     def watch_requests(self) -> None:
         """Keep what the page sends as answers and ratings (`sent`), and the API requests it saw
-        refused or fail (`failures`, but for the page's role probe: GET /api/me is 403 for the admin)."""
+        refused or fail (`failures`)."""
 
         def sent(request: Request) -> None:
             if request.method == "POST" and request.url.endswith(("/api/me/answers", "/api/me/ratings")):

@@ -329,6 +329,8 @@ def test_participants_touch_only_their_own_designs(studio: Studio, service: Runn
         store.add_design(mine, "p-" + mine)
     finally:
         store.close()
+    assert studio.api("GET", "/api/caller", token=token) == {"role": "participant"}
+    assert studio.api("GET", "/api/caller") == {"role": "admin"}
     assert studio.api("GET", f"/api/designs/{mine}", token=token)["id"] == mine
     plan = studio.api("POST", f"/api/designs/{mine}/plan", {"environment_ids": ["env-0"], "weights": BOLD}, token)
     assert len(plan["plans"]) == 1

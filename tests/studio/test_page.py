@@ -171,7 +171,8 @@ def test_by_keyboard_alone_a_round_then_reload_and_history(studio: Studio, new_c
         page.keyboard.press("Tab")
         seen.add(page.evaluate("document.activeElement.id || document.activeElement.tagName"))
     wanted = {"time", "play", "submit", "acquisition", "add-feature"}
-    wanted |= {f"weight-{f}" for f in design["features"]} | {f"weight-{f}-number" for f in design["features"]}
+    ids = [f"weight-{i}-{f}" for i, f in enumerate(design["features"])]
+    wanted |= set(ids) | {f"{i}-number" for i in ids}
     assert wanted <= seen, wanted - seen
 
     # Change a weight with the arrows, then submit with Enter.

@@ -76,10 +76,8 @@ class Watch:
         )
 
     def assert_clean(self) -> None:
-        # The page learns it holds the admin's token from /api/me's 403 (app.js), logged as a failed load.
-        expected = [r for r in self.refused if r.startswith("403 GET ") and r.endswith("/api/me")]
-        assert len(self.console) == len(expected) and all("status of 403" in line for line in self.console), self
-        assert self.dialogs == [] and self.errors == [] and self.refused == expected, self
+        assert not self.console, self
+        assert self.dialogs == [] and self.errors == [] and self.refused == [], self
 
 
 @pytest.fixture(scope="module")
