@@ -1,6 +1,8 @@
 """The studio as a person feels it: from a slider's release to the redrawn trajectory in real
 Chromium (the page's own clock: `data-requested-at` -> `data-drawn-at` on `path#trajectory`), one
-user per world, then several participants at once while some of them ask for proposals.
+user per world, then several participants at once while some of them ask for proposals: all their
+pages in this machine's Chromium, and one page here with the others' browsers elsewhere (their
+requests through the API, as their pages send them).
 
 Starts a real `ard studio` (which starts its own `ard serve`) on free ports over a temporary home.
 Goal: p95 <= 100 ms for one user, <= 200 ms with 8 at once.
@@ -11,7 +13,9 @@ Goal: p95 <= 100 ms for one user, <= 200 ms with 8 at once.
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import random
 import tempfile
 import threading
 import time
@@ -136,21 +140,7 @@ def concurrent_users(
     api_failures: list[str] = []
 
     def ask(design: dict[str, Any]) -> None:
-        # Answer with the prior's centre on the current environment, then ask for the next one.
-        proxy = {f: 1.0 for f in design["features"]}
-        environment = design.get("current_environment_id") or design["environments"][0]["id"]
-        while not stop.is_set():
-            try:
-                state = studio.api(
-                    "POST", f"/api/designs/{design['id']}/answers", {"environment_id": environment, "proxy": proxy}
-                )
-                started = time.perf_counter()
-                proposal = propose(studio, design["id"])
-                proposal_seconds.append(time.perf_counter() - started)
-                environment = proposal["environment_id"] or state["current_environment_id"]
-            except (ApiError, OSError) as error:
-                api_failures.append(repr(error)[:300])
-                time.sleep(0.5)
+        answer_and_propose(studio, design, stop, proposal_seconds, api_failures)
 
     threads = [threading.Thread(target=ask, args=(d,), daemon=True) for d in designs[:proposers]]
     for thread in threads:
@@ -188,6 +178,120 @@ def concurrent_users(
     }
 
 
+def answer_and_propose(
+    studio: Studio, design: dict[str, Any], stop: threading.Event, seconds: list[float], failures: list[str]
+) -> None:
+    """Until `stop`: answer with the prior's centre on the current environment, then ask for the next
+    one (each proposal's seconds into `seconds`, refusals into `failures`)."""
+    proxy = {f: 1.0 for f in design["features"]}
+    environment = design.get("current_environment_id") or design["environments"][0]["id"]
+    while not stop.is_set():
+        try:
+            state = studio.api(
+                "POST", f"/api/designs/{design['id']}/answers", {"environment_id": environment, "proxy": proxy}
+            )
+            started = time.perf_counter()
+            proposal = propose(studio, design["id"])
+            seconds.append(time.perf_counter() - started)
+            environment = proposal["environment_id"] or state["current_environment_id"]
+        except (ApiError, OSError) as error:
+            failures.append(repr(error)[:300])
+            time.sleep(0.5)
+
+
+def keep_planning(
+    studio: Studio,
+    design: dict[str, Any],
+    stop: threading.Event,
+    seed: int,
+    latencies: list[float],
+    failures: list[str],
+) -> None:
+    """Until `stop`: what a participant's page asks on each slider release (one plan of new weights on
+    the design's environment), at a person's pace (a release every 50-250 ms after the last answer)."""
+    generator = random.Random(seed)
+    environment = design["environments"][0]["id"]
+    while not stop.is_set():
+        weights = {f: math.exp(generator.uniform(-3.0, 3.0)) for f in design["features"]}
+        started = time.perf_counter()
+        try:
+            studio.api(
+                "POST", f"/api/designs/{design['id']}/plan", {"environment_ids": [environment], "weights": weights}
+            )
+            latencies.append((time.perf_counter() - started) * 1000)
+        except (ApiError, OSError) as error:
+            failures.append(repr(error)[:300])
+        stop.wait(generator.uniform(0.05, 0.25))
+
+
+def remote_participants(
+    browser: Browser, studio: Studio, world: str, participants: int, moves: int, proposers: int
+) -> dict[str, Any]:
+    """One measured page among `participants`, the others' browsers elsewhere: they reach the studio
+    as their pages would (a plan per slider release, at a person's pace, through the API in threads
+    of their own), and `proposers` of them take answers and ask for proposals meanwhile. So this
+    machine runs the studio, the service and one browser, as a studio serving people on their own
+    computers does, where the all-pages-here rows also run 8 pages' drawing on the same cores."""
+    designs = [
+        create_design(studio, world, seed=30 + i, sizes=PROPOSER_SIZES if 0 < i <= proposers else None)
+        for i in range(participants)
+    ]
+    failures = Failures()
+    context = browser.new_context(viewport=VIEWPORT)
+    stop = threading.Event()
+    proposal_seconds: list[float] = []
+    others_ms: list[float] = []
+    api_failures: list[str] = []
+    threads = [
+        threading.Thread(target=keep_planning, args=(studio, d, stop, i, others_ms, api_failures), daemon=True)
+        for i, d in enumerate(designs[1 + proposers :])
+    ]
+    threads += [
+        threading.Thread(target=answer_and_propose, args=(studio, d, stop, proposal_seconds, api_failures), daemon=True)
+        for d in designs[1 : 1 + proposers]
+    ]
+    latencies = []
+    started = time.perf_counter()
+    try:
+        page = context.new_page()
+        failures.watch(page)
+        open_design(page, studio, designs[0]["id"])
+        for feature, key in moves_for(designs[0]["features"], WARM_UP_MOVES):
+            before = current_redraw(page)
+            page.locator(slider(feature)).press(key)
+            wait_next_redraw(page, before, 60_000)
+        for thread in threads:
+            thread.start()
+        time.sleep(1.0)  # every other participant under way
+        failures.plans.clear()
+        started = time.perf_counter()
+        for feature, key in moves_for(designs[0]["features"], moves):
+            before = current_redraw(page)
+            page.locator(slider(feature)).press(key)
+            latencies.append(wait_next_redraw(page, before, 120_000).latency_ms)
+        compute = failures.compute_ms()
+    finally:
+        stop.set()
+        for thread in threads:
+            thread.join(timeout=600)
+        context.close()
+    return {
+        "world": world,
+        "participants": participants,
+        "browsers_here": 1,
+        "moves": moves,
+        "asking_for_proposals": proposers,
+        "proposer_sizes": PROPOSER_SIZES,
+        "seconds": round(time.perf_counter() - started, 1),
+        "release_to_redraw": percentiles(latencies),
+        "service_plan_compute": percentiles(compute),
+        "others_plan_round_trip": percentiles(others_ms),
+        "proposals": {"count": len(proposal_seconds), **percentiles([s * 1000 for s in proposal_seconds])},
+        "failed_requests": len(failures.requests) + len(api_failures),
+        "failures": (failures.requests + api_failures)[:20],
+    }
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
@@ -214,6 +318,12 @@ def main() -> int:
                     )
                     for proposers in sorted({0, args.proposers})
                 ]
+                elsewhere = [
+                    remote_participants(
+                        browser, studio, args.concurrent_world, args.participants, args.moves, proposers
+                    )
+                    for proposers in sorted({0, args.proposers})
+                ]
                 browser.close()
         finally:
             studio.stop()
@@ -225,10 +335,14 @@ def main() -> int:
         "goal": {"single_p95_ms": GOAL_SINGLE_P95_MS, "concurrent_p95_ms": 2 * GOAL_SINGLE_P95_MS},
         "single_user": single,
         "concurrent": together,
+        "concurrent_browsers_elsewhere": elsewhere,
         "meets_goal": {
             "single": worst_single <= GOAL_SINGLE_P95_MS,
             "concurrent": all(
                 row["release_to_redraw"].get("p95_ms", float("inf")) <= 2 * GOAL_SINGLE_P95_MS for row in together
+            ),
+            "concurrent_browsers_elsewhere": all(
+                row["release_to_redraw"].get("p95_ms", float("inf")) <= 2 * GOAL_SINGLE_P95_MS for row in elsewhere
             ),
         },
         # The machine's load (1, 5, 15 min) before and after: the benchmark shares its cores.
@@ -245,6 +359,13 @@ def main() -> int:
             print(
                 f"{row['world']:>9}, {row['participants']} at once, {row['asking_for_proposals']} asking for "
                 f"proposals: p50 {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms (n={r['n']}), "
+                f"{row['proposals']['count']} proposals, {row['failed_requests']} failed requests"
+            )
+        for row in elsewhere:
+            r = row["release_to_redraw"]
+            print(
+                f"{row['world']:>9}, {row['participants']} at once (1 browser here), {row['asking_for_proposals']} "
+                f"asking for proposals: p50 {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms (n={r['n']}), "
                 f"{row['proposals']['count']} proposals, {row['failed_requests']} failed requests"
             )
 

@@ -25,6 +25,9 @@ from dataclasses import dataclass, field
 from ard_pp.names import DEFAULT_WORLD
 from ard_pp_service.remote_settings import WorldCallPolicy, parse_endpoint
 
+# The interpreter's GIL switch interval in the server process (see main).
+INTERACTIVE_SWITCH_INTERVAL_S = 0.001
+
 
 @dataclass
 class ServerSettings:
@@ -203,6 +206,12 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from ard_pp_service.server import serve
 
+    # Interactive calls (a plan per slider release, ~2 ms of work) share this process's GIL with
+    # proposals and updates, whose Python code between XLA calls holds it: at the default 5 ms
+    # switch interval each hand-over of an interactive call (event loop, its thread, back) could
+    # wait 5 ms behind them. 1 ms keeps their latency near their work (bench_studio.py). The
+    # process is ours (the server's entry point), so this changes no library user's interpreter.
+    sys.setswitchinterval(INTERACTIVE_SWITCH_INTERVAL_S)
     asyncio.run(serve(settings))
     return 0
 
