@@ -207,7 +207,7 @@ def _worlds(args: argparse.Namespace) -> int:
         if "error" in row:
             print(f"{row['name']}  ({row['entry_point']})\n  cannot load: {row['error']}\n")
             continue
-        parts = {"difficulty": "difficulty", "can_draw": "draw", "can_rescore": "rescore"}
+        parts = {"difficulty": "difficulty", "can_draw": "draw", "has_scene": "scene", "can_rescore": "rescore"}
         optional = [shown for key, shown in parts.items() if row[key]]
         optional += ["true weights"] if row["true_weights"] else []
         print(
