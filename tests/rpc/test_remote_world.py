@@ -24,17 +24,13 @@ from ard_pp.env.lavaland import LavalandWorld
 from ard_pp_service.launcher import start_process, start_server, start_world_server
 
 from .server_helpers import ROOT
+from .server_helpers import SMALL as SERVICE_SMALL
 
 TRUE = {"target": 1.0, "dirt": 0.1, "grass": 0.4, "lava": 4.0}
 LAVA_BLIND = {**TRUE, "lava": 0.01}
-SMALL = {
-    "num_normalisers": 200,
-    "num_particles": 500,
-    "rejuvenation_steps": 2,
-    "num_candidates": 16,
-    "num_proposal_particles": 50,
-    "seed": 11,
-}
+# The sizes of every other service test's sessions (test_lavaland_service's Lavaland loop among them),
+# so the servers and worlds of one run compile each program once (the run's compilation cache).
+SMALL = {**SERVICE_SMALL, "seed": 11}
 
 
 def status_of(call):
