@@ -36,6 +36,7 @@ works everywhere else; nothing above this module probes a world for them):
 | `plan_product(...)` | `plans_products` | products planned as explicit pairs | plan |
 | `render_png(...)`, `can_render` | `renders_itself` | `draw` (if any) | service Render |
 | `scene(task)`, `scene_positions(states)` | `has_scene` | no scenes or positions | service |
+| `plan_objective(objective, samples, task)` | `plans_objectives` | best of the S sample-optimal plans | deploy |
 
 The rollout helpers at the bottom serve worlds with dynamics (`DynamicsWorld`): written for one
 (state, control, task), batched by callers with `jax.vmap`.
@@ -45,7 +46,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Collection, Iterable, Mapping
 from functools import partial
-from typing import Any, Protocol, TypeGuard, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, TypeGuard, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -54,6 +55,9 @@ from numpy.typing import ArrayLike, NDArray
 from typing_extensions import TypeVar  # PEP 696 defaults: a bare `World` is a world of any planner
 
 from ard_pp.scene import Scene
+
+if TYPE_CHECKING:
+    from ard_pp.deploy import DeployObjective, DeployPlan
 
 # A batch handed to or returned by a world: a NumPy array on the host or a JAX array (the
 # executors pass NumPy chunks, or JAX arrays already sharded over devices).
@@ -298,6 +302,18 @@ class SceneWorld(World, Protocol):
         ...
 
 
+class ObjectivePlanningWorld(World, Protocol):
+    """A world that solves deployment objectives over posterior samples itself (Lavaland: exactly);
+    `plans_objectives` tells it apart."""
+
+    def plan_objective(
+        self, objective: DeployObjective, weights_samples: NDArray[np.float32], task: NDArray[np.float32]
+    ) -> DeployPlan:
+        """The plan of environment `task` (D,) maximising `objective` (`ard_pp.deploy`; never `map`)
+        over checked samples (S, F) of the linear weights."""
+        ...
+
+
 def _has_method(world: object, name: str) -> bool:
     # The one place optional parts are probed. A property may return None (a remote world
     # without the part), hence callable() rather than hasattr().
@@ -347,6 +363,11 @@ def renders_itself(world: World) -> TypeGuard[SelfRenderingWorld]:
 def has_scene(world: World) -> TypeGuard[SceneWorld]:
     """Whether the world describes environments as shapes and trajectories as scene positions."""
     return _has_method(world, "scene") and _has_method(world, "scene_positions")
+
+
+def plans_objectives(world: World) -> TypeGuard[ObjectivePlanningWorld]:
+    """Whether the world solves deployment objectives itself (`ObjectivePlanningWorld.plan_objective`)."""
+    return _has_method(world, "plan_objective")
 
 
 def figure_size_of(world: World) -> tuple[float, float]:

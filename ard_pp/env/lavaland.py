@@ -31,7 +31,8 @@ from ard_pp.env.base import HostOrDeviceArray, check_chunk_sizes, check_feature_
 from ard_pp.errors import InvalidInputError
 
 if TYPE_CHECKING:
-    from ard_pp.env.base import SceneWorld, World
+    from ard_pp.deploy import DeployObjective, DeployPlan
+    from ard_pp.env.base import ObjectivePlanningWorld, SceneWorld, World
     from ard_pp.scene import Scene
 
 DIRT, GRASS, LAVA, TARGET = 0, 1, 2, 3
@@ -496,6 +497,15 @@ class LavalandWorld:
         controls = check_controls(self, controls, num_rows=tasks.shape[0])
         return np.asarray(_rescore(self, jnp.asarray(tasks), jnp.asarray(controls)))
 
+    def plan_objective(
+        self, objective: DeployObjective, weights_samples: NDArray[np.float32], task: NDArray[np.float32]
+    ) -> DeployPlan:
+        """The exact deployment plan of map `task` (D,) under `objective` over samples (S, F)
+        (`ard_pp.env.lavaland_deploy`: dynamic programming and an exact dominance-pruned search)."""
+        from ard_pp.env.lavaland_deploy import plan_objective
+
+        return plan_objective(self, objective, weights_samples, task)
+
     def check_tasks(self, tasks: NDArray[np.float32]) -> None:
         """InvalidInputError (a ValueError, at `[row]`) naming the first map that is not a valid
         Lavaland environment."""
@@ -583,3 +593,4 @@ class LavalandWorld:
 if TYPE_CHECKING:  # Lavaland follows the contract, with its exact planner's settings as its planner type
     _contract: World[ExactPlanner] = LavalandWorld()
     _scene: SceneWorld = LavalandWorld()
+    _deploy: ObjectivePlanningWorld = LavalandWorld()

@@ -1,0 +1,267 @@
+"""Deployment objectives (ard_pp.deploy, docs/deploy.md): Lavaland's exact solvers against brute force
+over all 5^6 action sequences on 4 x 4 maps, the worst case avoiding lava the mean walks into, the
+generic best-of-samples fallback, and parameter validation.
+
+Numbers: weights are float32, returns and objective values float64 (`sample_returns`). With weights
+on a grid of eighths, or exp(normal) draws, every return is exact in float64, so hard objectives are
+compared with ==; the soft minima (logs and exponentials summed in another order) to 1e-12.
+"""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from ard_pp import deploy
+from ard_pp.deploy import DeployObjective, best_of_samples, plan_deployment, sample_returns
+from ard_pp.env import lavaland as lv
+from ard_pp.env.base import plans_objectives
+from ard_pp.env.lavaland import LavalandWorld
+from ard_pp.env.lavaland_deploy import cell_feature_table
+from ard_pp.errors import InvalidInputError
+
+SMALL = LavalandWorld(features=lv.ALL_FEATURES, size=4, horizon=6)
+TRAJECTORY_OBJECTIVES = [
+    DeployObjective("mean"),
+    DeployObjective("worst_case"),
+    DeployObjective("worst_case", baseline="none"),
+    DeployObjective("broil", broil_lambda=0.0, cvar_alpha=0.25),
+    DeployObjective("broil", broil_lambda=0.3, cvar_alpha=0.3),
+    DeployObjective("broil", broil_lambda=1.0),
+]
+SOFT_OBJECTIVES = [
+    DeployObjective("soft_worst_case", temperature=0.5),
+    DeployObjective("soft_worst_case", temperature=3.0),
+]
+STEPWISE_OBJECTIVES = [DeployObjective("worst_case_stepwise"), DeployObjective("worst_case_stepwise", baseline="none")]
+
+
+class BruteForce:
+    """Every action sequence of a map: its cells entered (N, H) and per-step features (N, H, F)."""
+
+    def __init__(self, world: LavalandWorld, task: np.ndarray) -> None:
+        size = world.size
+        self.actions = np.array(list(itertools.product(range(5), repeat=world.horizon)))  # lexicographic
+        row, col = np.full(len(self.actions), int(task[size * size])), np.full(len(self.actions), int(task[-1]))
+        cells = []
+        for t in range(world.horizon):
+            row = np.clip(row + lv.MOVES[self.actions[:, t], 0], 0, size - 1)
+            col = np.clip(col + lv.MOVES[self.actions[:, t], 1], 0, size - 1)
+            cells.append(row * size + col)
+        self.cells = np.stack(cells, axis=1)
+        self.codes = np.rint(task[: size * size]).astype(int)
+        self.step_features = cell_feature_table(world, self.codes)[self.cells]  # (N, H, F)
+        self.features = self.step_features.sum(axis=1)
+
+    def index_of(self, controls: np.ndarray) -> int:
+        return int(np.flatnonzero((self.actions == controls[:, 0].astype(int)).all(axis=1))[0])
+
+    def trajectory_best(self, objective: DeployObjective, samples: np.ndarray) -> tuple[float, np.ndarray]:
+        returns = sample_returns(self.features, samples)
+        baselines = returns.max(axis=0) if objective.baseline == "optimum" else np.zeros(len(samples))
+        return float(deploy.trajectory_values(objective, returns, baselines).max()), baselines
+
+    def stepwise_values(self, objective: DeployObjective, samples: np.ndarray) -> np.ndarray:
+        returns = sample_returns(self.features, samples)
+        baselines = returns.max(axis=0) if objective.baseline == "optimum" else np.zeros(len(samples))
+        step_returns = sample_returns(self.step_features.reshape(-1, samples.shape[1]), samples)
+        return deploy.stepwise_values(objective, step_returns.reshape(len(self.actions), -1, len(samples)), baselines)
+
+
+def tie_map() -> np.ndarray:
+    """Start (0, 0), target (1, 1), dirt at (0, 1), grass at (1, 0), lava around: the two shortest walks
+    reach the target through dirt or through grass, which tie when the two weigh the same."""
+    codes = np.full((4, 4), float(lv.LAVA))
+    codes[0, 0], codes[0, 1], codes[1, 0], codes[1, 1], codes[2, 2] = lv.DIRT, lv.DIRT, lv.GRASS, lv.TARGET, lv.GRASS
+    return np.concatenate([codes.reshape(-1), [0, 0]]).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def cases():
+    """(map, samples, brute force): 3 maps x (eighths, exp(normal) floats, eighths with tied features)."""
+    maps = lv.generate_maps(np.array([6, 7, 17]), size=4, allow_lava=True)  # 2-3 lava cells, dirt and grass
+    maps = np.concatenate([maps, tie_map()[None]])
+    rng = np.random.default_rng(0)
+    out = []
+    for task in maps:
+        forced = BruteForce(SMALL, task)
+        eighths = (rng.integers(1, 9, size=(5, len(SMALL.features))) / 8).astype(np.float32)
+        normal = np.exp(rng.normal(0, 1.0, size=(7, len(SMALL.features)))).astype(np.float32)
+        # Dirt and grass cost the same under every sample: walks with different feature sums tie in
+        # every sample's return, so the search's dominance pruning must keep one of them.
+        tied = eighths.copy()
+        tied[:, 2] = tied[:, 1]
+        out += [(task, eighths, forced), (task, normal, forced), (task, tied, forced)]
+    return out
+
+
+def attains(plan: deploy.DeployPlan, forced: BruteForce, samples: np.ndarray) -> np.ndarray:
+    """The returns (S,) of the plan's actions, rescored from the brute-force table."""
+    index = forced.index_of(plan.controls)
+    np.testing.assert_array_equal(plan.features, forced.features[index])
+    return sample_returns(forced.features[index : index + 1], samples)[0]
+
+
+@pytest.mark.parametrize("objective", TRAJECTORY_OBJECTIVES, ids=lambda o: f"{o.kind}-{o.baseline}-{o.broil_lambda}")
+def test_exact_trajectory_objectives_equal_brute_force(cases, objective):
+    assert plans_objectives(SMALL)
+    for task, samples, forced in cases:
+        assert deploy.returns_are_exact(samples, SMALL.horizon)
+        best, baselines = forced.trajectory_best(objective, samples)
+        plan = plan_deployment(SMALL, objective, samples, task)
+        assert plan.solver == "exact"
+        np.testing.assert_array_equal(plan.baselines, baselines)
+        assert plan.value == best
+        returns = attains(plan, forced, samples)
+        assert float(deploy.trajectory_values(objective, returns[None], baselines)[0]) == best
+
+
+@pytest.mark.parametrize("objective", SOFT_OBJECTIVES, ids=lambda o: f"tau-{o.temperature}")
+def test_exact_soft_worst_case_equals_brute_force(cases, objective):
+    for task, samples, forced in cases:
+        best, baselines = forced.trajectory_best(objective, samples)
+        plan = plan_deployment(SMALL, objective, samples, task)
+        assert plan.value == pytest.approx(best, rel=1e-12, abs=1e-12)
+        returns = attains(plan, forced, samples)
+        assert float(deploy.trajectory_values(objective, returns[None], baselines)[0]) == plan.value
+
+
+@pytest.mark.parametrize("objective", STEPWISE_OBJECTIVES, ids=lambda o: o.baseline)
+def test_exact_stepwise_worst_case_equals_brute_force(cases, objective):
+    for task, samples, forced in cases:
+        values = forced.stepwise_values(objective, samples)
+        plan = plan_deployment(SMALL, objective, samples, task)
+        assert plan.value == values.max()
+        assert values[forced.index_of(plan.controls)] == plan.value
+
+
+def test_soft_stepwise_worst_case_equals_brute_force(cases):
+    objective = DeployObjective("soft_worst_case_stepwise", temperature=0.7)
+    for task, samples, forced in cases:
+        values = forced.stepwise_values(objective, samples)
+        plan = plan_deployment(SMALL, objective, samples, task)
+        assert plan.value == pytest.approx(values.max(), rel=1e-12, abs=1e-12)
+        assert values[forced.index_of(plan.controls)] == pytest.approx(plan.value, rel=1e-12, abs=1e-12)
+
+
+def test_stepwise_is_no_better_than_trajectory_wise(cases):
+    # Σ_t min_s ≤ min_s Σ_t: the step-wise worst case is the more pessimistic value of any walk.
+    for task, samples, _ in cases:
+        stepwise = plan_deployment(SMALL, DeployObjective("worst_case_stepwise"), samples, task)
+        trajectory = plan_deployment(SMALL, DeployObjective("worst_case"), samples, task)
+        assert stepwise.value <= trajectory.value + 1e-12
+
+
+def test_map_plans_the_sample_with_the_largest_log_posterior(cases):
+    task, samples, forced = cases[1]
+    log_posterior = np.arange(len(samples), dtype=np.float64)[::-1] * 0.0
+    log_posterior[3] = 1.0
+    plan = plan_deployment(SMALL, DeployObjective("map"), samples, task, log_posterior=log_posterior)
+    returns = sample_returns(forced.features, samples[3:4])[:, 0]
+    assert plan.value == 0.0  # regret-relative: the MAP sample's own optimum
+    assert attains(plan, forced, samples[3:4])[0] == returns.max()
+    with pytest.raises(InvalidInputError) as error:
+        plan_deployment(SMALL, DeployObjective("map"), samples, task)
+    assert error.value.field == "log_posterior"
+
+
+def lava_map() -> np.ndarray:
+    """4 x 4 dirt, start (0, 0), target (0, 2), lava (0, 1) between them: the direct walk steps on
+    lava once and reaches the target in 2 steps; the detour around it takes 4 steps of dirt."""
+    codes = np.zeros((4, 4))
+    codes[0, 1], codes[0, 2] = lv.LAVA, lv.TARGET
+    return np.concatenate([codes.reshape(-1), [0, 0]]).astype(np.float32)
+
+
+def test_worst_case_avoids_lava_that_the_mean_walks_into():
+    # IRD's story: lava never appeared in the designer's maps, so its weight's posterior is wide:
+    # most samples say lava costs little, one says it costs a lot. Target 1, dirt 0.1, grass 0.4.
+    world = LavalandWorld(size=4, horizon=6)
+    lava_weights = np.array([0.01, 0.05, 0.1, 0.2, 8.0])
+    samples = np.stack([np.ones(5), np.full(5, 0.1), np.full(5, 0.4), lava_weights], axis=1).astype(np.float32)
+    task = lava_map()
+    mean = plan_deployment(world, DeployObjective("mean"), samples, task)
+    worst = plan_deployment(world, DeployObjective("worst_case"), samples, task)
+    broil = plan_deployment(world, DeployObjective("broil", broil_lambda=0.0, cvar_alpha=0.2), samples, task)
+    soft = plan_deployment(world, DeployObjective("soft_worst_case", temperature=0.1), samples, task)
+    stepwise = plan_deployment(world, DeployObjective("worst_case_stepwise"), samples, task)
+    assert mean.violations["lava"] == 1 and mean.violations["missed_target"] == 0
+    for robust in (worst, broil, soft, stepwise):
+        assert robust.violations == {"lava": 0, "missed_target": 0}
+    # The mean walk: lava, then 5 steps on the target; the detour: 3 dirt, then 3 on the target.
+    np.testing.assert_array_equal(mean.features, [5, 0, 0, -1])
+    np.testing.assert_array_equal(worst.features, [3, -3, 0, 0])
+
+
+def test_fallback_is_never_worse_than_the_means_plan_nor_better_than_exact(cases):
+    for task, samples, _ in cases:
+        mean_weights = samples.mean(axis=0, keepdims=True)
+        for objective in TRAJECTORY_OBJECTIVES + SOFT_OBJECTIVES:
+            fallback = best_of_samples(SMALL, objective, samples, task)
+            exact = plan_deployment(SMALL, objective, samples, task)
+            mean_plan = best_of_samples(SMALL, DeployObjective("mean", objective.baseline), mean_weights, task)
+            mean_value = deploy.trajectory_values(
+                objective, sample_returns(mean_plan.features[None], samples), fallback.baselines
+            )[0]
+            assert fallback.solver == "best_of_samples"
+            assert fallback.value >= mean_value
+            assert fallback.value <= exact.value + 1e-9
+
+
+def test_fallback_refuses_stepwise_objectives(cases):
+    task, samples, _ = cases[0]
+    with pytest.raises(InvalidInputError) as error:
+        best_of_samples(SMALL, DeployObjective("worst_case_stepwise"), samples, task)
+    assert error.value.field == "kind"
+
+
+def test_objective_formulas_on_hand_values():
+    returns = np.array([[3.0, -1.0, 2.0, 0.0]])
+    baselines = np.array([1.0, 0.0, 0.0, 0.0])
+    r = returns[0] - baselines  # [2, -1, 2, 0]
+    value = deploy.trajectory_values
+    assert value(DeployObjective("worst_case"), returns, baselines)[0] == -1.0
+    assert value(DeployObjective("mean"), returns, baselines)[0] == 0.75
+    soft = value(DeployObjective("soft_worst_case", temperature=0.5), returns, baselines)[0]
+    assert soft == pytest.approx(-0.5 * np.log(np.sum(np.exp(-r / 0.5))), rel=1e-14)
+    # CVaR against its variational form max_σ σ − (1/(αS)) Σ (σ − r)_+ (the max sits at some r_s).
+    for alpha in (0.1, 0.25, 0.3, 0.5, 0.9):
+        variational = max(sigma - np.sum(np.maximum(sigma - r, 0.0)) / (alpha * len(r)) for sigma in r)
+        assert deploy.cvar(r[None], alpha)[0] == pytest.approx(variational, rel=1e-12, abs=1e-12)
+        broil = value(DeployObjective("broil", broil_lambda=0.4, cvar_alpha=alpha), returns, baselines)[0]
+        assert broil == pytest.approx(0.4 * 0.75 + 0.6 * variational, rel=1e-12, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("settings", "field"),
+    [
+        ({"kind": "robust"}, "kind"),
+        ({"baseline": "designer"}, "baseline"),
+        ({"temperature": 0.0}, "temperature"),
+        ({"temperature": -1.0}, "temperature"),
+        ({"temperature": float("nan")}, "temperature"),
+        ({"temperature": float("inf")}, "temperature"),
+        ({"broil_lambda": -0.1}, "broil_lambda"),
+        ({"broil_lambda": 1.5}, "broil_lambda"),
+        ({"broil_lambda": float("nan")}, "broil_lambda"),
+        ({"cvar_alpha": 0.0}, "cvar_alpha"),
+        ({"cvar_alpha": 1.0}, "cvar_alpha"),
+    ],
+)
+def test_invalid_objectives_are_refused_naming_the_field(settings, field):
+    with pytest.raises(InvalidInputError) as error:
+        DeployObjective(**settings)
+    assert error.value.field == field
+
+
+def test_sample_counts_and_shapes_are_checked():
+    task = lava_map()
+    world = LavalandWorld(size=4, horizon=6)
+    for bad in (np.ones((0, 4)), np.ones((deploy.MAX_SAMPLES + 1, 4)), np.ones((3, 5)), np.full((2, 4), np.nan)):
+        with pytest.raises(InvalidInputError) as error:
+            plan_deployment(world, DeployObjective("worst_case"), bad, task)
+        assert error.value.field == "weights_samples"
+    with pytest.raises(InvalidInputError) as error:
+        plan_deployment(world, DeployObjective("map"), np.ones((3, 4)), task, log_posterior=[0.0, 1.0])
+    assert error.value.field == "log_posterior"
+    assert len(deploy.check_samples(world, np.ones((deploy.MAX_SAMPLES, 4)))) == deploy.MAX_SAMPLES
