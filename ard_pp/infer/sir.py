@@ -144,7 +144,9 @@ def init(rng_key: jax.Array, data: ObservationData, config: SIRConfig) -> SIRSta
     on none of the rows of `data` (which gives F and the mask's length N_obs)."""
     num_particles, num_features = config.num_particles, data.proxy_features.shape[-1]
     z = prior_draws_unconstrained(rng_key, num_particles, num_features)
-    log_p = jnp.full(num_particles, -jnp.log(num_particles))
+    # float32, not weakly typed: the state a step returns, or one rebuilt from a Posterior, is
+    # float32, and a weak type here would make the first step of every run compile apart from the rest.
+    log_p = jnp.full(num_particles, -jnp.log(num_particles), jnp.float32)
     return SIRState(z, log_p, jnp.zeros(()), jnp.zeros_like(data.mask))
 
 

@@ -225,7 +225,7 @@ def init(rng_key: jax.Array, data: ObservationData, model: ModelConfig, config: 
         particles = prior_draws
     else:
         particles = jax.lax.map(parts.with_likelihood, prior_draws, batch_size=config.batch_size or None)
-    zero = jnp.asarray(0.0)
+    zero = jnp.asarray(0.0, jnp.float32)  # not weakly typed: as a step returns it (one compiled step)
     return SMCState(adaptive_tempered.init(particles), jnp.asarray(0), zero, zero)
 
 
