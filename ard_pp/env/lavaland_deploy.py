@@ -147,6 +147,17 @@ def undominated(groups: NDArray[np.int64], returns: NDArray[np.float64]) -> NDAr
     return keep
 
 
+def state_keys(cells: NDArray[np.int64], sums: NDArray[np.int64], horizon: int) -> NDArray[np.int64] | None:
+    """One int64 per (cell, Φ) (Φ entries in [−H, H]), or None where they do not fit in 62 bits."""
+    base = 2 * horizon + 1
+    if (sums.shape[1] + 1) * np.log2(base) + np.log2(max(2, int(cells.max()) + 1)) > 62:
+        return None
+    keys = cells.copy()
+    for f in range(sums.shape[1]):
+        keys = keys * base + (sums[:, f] + horizon)
+    return keys
+
+
 def search_trajectory_wise(
     objective: DeployObjective,
     samples: NDArray[np.float32],
@@ -168,7 +179,11 @@ def search_trajectory_wise(
         action = np.tile(np.arange(num_actions), count)
         reached = moves[cells].reshape(-1)  # prefix-major, then action order
         sums = phi[parent] + cell_phi[reached]
-        _, first = np.unique(np.concatenate([reached[:, None], sums], axis=1), axis=0, return_index=True)
+        keys = state_keys(reached, sums, horizon)
+        if keys is None:
+            _, first = np.unique(np.concatenate([reached[:, None], sums], axis=1), axis=0, return_index=True)
+        else:
+            _, first = np.unique(keys, return_index=True)
         first = np.sort(first)
         kept = first[undominated(reached[first], sample_returns(sums[first], samples))]
         cells, phi = reached[kept], sums[kept]
