@@ -175,6 +175,7 @@ def test_every_design_step_plans_on_the_executor_it_is_given():
 
 def test_the_session_manager_plans_on_its_executor_from_its_compute_threads(tmp_path):
     """The server's compute threads plan through the executor the server was configured with."""
+    from ard_pp_service.ard.v1 import ard_pb2 as pb
     from ard_pp_service.schemas import SessionSpec, UpdateSpec
     from ard_pp_service.sessions import SessionManager
     from ard_pp_service.storage import Storage
@@ -188,7 +189,9 @@ def test_the_session_manager_plans_on_its_executor_from_its_compute_threads(tmp_
         live = await manager.create("", spec)
         task = tuple(map(float, LAVA.initial_tasks()[0]))
         update = UpdateSpec(proxy={"target": 1.0, "dirt": 0.1, "grass": 0.4, "lava": 0.01}, tasks=(task,))
-        await manager.update("", live.session_id, update, "u0", None, lambda *a: b"reply")
+        # The stored reply is an UpdateBeliefResponse (the manager reads back the environments it names).
+        reply = lambda *a: pb.UpdateBeliefResponse().SerializeToString()  # noqa: E731
+        await manager.update("", live.session_id, update, "u0", None, reply)
 
     try:
         asyncio.run(one_update())
