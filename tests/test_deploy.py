@@ -265,3 +265,27 @@ def test_sample_counts_and_shapes_are_checked():
         plan_deployment(world, DeployObjective("map"), np.ones((3, 4)), task, log_posterior=[0.0, 1.0])
     assert error.value.field == "log_posterior"
     assert len(deploy.check_samples(world, np.ones((deploy.MAX_SAMPLES, 4)))) == deploy.MAX_SAMPLES
+
+
+def test_map_sample_comes_from_the_models_log_posterior(cases):
+    import jax.numpy as jnp
+
+    from ard_pp.model import ModelConfig, ObservationData, log_posterior
+
+    task, samples, _ = cases[1]
+    rng = np.random.default_rng(3)
+    num_features = samples.shape[1]
+    data = ObservationData(
+        jnp.asarray(rng.normal(size=(2, num_features)), jnp.float32),
+        jnp.asarray(rng.normal(size=(2, num_features, 8)), jnp.float32),
+        jnp.ones(2, jnp.float32),
+    )
+    config = ModelConfig(beta=1.0, num_normalisers=8)
+    values = deploy.log_posterior_of(samples, data, config)
+    one_by_one = [float(log_posterior(jnp.log(jnp.asarray(w)), data, config)) for w in samples]
+    np.testing.assert_allclose(values, one_by_one, rtol=1e-6)
+    best = int(np.argmax(values))
+    plan = plan_deployment(SMALL, DeployObjective("map"), samples, task, log_posterior=values)
+    alone = plan_deployment(SMALL, DeployObjective("mean"), samples[best : best + 1], task)
+    np.testing.assert_array_equal(plan.controls, alone.controls)
+    assert plan.value == alone.value == 0.0
