@@ -104,17 +104,19 @@ def test_an_update_and_a_proposal_report_their_progress_through_logging(caplog):
     from ard_pp.env.lavaland import LavalandWorld
 
     world = LavalandWorld()
+    # The service tests' session sizes (launcher.SMALL_SESSION): their servers' Lavaland loops
+    # compile the same programs, which a run's compilation cache then shares.
     config = design.DesignConfig(
         world=world,
-        model=ModelConfig(num_normalisers=40),
-        inference=SIRConfig(num_particles=300, rejuvenation_steps=1),
+        model=ModelConfig(num_normalisers=60),
+        inference=SIRConfig(num_particles=400, rejuvenation_steps=2),
         acquisition=AcquisitionConfig(num_candidates=4, num_particles=8),
     )
     caplog.set_level(logging.INFO, logger="ard_pp")
     session = design.update(design.start_session(config, seed=0), np.ones(4, np.float32), world.initial_tasks()[:1])
     design.propose(session, "max_info")
     lines = {(r.name, r.getMessage()) for r in caplog.records}
-    assert ("ard_pp.evidence", "planning the 40 normalisers on 1 new environment(s) of lavaland: 40 plans") in lines
+    assert ("ard_pp.evidence", "planning the 60 normalisers on 1 new environment(s) of lavaland: 60 plans") in lines
     assert any(
         name == "ard_pp.evidence" and re.fullmatch(r"normalisers planned on 1 environment\(s\) in \d+\.\d s", m)
         for name, m in lines
@@ -127,5 +129,5 @@ def test_an_update_and_a_proposal_report_their_progress_through_logging(caplog):
         for m in scoring
     ), scoring
     assert any(re.fullmatch(r"scored 4 candidates by max_info in \d+\.\d s: best .+ ± .+", m) for m in scoring), scoring
-    # ... and the planning underneath reports its own lines: the normalisers' 40 pairs among them.
-    assert any(name == "ard_pp.plan" and m.startswith("planning 40 pairs on lavaland in ") for name, m in lines)
+    # ... and the planning underneath reports its own lines: the normalisers' 60 pairs among them.
+    assert any(name == "ard_pp.plan" and m.startswith("planning 60 pairs on lavaland in ") for name, m in lines)
