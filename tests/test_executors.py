@@ -183,7 +183,8 @@ def test_the_session_manager_plans_on_its_executor_from_its_compute_threads(tmp_
     recording = RecordingExecutor(num_threads=1)
     pool = ThreadPoolExecutor(2, thread_name_prefix="test-compute")
     manager = SessionManager(Storage(str(tmp_path / "ard.sqlite")), pool, planning_executor=recording)
-    spec = SessionSpec(world="lavaland", num_normalisers=30, num_particles=200, rejuvenation_steps=1)
+    # The service tests' session sizes (launcher.SMALL_SESSION): programs a run has compiled already.
+    spec = SessionSpec(world="lavaland", num_normalisers=60, num_particles=400, rejuvenation_steps=2)
 
     async def one_update():
         live = await manager.create("", spec)
