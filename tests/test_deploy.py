@@ -289,3 +289,29 @@ def test_map_sample_comes_from_the_models_log_posterior(cases):
     alone = plan_deployment(SMALL, DeployObjective("mean"), samples[best : best + 1], task)
     np.testing.assert_array_equal(plan.controls, alone.controls)
     assert plan.value == alone.value == 0.0
+
+
+def test_branch_and_bound_keeps_the_optimum_on_full_size_maps():
+    # 10 x 10, H = 20: no brute force, but the search without its bound (dominance pruning alone,
+    # exact by the argument of docs/deploy.md) must reach the same value.
+    from ard_pp.env import lavaland_deploy as ld
+
+    world = LavalandWorld(features=lv.ALL_FEATURES)
+    rng = np.random.default_rng(7)
+    objectives = [DeployObjective("worst_case"), DeployObjective("broil", broil_lambda=0.2, cvar_alpha=0.25)]
+    for task in world.deploy_tasks()[3:5]:
+        samples = (np.rint(np.exp(rng.normal(0, 1.5, size=(6, 5))) * 8) / 8 + 0.125).astype(np.float32)
+        codes, start = ld.decode_task(world, task)
+        phi, moves = ld.cell_feature_table(world, codes), ld.next_cells(world.size)
+        cell_returns = sample_returns(phi, samples)
+        best = ld.future_returns(cell_returns, moves, world.horizon)
+        baselines = best[-1][:, start]
+        for objective in objectives:
+            values = []
+            for bound in (True, False):
+                actions, _ = ld.search_trajectory_wise(
+                    objective, samples, baselines, phi, cell_returns, best, moves, start, bound=bound
+                )
+                sums = phi[ld.walk_cells(moves, start, actions)].sum(axis=0)
+                values.append(deploy.trajectory_values(objective, sample_returns(sums[None], samples), baselines)[0])
+            assert values[0] == values[1]

@@ -4,16 +4,19 @@ Moves are deterministic, so what is executed is one path, and the exact optimum 
 not the best stochastic policy (an LP over occupancy measures would value mixtures of paths,
 which for the worst case can exceed every single path's min_s; no walk can realise that value).
 
-- Baselines b_s = max_ξ R_s(ξ): backward dynamic programming per sample, float64.
+- Baselines b_s = max_ξ R_s(ξ): backward dynamic programming per sample, float64 (`future_returns`).
 - Step-wise objectives: the per-step value depends only on the cell entered, so backward dynamic
   programming on that one table is exact; ties go to the first action (up, down, left, right, stay).
 - Trajectory-wise objectives (mean, worst case, soft worst case, BROIL; MAP as a one-sample mean)
   are non-decreasing functions of r(ξ) = R(ξ) − b (S,). A forward search over (time, cell) keeps,
   per state, the feature sums Φ of the walks reaching it (integer counts, duplicates merged) and
   drops every Φ whose return vector W·Φ (S,) is dominated by another's at the same (time, cell):
-  both walks continue with the same suffixes, so the dominated one can never end better. At the
-  horizon the objective is evaluated on every surviving Φ and the best walk is traced back. Among
-  equal values the first survivor wins (walks in the order their prefixes were first reached).
+  both walks continue with the same suffixes, so the dominated one can never end better. A bound
+  prunes too: a state's optimistic value, the objective of (its returns + each sample's own best
+  continuation), is an upper bound on any walk through it; states below the value of a known walk
+  (the best of the S sample-optimal walks) are dropped. At the horizon the objective is evaluated
+  on every surviving Φ and the best walk is traced back. Among equal values the first survivor wins
+  (walks in the order their prefixes were first reached).
 
 Arithmetic is float64 on float32 weights: exact (every comparison, hence the optimum) when
 `ard_pp.deploy.returns_are_exact` holds, else a warning is logged (rounding may decide near-ties).
@@ -45,6 +48,9 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 # Pairwise dominance checks are cut into blocks of at most this many (i, j, s) comparisons.
 DOMINANCE_BLOCK = 1 << 22
+# The search's bound keeps states whose optimistic value is within this relative margin below the
+# known walk's value: rounding of the (soft) objectives never prunes a tie.
+BOUND_MARGIN = 1e-9
 
 
 def next_cells(size: int) -> NDArray[np.int64]:
@@ -70,16 +76,35 @@ def cell_feature_table(world: LavalandWorld, codes: NDArray[np.int64]) -> NDArra
     return np.rint(np.asarray(table)).astype(np.int64).reshape(world.size * world.size, -1)
 
 
-def sample_optima(
-    cell_returns: NDArray[np.float64], moves: NDArray[np.int64], start: int, horizon: int
-) -> NDArray[np.float64]:
-    """b_s = max over walks of R_s (S,), by backward dynamic programming on cell returns (cells, S)."""
+def future_returns(cell_returns: NDArray[np.float64], moves: NDArray[np.int64], horizon: int) -> NDArray[np.float64]:
+    """best[k, s, c]: the best return under sample s of k more steps from cell c (H + 1, S, cells), by
+    backward dynamic programming on cell returns (cells, S); b_s = best[H, s, start]."""
     rewards = cell_returns.T  # (S, cells)
-    value = np.zeros_like(rewards)
+    best = [np.zeros_like(rewards)]
     for _ in range(horizon):
-        value = np.max(rewards[:, moves] + value[:, moves], axis=-1)
-    result: NDArray[np.float64] = value[:, start]
-    return result
+        best.append(np.max(rewards[:, moves] + best[-1][:, moves], axis=-1))
+    return np.stack(best)
+
+
+def sample_optimal_sums(
+    cell_returns: NDArray[np.float64],
+    best: NDArray[np.float64],
+    cell_phi: NDArray[np.int64],
+    moves: NDArray[np.int64],
+    start: int,
+) -> NDArray[np.int64]:
+    """Feature sums (S, F) of each sample's optimal walk (ties to the first action), from `future_returns`."""
+    horizon, num_samples = best.shape[0] - 1, best.shape[1]
+    rewards = cell_returns.T
+    rows = np.arange(num_samples)
+    cell = np.full(num_samples, start)
+    sums = np.zeros((num_samples, cell_phi.shape[1]), dtype=np.int64)
+    for remaining in range(horizon, 0, -1):
+        options = moves[cell]  # (S, 5)
+        value = rewards[rows[:, None], options] + best[remaining - 1][rows[:, None], options]
+        cell = options[rows, np.argmax(value, axis=1)]
+        sums += cell_phi[cell]
+    return sums
 
 
 def walk_cells(moves: NDArray[np.int64], start: int, actions: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -163,17 +188,26 @@ def search_trajectory_wise(
     samples: NDArray[np.float32],
     baselines: NDArray[np.float64],
     cell_phi: NDArray[np.int64],
+    cell_returns: NDArray[np.float64],
+    best: NDArray[np.float64],
     moves: NDArray[np.int64],
     start: int,
-    horizon: int,
+    bound: bool = True,
 ) -> tuple[NDArray[np.int64], int]:
     """The exact forward search (see the module docstring): the best walk's actions (H,) and how many
-    (cell, Φ) states the last layer kept."""
+    (cell, Φ) states the last layer kept. `best`: `future_returns`; `bound=False` drops the
+    branch-and-bound pruning (dominance alone: slower, the same optimum; for tests)."""
+    horizon = best.shape[0] - 1
     cells = np.array([start], dtype=np.int64)
     phi = np.zeros((1, cell_phi.shape[1]), dtype=np.int64)
     pointers: list[tuple[NDArray[np.int64], NDArray[np.int64]]] = []
     num_actions = moves.shape[1]
-    for _ in range(horizon):
+    # Branch and bound: a state whose optimistic value (each sample's own best continuation) falls
+    # below a walk already known (the best of the sample-optimal walks) cannot lead to the optimum.
+    known = sample_optimal_sums(cell_returns, best, cell_phi, moves, start)
+    floor = float(np.max(trajectory_values(objective, sample_returns(known, samples), baselines)))
+    floor = floor - BOUND_MARGIN * max(1.0, abs(floor)) if bound else -np.inf
+    for step in range(horizon):
         count = len(cells)
         parent = np.repeat(np.arange(count), num_actions)
         action = np.tile(np.arange(num_actions), count)
@@ -185,7 +219,11 @@ def search_trajectory_wise(
         else:
             _, first = np.unique(keys, return_index=True)
         first = np.sort(first)
-        kept = first[undominated(reached[first], sample_returns(sums[first], samples))]
+        returns = sample_returns(sums[first], samples)
+        optimistic = returns + best[horizon - step - 1][:, reached[first]].T
+        hopeful = trajectory_values(objective, optimistic, baselines) >= floor
+        first, returns = first[hopeful], returns[hopeful]
+        kept = first[undominated(reached[first], returns)]
         cells, phi = reached[kept], sums[kept]
         pointers.append((parent[kept], action[kept]))
     values = trajectory_values(objective, sample_returns(phi, samples), baselines)
@@ -209,14 +247,17 @@ def plan_objective(
     cell_phi = cell_feature_table(world, codes)
     moves = next_cells(world.size)
     cell_returns = sample_returns(cell_phi, samples)  # (cells, S)
+    best = future_returns(cell_returns, moves, world.horizon)
     if objective.baseline == "optimum":
-        baselines = sample_optima(cell_returns, moves, start, world.horizon)
+        baselines = best[world.horizon][:, start]
     else:
         baselines = np.zeros(samples.shape[0])
     if objective.stepwise:
         actions = plan_stepwise(objective, cell_returns, baselines, moves, start, world.horizon)
     else:
-        actions, kept = search_trajectory_wise(objective, samples, baselines, cell_phi, moves, start, world.horizon)
+        actions, kept = search_trajectory_wise(
+            objective, samples, baselines, cell_phi, cell_returns, best, moves, start
+        )
         log.debug("exact %s search kept %d (cell, features) states at the horizon", objective.kind, kept)
     visited = walk_cells(moves, start, actions)
     features = np.sum(cell_phi[visited], axis=0)
