@@ -315,3 +315,26 @@ def test_branch_and_bound_keeps_the_optimum_on_full_size_maps():
                 sums = phi[ld.walk_cells(moves, start, actions)].sum(axis=0)
                 values.append(deploy.trajectory_values(objective, sample_returns(sums[None], samples), baselines)[0])
             assert values[0] == values[1]
+
+
+class LavalandWithoutObjectives(LavalandWorld):
+    """Lavaland without the optional part, as a world that can only plan linear rewards."""
+
+    plan_objective = None  # type: ignore[assignment]
+
+
+def test_a_world_without_plan_objective_gets_the_fallback(cases):
+    task, samples, _ = cases[0]
+    world = LavalandWithoutObjectives(features=lv.ALL_FEATURES, size=4, horizon=6)
+    assert not plans_objectives(world)
+    plan = plan_deployment(world, DeployObjective("worst_case"), samples, task)
+    assert plan.solver == "best_of_samples"
+    assert plan.value == best_of_samples(SMALL, DeployObjective("worst_case"), samples, task).value
+    with pytest.raises(InvalidInputError) as error:
+        plan_deployment(world, DeployObjective("worst_case_stepwise"), samples, task)
+    assert error.value.field == "kind"
+
+
+def test_exactness_condition_on_the_weights_spread():
+    assert deploy.returns_are_exact(np.exp(np.linspace(-3, 3, 10)).reshape(2, 5), horizon=20)
+    assert not deploy.returns_are_exact(np.array([[2.0**-20, 2.0**20, 1.0, 1.0, 1.0]]), horizon=20)
