@@ -338,3 +338,45 @@ def test_a_world_without_plan_objective_gets_the_fallback(cases):
 def test_exactness_condition_on_the_weights_spread():
     assert deploy.returns_are_exact(np.exp(np.linspace(-3, 3, 10)).reshape(2, 5), horizon=20)
     assert not deploy.returns_are_exact(np.array([[2.0**-20, 2.0**20, 1.0, 1.0, 1.0]]), horizon=20)
+
+
+def test_jax_objectives_match_the_numpy_definitions():
+    import jax.numpy as jnp
+
+    from ard_pp.deploy_mpc import objective_value
+
+    rng = np.random.default_rng(11)
+    returns, baselines = rng.normal(size=(6, 7)), rng.normal(size=7)
+    objectives = TRAJECTORY_OBJECTIVES + SOFT_OBJECTIVES + [DeployObjective("broil", cvar_alpha=0.5)]
+    for objective in objectives:
+        expected = deploy.trajectory_values(objective, returns, baselines)
+        for row, value in zip(returns, expected):
+            got = float(objective_value(objective, jnp.asarray(row - baselines, jnp.float32)))
+            assert got == pytest.approx(value, rel=1e-5, abs=1e-5)
+
+
+def test_highway_gradient_ascent_improves_on_the_best_of_samples():
+    from ard_pp.deploy_mpc import plan_objective_by_gradient
+    from ard_pp.env import make_world
+    from ard_pp.env.base import batched_feature_sums
+
+    world = make_world("highway")
+    planner = world.planner_presets["quick"]
+    samples = np.exp(np.random.default_rng(0).normal(size=(3, len(world.features)))).astype(np.float32)
+    tasks = world.deploy_tasks()[:2]
+    improved = 0
+    for objective in (DeployObjective("worst_case"), DeployObjective("broil", broil_lambda=0.5, cvar_alpha=0.4)):
+        for task in tasks:
+            start = best_of_samples(world, objective, samples, task, planner)
+            plan = plan_objective_by_gradient(world, planner, objective, samples, task)
+            assert plan.value >= start.value
+            np.testing.assert_array_equal(plan.baselines, start.baselines)
+            # The value is that of the returned controls, rescored through the world contract.
+            features = batched_feature_sums(world, task[None], plan.controls[None])
+            rescored = deploy.trajectory_values(objective, sample_returns(features, samples), plan.baselines)[0]
+            assert rescored == pytest.approx(plan.value, rel=1e-5, abs=1e-5)
+            improved += plan.solver == "gradient"
+    assert improved >= 3
+    with pytest.raises(InvalidInputError) as error:
+        plan_objective_by_gradient(world, planner, DeployObjective("worst_case_stepwise"), samples, tasks[0])
+    assert error.value.field == "kind"
