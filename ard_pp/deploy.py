@@ -23,7 +23,8 @@ without it the worst case is decided by the sample with the largest weights. `no
 Solvers, through the world contract (`ard_pp.env.base.plans_objectives`): a world with
 `plan_objective` solves the objective itself (Lavaland exactly: `ard_pp.env.lavaland_deploy`);
 any other world gets `best_of_samples`: the best, under the objective, of the S sample-optimal
-plans and the plan of w̄ (step-wise objectives are refused there: they need per-step rewards).
+plans and the plan of w̄ (step-wise objectives are refused there: they need per-step rewards);
+MPC worlds can ascend the objective from there by gradient (`ard_pp.deploy_mpc`).
 Returns and values are float64 (weights are float32 on the wire; see `sample_returns`).
 """
 
