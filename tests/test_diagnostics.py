@@ -1,13 +1,16 @@
 """Diagnostics: agreement with ArviZ on the same draws, the DataTree layout, the summary table,
 and warnings that fire on a deliberately broken posterior (and stay quiet on a good one)."""
 
+import dataclasses
+
 import arviz as az
 import jax
 import numpy as np
 import pytest
 
 from ard_pp import diagnostics
-from ard_pp.infer import NUTSConfig, Posterior, RWMConfig, SIRConfig, SMCConfig, infer
+from ard_pp.infer import Posterior, SIRConfig, infer
+from tests.test_infer import BACKENDS as INFER_CASES
 
 FEATURES = ("a", "b", "c")
 
@@ -144,13 +147,15 @@ def test_collapsed_particles_are_flagged():
 
 # --- What ArviZ reads from the export, for every backend -------------------------------------------
 
+# test_infer's settings on test_infer's toy data, so a run compiles each backend's programs once for
+# both files (its compilation cache); the stopping rule's fields are not part of what is compiled.
 ARVIZ_CASES = {
-    "sir": SIRConfig(num_particles=4000),
-    "sir-rejuvenated": SIRConfig(num_particles=3000, rejuvenation_steps=5),
-    "smc": SMCConfig(num_particles=3000),
-    "smc-weighted": SMCConfig(num_particles=3000, final_mcmc_steps=0),  # ends on weighted particles
-    "mcmc": NUTSConfig(num_chains=4, num_warmup=300, num_draws=800, min_ess=0.0),  # the export, not the sampler
-    "rwm": RWMConfig(num_chains=2, num_draws=8000),
+    "sir": INFER_CASES["sir"],
+    "sir-rejuvenated": INFER_CASES["sir-rejuvenated"],
+    "smc": INFER_CASES["smc"],
+    "smc-weighted": dataclasses.replace(INFER_CASES["smc"], final_mcmc_steps=0),  # ends on weighted particles
+    "mcmc": dataclasses.replace(INFER_CASES["mcmc"], min_ess=0.0),  # one block: the export, not the sampler
+    "rwm": INFER_CASES["rwm"],
 }
 
 
