@@ -16,7 +16,7 @@ def pyproject() -> dict:
 def test_every_installed_package_is_ard_pp_prefixed():
     settings = pyproject()["tool"]["setuptools"]
     assert all(name == "ard_pp" or name.startswith(("ard_pp.", "ard_pp_")) for name in settings["packages"])
-    assert settings["package-dir"] == {"ard_pp_service": "service"}
+    assert settings["package-dir"] == {"ard_pp_service": "service", "ard_pp_studio": "studio"}
     assert "ard/v1/*.proto" in settings["package-data"]["ard_pp_service"]
 
 
