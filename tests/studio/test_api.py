@@ -20,6 +20,7 @@ import pytest
 from ard_pp_service.client import ArdClient
 from ard_pp_service.launcher import RunningServer, start_server
 from ard_pp_studio.storage import StudioStore
+from ard_pp_studio.studies import StudyConfig
 
 from .conftest import SMALL_DESIGN
 from .studio_stack import ApiError, Studio, start_studio
@@ -325,7 +326,9 @@ def test_participants_touch_only_their_own_designs(studio: Studio, service: Runn
     token = "participant-token-" + mine
     store = StudioStore(Path(studio.home) / "studio.sqlite")
     try:
-        store.add_study("api-test-" + mine, "api test " + mine, {}, [("p-" + mine, token, ["random"])])
+        # A whole study's settings: the admin's study list (on the same studio) reads every study's.
+        config = StudyConfig(name="api test " + mine, world="lavaland", acquisitions=("random",), rounds=1).to_json()
+        store.add_study("api-test-" + mine, "api test " + mine, config, [("p-" + mine, token, ["random"])])
         store.add_design(mine, "p-" + mine)
     finally:
         store.close()

@@ -369,8 +369,10 @@ def test_the_admin_starts_a_design_and_a_study_whose_participant_designs_and_rat
     assert "round 1 of 1" in (person.text_content("#design-title") or "")
 
     # The admin sees the participant's progress.
-    admin.click(".study button.refresh-study")
-    admin.wait_for_selector(".study td:text-is('step 3 of 4 (design, block A)')")
+    # (Other tests' studies may be listed too, on a shared studio: this one's section.)
+    this_study = admin.locator(".study").filter(has_text='study & "co"')
+    this_study.locator("button.refresh-study").click()
+    this_study.locator("td:text-is('step 3 of 4 (design, block A)')").wait_for()
     (study,) = [s for s in studio.api("GET", "/api/studies")["studies"] if s["name"] == name]
     (progress,) = [p["progress"] for p in studio.api("GET", f"/api/studies/{study['id']}")["participants"]]
     assert progress["num_answers"] == 1 and progress["num_ratings"] == 1 and not progress["done"]
