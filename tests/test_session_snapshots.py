@@ -7,11 +7,15 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from ard_pp import design
+from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.schemas import SessionSpec, UpdateSpec
 from ard_pp_service.sessions import SessionManager
 from ard_pp_service.storage import Storage
 
 TRUE = {"target": 1.0, "dirt": 0.1, "grass": 0.4, "lava": 4.0}
+# What the manager stores as an update's reply: an UpdateBeliefResponse (it reads back the
+# environments a stored reply names).
+REPLY = pb.UpdateBeliefResponse().SerializeToString()
 
 
 def manager_on(path) -> SessionManager:
@@ -27,10 +31,10 @@ def test_a_restart_restores_the_snapshot_and_it_equals_a_replay(tmp_path):
         tasks = [tuple(map(float, t)) for t in live.state.world.initial_tasks()]
         for i, task in enumerate(tasks):
             update = UpdateSpec(proxy={**TRUE, "lava": 0.01}, tasks=(task,))
-            await manager.update("", live.session_id, update, f"u{i}", None, lambda *a: b"reply")
+            await manager.update("", live.session_id, update, f"u{i}", None, lambda *a: REPLY)
         # Feature augmentation too: the snapshot must carry the grown world.
         update = UpdateSpec(proxy={**TRUE, "near_lava": 0.5}, tasks=(tasks[0],), add_feature="near_lava")
-        await manager.update("", live.session_id, update, "u-aug", None, lambda *a: b"reply")
+        await manager.update("", live.session_id, update, "u-aug", None, lambda *a: REPLY)
         return live.session_id, live.state
 
     session_id, acknowledged = asyncio.run(build())
