@@ -344,6 +344,15 @@ def main() -> int:
             "concurrent_browsers_elsewhere": all(
                 row["release_to_redraw"].get("p95_ms", float("inf")) <= 2 * GOAL_SINGLE_P95_MS for row in elsewhere
             ),
+            # The stricter reading: within twice the single-user p95 measured in this run.
+            "concurrent_within_2x_measured_single": {
+                f"{kind}, {row['asking_for_proposals']} asking for proposals": row["release_to_redraw"].get(
+                    "p95_ms", float("inf")
+                )
+                <= 2 * worst_single
+                for kind, rows in (("browsers here", together), ("browsers elsewhere", elsewhere))
+                for row in rows
+            },
         },
         # The machine's load (1, 5, 15 min) before and after: the benchmark shares its cores.
         "load_average": {"start": load_at_start, "end": [round(x, 2) for x in os.getloadavg()]},
