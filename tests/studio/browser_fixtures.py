@@ -1,9 +1,10 @@
 """Playwright fixtures over the system's Chromium, for the studio's browser tests.
 
 Import them into a conftest or a test module (`from tests.studio.browser_fixtures import browser,
-new_context`). One Playwright and one Chromium per test process: under pytest-xdist each worker
-starts its own (the fixtures are session-scoped, and a session is one worker). Playwright's sync API
-drives its own event loop on a greenlet of the calling thread, so the fixtures refuse to start where
+new_context`). One Playwright and one Chromium per test module (a second or so to start): while
+Playwright's sync API runs, its event loop is the thread's running loop, so it must end with the
+browser tests of its module, before another module's tests (on the same xdist worker) call
+`asyncio.run`. It drives that loop on a greenlet of the calling thread, so the fixtures refuse to start where
 an asyncio loop already runs in this thread (Playwright would fail later with a vaguer message), and
 every page call must come from the test's thread (servers belong in their own processes/threads).
 """
@@ -57,17 +58,18 @@ def _no_running_loop() -> None:
     raise RuntimeError("Playwright's sync API cannot run inside an asyncio loop: run the page calls off the loop")
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def playwright_instance() -> Iterator[Playwright]:
-    """One Playwright driver per test process (per xdist worker)."""
+    """One Playwright driver per test module. Not per process: while it runs, its event loop is the
+    thread's running loop, so a later module's `asyncio.run` on the same worker would fail."""
     _no_running_loop()
     with sync_playwright() as playwright:
         yield playwright
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser(playwright_instance: Playwright) -> Iterator[Browser]:
-    """One headless system Chromium per test process."""
+    """One headless system Chromium per test module."""
     chromium = launch_chromium(playwright_instance)
     try:
         yield chromium

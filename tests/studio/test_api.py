@@ -417,10 +417,19 @@ def test_without_a_service_the_studio_runs_its_own_and_stops_it(tmp_path: Path) 
 
 def test_request_bodies_need_a_length_within_the_limit(studio: Studio) -> None:
     headers = {"Authorization": f"Bearer {studio.admin_token}", "Content-Type": "application/json"}
-    big = json.dumps({"world": "lavaland", "features": ["x" * 60] * 20_000}).encode()  # 1.3 MB
-    status, _, answer = raw(studio, "POST", "/api/designs", big, headers)
-    assert status == 413 and "at most" in json.loads(answer)["error"]["message"]
     host, port = studio.base_url.removeprefix("http://").split(":")
+    # A 1.3 MB body is refused on its declared length alone, before it is read: the studio answers
+    # and closes, so the request's headers go out without the body (sending it would race the close).
+    connection = http.client.HTTPConnection(host, int(port), timeout=30)
+    try:
+        connection.putrequest("POST", "/api/designs")
+        for name, value in {**headers, "Content-Length": str(1_300_000)}.items():
+            connection.putheader(name, value)
+        connection.endheaders()
+        response = connection.getresponse()
+        assert response.status == 413 and "at most" in json.loads(response.read())["error"]["message"]
+    finally:
+        connection.close()
     connection = http.client.HTTPConnection(host, int(port), timeout=30)
     try:
         connection.request("POST", "/api/designs", body=iter([b'{"world": ', b'"lavaland"}']), headers=headers)
