@@ -37,6 +37,8 @@ if TYPE_CHECKING:
 
 DIRT, GRASS, LAVA, TARGET = 0, 1, 2, 3
 TERRAINS = ("dirt", "grass", "lava", "target")
+# The colour of each terrain in pictures and scenes (dirt, grass, lava, target).
+TERRAIN_COLOURS = ("#c8a165", "#6cbf4a", "#e2452b", "#f5c518")
 ACTIONS = ("up", "down", "left", "right", "stay")
 # (row, col) offset of each action, in the tie-breaking order.
 MOVES = np.array([[-1, 0], [1, 0], [0, -1], [0, 1], [0, 0]], dtype=np.int32)

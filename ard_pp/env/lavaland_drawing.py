@@ -10,9 +10,8 @@ from matplotlib.colors import ListedColormap
 from matplotlib.patches import Patch
 from numpy.typing import NDArray
 
-from ard_pp.env.lavaland import TERRAINS
+from ard_pp.env.lavaland import TERRAIN_COLOURS, TERRAINS
 
-TERRAIN_COLOURS = ("#c8a165", "#6cbf4a", "#e2452b", "#f5c518")  # dirt, grass, lava, target
 PATH_COLOURS = ("tab:blue", "black", "tab:purple", "tab:cyan", "tab:brown", "tab:pink", "tab:olive")
 
 

@@ -9,12 +9,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ard_pp.env.lavaland import TERRAINS
+from ard_pp.env.lavaland import TERRAIN_COLOURS, TERRAINS
 from ard_pp.errors import InvalidInputError
 from ard_pp.scene import Scene, Shape
 
-# dirt, grass, lava, target: the colours of `lavaland_drawing` (which needs matplotlib).
-TERRAIN_COLOURS = ("#c8a165", "#6cbf4a", "#e2452b", "#f5c518")
 GRID_COLOUR = "#ffffff"
 
 
