@@ -29,7 +29,7 @@ from ard_pp.env.base import World
 from ard_pp.evaluate import DeployReference, build_deploy_reference, evaluate_weights
 from ard_pp.executors import Executor
 from ard_pp.infer import SIRConfig
-from ard_pp.model import ModelConfig
+from ard_pp.model import BetaPrior, ModelConfig
 
 
 @dataclass(frozen=True)
@@ -112,11 +112,14 @@ class ExperimentRecord:
         return ExperimentRecord(preset=data["preset"], runs=data["runs"], world=data.get("world", "highway"))
 
 
-def design_config(preset: ExperimentPreset, mode: str, world: World | None = None) -> design.DesignConfig:
+def design_config(
+    preset: ExperimentPreset, mode: str, world: World | None = None, beta_prior: BetaPrior | None = None
+) -> design.DesignConfig:
+    """The session settings of a run; `beta_prior` integrates the model's β out (None: β fixed)."""
     world = world if world is not None else default_world()
     return design.DesignConfig(
         world=world,
-        model=ModelConfig(num_normalisers=preset.num_normalisers, mode=mode),
+        model=ModelConfig(num_normalisers=preset.num_normalisers, mode=mode, beta_prior=beta_prior),
         planner=preset.planner_config(world),
         inference=SIRConfig(
             num_particles=preset.num_sir_particles, rejuvenation_steps=preset.rejuvenation_steps
@@ -181,9 +184,13 @@ def run_one(
     on_iteration: Callable[[dict[str, Any]], None] | None = None,
     world: World | None = None,
     executor: Executor | None = None,
+    designer_beta: float = 0.1,
+    beta_prior: BetaPrior | None = None,
 ) -> dict[str, Any]:
     """One run on `world` (the default world when None), continuing `previous` (a partial record
-    of the same run) when given, planning on `executor`.
+    of the same run) when given, planning on `executor`; the simulated designer answers with
+    rationality `designer_beta` (the model's assumed β is ModelConfig's, 0.1), and the model
+    integrates β out over `beta_prior` when given.
 
     Returns:
       {"spec": ..., "iterations": [...], "complete": bool, and once complete "final" and "machine"};
@@ -191,15 +198,15 @@ def run_one(
       posterior's mean and sd of log w, the designer's latest proxy, the proposal, its edge-case
       ratio and its seconds.
     """
-    config = design_config(preset, spec.mode, world)
+    config = design_config(preset, spec.mode, world, beta_prior)
     session = design.start_session(config, seed=spec.seed)
     for task in config.world.initial_tasks():
-        session = design.simulated_update(session, task[None], executor=executor)
+        session = design.simulated_update(session, task[None], beta=designer_beta, executor=executor)
     record: dict[str, Any] = previous or {"spec": dataclasses.asdict(spec), "iterations": [], "complete": False}
     # Replay what was recorded: the proposals' environments, answered by the seeded designer.
     for iteration in record["iterations"]:
         proposed = np.asarray(iteration["proposed_task"], np.float32)[None]
-        session = design.simulated_update(session, proposed, executor=executor)
+        session = design.simulated_update(session, proposed, beta=designer_beta, executor=executor)
     for index in range(len(record["iterations"]), preset.num_iterations):
         started = time.perf_counter()
         row = {"iteration": index, **_evaluate(session, reference, preset, executor), **_posterior_summary(session)}
@@ -210,7 +217,7 @@ def run_one(
         row["proposal_score"] = float(proposal.scores[0])
         row["proposal_standard_error"] = float(proposal.standard_errors[0])
         row["edge_case_ratio"] = _edge_case_ratio(session, task, row["regret_posterior"], preset, executor)
-        session = design.simulated_update(session, task[None], executor=executor)
+        session = design.simulated_update(session, task[None], beta=designer_beta, executor=executor)
         row["seconds"] = time.perf_counter() - started
         record["iterations"].append(row)
         if on_iteration is not None:
@@ -232,9 +239,12 @@ def run_experiment(
     log: Callable[[str], None] = print,
     world: World | None = None,
     executor: Executor | None = None,
+    designer_beta: float = 0.1,
+    beta_prior: BetaPrior | None = None,
 ) -> ExperimentRecord:
     """Run every spec on `world` (the default world when None), planning on `executor`, writing
-    `path` (JSON) after each iteration; resume from it when it exists."""
+    `path` (JSON) after each iteration; resume from it when it exists. `designer_beta` and
+    `beta_prior` go to `run_one`; they are not recorded in the file, so give each pair its own."""
     world = world if world is not None else default_world()
     record = ExperimentRecord(preset=dataclasses.asdict(preset), world=world.name)
     if resume and os.path.exists(path):
@@ -274,6 +284,16 @@ def run_experiment(
                 )
 
         log(f"run {number}/{len(specs)}: {spec.key}")
-        run_one(spec, preset, reference, previous, on_iteration=progress, world=world, executor=executor)
+        run_one(
+            spec,
+            preset,
+            reference,
+            previous,
+            on_iteration=progress,
+            world=world,
+            executor=executor,
+            designer_beta=designer_beta,
+            beta_prior=beta_prior,
+        )
         log(f"  done in {time.perf_counter() - started:.0f} s")
     return record

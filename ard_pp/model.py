@@ -10,8 +10,12 @@ where φ̄(v) is the mean over M ∈ 𝓜 of the feature sums of v's plan on M, 
 prior samples (the normalisers), each planned once per environment. Inference runs over
 θ = log w with a box prior θ_f ~ Uniform(low, high).
 
-`ObservationData` holds the reduced arrays; `log_prior`, `log_likelihood` and `log_posterior` are
-the pure JAX densities BlackJAX uses; `designer_model` is the same model for NumPyro. Samplers move
+With `ModelConfig.beta_prior` set, β is not fixed but integrated out over a prior on a fixed
+log-spaced grid β_1..G: log p(data | w) = logsumexp_g [log p(β_g) + Σ_n log P(w̃_n | w, 𝓜_n, β_g)]
+(`model_log_likelihood`); the planning is the same for every β, so this costs G reductions.
+
+`ObservationData` holds the reduced arrays; `log_prior`, `model_log_likelihood` and `log_posterior`
+are the pure JAX densities BlackJAX uses; `designer_model` is the same model for NumPyro. Samplers move
 in an unconstrained space z with θ = low + (high − low)·sigmoid(z) (`to_log_weights`), whose
 prior density is smooth, so HMC never meets the box's walls.
 """
@@ -28,6 +32,55 @@ import numpy as np
 import numpyro
 import numpyro.distributions as dist
 
+from ard_pp.errors import InvalidInputError
+
+BETA_PRIOR_SHAPES = ("log-uniform", "log-normal")
+
+
+@dataclass(frozen=True)
+class BetaPrior:
+    """A prior on the designer's rationality β, on a fixed log-spaced grid around the assumed β.
+
+    The grid is β_g = ModelConfig.beta · 10^x_g, x_g = linspace(−decades, decades, num_points).
+
+    Attributes:
+      decades: the grid's half-width in decades (> 0): 2 spans 0.01x to 100x the assumed β.
+      num_points: G, the grid's size (>= 2); the likelihood costs G fixed-β reductions.
+      shape: "log-uniform" (equal prior mass on every grid point) or "log-normal" (mass ∝
+        exp(−x_g² / (2 log10_sd²)), centred on the assumed β).
+      log10_sd: the log-normal's sd in decades (> 0); unused by the log-uniform.
+    """
+
+    decades: float = 2.0
+    num_points: int = 9
+    shape: str = "log-uniform"
+    log10_sd: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.decades) and 0 < self.decades <= 10):
+            raise InvalidInputError(f"decades must be in (0, 10], got {self.decades}", "beta_prior.decades")
+        if isinstance(self.num_points, bool) or not isinstance(self.num_points, int) or not 2 <= self.num_points <= 101:
+            raise InvalidInputError(
+                f"num_points must be an integer in [2, 101], got {self.num_points!r}", "beta_prior.num_points"
+            )
+        if self.shape not in BETA_PRIOR_SHAPES:
+            raise InvalidInputError(f"shape must be one of {BETA_PRIOR_SHAPES}, got {self.shape!r}", "beta_prior.shape")
+        if not (np.isfinite(self.log10_sd) and self.log10_sd > 0):
+            raise InvalidInputError(
+                f"log10_sd must be a positive finite number, got {self.log10_sd}", "beta_prior.log10_sd"
+            )
+
+    def exponents(self) -> np.ndarray:
+        """x_g (G,): the grid's decades relative to the assumed β."""
+        return np.linspace(-self.decades, self.decades, self.num_points)
+
+    def log_probabilities(self) -> np.ndarray:
+        """log p(β_g) (G,), normalised over the grid."""
+        x = self.exponents()
+        logits = np.zeros_like(x) if self.shape == "log-uniform" else -0.5 * (x / self.log10_sd) ** 2
+        result: np.ndarray = logits - np.logaddexp.reduce(logits)
+        return result
+
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -39,6 +92,8 @@ class ModelConfig:
       num_normalisers: K, prior samples used in the normaliser Z(w).
       mode: "independent" (a proxy is evidence about its newest environment only) or "joint"
         (about every environment so far).
+      beta_prior: None (β fixed at `beta`, the default) or a `BetaPrior`: β integrated out over
+        a grid around `beta` (docs/model.md, "The designer's rationality").
     """
 
     beta: float = 0.1
@@ -46,6 +101,7 @@ class ModelConfig:
     prior_high: float = 15.0
     num_normalisers: int = 3000
     mode: str = "independent"
+    beta_prior: BetaPrior | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.beta) and self.beta > 0):
@@ -56,6 +112,16 @@ class ModelConfig:
             raise ValueError(f"num_normalisers must be >= 1, got {self.num_normalisers}")
         if self.mode not in ("independent", "joint"):
             raise ValueError(f"mode must be 'independent' or 'joint', got {self.mode!r}")
+        if self.beta_prior is not None and not isinstance(self.beta_prior, BetaPrior):
+            raise InvalidInputError(
+                f"beta_prior must be None or a BetaPrior, got {type(self.beta_prior).__name__}", "beta_prior"
+            )
+
+    def beta_grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """(β_g (G,), log p(β_g) (G,)): the grid β is integrated over; ((beta,), (0,)) when fixed."""
+        if self.beta_prior is None:
+            return np.array([self.beta]), np.zeros(1)
+        return self.beta * 10.0 ** self.beta_prior.exponents(), self.beta_prior.log_probabilities()
 
 
 class ObservationData(NamedTuple):
@@ -185,25 +251,67 @@ def _log_normalised_rewards_backward(residuals: _Residuals, cotangent: jax.Array
 _log_normalised_rewards.defvjp(_log_normalised_rewards_forward, _log_normalised_rewards_backward)
 
 
-def observation_log_likelihoods(log_weights: jax.Array, data: ObservationData, beta: float) -> jax.Array:
+def observation_log_likelihoods(log_weights: jax.Array, data: ObservationData, beta: float | jax.Array) -> jax.Array:
     """Per-observation IRD log likelihoods (N,) of θ (F,); padded rows give 0."""
     scaled_weights = beta * jnp.exp(log_weights)
     return data.mask * _log_normalised_rewards(scaled_weights, data.proxy_features, data.normaliser_features)
 
 
-def log_likelihood(log_weights: jax.Array, data: ObservationData, beta: float) -> jax.Array:
-    """Total IRD log likelihood () of θ (F,) over every observation."""
+def log_likelihood(log_weights: jax.Array, data: ObservationData, beta: float | jax.Array) -> jax.Array:
+    """Total IRD log likelihood () of θ (F,) over every observation at a fixed β."""
     return jnp.sum(observation_log_likelihoods(log_weights, data, beta))
+
+
+def beta_log_likelihoods(log_weights: jax.Array, data: ObservationData, config: ModelConfig) -> jax.Array:
+    """Σ_n log P(w̃_n | w, 𝓜_n, β_g) (G,) of θ (F,) at every β_g of `config.beta_grid()`."""
+    betas, _ = config.beta_grid()
+    per_beta: jax.Array = jax.vmap(lambda beta: log_likelihood(log_weights, data, beta))(
+        jnp.asarray(betas, jnp.float32)
+    )
+    return per_beta
+
+
+def model_log_likelihood(log_weights: jax.Array, data: ObservationData, config: ModelConfig) -> jax.Array:
+    """log p(data | θ) () of θ (F,): the IRD likelihood at the fixed β, or with β integrated out
+    over `config.beta_prior`'s grid: logsumexp_g [log p(β_g) + Σ_n log P(w̃_n | w, 𝓜_n, β_g)]."""
+    if config.beta_prior is None:
+        return log_likelihood(log_weights, data, config.beta)
+    _, log_probabilities = config.beta_grid()
+    return jax.nn.logsumexp(
+        jnp.asarray(log_probabilities, jnp.float32) + beta_log_likelihoods(log_weights, data, config)
+    )
+
+
+def with_mask(data: ObservationData, mask: jax.Array) -> ObservationData:
+    """`data` conditioned on the rows `mask` (N,) marks (and `data.mask` allows)."""
+    return data._replace(mask=data.mask * mask)
+
+
+def beta_posterior(
+    log_weights: jax.Array, log_importance_weights: jax.Array, data: ObservationData, config: ModelConfig
+) -> jax.Array:
+    """p(β_g | data) (G,) from weighted draws of θ (S, F) with normalised log weights (S,).
+
+    p(β_g | data) = Σ_s π_s p(β_g | θ_s, data), p(β_g | θ, data) ∝ p(β_g) Π_n P(w̃_n | w, β_g): the
+    posterior over the grid given each draw, averaged over the draws.
+    """
+    _, log_probabilities = config.beta_grid()
+    joint = jnp.asarray(log_probabilities, jnp.float32) + jax.vmap(
+        lambda theta: beta_log_likelihoods(theta, data, config)
+    )(log_weights)  # (S, G)
+    conditional = jax.nn.softmax(joint, axis=-1)
+    result: jax.Array = jnp.sum(jnp.exp(log_importance_weights)[:, None] * conditional, axis=0)
+    return result
 
 
 def log_posterior(log_weights: jax.Array, data: ObservationData, config: ModelConfig) -> jax.Array:
     """Unnormalised log posterior () of θ (F,)."""
-    return log_prior(log_weights, config) + log_likelihood(log_weights, data, config.beta)
+    return log_prior(log_weights, config) + model_log_likelihood(log_weights, data, config)
 
 
 def log_posterior_unconstrained(z: jax.Array, data: ObservationData, config: ModelConfig) -> jax.Array:
     """Unnormalised log posterior () of z (F,), the space the samplers move in."""
-    return log_prior_unconstrained(z, config) + log_likelihood(to_log_weights(z, config), data, config.beta)
+    return log_prior_unconstrained(z, config) + model_log_likelihood(to_log_weights(z, config), data, config)
 
 
 def designer_model(data: ObservationData, config: ModelConfig) -> None:
@@ -213,7 +321,7 @@ def designer_model(data: ObservationData, config: ModelConfig) -> None:
         "log_weights",
         dist.Uniform(config.prior_low, config.prior_high).expand([num_features]).to_event(1),
     )
-    numpyro.factor("designer", log_likelihood(log_weights, data, config.beta))
+    numpyro.factor("designer", model_log_likelihood(log_weights, data, config))
 
 
 def numpyro_log_density(log_weights: jax.Array, data: ObservationData, config: ModelConfig) -> jax.Array:

@@ -34,12 +34,13 @@ from ard_pp.infer.posterior import Posterior
 from ard_pp.model import (
     ModelConfig,
     ObservationData,
-    log_likelihood,
     log_posterior_unconstrained,
     log_prior_unconstrained,
+    model_log_likelihood,
     observation_log_likelihoods,
     to_log_weights,
     to_unconstrained,
+    with_mask,
 )
 
 __all__ = [
@@ -167,7 +168,13 @@ def build_kernel(
         num = state.z.shape[0]
 
         def incremental(position: jax.Array) -> jax.Array:
-            per_observation = observation_log_likelihoods(to_log_weights(position, model), data, model.beta)
+            log_weights = to_log_weights(position, model)
+            if model.beta_prior is not None:
+                # β integrated out: the likelihood no longer factorises over observations, so the
+                # increment is the ratio of the likelihoods of all rows and of the rows seen before.
+                seen = with_mask(data, state.data_mask)
+                return model_log_likelihood(log_weights, data, model) - model_log_likelihood(log_weights, seen, model)
+            per_observation = observation_log_likelihoods(log_weights, data, model.beta)
             return jnp.sum(new_mask * per_observation)
 
         log_p = state.log_importance_weights
@@ -232,7 +239,7 @@ def _rejuvenate(
     (moved z, mean acceptance rate)."""
 
     def evaluate(position: jax.Array) -> jax.Array:
-        return log_likelihood(to_log_weights(position, model), data, model.beta)
+        return model_log_likelihood(to_log_weights(position, model), data, model)
 
     def with_likelihood(position: jax.Array) -> Particle:
         return Particle(position, evaluate(position))

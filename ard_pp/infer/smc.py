@@ -46,7 +46,7 @@ from ard_pp.infer.moves import (
     kernel_from_name,
 )
 from ard_pp.infer.posterior import Posterior
-from ard_pp.model import ModelConfig, ObservationData, log_likelihood, log_prior_unconstrained, to_log_weights
+from ard_pp.model import ModelConfig, ObservationData, log_prior_unconstrained, model_log_likelihood, to_log_weights
 
 __all__ = [
     "SMCInfo",
@@ -180,7 +180,7 @@ class _Parts(NamedTuple):
 
 def _parts(data: ObservationData, model: ModelConfig, config: SMCConfig) -> _Parts:
     def evaluate(z: jax.Array) -> jax.Array:
-        return log_likelihood(to_log_weights(z, model), data, model.beta)
+        return model_log_likelihood(to_log_weights(z, model), data, model)
 
     def with_likelihood(z: jax.Array) -> Particle:
         return Particle(z, evaluate(z))
