@@ -1,0 +1,309 @@
+"""Calibration of the posterior when the designer's rationality β is misspecified: β fixed at the
+assumed value against β integrated out (`ModelConfig.beta_prior`), on Lavaland.
+
+The simulated designer answers with β_d = factor × the model's assumed β (0.1), factor in
+{0.01, 0.1, 1, 10}. Each run gives proxies on the two initial maps, then `--proposals` max-info
+proposals answered by the same designer; on the final posterior it records, per feature, whether
+the equal-tailed 90 % interval of θ = log w (the interval `ard_pp.diagnostics.summary` reports)
+covers log w*, the same for the scale-free centred log weights θ_f − mean_f θ, the mean relative
+regret of posterior draws on a deploy sample (`design.evaluate`), and, with β integrated out,
+the posterior over the β grid (`model.beta_posterior`). A fixed and an integrated run of the same
+seed share the normalisers and the designer's key stream. Runs are saved to runs.json after each
+one and skipped when present, so an interrupted study resumes.
+
+    python -m benchmarks.beta_calibration --seeds 10 --out benchmarks/results/beta_calibration
+    python -m benchmarks.beta_calibration --summarise-only --out benchmarks/results/beta_calibration
+    python -m benchmarks.beta_calibration --check | --write   # the README block
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from typing import Any
+
+import jax
+import numpy as np
+
+from . import readme_block
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+DEFAULT_OUT = os.path.join(HERE, "results", "beta_calibration")
+SCRIPT = "benchmarks/beta_calibration.py"
+BEGIN, END = readme_block.markers("beta-calibration", SCRIPT)
+ASSUMED_BETA = 0.1
+FACTORS = (0.01, 0.1, 1.0, 10.0)
+MODELS = ("fixed", "integrated")
+DATE = "2026-12-16"
+MACHINE = "2-core shared CPU machine, no GPU"
+
+
+@dataclasses.dataclass(frozen=True)
+class Sizes:
+    """The study's sizes (recorded in the JSON; a resumed file must have the same)."""
+
+    num_normalisers: int = 1000
+    num_sir_particles: int = 2000
+    rejuvenation_steps: int = 10
+    num_proposal_particles: int = 100
+    num_candidates: int = 16
+    num_proposals: int = 3
+    num_eval_samples: int = 32
+    num_deploy_tasks: int = 100
+    grid_decades: float = 2.0
+    grid_points: int = 9
+
+
+def beta_prior(sizes: Sizes) -> Any:
+    from ard_pp.model import BetaPrior
+
+    return BetaPrior(decades=sizes.grid_decades, num_points=sizes.grid_points)
+
+
+def run_key(model: str, factor: float, seed: int) -> str:
+    return f"{model}/x{factor:g}/seed{seed}"
+
+
+def one_run(model: str, factor: float, seed: int, sizes: Sizes, world: Any, reference: Any) -> dict[str, Any]:
+    """One design run; returns its record (coverage, regret, the β posterior)."""
+    from ard_pp import design
+    from ard_pp.acquire import AcquisitionConfig
+    from ard_pp.evaluate import true_weights_for
+    from ard_pp.infer import SIRConfig
+    from ard_pp.model import ModelConfig, beta_posterior
+
+    started = time.perf_counter()
+    config = design.DesignConfig(
+        world=world,
+        model=ModelConfig(
+            beta=ASSUMED_BETA,
+            num_normalisers=sizes.num_normalisers,
+            beta_prior=beta_prior(sizes) if model == "integrated" else None,
+        ),
+        inference=SIRConfig(num_particles=sizes.num_sir_particles, rejuvenation_steps=sizes.rejuvenation_steps),
+        acquisition=AcquisitionConfig(num_candidates=sizes.num_candidates, num_particles=sizes.num_proposal_particles),
+    )
+    designer_beta = factor * ASSUMED_BETA
+    session = design.start_session(config, seed=seed)
+    for task in world.initial_tasks():
+        session = design.simulated_update(session, task[None], beta=designer_beta)
+    proposed = []
+    for _ in range(sizes.num_proposals):
+        task = design.propose(session, "max_info").tasks[0]
+        proposed.append(task.tolist())
+        session = design.simulated_update(session, task[None], beta=designer_beta)
+    posterior = session.posterior
+    assert posterior is not None
+    truth = np.log(true_weights_for(world))
+    low, high = posterior.quantiles([0.05, 0.95])
+    draws = posterior.resample(jax.random.key(seed), 4000)
+    centred = draws - draws.mean(axis=1, keepdims=True)
+    centred_low, centred_high = np.quantile(centred, [0.05, 0.95], axis=0)
+    centred_truth = truth - truth.mean()
+    report = design.evaluate(session, reference, num_samples=sizes.num_eval_samples)
+    record: dict[str, Any] = {
+        "model": model,
+        "factor": factor,
+        "seed": seed,
+        "designer_beta": designer_beta,
+        "features": list(world.features),
+        "covered": ((low <= truth) & (truth <= high)).tolist(),
+        "interval_low": low.tolist(),
+        "interval_high": high.tolist(),
+        "posterior_mean": posterior.mean().tolist(),
+        "centred_covered": ((centred_low <= centred_truth) & (centred_truth <= centred_high)).tolist(),
+        "regret_posterior": report["posterior"].mean_regret,
+        "regret_proxy": report["proxy"].mean_regret,
+        "proposed_tasks": proposed,
+    }
+    if model == "integrated":
+        betas, _ = config.model.beta_grid()
+        data = session.evidence.data()
+        probabilities = np.asarray(
+            beta_posterior(
+                jax.numpy.asarray(posterior.log_reward_weights[0]),
+                jax.numpy.asarray(posterior.log_importance_weights[0]),
+                data,
+                config.model,
+            )
+        )
+        record["beta_grid"] = betas.tolist()
+        record["beta_posterior"] = probabilities.tolist()
+        record["beta_posterior_mean_log10_factor"] = float(probabilities @ np.log10(betas / ASSUMED_BETA))
+    record["seconds"] = time.perf_counter() - started
+    return record
+
+
+def summarise(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Per (factor, model): coverage (per feature and of all features at once), regret, β posterior."""
+    cells = []
+    for factor in FACTORS:
+        for model in MODELS:
+            rows = [r for r in runs.values() if r["factor"] == factor and r["model"] == model]
+            if not rows:
+                continue
+            covered = np.array([r["covered"] for r in rows], float)  # (seeds, F)
+            centred = np.array([r["centred_covered"] for r in rows], float)
+            regret = np.array([r["regret_posterior"] for r in rows])
+            widths = np.array([np.subtract(r["interval_high"], r["interval_low"]) for r in rows])
+            cell: dict[str, Any] = {
+                "factor": factor,
+                "model": model,
+                "seeds": len(rows),
+                "coverage": float(covered.mean()),
+                "coverage_per_feature": covered.mean(axis=0).tolist(),
+                "coverage_all_features": float(covered.all(axis=1).mean()),
+                "centred_coverage": float(centred.mean()),
+                "mean_interval_width": float(widths.mean()),
+                "regret_mean": float(regret.mean()),
+                "regret_se": float(regret.std(ddof=1) / np.sqrt(len(regret))) if len(regret) > 1 else float("nan"),
+                "regret_proxy_mean": float(np.mean([r["regret_proxy"] for r in rows])),
+                "seconds_mean": float(np.mean([r["seconds"] for r in rows])),
+            }
+            if model == "integrated":
+                cell["beta_posterior_mean"] = np.mean([r["beta_posterior"] for r in rows], axis=0).tolist()
+                cell["beta_posterior_mean_log10_factor"] = float(
+                    np.mean([r["beta_posterior_mean_log10_factor"] for r in rows])
+                )
+                cell["beta_grid_factors"] = (np.asarray(rows[0]["beta_grid"]) / ASSUMED_BETA).tolist()
+            cells.append(cell)
+    by = {(c["factor"], c["model"]): c for c in cells}
+    holds = [
+        by[(f, "integrated")]["coverage"] >= by[(f, "fixed")]["coverage"]
+        for f in FACTORS
+        if (f, "fixed") in by and (f, "integrated") in by
+    ]
+    return {"cells": cells, "integrated_coverage_at_least_fixed_everywhere": bool(holds) and all(holds)}
+
+
+def table(results: dict[str, Any] | None = None) -> str:
+    """The README block from results.json."""
+    if results is None:
+        with open(os.path.join(DEFAULT_OUT, "results.json")) as handle:
+            results = json.load(handle)
+    sizes = results["sizes"]
+    seeds = min((c["seeds"] for c in results["summary"]["cells"]), default=0)
+    lines = [
+        BEGIN,
+        f"Lavaland, {seeds} seeds per cell{' (partial run)' if results.get('partial') else ''}; "
+        f"model's assumed β = {ASSUMED_BETA:g}, designer's β = factor × that; "
+        f"{sizes['num_proposals']} max-info proposals after the 2 initial maps; K = {sizes['num_normalisers']}, "
+        f"SIR {sizes['num_sir_particles']} particles + {sizes['rejuvenation_steps']} moves; integrated: "
+        f"log-uniform β grid of {sizes['grid_points']} points over ±{sizes['grid_decades']:g} decades. "
+        f"{results['machine']}, {results['date']}.",
+        "",
+        "| designer β / assumed | model | coverage of log w* (90 % ETI) | all features covered | "
+        "coverage, centred log w* | mean interval width | regret (± se) | E[log10 β/β₀] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for c in results["summary"]["cells"]:
+        shift = f"{c['beta_posterior_mean_log10_factor']:+.2f}" if c["model"] == "integrated" else "–"
+        lines.append(
+            f"| {c['factor']:g} | {c['model']} | {c['coverage']:.2f} | {c['coverage_all_features']:.2f} | "
+            f"{c['centred_coverage']:.2f} | {c['mean_interval_width']:.1f} | "
+            f"{c['regret_mean']:.3f} ± {c['regret_se']:.3f} | {shift} |"
+        )
+    verdict = "yes" if results["summary"]["integrated_coverage_at_least_fixed_everywhere"] else "no"
+    lines += ["", f"Coverage with β integrated out ≥ with β fixed at every level: **{verdict}**.", END]
+    return "\n".join(lines)
+
+
+def results_markdown(results: dict[str, Any]) -> str:
+    text = table(results).split("\n")[1:-1]
+    per_feature = [
+        "",
+        "Coverage per feature (" + ", ".join(results["features"]) + "):",
+        "",
+    ]
+    for c in results["summary"]["cells"]:
+        values = ", ".join(f"{v:.2f}" for v in c["coverage_per_feature"])
+        per_feature.append(f"- ×{c['factor']:g} {c['model']}: {values}")
+    posterior = ["", "Mean posterior over the β grid (integrated runs), grid factors × β₀:", ""]
+    for c in results["summary"]["cells"]:
+        if c["model"] == "integrated":
+            grid = " ".join(f"{f:g}" for f in c["beta_grid_factors"])
+            probabilities = " ".join(f"{p:.3f}" for p in c["beta_posterior_mean"])
+            posterior.append(f"- designer ×{c['factor']:g}: grid [{grid}] → p [{probabilities}]")
+    return (
+        "# β calibration (generated by benchmarks/beta_calibration.py)\n\n"
+        + "\n".join(text + per_feature + posterior)
+        + "\n"
+    )
+
+
+def write_results(out: str, sizes: Sizes, runs: dict[str, dict[str, Any]], features: list[str], partial: bool) -> None:
+    results = {
+        "date": DATE,
+        "machine": MACHINE,
+        "sizes": dataclasses.asdict(sizes),
+        "assumed_beta": ASSUMED_BETA,
+        "factors": list(FACTORS),
+        "features": features,
+        "partial": partial,
+        "summary": summarise(runs),
+    }
+    with open(os.path.join(out, "results.json"), "w") as handle:
+        json.dump(results, handle, indent=1)
+    with open(os.path.join(out, "results.md"), "w") as handle:
+        handle.write(results_markdown(results))
+
+
+def study(args: argparse.Namespace) -> int:
+    from ard_pp.env import make_world
+    from ard_pp.evaluate import build_deploy_reference
+
+    sizes = Sizes(num_proposals=args.proposals)
+    os.makedirs(args.out, exist_ok=True)
+    path = os.path.join(args.out, "runs.json")
+    stored: dict[str, Any] = {"sizes": dataclasses.asdict(sizes), "runs": {}}
+    if os.path.exists(path):
+        with open(path) as handle:
+            stored = json.load(handle)
+        if stored["sizes"] != dataclasses.asdict(sizes):
+            raise SystemExit(f"{path} was written with other sizes: {stored['sizes']}; use another --out")
+        print(f"resuming {path}: {len(stored['runs'])} run(s) done", flush=True)
+    world = make_world("lavaland")
+    wanted = [(seed, factor, model) for seed in range(args.seeds) for factor in FACTORS for model in MODELS]
+    if not args.summarise_only:
+        print(f"planning w* on {sizes.num_deploy_tasks} deploy maps ...", flush=True)
+        reference = build_deploy_reference(world, world.default_planner, num_tasks=sizes.num_deploy_tasks)
+        for number, (seed, factor, model) in enumerate(wanted, 1):
+            key = run_key(model, factor, seed)
+            if key in stored["runs"]:
+                continue
+            record = one_run(model, factor, seed, sizes, world, reference)
+            stored["runs"][key] = record
+            temporary = path + ".tmp"
+            with open(temporary, "w") as handle:
+                json.dump(stored, handle)
+            os.replace(temporary, path)
+            print(
+                f"[{time.strftime('%H:%M:%S')}] {number}/{len(wanted)} {key}: covered {sum(record['covered'])}/"
+                f"{len(record['covered'])}, regret {record['regret_posterior']:.3f}, {record['seconds']:.0f} s",
+                flush=True,
+            )
+            write_results(args.out, sizes, stored["runs"], list(world.features), partial=True)
+    done = {run_key(m, f, s) for s, f, m in wanted}
+    partial = not done <= set(stored["runs"])
+    write_results(args.out, sizes, stored["runs"], list(world.features), partial=partial)
+    print(open(os.path.join(args.out, "results.md")).read())
+    return 0
+
+
+def main() -> int:
+    if "--check" in sys.argv or "--write" in sys.argv:
+        return readme_block.main(BEGIN, END, table, "the README's β calibration block", SCRIPT)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--proposals", type=int, default=Sizes.num_proposals)
+    parser.add_argument("--out", default=DEFAULT_OUT)
+    parser.add_argument("--summarise-only", action="store_true", help="rewrite results from runs.json")
+    return study(parser.parse_args())
+
+
+if __name__ == "__main__":
+    sys.exit(main())
