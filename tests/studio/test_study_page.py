@@ -1,7 +1,7 @@
 """A study through the page: two participants in two browser contexts at once (two acquisitions,
 one round each), who move sliders, submit and rate; then `ard studio export` has every answer the
-pages sent, with the ratings given before it, and nothing else. And a participant who goes on in
-the same browser after the studio and its service are SIGKILLed mid-answer and between steps."""
+pages sent, with the ratings given before it, and nothing else. And (slow) a participant who goes on
+in the same browser after the studio and its service are SIGKILLed mid-answer and between steps."""
 
 from __future__ import annotations
 
@@ -115,6 +115,12 @@ def restart(studio: Studio, admin_token: str) -> Studio:
     return start_studio(studio.home, f"--admin-token={admin_token}", port=port)
 
 
+# Slow (`make test-slow`; ~45 CPU s: two studio and service restarts under a browser). The fast suite
+# covers its parts: test_studies.py's API-driven SIGKILLs of the studio, of the service and of the
+# studio's own service (steps, answers and designs survive; a retried answer counts once),
+# test_page.py's reload keeping the step and its refused requests shown in the alert line, and
+# test_api.py's 503 while the service is gone.
+@pytest.mark.slow
 def test_a_participant_continues_in_the_browser_after_the_studio_and_its_service_are_killed(
     new_context: NewContext, tmp_path: Path
 ) -> None:
