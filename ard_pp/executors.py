@@ -1,4 +1,4 @@
-"""Where the chunks of a planning batch run: on this machine or on a Ray cluster.
+"""Where the chunks of a planning batch run: on this machine (threads or processes) or on a Ray cluster.
 
 `plan_trajectories` cuts a batch into fixed-size chunks (`ard_pp.plan.chunk_plan`) and hands them
 to an executor:
@@ -9,6 +9,8 @@ to an executor:
   all of them with `jax.sharding`, so the same code uses 1 CPU, 8 host devices or 8 GPUs.
 - `RayExecutor` (optional extra `ray`) fans the chunks out as Ray tasks. Each worker process keeps
   its jitted planners warm between tasks, and a task whose worker dies is retried.
+- `ard_pp.process_executor.ProcessExecutor` plans the chunks in worker processes of this machine
+  at a lower CPU priority, so a server's own small interactive plans are not queued behind them.
 
 An executor is a value passed explicitly: every function that plans (`plan_trajectories`,
 `plan_product`, evidence normalisers, acquisition, evaluation, the `ard_pp.design` steps and the
@@ -369,13 +371,32 @@ def using_executor(executor: Executor) -> Iterator[Executor]:
         _DEPRECATED_DEFAULT.reset(token)
 
 
-def make_executor(name: str, ray_address: str | None = None, num_workers: int | None = None) -> Executor:
-    """An executor from command-line settings: "local" or "ray" (with an optional cluster address)."""
+def make_executor(
+    name: str,
+    ray_address: str | None = None,
+    num_workers: int | None = None,
+    nice: int | None = None,
+    compilation_cache: str | None = None,
+    warm_up: Sequence[str] = (),
+) -> Executor:
+    """An executor from command-line settings: "local", "ray" (with an optional cluster address) or
+    "processes" (`ard_pp.process_executor`: worker processes `nice` below this one (None: its
+    default), with JAX's persistent cache in `compilation_cache`, each compiling the `warm_up` worlds
+    when it starts)."""
     if name == "local":
         return LocalExecutor(num_threads=num_workers)
     if name == "ray":
         return RayExecutor(address=ray_address, num_workers=num_workers)
-    raise ValueError(f"unknown executor {name!r}; known: local, ray")
+    if name == "processes":
+        from ard_pp.process_executor import DEFAULT_NICE, ProcessExecutor
+
+        return ProcessExecutor(
+            num_workers,
+            DEFAULT_NICE if nice is None else nice,
+            compilation_cache=compilation_cache,
+            warm_up=warm_up,
+        )
+    raise ValueError(f"unknown executor {name!r}; known: local, ray, processes")
 
 
 def executor_from_args(args: argparse.Namespace) -> Executor:

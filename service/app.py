@@ -27,6 +27,9 @@ from ard_pp_service.remote_settings import WorldCallPolicy, parse_endpoint
 
 # The interpreter's GIL switch interval in the server process (see main).
 INTERACTIVE_SWITCH_INTERVAL_S = 0.001
+# `--executor-nice`'s default: ard_pp.process_executor.DEFAULT_NICE (not imported: it imports JAX).
+DEFAULT_EXECUTOR_NICE = 10
+EXECUTORS = ("local", "processes", "ray")
 
 
 @dataclass
@@ -40,8 +43,10 @@ class ServerSettings:
     max_message_bytes: int = 16 * 1024 * 1024
     workers: int = 2
     warm_up: tuple[str, ...] = (DEFAULT_WORLD,)  # installed worlds whose default planner is compiled at start
-    planner_executor: str = "local"  # where planning runs: "local" or "ray" (ard_pp.executors)
+    planner_executor: str = "local"  # where background planning runs: "local", "processes" or "ray"
     ray_address: str | None = None
+    executor_workers: int | None = None  # processes / threads / Ray tasks of the executor; None: one per core
+    executor_nice: int = DEFAULT_EXECUTOR_NICE  # "processes": how much lower the workers' CPU priority is
     allowed_world_endpoints: list[str] = field(default_factory=list)  # "host:port" of WorldServices
     world_token: str | None = None  # bearer token sent to the world endpoints
     world_tls_ca: str | None = None  # PEM roots for TLS to the world endpoints
@@ -91,7 +96,25 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
     )
     parser.add_argument("--no-warmup", action="store_true", help="the same as --warm-up none")
     parser.add_argument(
-        "--executor", default=env.get("ARD_EXECUTOR", "local"), choices=["local", "ray"], help="where planning runs"
+        "--executor",
+        default=env.get("ARD_EXECUTOR", "local"),
+        choices=EXECUTORS,
+        help="where proposals', updates' and evaluations' planning runs: 'local' (threads of this process), "
+        "'processes' (worker processes at a lower CPU priority, so interactive plans, which stay in this "
+        "process, are not queued behind it) or 'ray' (default local; or ARD_EXECUTOR)",
+    )
+    parser.add_argument(
+        "--executor-workers",
+        type=int,
+        default=int(env["ARD_EXECUTOR_WORKERS"]) if env.get("ARD_EXECUTOR_WORKERS") else None,
+        help="the executor's worker processes, threads or Ray tasks in flight (default: one per CPU core)",
+    )
+    parser.add_argument(
+        "--executor-nice",
+        type=int,
+        default=int(env.get("ARD_EXECUTOR_NICE", DEFAULT_EXECUTOR_NICE)),
+        help=f"with --executor processes: how much lower the workers' CPU priority is, 0-19 (default "
+        f"{DEFAULT_EXECUTOR_NICE})",
     )
     parser.add_argument("--ray-address", default=env.get("ARD_RAY_ADDRESS"), help="Ray cluster (default: local)")
     parser.add_argument(
@@ -152,6 +175,10 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
     for path in (args.tls_cert, args.tls_key, args.world_tls_ca):
         if path:
             read_text(parser, path)
+    if args.executor_workers is not None and args.executor_workers < 1:
+        parser.error(f"--executor-workers must be >= 1, got {args.executor_workers}")
+    if not 0 <= args.executor_nice <= 19:
+        parser.error(f"--executor-nice must be in [0, 19], got {args.executor_nice}")
     cache = args.compilation_cache
     if cache is None:
         cache = os.path.join(os.path.dirname(os.path.abspath(args.db)), "ard-jax-cache")
@@ -167,6 +194,8 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         warm_up=warm_up_worlds(parser, args),
         planner_executor=args.executor,
         ray_address=args.ray_address,
+        executor_workers=args.executor_workers,
+        executor_nice=args.executor_nice,
         allowed_world_endpoints=allowed,
         world_token=world_token,
         world_tls_ca=args.world_tls_ca,

@@ -43,9 +43,10 @@ def use_compilation_cache(directory: str | None) -> None:
 
 async def build_server(
     settings: ServerSettings,
-) -> tuple[grpc.aio.Server, int, Storage, asyncio.Future[None] | None]:
+) -> tuple[grpc.aio.Server, int, Storage, asyncio.Future[None] | None, PlanningExecutor]:
     """The server with the RewardDesign service, health checking and reflection; returns it, its
-    port, its storage and the warm-up's readiness task (None without warm-up)."""
+    port, its storage, the warm-up's readiness task (None without warm-up) and the planning executor
+    (shut down with the server)."""
     options = [
         ("grpc.max_receive_message_length", settings.max_message_bytes),
         ("grpc.max_send_message_length", max(settings.max_message_bytes, 64 * 1024 * 1024)),
@@ -54,8 +55,16 @@ async def build_server(
     from ard_pp.executors import make_executor
 
     # Where planning runs, handed to the session manager and from it to every planning call made on
-    # the compute threads (explicitly: nothing process-wide is set).
-    planning_executor = make_executor(settings.planner_executor, settings.ray_address)
+    # the compute threads (explicitly: nothing process-wide is set). Interactive plans never use it:
+    # they run inline on the interactive threads (ard_pp_service.interactive).
+    planning_executor = make_executor(
+        settings.planner_executor,
+        settings.ray_address,
+        settings.executor_workers,
+        nice=settings.executor_nice,
+        compilation_cache=settings.compilation_cache,
+        warm_up=settings.warm_up,
+    )
     server = grpc.aio.server(options=options)
     storage = Storage(settings.db)
     executor = ThreadPoolExecutor(max_workers=settings.workers, thread_name_prefix="ard-compute")
@@ -95,35 +104,47 @@ async def build_server(
                 log.exception("warm-up failed")
             await health_servicer.set(SERVICE_NAME, health_pb2.HealthCheckResponse.SERVING)
 
-        return server, port, storage, asyncio.ensure_future(ready())
+        return server, port, storage, asyncio.ensure_future(ready()), planning_executor
     await health_servicer.set(SERVICE_NAME, health_pb2.HealthCheckResponse.SERVING)
-    return server, port, storage, None
+    return server, port, storage, None, planning_executor
 
 
 def _warm_up(world_names: tuple[str, ...], planning_executor: PlanningExecutor) -> None:
     """Compile the default planner of each named installed world: plan its initial environments
-    under w* (or unit weights where it has no true reward)."""
+    under w* (or unit weights where it has no true reward), in this process (where interactive
+    plans run) and, where planning runs elsewhere, there too (worker processes warm themselves up:
+    this waits for them)."""
     import time
 
     import numpy as np
 
     from ard_pp.env import has_true_weights, make_world, true_weight_vector
+    from ard_pp.executors import LocalExecutor
     from ard_pp.plan import plan_trajectories
+    from ard_pp.process_executor import ProcessExecutor
 
+    here = LocalExecutor()
+    elsewhere = not isinstance(planning_executor, (LocalExecutor, ProcessExecutor))
     for name in world_names:
         started = time.perf_counter()
         world = make_world(name)
         tasks = world.initial_tasks()
         weights = true_weight_vector(world) if has_true_weights(world) else np.ones(len(world.features), np.float32)
-        plan_trajectories(np.tile(weights, (len(tasks), 1)), tasks, None, world, executor=planning_executor)
+        for executor in (here, planning_executor) if elsewhere else (here,):
+            plan_trajectories(np.tile(weights, (len(tasks), 1)), tasks, None, world, executor=executor)
         seconds = time.perf_counter() - started
         log.info("warm-up: %s planner of world %s ready in %.1f s", world.default_planner.name, name, seconds)
+    if isinstance(planning_executor, ProcessExecutor):
+        started = time.perf_counter()
+        if not planning_executor.wait_ready():
+            log.warning("warm-up: the planning workers were not ready in time")
+        log.info("warm-up: planning workers ready %.1f s later", time.perf_counter() - started)
 
 
 async def serve(settings: ServerSettings) -> None:
     use_compilation_cache(settings.compilation_cache)
     try:
-        server, port, storage, _ready = await build_server(settings)
+        server, port, storage, _ready, planning_executor = await build_server(settings)
         await server.start()
     except (RuntimeError, OSError) as error:  # a port in use, a TLS file missing: one clear line
         sys.stderr.write(f"ard serve: cannot start on {settings.host}:{settings.port}: {error}\n")
@@ -131,7 +152,8 @@ async def serve(settings: ServerSettings) -> None:
     # One line that tools (and tests) can wait for.
     print(
         f"ard serving on {settings.host}:{port} (db {settings.db}, tls {'on' if settings.tls_cert else 'off'}, "
-        f"auth {'on' if settings.tokens else 'off'}, warm-up {', '.join(settings.warm_up) or 'none'})",
+        f"auth {'on' if settings.tokens else 'off'}, executor {planning_executor.name}, "
+        f"warm-up {', '.join(settings.warm_up) or 'none'})",
         flush=True,
     )
     stop = asyncio.Event()
@@ -141,3 +163,6 @@ async def serve(settings: ServerSettings) -> None:
     await stop.wait()
     await server.stop(grace=5)
     storage.close()
+    shutdown = getattr(planning_executor, "shutdown", None)  # worker processes, a Ray cluster
+    if shutdown is not None:
+        shutdown()

@@ -1,0 +1,139 @@
+"""`ProcessExecutor`: planning in worker processes at a lower CPU priority plans what the local
+executor plans, survives a killed worker, and serves `ard serve --executor processes`."""
+
+import dataclasses
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from ard_pp.env.highway import INITIAL_TASKS, TRUE_WEIGHTS
+from ard_pp.env.lavaland import LavalandWorld
+from ard_pp.executors import LocalExecutor, make_executor
+from ard_pp.plan import plan_trajectories
+from ard_pp.process_executor import ProcessExecutor, ship
+from ard_pp_service.launcher import SMALL_SESSION, start_server
+
+NICE = 5
+# The highway planner's float32 results in a worker against this process's: the same program on
+# the same inputs (loaded from the run's compilation cache, or compiled anew in the worker, which may
+# order floating-point sums otherwise); 1e-5 relative is a few float32 roundings of numbers of order 1-100.
+HIGHWAY_RTOL, HIGHWAY_ATOL = 1e-5, 1e-4
+
+
+@pytest.fixture(scope="module")
+def executor():
+    with ProcessExecutor(num_workers=2, nice=NICE) as running:
+        assert running.wait_ready(120)
+        yield running
+
+
+@pytest.fixture(scope="module")
+def lavaland():
+    world = LavalandWorld()
+    tasks = world.devel_tasks()[:12]
+    weights = np.random.default_rng(3).normal(size=(len(tasks), len(world.features))).astype(np.float32)
+    return world, weights, tasks, plan_trajectories(weights, tasks, None, world, executor=LocalExecutor())
+
+
+def assert_same_plans(got, expected):
+    for name in ("controls", "states", "features"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(expected, name), err_msg=name)
+    assert got.violations.keys() == expected.violations.keys()
+    for name in expected.violations:
+        np.testing.assert_array_equal(got.violations[name], expected.violations[name], err_msg=name)
+
+
+def test_workers_run_below_this_process_and_are_made_by_name(executor):
+    pids = executor.worker_pids()
+    assert len(pids) == 2
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    assert all(os.getpriority(os.PRIO_PROCESS, pid) == own + NICE for pid in pids)
+    assert executor.pieces_for(None) == executor.parallelism == 2
+    with pytest.raises(ValueError, match="nice must be in"):
+        ProcessExecutor(nice=20)
+    assert make_executor("processes", num_workers=1, nice=1).name == "processes"  # (shut down on collection)
+
+
+def test_lavaland_plans_exactly_what_the_local_executor_plans(executor, lavaland):
+    world, weights, tasks, expected = lavaland
+    assert_same_plans(plan_trajectories(weights, tasks, None, world, executor=executor), expected)
+
+
+def test_highway_quick_plans_match_within_float32_tolerance(executor, world, fast_planner):
+    weights = np.tile(TRUE_WEIGHTS, (2, 1)) * np.array([[1.0], [0.5]], np.float32)
+    tasks = np.asarray(INITIAL_TASKS, np.float32)
+    expected = plan_trajectories(weights, tasks, fast_planner, world, executor=LocalExecutor())
+    got = plan_trajectories(weights, tasks, fast_planner, world, executor=executor)
+    for name in ("controls", "states", "features"):
+        np.testing.assert_allclose(
+            getattr(got, name), getattr(expected, name), rtol=HIGHWAY_RTOL, atol=HIGHWAY_ATOL, err_msg=name
+        )
+    for name in expected.violations:
+        np.testing.assert_array_equal(got.violations[name], expected.violations[name], err_msg=name)
+
+
+def test_a_planner_that_does_not_pickle_plans_in_this_process(executor, world, fast_planner):
+    # No preset of that name, and its optax transform is a closure: it cannot go to a worker.
+    custom = dataclasses.replace(fast_planner, name="custom")
+    assert ship(world, custom) is None and ship(world, fast_planner) is not None
+    tasks = np.asarray(INITIAL_TASKS[:1], np.float32)
+    got = plan_trajectories(TRUE_WEIGHTS[None], tasks, custom, world, executor=executor)
+    expected = plan_trajectories(TRUE_WEIGHTS[None], tasks, fast_planner, world, executor=LocalExecutor())
+    np.testing.assert_array_equal(got.controls, expected.controls)
+
+
+def test_a_killed_worker_is_replaced_and_planning_goes_on(executor, lavaland):
+    world, weights, tasks, expected = lavaland
+    before = executor.worker_pids()
+    os.kill(before[0], signal.SIGKILL)
+    deadline = time.monotonic() + 30
+    while os.path.exists(f"/proc/{before[0]}") and time.monotonic() < deadline:
+        time.sleep(0.05)  # reaped once the pool has seen it die (and ended the other worker)
+    assert_same_plans(plan_trajectories(weights, tasks, None, world, executor=executor), expected)
+    after = executor.worker_pids()
+    assert len(after) == 2 and not set(after) & set(before)
+
+
+def workers_of(pid: int) -> list[int]:
+    """The spawned worker processes among `pid`'s children (not multiprocessing's resource tracker)."""
+    with open(f"/proc/{pid}/task/{pid}/children") as handle:
+        children = [int(child) for child in handle.read().split()]
+    workers = []
+    for child in children:
+        with open(f"/proc/{child}/cmdline", "rb") as handle:
+            if b"spawn_main" in handle.read():
+                workers.append(child)
+    return workers
+
+
+def test_a_service_with_worker_processes_answers_a_design_loop(tmp_path):
+    from ard_pp_service.client import ArdClient
+
+    running = start_server(
+        str(tmp_path / "ard.sqlite"), "--warm-up", "none", "--executor", "processes", "--executor-workers", "1"
+    )
+    try:
+        assert "executor processes" in running.log()
+        workers = workers_of(running.process.pid)
+        assert len(workers) == 1
+        with ArdClient(running.address) as client:
+            created = client.create_session(**{**SMALL_SESSION, "world": "lavaland", "mode": "joint"})
+            sid = created.session_id
+            proxy = {"target": 1.0, "dirt": 0.1, "grass": 0.4, "lava": 0.01}
+            assert client.update_belief(sid, proxy, ["env-0"]).version == 1
+            proposal = client.propose_environment(sid, top_k=1).proposals[0]
+            assert client.update_belief(sid, proxy, [proposal.environment_id]).version == 2
+            plans = client.plan_trajectories(sid, "env-0", {"proxy": proxy}, num_posterior_samples=2)
+            assert len(plans.trajectories) == 3
+        # The worker has planned by now, at the default 10 below the server (started at this process's priority).
+        assert os.getpriority(os.PRIO_PROCESS, workers[0]) == os.getpriority(os.PRIO_PROCESS, 0) + 10
+    finally:
+        running.stop()
+    assert running.process.returncode == 0
+    deadline = time.monotonic() + 30
+    while any(os.path.exists(f"/proc/{pid}") for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(os.path.exists(f"/proc/{pid}") for pid in workers)  # stopped with the server
