@@ -21,10 +21,10 @@ change (how good the environment is under sample s) is subtracted before samples
 without it the worst case is decided by the sample with the largest weights. `none`: b_s = 0.
 
 Solvers, through the world contract (`ard_pp.env.base.plans_objectives`): a world with
-`plan_objective` solves the objective itself (Lavaland exactly: `ard_pp.env.lavaland_deploy`);
+`plan_objective` solves the objective itself (Lavaland exactly: `ard_pp.env.lavaland_deploy`;
+the highway by gradient ascent from the best sample-optimal plan: `ard_pp.deploy_mpc`);
 any other world gets `best_of_samples`: the best, under the objective, of the S sample-optimal
-plans and the plan of w̄ (step-wise objectives are refused there: they need per-step rewards);
-MPC worlds can ascend the objective from there by gradient (`ard_pp.deploy_mpc`).
+plans and the plan of w̄ (step-wise objectives are refused there: they need per-step rewards).
 Returns and values are float64 (weights are float32 on the wire; see `sample_returns`).
 """
 
@@ -114,7 +114,8 @@ class DeployPlan(NamedTuple):
       value: the objective's value of the plan (float64).
       returns: R_s of the plan under each sample (S,) float64.
       baselines: b_s (S,) float64 (zeros for `none`).
-      solver: "exact" (the world solved it) or "best_of_samples" (the generic fallback).
+      solver: "exact" (Lavaland solved it), "gradient" (the MPC's ascent improved on the start) or
+        "best_of_samples" (the generic fallback, or an MPC start the ascent did not improve).
     """
 
     controls: NDArray[Any]
@@ -330,8 +331,9 @@ def plan_deployment(
     """The deployment plan of one environment `task` (D,) under `objective` over samples (S, F).
 
     `map` is reduced to the mean objective over the MAP sample alone (maximising r_ŝ), so worlds
-    never see it. A world with `plan_objective` solves the objective itself; any other gets
-    `best_of_samples` (planned with `planner`, the world's default when None).
+    never see it. A world with `plan_objective` solves the objective itself (with `planner`, where
+    it plans with one: the highway's MPC); any other gets `best_of_samples` (planned with `planner`,
+    the world's default when None).
 
     Raises:
       InvalidInputError: bad samples, task, `log_posterior`, or a step-wise objective on a world
@@ -348,7 +350,7 @@ def plan_deployment(
         samples = samples[best : best + 1]
         objective = DeployObjective("mean", objective.baseline)
     if plans_objectives(world):
-        return world.plan_objective(objective, samples, tasks[0])
+        return world.plan_objective(objective, samples, tasks[0], planner)
     return best_of_samples(world, objective, samples, tasks[0], planner, executor)
 
 

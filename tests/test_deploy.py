@@ -377,6 +377,47 @@ def test_highway_gradient_ascent_improves_on_the_best_of_samples():
             assert rescored == pytest.approx(plan.value, rel=1e-5, abs=1e-5)
             improved += plan.solver == "gradient"
     assert improved >= 3
-    with pytest.raises(InvalidInputError) as error:
-        plan_objective_by_gradient(world, planner, DeployObjective("worst_case_stepwise"), samples, tasks[0])
+    with pytest.raises(InvalidInputError) as error:  # plan_deployment resolves map to a one-sample mean
+        plan_objective_by_gradient(world, planner, DeployObjective("map"), samples, tasks[0])
     assert error.value.field == "kind"
+
+
+def test_highway_plan_deployment_ascends_trajectory_and_stepwise_objectives():
+    """plan_deployment on the highway runs its gradient solver (with the planner passed), never below
+    the best of the sample-optimal plans, and step-wise objectives are ascended step by step."""
+    import jax
+    import jax.numpy as jnp
+
+    from ard_pp.deploy_mpc import start_plan
+    from ard_pp.env import make_world
+    from ard_pp.env.base import rollout
+
+    world = make_world("highway")
+    planner = world.planner_presets["quick"]
+    # Three samples, as above: the same shapes share the compiled ascent.
+    samples = np.exp(np.random.default_rng(1).normal(size=(3, len(world.features)))).astype(np.float32)
+    task = world.deploy_tasks()[7]
+    assert plans_objectives(world)
+    for objective in (DeployObjective("worst_case"), DeployObjective("worst_case_stepwise"),
+                      DeployObjective("soft_worst_case_stepwise", temperature=2.0)):  # fmt: skip
+        start = start_plan(world, planner, objective, samples, task)
+        plan = plan_deployment(world, objective, samples, task, planner)
+        assert plan.solver == "gradient"
+        assert plan.value > start.value
+        np.testing.assert_array_equal(plan.baselines, start.baselines)
+        # The value is that of the returned controls, rolled out and scored step by step here.
+        states = rollout(world, world.initial_state(jnp.asarray(task)), jnp.asarray(plan.controls))
+        per_step = jax.vmap(world.step_features, in_axes=(0, 0, None, 0))(
+            states[:-1], jnp.asarray(plan.controls), jnp.asarray(task), jnp.arange(world.horizon, dtype=jnp.float32)
+        )
+        per_step = np.asarray(per_step)
+        np.testing.assert_allclose(plan.features, per_step.sum(axis=0), rtol=1e-5, atol=1e-5)
+        if objective.stepwise:
+            step_returns = sample_returns(per_step, samples)[None]  # (1, H, S)
+            rescored = deploy.stepwise_values(objective, step_returns, plan.baselines)[0]
+        else:
+            returns = sample_returns(per_step.sum(axis=0)[None], samples)
+            rescored = deploy.trajectory_values(objective, returns, plan.baselines)[0]
+        assert rescored == pytest.approx(plan.value, rel=1e-5, abs=1e-5)
+        if objective.kind == "worst_case_stepwise":  # a sum of per-step minima is at most the minimum of the sums
+            assert plan.value <= float(np.min(plan.returns - plan.baselines)) + 1e-6

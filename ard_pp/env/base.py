@@ -36,7 +36,7 @@ works everywhere else; nothing above this module probes a world for them):
 | `plan_product(...)` | `plans_products` | products planned as explicit pairs | plan |
 | `render_png(...)`, `can_render` | `renders_itself` | `draw` (if any) | service Render |
 | `scene(task)`, `scene_positions(states)` | `has_scene` | no scenes or positions | service |
-| `plan_objective(objective, samples, task)` | `plans_objectives` | best of the S sample-optimal plans | deploy |
+| `plan_objective(objective, samples, task, planner)` | `plans_objectives` | best of the sample-optimal plans | deploy |
 
 The rollout helpers at the bottom serve worlds with dynamics (`DynamicsWorld`): written for one
 (state, control, task), batched by callers with `jax.vmap`.
@@ -307,10 +307,15 @@ class ObjectivePlanningWorld(World, Protocol):
     `plans_objectives` tells it apart."""
 
     def plan_objective(
-        self, objective: DeployObjective, weights_samples: NDArray[np.float32], task: NDArray[np.float32]
+        self,
+        objective: DeployObjective,
+        weights_samples: NDArray[np.float32],
+        task: NDArray[np.float32],
+        planner: Any = None,
     ) -> DeployPlan:
         """The plan of environment `task` (D,) maximising `objective` (`ard_pp.deploy`; never `map`)
-        over checked samples (S, F) of the linear weights."""
+        over checked samples (S, F) of the linear weights, with the world's planner settings
+        `planner` where it plans with them (None: its default; an exact solver may ignore them)."""
         ...
 
 

@@ -25,7 +25,8 @@ from ard_pp import mpc
 from ard_pp.env.base import HostOrDeviceArray, batched_feature_sums, check_feature_names
 
 if TYPE_CHECKING:
-    from ard_pp.env.base import GuessingWorld, SceneWorld, World
+    from ard_pp.deploy import DeployObjective, DeployPlan
+    from ard_pp.env.base import GuessingWorld, ObjectivePlanningWorld, SceneWorld, World
     from ard_pp.scene import Scene
 
 # --- geometry (docs/highway.md) -----------------------------------------------------------------
@@ -358,6 +359,20 @@ class HighwayWorld:
         """Feature sums (B, F) of executed controls (B, H, 2) rolled out on tasks (B, 6)."""
         return batched_feature_sums(self, tasks, controls)
 
+    def plan_objective(
+        self,
+        objective: DeployObjective,
+        weights_samples: NDArray[np.float32],
+        task: NDArray[np.float32],
+        planner: mpc.PlannerConfig | None = None,
+    ) -> DeployPlan:
+        """The deployment plan of `task` (6,) under `objective` over samples (S, F): the best of the
+        sample-optimal plans (planned with `planner`, the default preset when None), then gradient
+        ascent on the objective over all S samples at once (`ard_pp.deploy_mpc`, docs/deploy.md)."""
+        from ard_pp.deploy_mpc import plan_objective_by_gradient
+
+        return plan_objective_by_gradient(self, planner or self.default_planner, objective, weights_samples, task)
+
     def check_tasks(self, tasks: NDArray[np.float32]) -> None:
         """Every finite 6-vector is a valid highway environment."""
 
@@ -512,3 +527,4 @@ if TYPE_CHECKING:  # the highway follows the contract, with the MPC's settings a
     _contract: World[mpc.PlannerConfig] = HighwayWorld()
     _guessing: GuessingWorld = HighwayWorld()
     _scene: SceneWorld = HighwayWorld()
+    _objectives: ObjectivePlanningWorld = HighwayWorld()

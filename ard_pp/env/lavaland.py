@@ -500,10 +500,15 @@ class LavalandWorld:
         return np.asarray(_rescore(self, jnp.asarray(tasks), jnp.asarray(controls)))
 
     def plan_objective(
-        self, objective: DeployObjective, weights_samples: NDArray[np.float32], task: NDArray[np.float32]
+        self,
+        objective: DeployObjective,
+        weights_samples: NDArray[np.float32],
+        task: NDArray[np.float32],
+        planner: ExactPlanner | None = None,
     ) -> DeployPlan:
         """The exact deployment plan of map `task` (D,) under `objective` over samples (S, F)
-        (`ard_pp.env.lavaland_deploy`: dynamic programming and an exact dominance-pruned search)."""
+        (`ard_pp.env.lavaland_deploy`: dynamic programming and an exact dominance-pruned search;
+        `planner` is not needed: the solution is exact whatever the settings)."""
         from ard_pp.env.lavaland_deploy import plan_objective
 
         return plan_objective(self, objective, weights_samples, task)
