@@ -6,6 +6,7 @@ ard worlds    the installed worlds, with their features and environment size
 ard serve     the gRPC service
 ard world serve   an installed world as a WorldService (for `grpc://` worlds)
 ard studio    the designer's studio in the browser (`ard studio export|report STUDY` for studies)
+ard export    a session's reward card from a running service (`ard export SESSION --target HOST:PORT --out DIR`)
 """
 
 from __future__ import annotations
@@ -259,6 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     world_commands = world.add_subparsers(dest="world_command", required=True)
     world_commands.add_parser("serve", help="ard world serve --world NAME --port P (see its --help)", add_help=False)
     commands.add_parser("studio", help="the designer's studio in the browser (ard studio --help)", add_help=False)
+    commands.add_parser(
+        "export", help="a session's reward card from a running service (ard export --help)", add_help=False
+    )
     return parser
 
 
@@ -287,6 +291,8 @@ def main(argv: list[str] | None = None) -> int:
         return _service_main("ard_pp_service.world_cli")(argv[2:])
     if argv[:1] == ["studio"]:
         return _service_main("ard_pp_studio.cli")(argv[1:])
+    if argv[:1] == ["export"]:
+        return _service_main("ard_pp_service.export_cli")(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     check_args(parser, args)

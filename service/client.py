@@ -8,6 +8,9 @@ with ArdClient("127.0.0.1:50051") as client:
     worlds = client.list_worlds()  # what CreateSession's world may be, with features and planner presets
     scene = client.get_scene(session.session_id, "env-0")  # vector shapes, where the world has a scene
     plans = client.plan_trajectories(session.session_id, "env-0", {"proxy": proxy}, num_posterior_samples=8)
+    plan = client.plan_deployment(session.session_id, "env-0", "worst_case", num_samples=32)
+    card = client.export_reward_card(session.session_id, "out/card")  # reward_card.json + posterior.nc
+    card = load_reward_card("out/card/reward_card.json")  # a robot stack's way in (no server needed)
 """
 
 from __future__ import annotations
@@ -15,14 +18,18 @@ from __future__ import annotations
 import time
 import uuid
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from typing import Any, Protocol
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
 
 import grpc
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.ard.v1 import ard_pb2_grpc, scene_pb2
-from ard_pp_service.enums import ACQUISITIONS, BACKENDS, MODES, to_wire
+from ard_pp_service.enums import ACQUISITIONS, BACKENDS, DEPLOY_BASELINES, DEPLOY_KINDS, MODES, to_wire
+
+if TYPE_CHECKING:  # imported where used: the studio's client imports this module, not the library
+    from ard_pp.reward_card import RewardCard
 
 # The name health checking reports the service under (NOT_SERVING while the server warms up).
 SERVICE_NAME = pb.DESCRIPTOR.services_by_name["RewardDesignService"].full_name
@@ -52,6 +59,14 @@ def field_violations(error: grpc.RpcError) -> list[tuple[str, str]]:
                     rows.extend((v.field, v.description) for v in bad_request.field_violations)
             return rows
     return []
+
+
+def load_reward_card(path: str | Path) -> RewardCard:
+    """A reward card from its JSON file, validated (`ard_pp.reward_card.RewardCard.load`); its
+    `load_samples()` reads the posterior's draws (ArviZ) after checking their sha256."""
+    from ard_pp.reward_card import RewardCard
+
+    return RewardCard.load(path)
 
 
 def environment_ref(environment: str | Sequence[float]) -> pb.EnvironmentRef:
@@ -289,3 +304,51 @@ class ArdClient:
             request, metadata=self.metadata, timeout=timeout
         )
         return response
+
+    def plan_deployment(
+        self,
+        session_id: str,
+        environment: str | Sequence[float],
+        kind: str | int = "mean",
+        baseline: str | int = "optimum",
+        temperature: float | None = None,
+        broil_lambda: float | None = None,
+        cvar_alpha: float | None = None,
+        num_samples: int = 0,
+        seed: int | None = None,
+        timeout: float | None = None,
+    ) -> pb.PlanDeploymentResponse:
+        """The deployment plan of one environment under an objective (docs/deploy.md) over
+        `num_samples` posterior draws (0: the service's default); unset parameters take the
+        service's defaults."""
+        objective = pb.DeployObjective(
+            kind=to_wire(DEPLOY_KINDS, kind, "kind"), baseline=to_wire(DEPLOY_BASELINES, baseline, "baseline")
+        )
+        for name, value in (("temperature", temperature), ("broil_lambda", broil_lambda), ("cvar_alpha", cvar_alpha)):
+            if value is not None:
+                setattr(objective, name, value)
+        request = pb.PlanDeploymentRequest(
+            session_id=session_id,
+            environment=environment_ref(environment),
+            objective=objective,
+            num_samples=num_samples,
+        )
+        if seed is not None:
+            request.seed = seed
+        response: pb.PlanDeploymentResponse = self.stub.PlanDeployment(request, metadata=self.metadata, timeout=timeout)
+        return response
+
+    def export_reward_card(self, session_id: str, out_dir: str | Path, timeout: float | None = None) -> RewardCard:
+        """Write the session's reward card (reward_card.json) and its posterior draws (the netCDF
+        file it names) into `out_dir`; returns the card, validated as a robot stack loads it."""
+        response: pb.ExportRewardCardResponse = self.stub.ExportRewardCard(
+            pb.ExportRewardCardRequest(session_id=session_id), metadata=self.metadata, timeout=timeout
+        )
+        from ard_pp.reward_card import RewardCard
+
+        card = RewardCard.model_validate_json(response.card_json)
+        if card.posterior.samples.file != response.netcdf_file_name:
+            raise RuntimeError(
+                f"the card names {card.posterior.samples.file!r}, the reply {response.netcdf_file_name!r}"
+            )
+        return load_reward_card(card.write(out_dir, response.netcdf))

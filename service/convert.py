@@ -17,11 +17,12 @@ from ard_pp.evaluate import Evaluation
 from ard_pp.infer import Posterior
 from ard_pp.scene import Scene
 from ard_pp_service.ard.v1 import ard_pb2 as pb
-from ard_pp_service.enums import ACQUISITIONS, BACKENDS, MODES, from_wire, to_wire
+from ard_pp_service.enums import ACQUISITIONS, BACKENDS, DEPLOY_BASELINES, DEPLOY_KINDS, MODES, from_wire, to_wire
 from ard_pp_service.errors import InvalidArgument
 from ard_pp_service.scenes import scene_message
 from ard_pp_service.schemas import (
     MAX_ID_LENGTH,
+    DeploymentSpec,
     EnvironmentSpec,
     EvaluateSpec,
     PlanSpec,
@@ -30,7 +31,7 @@ from ard_pp_service.schemas import (
     SessionSpec,
     UpdateSpec,
 )
-from ard_pp_service.sessions import EnvironmentRef, LiveSession, PlannedSet, WorldSummary
+from ard_pp_service.sessions import DeploymentResult, EnvironmentRef, LiveSession, PlannedSet, WorldSummary
 
 
 class FeatureRow(TypedDict):
@@ -272,7 +273,9 @@ def summary_rows(posterior: Posterior) -> tuple[list[FeatureRow], list[str]]:
     return rows, diagnostics.warnings(posterior)
 
 
-def environment_spec(request: pb.GetSceneRequest | pb.PlanTrajectoriesRequest) -> EnvironmentSpec:
+def environment_spec(
+    request: pb.GetSceneRequest | pb.PlanTrajectoriesRequest | pb.PlanDeploymentRequest,
+) -> EnvironmentSpec:
     """A request's required `environment` (by id or by value), validated."""
     ref = request.environment
     kind = ref.WhichOneof("ref") if request.HasField("environment") else None
@@ -325,3 +328,49 @@ def plan_response(planned: PlannedSet) -> pb.PlanTrajectoriesResponse:
 
 def list_worlds_response(worlds: Sequence[WorldSummary]) -> pb.ListWorldsResponse:
     return pb.ListWorldsResponse(worlds=[pb.WorldInfo(**w._asdict()) for w in worlds])
+
+
+def deployment_spec(request: pb.PlanDeploymentRequest) -> DeploymentSpec:
+    """A PlanDeploymentRequest with unset fields replaced by defaults, validated (before any work).
+
+    Raises:
+      InvalidArgument, pydantic.ValidationError: at the request's field paths (`objective.cvar_alpha`).
+    """
+    environment = environment_spec(request)
+    objective = request.objective
+    given: dict[str, Any] = {  # values of several types, validated by the schema
+        "kind": from_wire(DEPLOY_KINDS, objective.kind, "deployment objective kind", "objective.kind"),
+        "baseline": from_wire(DEPLOY_BASELINES, objective.baseline, "baseline", "objective.baseline"),
+        "temperature": objective.temperature if objective.HasField("temperature") else None,
+        "broil_lambda": objective.broil_lambda if objective.HasField("broil_lambda") else None,
+        "cvar_alpha": objective.cvar_alpha if objective.HasField("cvar_alpha") else None,
+        "num_samples": request.num_samples or None,
+        "seed": request.seed if request.HasField("seed") else None,
+    }
+    return DeploymentSpec(environment=environment, **{k: v for k, v in given.items() if v is not None})
+
+
+def deployment_response(result: DeploymentResult) -> pb.PlanDeploymentResponse:
+    plan, objective = result.plan, result.objective
+    controls, states = np.asarray(plan.controls, np.float64), np.asarray(plan.states, np.float64)
+    return pb.PlanDeploymentResponse(
+        controls=controls.ravel().tolist(),
+        control_dim=controls.shape[-1] if controls.ndim > 1 else 1,
+        states=states.ravel().tolist(),
+        state_dim=states.shape[-1] if states.ndim > 1 else 1,
+        features=dict(zip(result.feature_names, map(float, np.asarray(plan.features, np.float64)))),
+        violations={name: float(count) for name, count in plan.violations.items()},
+        value=float(plan.value),
+        solver=plan.solver,
+        num_samples=result.num_samples,
+        objective=pb.DeployObjective(
+            kind=to_wire(DEPLOY_KINDS, objective.kind, "deployment objective kind"),
+            baseline=to_wire(DEPLOY_BASELINES, objective.baseline, "baseline"),
+            temperature=objective.temperature,
+            broil_lambda=objective.broil_lambda,
+            cvar_alpha=objective.cvar_alpha,
+        ),
+        version=result.version,
+        positions=result.positions.ravel().tolist() if result.positions is not None else [],
+        compute_ms=result.compute_ms,
+    )

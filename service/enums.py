@@ -16,6 +16,17 @@ ACQUISITIONS = {
     "difficult": pb.ACQUISITION_DIFFICULT,
     "violations": pb.ACQUISITION_VIOLATIONS,
 }
+# ard_pp.deploy's objective kinds and baselines (docs/deploy.md).
+DEPLOY_KINDS = {
+    "mean": pb.DEPLOY_OBJECTIVE_KIND_MEAN,
+    "map": pb.DEPLOY_OBJECTIVE_KIND_MAP,
+    "worst_case": pb.DEPLOY_OBJECTIVE_KIND_WORST_CASE,
+    "soft_worst_case": pb.DEPLOY_OBJECTIVE_KIND_SOFT_WORST_CASE,
+    "broil": pb.DEPLOY_OBJECTIVE_KIND_BROIL,
+    "worst_case_stepwise": pb.DEPLOY_OBJECTIVE_KIND_WORST_CASE_STEPWISE,
+    "soft_worst_case_stepwise": pb.DEPLOY_OBJECTIVE_KIND_SOFT_WORST_CASE_STEPWISE,
+}
+DEPLOY_BASELINES = {"optimum": pb.DEPLOY_BASELINE_OPTIMUM, "none": pb.DEPLOY_BASELINE_NONE}
 
 
 def to_wire[E: int](table: Mapping[str, E], value: str | int, what: str) -> E:

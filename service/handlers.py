@@ -345,3 +345,23 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServiceServicer):
         spec = convert.plan_spec(request)  # before any work
         planned = await self.manager.plan_trajectories(owner, request.session_id, spec)
         return convert.plan_response(planned)
+
+    @unary
+    async def PlanDeployment(
+        self, request: pb.PlanDeploymentRequest, context: grpc.aio.ServicerContext, owner: str
+    ) -> pb.PlanDeploymentResponse:
+        spec = convert.deployment_spec(request)  # before any work
+        result = await self.manager.plan_deployment(owner, request.session_id, spec)
+        return convert.deployment_response(result)
+
+    @unary
+    async def ExportRewardCard(
+        self, request: pb.ExportRewardCardRequest, context: grpc.aio.ServicerContext, owner: str
+    ) -> pb.ExportRewardCardResponse:
+        card, netcdf = await self.manager.export_reward_card(owner, request.session_id)
+        return pb.ExportRewardCardResponse(
+            card_json=card.to_json(),
+            netcdf=netcdf,
+            netcdf_file_name=card.posterior.samples.file,
+            version=card.session_version,
+        )

@@ -16,9 +16,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
+from ard_pp.deploy import MAX_SAMPLES as MAX_DEPLOY_SAMPLES
+from ard_pp.deploy import Baseline, DeployObjective, Kind
 from ard_pp.env import DEFAULT_WORLD, World, installed_worlds, make_world, world_factory
 from ard_pp.errors import InvalidInputError
-from ard_pp_service.errors import InvalidArgument, echo, echo_all, key_path
+from ard_pp_service.errors import InvalidArgument, echo, echo_all, join_path, key_path
 from ard_pp_service.remote_world import endpoint_of
 
 if TYPE_CHECKING:
@@ -508,3 +510,39 @@ class PlanSpec(BaseModel):
             raise InvalidArgument("nothing to plan: give weights or num_posterior_samples > 0", "weights")
         check_labelled_weights(self.weights)
         return self
+
+
+# PlanDeployment: S posterior draws; the cap is the library's (ard_pp.deploy.MAX_SAMPLES).
+DEFAULT_DEPLOY_SAMPLES = 32
+
+
+class DeploymentSpec(BaseModel):
+    """A PlanDeployment request: one environment, an objective (the fields of
+    `ard_pp.deploy.DeployObjective`, defaults filled in) and S posterior draws."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    environment: EnvironmentSpec
+    kind: Kind = "mean"
+    baseline: Baseline = "optimum"
+    temperature: float = 1.0
+    broil_lambda: float = 0.5
+    cvar_alpha: float = 0.1
+    num_samples: int = Field(DEFAULT_DEPLOY_SAMPLES, ge=1, le=MAX_DEPLOY_SAMPLES)
+    seed: int | None = Field(None, ge=0, le=2**64 - 1)
+
+    @model_validator(mode="after")
+    def _valid_objective(self) -> DeploymentSpec:
+        self.objective()
+        return self
+
+    def objective(self) -> DeployObjective:
+        """The library's objective.
+
+        Raises:
+          InvalidArgument: at `objective.temperature`, `objective.broil_lambda`, ... (the library's checks).
+        """
+        try:
+            return DeployObjective(self.kind, self.baseline, self.temperature, self.broil_lambda, self.cvar_alpha)
+        except InvalidInputError as error:
+            raise InvalidArgument(str(error), join_path("objective", error.field)) from error

@@ -37,7 +37,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from ard_pp import design
 from ard_pp.acquire import Proposal
+from ard_pp.deploy import DeployObjective, DeployPlan, log_posterior_of, plan_deployment
 from ard_pp.env import World, can_draw, has_scene, installed_worlds, make_world, renders_itself, supports_difficulty
+from ard_pp.env.base import plans_objectives
+from ard_pp.errors import InvalidInputError
 from ard_pp.evaluate import DeployReference, Evaluation, build_deploy_reference, evaluate_weights
 from ard_pp.evidence import task_key
 from ard_pp.executors import Executor as PlanningExecutor
@@ -45,6 +48,17 @@ from ard_pp.executors import LocalExecutor
 from ard_pp.infer import Posterior
 from ard_pp.plan import plan_trajectories
 from ard_pp.render import render_environment_png
+from ard_pp.reward_card import (
+    AcquisitionRecord,
+    EnvironmentRecord,
+    EvidenceRecord,
+    ProxyRecord,
+    RewardCard,
+    WorldRecord,
+    build_reward_card,
+    installed_world_version,
+    map_draw,
+)
 from ard_pp.scene import Scene
 from ard_pp.validation import weights_by_name
 from ard_pp_service.ard.v1 import ard_pb2 as pb
@@ -63,6 +77,7 @@ from ard_pp_service.interactive import InlineExecutor
 from ard_pp_service.remote_plan import RemotePlanner
 from ard_pp_service.schemas import (
     MAX_ID_LENGTH,
+    DeploymentSpec,
     EnvironmentSpec,
     EvaluateSpec,
     PlanSpec,
@@ -74,7 +89,7 @@ from ard_pp_service.schemas import (
     planner_named,
 )
 from ard_pp_service.snapshots import state_from_bytes, state_to_bytes
-from ard_pp_service.storage import Storage, StoredUpdate
+from ard_pp_service.storage import Storage, StoredProposal, StoredUpdate
 from ard_pp_service.worlds import WorldCatalog
 
 DEFAULT_PAGE_SIZE = 50
@@ -493,8 +508,9 @@ class SessionManager:
                 )
             )
             new = live.register(proposal.tasks)
-            if new:
-                await self._io(self.storage.add_environments, session_id, new)
+            ids = [live.environment_id(task) or "" for task in proposal.tasks]
+            record = StoredProposal(live.version, proposal.acquisition, ids, [float(x) for x in proposal.scores])
+            await self._io(self.storage.add_proposal, session_id, record, new)  # the reward card lists them
             return live, state, proposal
 
     # --- reads ------------------------------------------------------------------------------------
@@ -667,6 +683,132 @@ class SessionManager:
             )
 
         return await self._run_interactive(compute)
+
+    # --- deployment and the reward card (compute threads, as Evaluate) ---------------------------
+
+    async def plan_deployment(self, owner: str, session_id: str, spec: DeploymentSpec) -> DeploymentResult:
+        """The deployment plan of the spec's environment under its objective over S posterior draws
+        (`ard_pp.deploy.plan_deployment`; the MAP draw by the model's log posterior)."""
+        live = await self.get(owner, session_id)
+        async with live.lock:
+            state = await self.materialise(live)
+            version = live.version
+        world = state.world
+        task = self._environment(live, world, spec.environment)  # before any work
+        objective = spec.objective()
+        if objective.stepwise and not plans_objectives(world):
+            raise InvalidArgument(
+                f"{objective.kind!r} needs per-step rewards; world {echo(world.name)} does not solve objectives "
+                "itself, so only trajectory-wise objectives are available on it",
+                "objective.kind",
+            )
+        if state.posterior is None:
+            raise PreconditionFailed("no posterior yet to draw samples from: call UpdateBelief with a proxy first")
+        planner = positions_planner(world, state.config.planner)
+
+        def compute() -> DeploymentResult:
+            started = time.perf_counter()
+            samples = posterior_draws(state, spec.num_samples, spec.seed)
+            log_posterior = None
+            if objective.kind == "map":
+                log_posterior = log_posterior_of(samples, state.evidence.data(), state.config.model)
+            try:
+                plan = plan_deployment(
+                    world,
+                    objective,
+                    samples,
+                    np.asarray(task, np.float32),
+                    planner,
+                    log_posterior=log_posterior,
+                    executor=self.planning_executor,
+                )
+            except InvalidInputError as error:  # a world's refusal of the objective (a kind it cannot solve)
+                if error.field in OBJECTIVE_FIELDS:
+                    raise InvalidArgument(str(error), f"objective.{error.field}") from error
+                raise
+            positions = world.scene_positions(np.asarray(plan.states)[None])[0] if has_scene(world) else None
+            compute_ms = (time.perf_counter() - started) * 1000
+            return DeploymentResult(plan, objective, world.features, positions, len(samples), version, compute_ms)
+
+        return await self._run(compute)
+
+    async def export_reward_card(self, owner: str, session_id: str) -> tuple[RewardCard, bytes]:
+        """The session's reward card (`ard_pp.reward_card`) and the netCDF bytes of its posterior."""
+        live = await self.get(owner, session_id)
+        async with live.lock:
+            state = await self.materialise(live)
+            version, updates, catalogue = live.version, list(live.updates), dict(live.environments)
+        posterior = state.posterior
+        if posterior is None:
+            raise PreconditionFailed("no posterior yet: call UpdateBelief with a proxy first")
+        proposals = await self._io(self.storage.proposals, session_id)
+        used: dict[str, None] = {}  # the evidence's environment ids in order of first use
+        for update in updates:
+            used.update(dict.fromkeys(update.environment_ids))
+        evidence = EvidenceRecord(
+            environments=[EnvironmentRecord(environment_id=i, task=list(catalogue[i])) for i in used if i in catalogue],
+            proxies=[
+                ProxyRecord(
+                    version=u.version, proxy=u.proxy, environment_ids=list(u.environment_ids), add_feature=u.add_feature
+                )
+                for u in updates
+            ],
+        )
+        acquisitions = [
+            AcquisitionRecord(
+                version=p.version,
+                acquisition=p.acquisition,
+                environment_ids=p.environment_ids,
+                scores=[x if np.isfinite(x) else None for x in p.scores],
+            )
+            for p in proposals
+        ]
+        world = state.world
+        world_record = WorldRecord(
+            name=live.spec.world,
+            version=installed_world_version(live.spec.world),
+            horizon=world.horizon,
+            violation_names=list(world.violation_names),
+        )
+
+        def compute() -> tuple[RewardCard, bytes]:
+            from ard_pp.diagnostics import to_netcdf_bytes
+
+            netcdf = to_netcdf_bytes(posterior)  # GetPosterior's file
+            index, value = map_draw(posterior, state.evidence.data(), state.config.model)
+            card = build_reward_card(
+                posterior=posterior,
+                map_index=index,
+                map_log_posterior=value,
+                session_id=session_id,
+                session_version=version,
+                world=world_record,
+                evidence=evidence,
+                acquisitions=acquisitions,
+                settings=live.spec.model_dump(mode="json"),
+                netcdf=netcdf,
+            )
+            return card, netcdf
+
+        return await self._run(compute)
+
+
+# The fields of ard_pp.deploy.DeployObjective, as PlanDeploymentRequest.objective names them.
+OBJECTIVE_FIELDS = ("kind", "baseline", "temperature", "broil_lambda", "cvar_alpha")
+
+
+class DeploymentResult(NamedTuple):
+    """PlanDeployment's outcome: the plan, the objective (defaults filled in), the session's active
+    features (the order of `plan.features`), scene positions (H + 1, 2) or None, S, the session
+    version the draws came from and the computing time."""
+
+    plan: DeployPlan
+    objective: DeployObjective
+    feature_names: tuple[str, ...]
+    positions: NDArray[np.float64] | None
+    num_samples: int
+    version: int
+    compute_ms: float
 
 
 def convert_ref(spec: EnvironmentSpec) -> EnvironmentRef:

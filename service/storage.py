@@ -40,6 +40,13 @@ CREATE TABLE IF NOT EXISTS environments (
     task TEXT NOT NULL,
     PRIMARY KEY (session_id, environment_id)
 );
+CREATE TABLE IF NOT EXISTS proposals (
+    session_id TEXT NOT NULL REFERENCES sessions(session_id) ON DELETE CASCADE,
+    version INTEGER NOT NULL,
+    acquisition TEXT NOT NULL,
+    environment_ids TEXT NOT NULL,
+    scores TEXT NOT NULL
+);
 """
 
 
@@ -50,6 +57,16 @@ class StoredUpdate:
     request_hash: str
     request: dict[str, Any]  # the update's JSON
     response: bytes
+
+
+@dataclass(frozen=True)
+class StoredProposal:
+    """One ProposeEnvironment answer, for the reward card's record of the acquisitions used."""
+
+    version: int
+    acquisition: str
+    environment_ids: list[str]
+    scores: list[float]
 
 
 class Storage:
@@ -102,7 +119,7 @@ class Storage:
     def delete_session(self, session_id: str) -> None:
         with self._lock, self._db:
             self._db.execute("BEGIN IMMEDIATE")
-            for table in ("updates", "snapshots", "environments", "sessions"):
+            for table in ("updates", "snapshots", "environments", "proposals", "sessions"):
                 self._db.execute(f"DELETE FROM {table} WHERE session_id = ?", (session_id,))
 
     def updates(self, session_id: str) -> list[StoredUpdate]:
@@ -139,6 +156,37 @@ class Storage:
                 "INSERT OR IGNORE INTO environments VALUES (?, ?, ?)",
                 [(session_id, env_id, json.dumps(task)) for env_id, task in environments],
             )
+
+    def add_proposal(
+        self, session_id: str, proposal: StoredProposal, environments: list[tuple[str, list[float]]]
+    ) -> None:
+        """A proposal and the environment ids it registered, in one transaction."""
+        with self._lock, self._db:
+            self._db.execute("BEGIN IMMEDIATE")
+            self._db.execute(
+                "INSERT INTO proposals VALUES (?, ?, ?, ?, ?)",
+                (
+                    session_id,
+                    proposal.version,
+                    proposal.acquisition,
+                    json.dumps(proposal.environment_ids),
+                    json.dumps(proposal.scores),
+                ),
+            )
+            self._db.executemany(
+                "INSERT OR IGNORE INTO environments VALUES (?, ?, ?)",
+                [(session_id, env_id, json.dumps(task)) for env_id, task in environments],
+            )
+
+    def proposals(self, session_id: str) -> list[StoredProposal]:
+        """A session's proposals, oldest first."""
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT version, acquisition, environment_ids, scores FROM proposals "
+                "WHERE session_id = ? ORDER BY rowid",
+                (session_id,),
+            ).fetchall()
+        return [StoredProposal(r[0], r[1], json.loads(r[2]), json.loads(r[3])) for r in rows]
 
     def acknowledge_update(
         self,

@@ -42,6 +42,23 @@ class IntervalKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
     INTERVAL_KIND_UNSPECIFIED: _ClassVar[IntervalKind]
     INTERVAL_KIND_EQUAL_TAILED: _ClassVar[IntervalKind]
+
+class DeployObjectiveKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    DEPLOY_OBJECTIVE_KIND_UNSPECIFIED: _ClassVar[DeployObjectiveKind]
+    DEPLOY_OBJECTIVE_KIND_MEAN: _ClassVar[DeployObjectiveKind]
+    DEPLOY_OBJECTIVE_KIND_MAP: _ClassVar[DeployObjectiveKind]
+    DEPLOY_OBJECTIVE_KIND_WORST_CASE: _ClassVar[DeployObjectiveKind]
+    DEPLOY_OBJECTIVE_KIND_SOFT_WORST_CASE: _ClassVar[DeployObjectiveKind]
+    DEPLOY_OBJECTIVE_KIND_BROIL: _ClassVar[DeployObjectiveKind]
+    DEPLOY_OBJECTIVE_KIND_WORST_CASE_STEPWISE: _ClassVar[DeployObjectiveKind]
+    DEPLOY_OBJECTIVE_KIND_SOFT_WORST_CASE_STEPWISE: _ClassVar[DeployObjectiveKind]
+
+class DeployBaseline(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    DEPLOY_BASELINE_UNSPECIFIED: _ClassVar[DeployBaseline]
+    DEPLOY_BASELINE_OPTIMUM: _ClassVar[DeployBaseline]
+    DEPLOY_BASELINE_NONE: _ClassVar[DeployBaseline]
 BACKEND_UNSPECIFIED: Backend
 BACKEND_SIR: Backend
 BACKEND_SMC: Backend
@@ -59,6 +76,17 @@ PROGRESS_STAGE_UNSPECIFIED: ProgressStage
 PROGRESS_STAGE_PLANNING: ProgressStage
 INTERVAL_KIND_UNSPECIFIED: IntervalKind
 INTERVAL_KIND_EQUAL_TAILED: IntervalKind
+DEPLOY_OBJECTIVE_KIND_UNSPECIFIED: DeployObjectiveKind
+DEPLOY_OBJECTIVE_KIND_MEAN: DeployObjectiveKind
+DEPLOY_OBJECTIVE_KIND_MAP: DeployObjectiveKind
+DEPLOY_OBJECTIVE_KIND_WORST_CASE: DeployObjectiveKind
+DEPLOY_OBJECTIVE_KIND_SOFT_WORST_CASE: DeployObjectiveKind
+DEPLOY_OBJECTIVE_KIND_BROIL: DeployObjectiveKind
+DEPLOY_OBJECTIVE_KIND_WORST_CASE_STEPWISE: DeployObjectiveKind
+DEPLOY_OBJECTIVE_KIND_SOFT_WORST_CASE_STEPWISE: DeployObjectiveKind
+DEPLOY_BASELINE_UNSPECIFIED: DeployBaseline
+DEPLOY_BASELINE_OPTIMUM: DeployBaseline
+DEPLOY_BASELINE_NONE: DeployBaseline
 
 class Environment(_message.Message):
     __slots__ = ("task",)
@@ -554,3 +582,93 @@ class PlanTrajectoriesResponse(_message.Message):
     version: int
     compute_ms: float
     def __init__(self, trajectories: _Optional[_Iterable[_Union[PlannedTrajectory, _Mapping]]] = ..., spreads: _Optional[_Iterable[_Union[FeatureSpread, _Mapping]]] = ..., version: _Optional[int] = ..., compute_ms: _Optional[float] = ...) -> None: ...
+
+class DeployObjective(_message.Message):
+    __slots__ = ("kind", "baseline", "temperature", "broil_lambda", "cvar_alpha")
+    KIND_FIELD_NUMBER: _ClassVar[int]
+    BASELINE_FIELD_NUMBER: _ClassVar[int]
+    TEMPERATURE_FIELD_NUMBER: _ClassVar[int]
+    BROIL_LAMBDA_FIELD_NUMBER: _ClassVar[int]
+    CVAR_ALPHA_FIELD_NUMBER: _ClassVar[int]
+    kind: DeployObjectiveKind
+    baseline: DeployBaseline
+    temperature: float
+    broil_lambda: float
+    cvar_alpha: float
+    def __init__(self, kind: _Optional[_Union[DeployObjectiveKind, str]] = ..., baseline: _Optional[_Union[DeployBaseline, str]] = ..., temperature: _Optional[float] = ..., broil_lambda: _Optional[float] = ..., cvar_alpha: _Optional[float] = ...) -> None: ...
+
+class PlanDeploymentRequest(_message.Message):
+    __slots__ = ("session_id", "environment", "objective", "num_samples", "seed")
+    SESSION_ID_FIELD_NUMBER: _ClassVar[int]
+    ENVIRONMENT_FIELD_NUMBER: _ClassVar[int]
+    OBJECTIVE_FIELD_NUMBER: _ClassVar[int]
+    NUM_SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    session_id: str
+    environment: EnvironmentRef
+    objective: DeployObjective
+    num_samples: int
+    seed: int
+    def __init__(self, session_id: _Optional[str] = ..., environment: _Optional[_Union[EnvironmentRef, _Mapping]] = ..., objective: _Optional[_Union[DeployObjective, _Mapping]] = ..., num_samples: _Optional[int] = ..., seed: _Optional[int] = ...) -> None: ...
+
+class PlanDeploymentResponse(_message.Message):
+    __slots__ = ("controls", "control_dim", "states", "state_dim", "features", "violations", "value", "solver", "num_samples", "objective", "version", "positions", "compute_ms")
+    class FeaturesEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    class ViolationsEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    CONTROLS_FIELD_NUMBER: _ClassVar[int]
+    CONTROL_DIM_FIELD_NUMBER: _ClassVar[int]
+    STATES_FIELD_NUMBER: _ClassVar[int]
+    STATE_DIM_FIELD_NUMBER: _ClassVar[int]
+    FEATURES_FIELD_NUMBER: _ClassVar[int]
+    VIOLATIONS_FIELD_NUMBER: _ClassVar[int]
+    VALUE_FIELD_NUMBER: _ClassVar[int]
+    SOLVER_FIELD_NUMBER: _ClassVar[int]
+    NUM_SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    OBJECTIVE_FIELD_NUMBER: _ClassVar[int]
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    POSITIONS_FIELD_NUMBER: _ClassVar[int]
+    COMPUTE_MS_FIELD_NUMBER: _ClassVar[int]
+    controls: _containers.RepeatedScalarFieldContainer[float]
+    control_dim: int
+    states: _containers.RepeatedScalarFieldContainer[float]
+    state_dim: int
+    features: _containers.ScalarMap[str, float]
+    violations: _containers.ScalarMap[str, float]
+    value: float
+    solver: str
+    num_samples: int
+    objective: DeployObjective
+    version: int
+    positions: _containers.RepeatedScalarFieldContainer[float]
+    compute_ms: float
+    def __init__(self, controls: _Optional[_Iterable[float]] = ..., control_dim: _Optional[int] = ..., states: _Optional[_Iterable[float]] = ..., state_dim: _Optional[int] = ..., features: _Optional[_Mapping[str, float]] = ..., violations: _Optional[_Mapping[str, float]] = ..., value: _Optional[float] = ..., solver: _Optional[str] = ..., num_samples: _Optional[int] = ..., objective: _Optional[_Union[DeployObjective, _Mapping]] = ..., version: _Optional[int] = ..., positions: _Optional[_Iterable[float]] = ..., compute_ms: _Optional[float] = ...) -> None: ...
+
+class ExportRewardCardRequest(_message.Message):
+    __slots__ = ("session_id",)
+    SESSION_ID_FIELD_NUMBER: _ClassVar[int]
+    session_id: str
+    def __init__(self, session_id: _Optional[str] = ...) -> None: ...
+
+class ExportRewardCardResponse(_message.Message):
+    __slots__ = ("card_json", "netcdf", "netcdf_file_name", "version")
+    CARD_JSON_FIELD_NUMBER: _ClassVar[int]
+    NETCDF_FIELD_NUMBER: _ClassVar[int]
+    NETCDF_FILE_NAME_FIELD_NUMBER: _ClassVar[int]
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    card_json: str
+    netcdf: bytes
+    netcdf_file_name: str
+    version: int
+    def __init__(self, card_json: _Optional[str] = ..., netcdf: _Optional[bytes] = ..., netcdf_file_name: _Optional[str] = ..., version: _Optional[int] = ...) -> None: ...

@@ -95,6 +95,16 @@ class RewardDesignServiceStub:
                 request_serializer=ard_dot_v1_dot_ard__pb2.PlanTrajectoriesRequest.SerializeToString,
                 response_deserializer=ard_dot_v1_dot_ard__pb2.PlanTrajectoriesResponse.FromString,
                 _registered_method=True)
+        self.PlanDeployment = channel.unary_unary(
+                '/ard.v1.RewardDesignService/PlanDeployment',
+                request_serializer=ard_dot_v1_dot_ard__pb2.PlanDeploymentRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_ard__pb2.PlanDeploymentResponse.FromString,
+                _registered_method=True)
+        self.ExportRewardCard = channel.unary_unary(
+                '/ard.v1.RewardDesignService/ExportRewardCard',
+                request_serializer=ard_dot_v1_dot_ard__pb2.ExportRewardCardRequest.SerializeToString,
+                response_deserializer=ard_dot_v1_dot_ard__pb2.ExportRewardCardResponse.FromString,
+                _registered_method=True)
 
 
 class RewardDesignServiceServicer:
@@ -190,6 +200,24 @@ class RewardDesignServiceServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def PlanDeployment(self, request, context):
+        """The deployment plan of one environment under an objective over S draws of the session's
+        posterior (mean, MAP, worst case, soft worst case, BROIL; docs/deploy.md): the executed
+        trajectory, its feature sums, violations and the objective's value. Runs on the compute threads.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def ExportRewardCard(self, request, context):
+        """The session's reward card (docs/reward-card.md): a small JSON document that a robot stack
+        loads (the recommended weights with intervals, the evidence, settings and versions), and the
+        posterior's draws as an ArviZ netCDF file that the card names with its sha256.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_RewardDesignServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -252,6 +280,16 @@ def add_RewardDesignServiceServicer_to_server(servicer, server):
                     servicer.PlanTrajectories,
                     request_deserializer=ard_dot_v1_dot_ard__pb2.PlanTrajectoriesRequest.FromString,
                     response_serializer=ard_dot_v1_dot_ard__pb2.PlanTrajectoriesResponse.SerializeToString,
+            ),
+            'PlanDeployment': grpc.unary_unary_rpc_method_handler(
+                    servicer.PlanDeployment,
+                    request_deserializer=ard_dot_v1_dot_ard__pb2.PlanDeploymentRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_ard__pb2.PlanDeploymentResponse.SerializeToString,
+            ),
+            'ExportRewardCard': grpc.unary_unary_rpc_method_handler(
+                    servicer.ExportRewardCard,
+                    request_deserializer=ard_dot_v1_dot_ard__pb2.ExportRewardCardRequest.FromString,
+                    response_serializer=ard_dot_v1_dot_ard__pb2.ExportRewardCardResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -579,6 +617,60 @@ class RewardDesignService:
             '/ard.v1.RewardDesignService/PlanTrajectories',
             ard_dot_v1_dot_ard__pb2.PlanTrajectoriesRequest.SerializeToString,
             ard_dot_v1_dot_ard__pb2.PlanTrajectoriesResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def PlanDeployment(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/ard.v1.RewardDesignService/PlanDeployment',
+            ard_dot_v1_dot_ard__pb2.PlanDeploymentRequest.SerializeToString,
+            ard_dot_v1_dot_ard__pb2.PlanDeploymentResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def ExportRewardCard(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/ard.v1.RewardDesignService/ExportRewardCard',
+            ard_dot_v1_dot_ard__pb2.ExportRewardCardRequest.SerializeToString,
+            ard_dot_v1_dot_ard__pb2.ExportRewardCardResponse.FromString,
             options,
             channel_credentials,
             insecure,
