@@ -1,0 +1,201 @@
+"""The designer's rationality β integrated out (`ModelConfig.beta_prior`): the likelihood is the
+brute-force mixture over the grid, its β posterior concentrates where β is identifiable, the
+option is validated, the fixed-β model is what it was, and the backends run with it."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.special import logsumexp
+
+from ard_pp.errors import InvalidInputError
+from ard_pp.infer import NUTSConfig, SIRConfig, SMCConfig, infer
+from ard_pp.model import (
+    BetaPrior,
+    ModelConfig,
+    ObservationData,
+    beta_posterior,
+    log_likelihood,
+    log_posterior,
+    log_posterior_unconstrained,
+    log_prior,
+    log_prior_unconstrained,
+    model_log_likelihood,
+    observation_log_likelihoods,
+    to_log_weights,
+)
+
+PRIOR = BetaPrior(decades=1.0, num_points=5)
+INTEGRATED = ModelConfig(beta=0.5, prior_low=-3.0, prior_high=3.0, num_normalisers=6, beta_prior=PRIOR)
+FIXED = ModelConfig(beta=0.5, prior_low=-3.0, prior_high=3.0, num_normalisers=6)
+
+
+@pytest.fixture(scope="module")
+def data():
+    rng = np.random.default_rng(5)
+    return ObservationData(
+        proxy_features=jnp.asarray(rng.normal(size=(3, 2)), jnp.float32),
+        normaliser_features=jnp.asarray(rng.normal(size=(3, 2, 6)), jnp.float32),  # (N, F, K)
+        mask=jnp.ones(3),
+    )
+
+
+def _brute_force(theta, data, config):
+    """log Σ_g p(β_g) Π_n P(w̃_n | w, β_g), written out from the IRD formula in NumPy."""
+    w = np.exp(np.asarray(theta, np.float64))
+    betas = config.beta * 10.0 ** np.linspace(-PRIOR.decades, PRIOR.decades, PRIOR.num_points)
+    terms = []
+    for beta in betas:
+        total = 0.0
+        for n in range(data.proxy_features.shape[0]):
+            proxy = beta * np.asarray(data.proxy_features[n], np.float64) @ w
+            normalisers = beta * np.asarray(data.normaliser_features[n], np.float64).T @ w
+            total += proxy - (logsumexp(np.append(normalisers, proxy)) - np.log(normalisers.size + 1))
+        terms.append(np.log(1 / len(betas)) + total)
+    return logsumexp(terms)
+
+
+def test_the_likelihood_is_the_mixture_over_the_grid_and_its_gradient_matches(data):
+    theta = jnp.asarray([0.4, -0.9])
+    value_and_gradient = jax.jit(jax.value_and_grad(lambda t: model_log_likelihood(t, data, INTEGRATED)))
+    value, gradient = value_and_gradient(theta)
+    np.testing.assert_allclose(value, _brute_force(theta, data, INTEGRATED), rtol=1e-5)
+    step = 1e-4
+    numeric = [
+        (_brute_force(theta + step * e, data, INTEGRATED) - _brute_force(theta - step * e, data, INTEGRATED))
+        / (2 * step)
+        for e in np.eye(2)
+    ]
+    np.testing.assert_allclose(np.asarray(gradient), numeric, rtol=1e-3, atol=1e-4)
+    # The posterior densities carry the mixture too.
+    expected = float(log_prior(theta, INTEGRATED)) + _brute_force(theta, data, INTEGRATED)
+    np.testing.assert_allclose(log_posterior(theta, data, INTEGRATED), expected, rtol=1e-5)
+
+
+def test_the_grid_and_its_prior():
+    betas, log_p = INTEGRATED.beta_grid()
+    np.testing.assert_allclose(betas, 0.5 * np.array([0.1, 10**-0.5, 1.0, 10**0.5, 10.0]))
+    np.testing.assert_allclose(np.exp(log_p), np.full(5, 0.2))
+    normal = BetaPrior(decades=2.0, num_points=5, shape="log-normal", log10_sd=1.0).log_probabilities()
+    np.testing.assert_allclose(np.exp(normal).sum(), 1.0)
+    assert np.argmax(normal) == 2 and np.isclose(normal[1], normal[3])
+    assert FIXED.beta_grid()[0].tolist() == [0.5]
+
+
+def test_beta_and_the_scale_of_w_are_one_parameter(data):
+    """Only β·w enters the likelihood: (θ, cβ) and (θ + log c, β) are indistinguishable."""
+    theta = jnp.asarray([0.4, -0.9])
+    scaled = ModelConfig(beta=0.5 * np.e, prior_low=-3.0, prior_high=3.0, num_normalisers=6)
+    likelihood = jax.jit(log_likelihood)
+    np.testing.assert_allclose(
+        likelihood(theta, data, scaled.beta), likelihood(theta + 1.0, data, FIXED.beta), rtol=1e-5
+    )
+
+
+def _synthetic(rng, beta, weights, num_observations, num_normalisers):
+    """Observations from the IRD designer: each proxy is one of the normalisers' behaviours, drawn
+    with probability ∝ exp(β w·φ̄)."""
+    features = rng.normal(size=(num_observations, len(weights), num_normalisers)) * 3.0
+    proxies = []
+    for n in range(num_observations):
+        logits = beta * weights @ features[n]
+        p = np.exp(logits - logits.max())
+        proxies.append(features[n][:, rng.choice(num_normalisers, p=p / p.sum())])
+    return ObservationData(
+        jnp.asarray(np.array(proxies), jnp.float32),
+        jnp.asarray(features, jnp.float32),
+        jnp.ones(num_observations),
+    )
+
+
+def test_the_beta_posterior_concentrates_on_the_true_beta_when_the_scale_of_w_is_known():
+    """With the prior box pinning θ near log w* = 0, β is identifiable: the designer's true β
+    (10x the assumed one) gets most of the posterior's mass."""
+    rng = np.random.default_rng(0)
+    data = _synthetic(rng, beta=1.0, weights=np.ones(3), num_observations=40, num_normalisers=100)
+    config = ModelConfig(beta=0.1, prior_low=-0.05, prior_high=0.05, beta_prior=BetaPrior(decades=2.0, num_points=9))
+    theta = jax.random.uniform(jax.random.key(1), (500, 3), minval=-0.05, maxval=0.05)
+    log_w = jax.jit(jax.vmap(lambda t: model_log_likelihood(t, data, config)))(theta)
+    probabilities = np.asarray(
+        jax.jit(beta_posterior, static_argnums=3)(theta, log_w - jax.nn.logsumexp(log_w), data, config)
+    )
+    betas, _ = config.beta_grid()
+    assert np.isclose(probabilities.sum(), 1.0, atol=1e-5)
+    assert betas[np.argmax(probabilities)] == pytest.approx(1.0)
+    near = np.abs(np.log10(betas)) <= 0.5 + 1e-9
+    assert probabilities[near].sum() > 0.9
+
+
+@pytest.mark.parametrize(
+    ("settings", "field"),
+    [
+        ({"num_points": 1}, "beta_prior.num_points"),
+        ({"num_points": 2.5}, "beta_prior.num_points"),
+        ({"decades": 0.0}, "beta_prior.decades"),
+        ({"decades": float("inf")}, "beta_prior.decades"),
+        ({"shape": "uniform"}, "beta_prior.shape"),
+        ({"log10_sd": -1.0}, "beta_prior.log10_sd"),
+    ],
+)
+def test_bad_beta_priors_name_their_field(settings, field):
+    with pytest.raises(InvalidInputError) as error:
+        BetaPrior(**settings)
+    assert error.value.field == field
+
+
+def test_a_beta_prior_must_be_a_beta_prior():
+    with pytest.raises(InvalidInputError) as error:
+        ModelConfig(beta_prior=(0.1, 1.0))  # type: ignore[arg-type]
+    assert error.value.field == "beta_prior"
+
+
+def test_the_fixed_beta_model_computes_what_it_did(data):
+    """Without a β prior the densities trace exactly the fixed-β formulas (so every backend's
+    result is bit-for-bit what it was)."""
+    assert FIXED.beta_prior is None and ModelConfig() == ModelConfig(beta_prior=None)
+    theta, z = jnp.asarray([0.4, -0.9]), jnp.asarray([0.2, 1.1])
+
+    def old_unconstrained(z):
+        return log_prior_unconstrained(z, FIXED) + log_likelihood(to_log_weights(z, FIXED), data, FIXED.beta)
+
+    def old_constrained(theta):
+        return log_prior(theta, FIXED) + log_likelihood(theta, data, FIXED.beta)
+
+    new_unconstrained = jax.make_jaxpr(lambda z: log_posterior_unconstrained(z, data, FIXED))(z)
+    assert str(new_unconstrained) == str(jax.make_jaxpr(old_unconstrained)(z))
+    new_constrained = jax.make_jaxpr(lambda t: log_posterior(t, data, FIXED))(theta)
+    assert str(new_constrained) == str(jax.make_jaxpr(old_constrained)(theta))
+    assert model_log_likelihood(theta, data, FIXED) == log_likelihood(theta, data, FIXED.beta)
+
+
+def test_sir_conditions_on_the_mixture_one_observation_at_a_time_as_on_all_at_once(data):
+    """The mixture does not factorise over observations: SIR's increment is the ratio of the
+    likelihoods of all rows and of the rows seen before, so two steps weigh as one."""
+    config = SIRConfig(num_particles=64, resample_threshold=0.0, batch_size=0)  # never resample
+    features, key = ("a", "b"), jax.random.key(2)
+    first_two = ObservationData(*(x[:2] for x in data))
+    for model in (INTEGRATED, FIXED):
+        first = infer("sir", key, first_two, model, features, config)
+        both = infer("sir", key, data, model, features, config, previous=first)
+        theta = jnp.asarray(first.log_reward_weights[0])
+        log_w = np.asarray(jax.vmap(lambda t, model=model: model_log_likelihood(t, data, model))(theta))
+        if model.beta_prior is None:  # the increment is the new row's own likelihood, as before
+            rows = jax.vmap(lambda t: observation_log_likelihoods(t, data, FIXED.beta))(theta)
+            np.testing.assert_allclose(np.asarray(rows).sum(axis=1), log_w, rtol=1e-5)
+        np.testing.assert_allclose(both.log_importance_weights[0], log_w - logsumexp(log_w), atol=2e-4)
+
+
+@pytest.mark.slow  # compiles SMC and NUTS afresh (~10 s); `make test-slow`
+@pytest.mark.parametrize(
+    "config",
+    [
+        SMCConfig(num_particles=64),
+        NUTSConfig(num_chains=1, num_warmup=20, num_draws=20, num_init_candidates=8, min_ess=0),
+    ],
+    ids=["smc", "nuts"],
+)
+def test_the_other_backends_run_with_beta_integrated_out(data, config):
+    backend = "smc" if isinstance(config, SMCConfig) else "mcmc"
+    posterior = infer(backend, jax.random.key(0), data, INTEGRATED, ("a", "b"), config)
+    draws = posterior.log_reward_weights
+    assert np.all(np.isfinite(draws)) and np.all((draws >= -3.0) & (draws <= 3.0))
