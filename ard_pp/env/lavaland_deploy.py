@@ -48,8 +48,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 # Pairwise dominance checks are cut into blocks of at most this many (i, j, s) comparisons.
 DOMINANCE_BLOCK = 1 << 22
-# The search's bound keeps states whose optimistic value is within this relative margin below the
-# known walk's value: rounding of the (soft) objectives never prunes a tie.
+# The search's bound keeps states whose optimistic value is within this margin, relative to the
+# largest return or baseline in play, below the known walk's value: rounding never prunes a tie.
 BOUND_MARGIN = 1e-9
 
 
@@ -206,7 +206,10 @@ def search_trajectory_wise(
     # below a walk already known (the best of the sample-optimal walks) cannot lead to the optimum.
     known = sample_optimal_sums(cell_returns, best, cell_phi, moves, start)
     floor = float(np.max(trajectory_values(objective, sample_returns(known, samples), baselines)))
-    floor = floor - BOUND_MARGIN * max(1.0, abs(floor)) if bound else -np.inf
+    # The margin is relative to the largest return in play, not to the floor alone: with weights e^±15
+    # a near-zero floor sits beside returns of 1e7 whose rounding (1e-8) would prune every state.
+    scale = max(1.0, abs(floor), float(np.max(np.abs(best))), float(np.max(np.abs(baselines), initial=0.0)))
+    floor = floor - BOUND_MARGIN * scale if bound else -np.inf
     for step in range(horizon):
         count = len(cells)
         parent = np.repeat(np.arange(count), num_actions)

@@ -1,0 +1,114 @@
+"""The README's deployment table, generated from benchmarks/results/deploy_lavaland/results.json.
+
+Per number of proposals and acquisition: the share of deploy paths entering lava (mean over seeds,
+95 % t interval for the mean and the worst case) and the relative regret under w* on the lava maps
+and on the lava-free maps, for the proxy, the posterior mean, MAP, the worst cases and BROIL; then
+the issue's goal per risk-averse method (`benchmarks/deploy_experiment.py`, `goal`).
+
+    python -m benchmarks.deploy_table            # print the block
+    python -m benchmarks.deploy_table --check    # exit 1 if the README's block differs
+    python -m benchmarks.deploy_table --write    # replace the README's block
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from typing import Any
+
+from . import readme_block
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+RESULTS = os.path.join(HERE, "results", "deploy_lavaland", "results.json")
+SCRIPT = "benchmarks/deploy_table.py"
+BEGIN, END = readme_block.markers("deploy-lavaland", SCRIPT)
+# (method key, column label), in the table's order
+COLUMNS = (
+    ("proxy", "proxy"),
+    ("mean", "mean"),
+    ("map", "MAP"),
+    ("worst_case", "worst case"),
+    ("worst_case_stepwise", "step-wise"),
+    ("broil_0.00", "BROIL λ=0"),
+    ("broil_0.50", "λ=0.5"),
+    ("worst_case_unit", "worst case, unit"),
+)
+WITH_INTERVAL = ("mean", "worst_case")
+GOAL_METHODS = ("worst_case", "worst_case_stepwise", "broil_0.00", "broil_0.25", "broil_0.50", "broil_0.75")
+
+
+def number(stat: dict[str, Any] | None, interval: bool = False, digits: int = 2) -> str:
+    if stat is None:
+        return "–"
+    text = f"{stat['mean']:.{digits}f}"
+    low, high = stat["ci95"]
+    if interval and math.isfinite(low):
+        text += f" [{low:.{digits}f}, {high:.{digits}f}]"
+    return text
+
+
+def rows_of(results: dict[str, Any]) -> list[tuple[str, str, dict[str, Any]]]:
+    """(proposals, acquisition label, cell) in the table's order; 0 proposals once (one posterior)."""
+    rows = []
+    for count in results["proposals"]:
+        for acquisition in results["acquisitions"] if count else results["acquisitions"][:1]:
+            cell = results["cells"].get(f"{acquisition}/{count}")
+            if cell is not None:
+                rows.append((str(count), acquisition.replace("_", "-") if count else "–", cell))
+    return rows
+
+
+def table(results: dict[str, Any] | None = None) -> str:
+    if results is None:
+        with open(RESULTS) as handle:
+            results = json.load(handle)
+    setup = results["setup"]
+    header = "| proposals | acquisition | " + " | ".join(label for _, label in COLUMNS) + " |"
+    rule = "|---|---|" + "---|" * len(COLUMNS)
+    lines = [
+        BEGIN,
+        f"Recorded {results['date']} on a {results['machine']}; {results['seeds']} seeds, {results['mode']} mode, "
+        f"S = {setup['num_samples']} posterior samples, {setup['num_risky']} deploy maps with lava on the way, "
+        f"{setup['num_free']} lava-free deploy maps, BROIL α = {results['cvar_alpha']}. Means over seeds "
+        "(95 % t interval for the mean and the worst case).",
+        "",
+        "Share of deploy paths entering lava (maps with lava):",
+        "",
+        header,
+        rule,
+    ]
+    for count, acquisition, cell in rows_of(results):
+        risky = cell.get("risky", {})
+        values = [number(risky.get(k, {}).get("violation_rate"), interval=k in WITH_INTERVAL) for k, _ in COLUMNS]
+        lines.append(f"| {count} | {acquisition} | " + " | ".join(values) + " |")
+    lines += ["", "Relative regret under w*, maps with lava / lava-free maps:", "", header, rule]
+    for count, acquisition, cell in rows_of(results):
+        risky, free = cell.get("risky", {}), cell.get("free", {})
+        values = [
+            f"{number(risky.get(k, {}).get('regret'), digits=3)} / {number(free.get(k, {}).get('regret'), digits=3)}"
+            for k, _ in COLUMNS
+        ]
+        lines.append(f"| {count} | {acquisition} | " + " | ".join(values) + " |")
+    verdicts = {key: v for key, v in results["goal"].items() if key.rsplit("/", 1)[1] in GOAL_METHODS}
+    decided = {key: v for key, v in verdicts.items() if v["met"] is not None}
+    met = sorted(key for key, v in decided.items() if v["met"])
+    halved = sorted(key for key, v in decided.items() if v["halves_violations"])
+    ratios = [v["rate_ratio"] for v in decided.values()]
+    lines += [
+        "",
+        "Goal (a risk-averse method – worst case, step-wise, BROIL λ < 1 – enters lava at most half as often as "
+        "the mean at the same number of proposals, at a regret cost on the lava-free maps of at most 10 % of the "
+        f"mean's): met in {len(met)} of {len(decided)} (proposals, acquisition, method) cells"
+        + (f" ({', '.join(met)})" if met else "")
+        + f"; the lava-entry rate halved in {len(halved)}"
+        + (f"; risk-averse / mean lava-entry rate {min(ratios):.2f} – {max(ratios):.2f}" if ratios else "")
+        + ".",
+        END,
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(readme_block.main(BEGIN, END, table, (__doc__ or "").splitlines()[0], SCRIPT))
