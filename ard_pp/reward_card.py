@@ -19,6 +19,7 @@ import json
 import logging
 import math
 import platform
+import re
 import sys
 from collections.abc import Mapping, Sequence
 from datetime import UTC, datetime
@@ -51,6 +52,8 @@ VERSIONED_PACKAGES = ("ard-pp", "jax", "jaxlib", "blackjax", "numpyro", "arviz",
 MAP_CHUNK = 1024
 
 Weighting = Literal["mean", "map"]
+# A JSON list of numbers (or nulls) spread over lines by indentation.
+NUMBER_LIST = re.compile(r"\[\s*((?:(?:-?[0-9][0-9.eE+-]*|null),?\s*)+)\]")
 
 
 class _Model(BaseModel):
@@ -177,8 +180,9 @@ class RewardCard(_Model):
         return np.array([values[f] for f in self.features], dtype=np.float64)
 
     def to_json(self) -> str:
-        """The card as JSON text (indented: a person reads it too)."""
-        return self.model_dump_json(indent=2) + "\n"
+        """The card as JSON text: indented, for a person reads it too, with lists of numbers (task
+        vectors) on one line each."""
+        return NUMBER_LIST.sub(_one_line, self.model_dump_json(indent=2)) + "\n"
 
     @classmethod
     def load(cls, path: str | Path) -> RewardCard:
@@ -228,6 +232,11 @@ class RewardCard(_Model):
         card_path = folder / CARD_FILE_NAME
         card_path.write_text(self.to_json(), encoding="utf-8")
         return card_path
+
+
+def _one_line(match: re.Match[str]) -> str:
+    """A matched list of numbers (`NUMBER_LIST`) on one line."""
+    return "[" + " ".join(match.group(1).split()) + "]"  # "0.0,", "3.0" -> "0.0, 3.0"
 
 
 def load_reward_card(path: str | Path) -> RewardCard:
