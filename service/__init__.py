@@ -9,6 +9,7 @@ exception per status code), `schemas` (validated request models), `enums` (wire 
 locks, durability), `snapshots` (design-state snapshots), `storage` (SQLite), `worlds` (installed and
 allowed remote worlds), `remote_world` (a World over the WorldService; with `remote_settings`,
 `remote_calls`, `remote_description`, `remote_connection`, `remote_plan`), `world_server` and
-`world_cli` (`ard world serve`), `client` (a Python client), `launcher` (start servers from tests
+`world_cli` (`ard world serve`), `client` (a Python client), `export_cli` (`ard export`, a
+session's reward card), `launcher` (start servers from tests
 and scripts). Generated code lives in `ard_pp_service.ard.v1`.
 """

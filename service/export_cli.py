@@ -37,14 +37,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)  # --help answers without grpc
+    if args.timeout <= 0:
+        parser.error(f"--timeout must be positive, got {args.timeout}")
     import grpc
 
     from ard_pp_service.client import ArdClient
 
-    parser = build_parser()
-    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    if args.timeout <= 0:
-        parser.error(f"--timeout must be positive, got {args.timeout}")
     roots = None
     if args.tls_ca:
         with open(args.tls_ca, "rb") as handle:
