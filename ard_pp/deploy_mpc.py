@@ -6,9 +6,10 @@ scored step by step), which also fixes the baselines b. From its controls, one o
 the world's horizon ascends the objective of r(u) = W·Φ(ξ(u)) − b (S,) (step-wise: of the per-step
 rewards W·φ(x_t) − b/H (H, S)) with the settings of an `Ascent` (`DEFAULT_ASCENT`: Adam from
 lr 0.01, cosine-decayed over 500 steps; the planner's own lr 0.1 throws a good start out of its
-basin more often than not, see docs/deploy.md). The objectives are written in JAX (the min has a
-subgradient, CVaR sorts). The result is rescored as the start was (float64 from the world's
-float32 features) and kept only where it scores higher, so it is never worse than the start.
+basin more often than not, see docs/deploy.md), and returns the best iterate it visited. The
+objectives are written in JAX (the min has a subgradient, CVaR sorts). The result is rescored as
+the start was (float64 from the world's float32 features) and kept only where it scores higher,
+so it is never worse than the start.
 """
 
 from __future__ import annotations
@@ -119,15 +120,22 @@ def _ascend(
     def negative(candidate: jax.Array) -> jax.Array:
         return -objective_value(objective, _regret_relative(world, objective, samples, baselines, task, candidate))
 
-    gradient = jax.grad(negative)
+    loss_and_gradient = jax.value_and_grad(negative)
     optimizer = ascent.optimizer
+    Carry = tuple[jax.Array, optax.OptState, jax.Array, jax.Array]
 
-    def step(carry: tuple[jax.Array, optax.OptState], _: None) -> tuple[tuple[jax.Array, optax.OptState], None]:
-        current, opt_state = carry
-        updates, opt_state = optimizer.update(gradient(current), opt_state, current)
-        return (optax.apply_updates(current, updates), opt_state), None
+    def step(carry: Carry, _: None) -> tuple[Carry, None]:
+        current, opt_state, best, best_loss = carry
+        loss, grads = loss_and_gradient(current)
+        # The best iterate so far, not the last: Adam can step off a kink of the min and end lower.
+        better = loss < best_loss
+        best, best_loss = jnp.where(better, current, best), jnp.where(better, loss, best_loss)
+        updates, opt_state = optimizer.update(grads, opt_state, current)
+        return (optax.apply_updates(current, updates), opt_state, best, best_loss), None
 
-    (result, _), _ = jax.lax.scan(step, (controls, optimizer.init(controls)), None, length=ascent.num_steps)
+    initial = (controls, optimizer.init(controls), controls, jnp.asarray(jnp.inf, controls.dtype))
+    (last, _, best, best_loss), _ = jax.lax.scan(step, initial, None, length=ascent.num_steps)
+    result: jax.Array = jnp.where(negative(last) < best_loss, last, best)
     return result
 
 

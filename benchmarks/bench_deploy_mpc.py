@@ -17,9 +17,9 @@ with seed 1) under each objective with `plan_deployment` (the world's default pl
 - violations (share of plans with any violation, mean violating steps) of the planned, the
   best-of-samples and the risk-neutral plan (w̄, the samples' mean), and their true returns w*·Φ.
 
-Timing (`--timing-tasks` environments, `--rounds` rounds after a warm-up, medians): seconds per
-environment of `plan_deployment` per objective, of `best_of_samples`, and of the risk-neutral plan
-(`plan_trajectories` of w̄ alone), at S in `--timing-samples`, in the same process.
+Timing (`--timing-tasks` environments, `--rounds` rounds after a warm-up, medians): wall and CPU
+seconds per environment of `plan_deployment` per objective, of `best_of_samples`, and of the
+risk-neutral plan (`plan_trajectories` of w̄ alone), at S in `--timing-samples`, in one process.
 
     python -m benchmarks.bench_deploy_mpc --out benchmarks/results/bench_deploy_mpc.json
 """
@@ -136,8 +136,10 @@ def quality(world: Any, planner: Any, samples: np.ndarray, tasks: np.ndarray) ->
     return result
 
 
-def timing(world: Any, planner: Any, samples: np.ndarray, tasks: np.ndarray, rounds: int) -> dict[str, float]:
-    """Median (over rounds) seconds per environment of each planner on `tasks`, after a warm-up."""
+def timing(world: Any, planner: Any, samples: np.ndarray, tasks: np.ndarray, rounds: int) -> dict[str, Any]:
+    """Median (over rounds) wall and CPU seconds per environment of each planner on `tasks`, after a
+    warm-up. The planners take turns on each environment, so a change of the shared machine's load
+    falls on all of them alike; CPU time (all threads) is less disturbed by other processes than wall."""
     from ard_pp.deploy import DeployObjective, best_of_samples, plan_deployment
     from ard_pp.plan import plan_trajectories
 
@@ -151,14 +153,23 @@ def timing(world: Any, planner: Any, samples: np.ndarray, tasks: np.ndarray, rou
         runs[name] = lambda task, objective=objective: plan_deployment(world, objective, samples, task, planner)
     for run in runs.values():  # warm-up: every program compiled before the clock runs
         run(tasks[0])
-    seconds: dict[str, list[float]] = {name: [] for name in runs}
+    wall: dict[str, list[float]] = {name: [] for name in runs}
+    cpu: dict[str, list[float]] = {name: [] for name in runs}
     for _ in range(rounds):
-        for name, run in runs.items():
-            started = time.perf_counter()
-            for task in tasks:
+        totals = {name: [0.0, 0.0] for name in runs}
+        for task in tasks:
+            for name, run in runs.items():
+                started, started_cpu = time.perf_counter(), time.process_time()
                 run(task)
-            seconds[name].append((time.perf_counter() - started) / len(tasks))
-    return {name: float(np.median(values)) for name, values in seconds.items()}
+                totals[name][0] += time.perf_counter() - started
+                totals[name][1] += time.process_time() - started_cpu
+        for name, (seconds, cpu_seconds) in totals.items():
+            wall[name].append(seconds / len(tasks))
+            cpu[name].append(cpu_seconds / len(tasks))
+    return {
+        "wall": {name: float(np.median(values)) for name, values in wall.items()},
+        "cpu": {name: float(np.median(values)) for name, values in cpu.items()},
+    }
 
 
 def main() -> None:
@@ -168,7 +179,7 @@ def main() -> None:
     parser.add_argument("--proposals", type=int, default=2, help="max-info proposals in the design loop")
     parser.add_argument("--timing-tasks", type=int, default=10)
     parser.add_argument("--timing-samples", default="16,32,64", help="comma-separated S for the timing")
-    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--planner", default=None, help="one of the highway's presets (default: its default)")
     parser.add_argument("--out", default=None)
     parser.add_argument("--json", action="store_true")
@@ -214,7 +225,8 @@ def main() -> None:
             print(f"{name:22s} {row['no_worse']:8.2f} {row['ascent_improved']:8.2f} {row['gain_median']:9.3g} "
                   f"{row['relative_gain_median']:8.2f} {row['violations_planned']['any_share']:5.2f}")  # fmt: skip
         for size, row in report["timing"]["seconds_per_environment"].items():
-            print(f"S={size}: " + ", ".join(f"{name} {1e3 * s:.1f} ms" for name, s in row.items()))
+            print(f"S={size} wall: " + ", ".join(f"{name} {1e3 * s:.1f} ms" for name, s in row["wall"].items()))
+            print(f"S={size} cpu:  " + ", ".join(f"{name} {1e3 * s:.1f} ms" for name, s in row["cpu"].items()))
 
     emit(report, args.out, args.json, table)
 
