@@ -44,10 +44,11 @@ $(STUDIO_NODE_STAMP): studio/frontend/package.json studio/frontend/package-lock.
 	@touch $(STUDIO_NODE_STAMP)
 
 # The type check first; then two workers, one test file each at a time (files share their compiled
-# functions and servers).
+# functions and servers), the longest files first (tests/conftest.py's LONGEST_FIRST, not xdist's
+# order by number of tests).
 test: $(STAMP) $(NODE_STAMP) $(STUDIO_NODE_STAMP) $(CHROMIUM)
 	./scripts/typecheck
-	$(BIN)/python -m pytest -m "not slow" -q -n 2 --dist loadfile --durations=25
+	$(BIN)/python -m pytest -m "not slow" -q -n 2 --dist loadfile --no-loadscope-reorder --durations=25
 
 # The tests that compare with values computed elsewhere (pins from another machine, other processes,
 # Ray workers, the JavaScript world and client) once more under two other CPU configurations: XLA

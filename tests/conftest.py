@@ -44,6 +44,42 @@ def pytest_unconfigure(config: pytest.Config) -> None:
         shutil.rmtree(folder, ignore_errors=True)
 
 
+# The longest files first (their seconds in a clean `make test` here, 2026-12-16, from 100 down to
+# 30). `make test` runs two workers with `--dist loadfile --no-loadscope-reorder`: each takes the
+# next file in this order when it is done, so the long files start early and the short ones fill
+# the end (xdist's own order, most tests first, left files of 4 tests and 30-50 s to the end, when
+# the other worker had nothing left to do). Files not named follow in the order collected.
+LONGEST_FIRST = (
+    "tests/test_infer.py",
+    "tests/test_worlds_stack.py",
+    "tests/rpc/test_service.py",
+    "tests/test_plan.py",
+    "tests/test_nuts_defaults.py",
+    "tests/rpc/test_scenes_and_plans.py",
+    "tests/test_lavaland_inference.py",
+    "tests/test_readme.py",
+    "tests/studio/test_studies.py",
+    "tests/test_smc_kernels.py",
+    "tests/rpc/test_remote_world.py",
+    "tests/test_design.py",
+    "tests/test_highway_pinned.py",
+    "tests/test_kernel_api.py",
+    "tests/test_experiment.py",
+    "tests/studio/test_page.py",
+    "tests/rpc/test_plugin_world.py",
+    "tests/test_evidence.py",
+    "tests/test_executors.py",
+    "tests/test_session_snapshots.py",
+    "tests/rpc/test_security_and_clients.py",
+    "tests/rpc/test_wire_errors.py",
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    rank = {path: i for i, path in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], len(rank)))  # stable: files keep their order
+
+
 @pytest.fixture(scope="session")
 def world() -> HighwayWorld:
     return HighwayWorld()
