@@ -11,9 +11,9 @@ big batches here, in processes the operating system schedules below the server
 - A (world, planner) is shipped as a pickled world plus the planner's preset name (presets hold
   optax transforms, which are closures; the worker takes the same module-level preset object, so
   its jit cache keys match); the worker unpickles each world once (cached by the pickle's digest).
-  A planner that is no preset is pickled too; a world or planner that does not pickle plans in
-  this process instead (a LocalExecutor; logged once). Remote worlds cut their batches themselves
-  and never reach an executor.
+  A planner that is no preset is pickled too; a world or planner that does not pickle, or that a
+  worker cannot rebuild, plans in this process instead (a LocalExecutor; logged once). Remote
+  worlds cut their batches themselves and never reach an executor.
 - One worker per core by default, each planning one chunk at a time; OpenMP/BLAS pools get one
   thread. XLA's own threads are left as JAX sets them unless `threads_per_worker` is given: its
   flags are part of JAX's persistent-cache key, so with the server's flags a worker loads what the
@@ -138,14 +138,21 @@ def _unpickled(digest: str, world_blob: bytes) -> World:
     return world
 
 
+class CannotUnpickle(Exception):
+    """A worker could not rebuild a shipped world or planner (its module does not import there)."""
+
+
 def _plan_in_worker(shipped: Shipped, weights: NDArray[Any], tasks: NDArray[Any], rows: int) -> ChunkOutputs:
     """One padded chunk, planned in a worker process (its first `rows` rows)."""
-    world = _unpickled(shipped.digest, shipped.world_blob)
-    if shipped.preset is not None:
-        planner = world.planner_presets[shipped.preset]
-    else:
-        assert shipped.planner_blob is not None
-        planner = pickle.loads(shipped.planner_blob)
+    try:
+        world = _unpickled(shipped.digest, shipped.world_blob)
+        if shipped.preset is not None:
+            planner = world.planner_presets[shipped.preset]
+        else:
+            assert shipped.planner_blob is not None
+            planner = pickle.loads(shipped.planner_blob)
+    except (ImportError, AttributeError, KeyError, pickle.UnpicklingError) as error:
+        raise CannotUnpickle(f"{type(error).__name__}: {error}") from None
     return run_chunk(world, planner, weights, tasks, rows)
 
 
@@ -207,6 +214,7 @@ class ProcessExecutor:
         self._context = multiprocessing.get_context("spawn")
         self._lock = threading.Lock()  # guards the pool's replacement and the shipped definitions
         self._shipped: dict[tuple[World, Any], Shipped | None] = {}
+        self._planned_buckets: set[tuple[str, str | None, bytes | None, int]] = set()  # (world, planner, bucket)
         self._fallback = LocalExecutor()
         self._closed = False
         self._pool, self._ready = self._start_pool()
@@ -300,20 +308,61 @@ class ProcessExecutor:
         on_chunk_done: Callable[[int], None] | None = None,
     ) -> list[ChunkOutputs]:
         shipped = self._definition(world, planner)
-        if shipped is None:
-            return self._fallback.map_chunks(world, planner, weights, tasks, chunks, on_chunk_done)
+        if shipped is not None:
+            try:
+                return self._map_in_workers(shipped, weights, tasks, chunks, on_chunk_done)
+            except CannotUnpickle as error:
+                log.warning("world %s cannot be rebuilt in a worker (%s): it plans in this process", world.name, error)
+                with self._lock:
+                    self._shipped[(world, planner)] = None
+        return self._fallback.map_chunks(world, planner, weights, tasks, chunks, on_chunk_done)
+
+    def _map_in_workers(
+        self,
+        shipped: Shipped,
+        weights: NDArray[Any],
+        tasks: NDArray[Any],
+        chunks: Sequence[Chunk],
+        on_chunk_done: Callable[[int], None] | None,
+    ) -> list[ChunkOutputs]:
         jobs = [
             (padded_rows(weights, start, stop, bucket), padded_rows(tasks, start, stop, bucket), stop - start)
             for start, stop, bucket in chunks
         ]
+        # A bucket no worker has planned yet goes first, alone: one worker compiles it (and stores it
+        # in the persistent cache) while the others wait, instead of each compiling it at once.
+        firsts: dict[tuple[str, str | None, bytes | None, int], int] = {}
         with self._lock:
             pool = self._pool
+            for index, (_, _, bucket) in enumerate(chunks):
+                key = (shipped.digest, shipped.preset, shipped.planner_blob, bucket)
+                if key not in self._planned_buckets:
+                    firsts.setdefault(key, index)
+        outputs: list[ChunkOutputs | None] = [None] * len(jobs)
         index_of: dict[Future[ChunkOutputs], int] = {}
         retried: set[int] = set()
-        for index, job in enumerate(jobs):
-            pool, future = self._submit(pool, shipped, job)
-            index_of[future] = index
-        outputs: list[ChunkOutputs | None] = [None] * len(jobs)
+        waves = [sorted(firsts.values()), [i for i in range(len(jobs)) if i not in firsts.values()]]
+        for wave in waves:
+            for index in wave:
+                pool, future = self._submit(pool, shipped, jobs[index])
+                index_of[future] = index
+            pool = self._collect(pool, shipped, jobs, index_of, retried, outputs, on_chunk_done)
+            with self._lock:
+                self._planned_buckets.update(firsts)
+        return [output for output in outputs if output is not None]
+
+    def _collect(
+        self,
+        pool: ProcessPoolExecutor,
+        shipped: Shipped,
+        jobs: list[tuple[NDArray[Any], NDArray[Any], int]],
+        index_of: dict[Future[ChunkOutputs], int],
+        retried: set[int],
+        outputs: list[ChunkOutputs | None],
+        on_chunk_done: Callable[[int], None] | None,
+    ) -> ProcessPoolExecutor:
+        """Wait for the submitted chunks (`index_of`, emptied), storing each one's outputs, retrying
+        once a chunk whose worker died; returns the pool in use after that."""
         pending = set(index_of)
         try:
             while pending:
@@ -336,7 +385,8 @@ class ProcessExecutor:
             for future in pending:
                 future.cancel()
             raise
-        return [output for output in outputs if output is not None]
+        index_of.clear()
+        return pool
 
     def shutdown(self) -> None:
         """Stop the workers (chunks not yet started are dropped); idempotent."""

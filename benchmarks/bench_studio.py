@@ -4,8 +4,11 @@ user per world, then several participants at once while some of them ask for pro
 pages in this machine's Chromium, and one page here with the others' browsers elsewhere (their
 requests through the API, as their pages send them).
 
-Starts a real `ard studio` (which starts its own `ard serve`) on free ports over a temporary home.
-Goal: p95 <= 100 ms for one user, <= 200 ms with 8 at once.
+Starts a real `ard studio` (which starts its own `ard serve`) on free ports over a temporary home,
+once per `--executors` value (where the service plans proposals, updates and evaluations: threads of
+its own process, or worker processes at a lower priority); each run measures its own single-user
+baseline. Goal: p95 <= 100 ms for one user, <= 200 ms with 8 at once, and (issue 24) within twice
+the same run's single-user p95.
 
     python -m benchmarks.bench_studio --json
 """
@@ -292,21 +295,55 @@ def remote_participants(
     }
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--json", action="store_true")
-    parser.add_argument("--out", default=OUT, help="where the report goes ('' for nowhere)")
-    parser.add_argument("--worlds", default="lavaland,highway", help="comma-separated")
-    parser.add_argument("--moves", type=int, default=50, help="timed slider releases per world, one user")
-    parser.add_argument("--participants", type=int, default=8)
-    parser.add_argument("--participant-moves", type=int, default=12, help="releases per participant at once")
-    parser.add_argument("--proposers", type=int, default=2, help="participants asking for proposals meanwhile")
-    parser.add_argument("--concurrent-world", default="lavaland")
-    args = parser.parse_args()
+class LoadSampler:
+    """The machine's 1-minute load average every `every_s` seconds while a run lasts (the benchmark
+    shares its cores with whatever else runs)."""
 
-    load_at_start = [round(x, 2) for x in os.getloadavg()]
-    with tempfile.TemporaryDirectory(prefix="ard-bench-studio-") as home:
-        studio = start_studio(home)
+    def __init__(self, every_s: float = 5.0) -> None:
+        self.samples: list[float] = []
+        self._stop = threading.Event()
+        self._every_s = every_s
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+
+    def _sample(self) -> None:
+        while True:
+            self.samples.append(os.getloadavg()[0])
+            if self._stop.wait(self._every_s):
+                return
+
+    def __enter__(self) -> LoadSampler:
+        self.start = [round(x, 2) for x in os.getloadavg()]
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.end = [round(x, 2) for x in os.getloadavg()]
+
+    def summary(self) -> dict[str, Any]:
+        """(1, 5, 15 min) at the start and end, and the 1-minute figure's mean and max meanwhile."""
+        return {
+            "start": self.start,
+            "end": self.end,
+            "one_minute_during": {
+                "mean": round(sum(self.samples) / max(1, len(self.samples)), 2),
+                "max": round(max(self.samples, default=0.0), 2),
+                "samples": len(self.samples),
+            },
+        }
+
+
+def p95(row: dict[str, Any]) -> float:
+    value: float = row["release_to_redraw"].get("p95_ms", float("inf"))
+    return value
+
+
+def run_suite(args: argparse.Namespace, executor: str) -> dict[str, Any]:
+    """Every measurement of one studio whose service plans its background work with `executor`
+    (`ard serve --executor`); the single-user rows are this run's own baseline."""
+    with tempfile.TemporaryDirectory(prefix="ard-bench-studio-") as home, LoadSampler() as load:
+        studio = start_studio(home, env={**os.environ, "ARD_EXECUTOR": executor})
         try:
             with sync_playwright() as playwright:
                 browser = launch_chromium(playwright)
@@ -328,55 +365,81 @@ def main() -> int:
         finally:
             studio.stop()
 
-    worst_single = max((row["release_to_redraw"].get("p95_ms", float("inf")) for row in single), default=0.0)
-    report = {
-        "benchmark": "studio",
-        "what": "slider release -> redrawn trajectory in Chromium, page clock (performance.now)",
-        "goal": {"single_p95_ms": GOAL_SINGLE_P95_MS, "concurrent_p95_ms": 2 * GOAL_SINGLE_P95_MS},
+    worst_single = max((p95(row) for row in single), default=0.0)
+    return {
+        "executor": executor,
         "single_user": single,
         "concurrent": together,
         "concurrent_browsers_elsewhere": elsewhere,
         "meets_goal": {
             "single": worst_single <= GOAL_SINGLE_P95_MS,
-            "concurrent": all(
-                row["release_to_redraw"].get("p95_ms", float("inf")) <= 2 * GOAL_SINGLE_P95_MS for row in together
-            ),
-            "concurrent_browsers_elsewhere": all(
-                row["release_to_redraw"].get("p95_ms", float("inf")) <= 2 * GOAL_SINGLE_P95_MS for row in elsewhere
-            ),
+            "concurrent": all(p95(row) <= 2 * GOAL_SINGLE_P95_MS for row in together),
+            "concurrent_browsers_elsewhere": all(p95(row) <= 2 * GOAL_SINGLE_P95_MS for row in elsewhere),
             # The stricter reading: within twice the single-user p95 measured in this run.
             "concurrent_within_2x_measured_single": {
-                f"{kind}, {row['asking_for_proposals']} asking for proposals": row["release_to_redraw"].get(
-                    "p95_ms", float("inf")
-                )
-                <= 2 * worst_single
+                f"{kind}, {row['asking_for_proposals']} asking for proposals": p95(row) <= 2 * worst_single
                 for kind, rows in (("browsers here", together), ("browsers elsewhere", elsewhere))
                 for row in rows
             },
         },
-        # The machine's load (1, 5, 15 min) before and after: the benchmark shares its cores.
-        "load_average": {"start": load_at_start, "end": [round(x, 2) for x in os.getloadavg()]},
+        "concurrent_p95_over_single_p95": {
+            f"{kind}, {row['asking_for_proposals']} asking for proposals": round(p95(row) / worst_single, 2)
+            for kind, rows in (("browsers here", together), ("browsers elsewhere", elsewhere))
+            for row in rows
+        },
+        # The machine's load (1, 5, 15 min) before and after, and meanwhile: the benchmark shares its cores.
+        "load_average": load.summary(),
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--out", default=OUT, help="where the report goes ('' for nowhere)")
+    parser.add_argument("--worlds", default="lavaland,highway", help="comma-separated")
+    parser.add_argument("--moves", type=int, default=50, help="timed slider releases per world, one user")
+    parser.add_argument("--participants", type=int, default=8)
+    parser.add_argument("--participant-moves", type=int, default=12, help="releases per participant at once")
+    parser.add_argument("--proposers", type=int, default=2, help="participants asking for proposals meanwhile")
+    parser.add_argument("--concurrent-world", default="lavaland")
+    parser.add_argument(
+        "--executors",
+        default="local,processes",
+        help="comma-separated `ard serve --executor` values: one whole run (a new studio) each, in this order",
+    )
+    args = parser.parse_args()
+
+    runs = [run_suite(args, executor) for executor in args.executors.split(",") if executor]
+    report = {
+        "benchmark": "studio",
+        "what": "slider release -> redrawn trajectory in Chromium, page clock (performance.now)",
+        "goal": {"single_p95_ms": GOAL_SINGLE_P95_MS, "concurrent_p95_ms": 2 * GOAL_SINGLE_P95_MS},
+        "runs": runs,
         **provenance(),
     }
 
     def table() -> None:
-        for row in single:
-            r = row["release_to_redraw"]
-            print(f"{row['world']:>9}, 1 user: p50 {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms (n={r['n']})")
-        for row in together:
-            r = row["release_to_redraw"]
-            print(
-                f"{row['world']:>9}, {row['participants']} at once, {row['asking_for_proposals']} asking for "
-                f"proposals: p50 {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms (n={r['n']}), "
-                f"{row['proposals']['count']} proposals, {row['failed_requests']} failed requests"
-            )
-        for row in elsewhere:
-            r = row["release_to_redraw"]
-            print(
-                f"{row['world']:>9}, {row['participants']} at once (1 browser here), {row['asking_for_proposals']} "
-                f"asking for proposals: p50 {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms (n={r['n']}), "
-                f"{row['proposals']['count']} proposals, {row['failed_requests']} failed requests"
-            )
+        for run in runs:
+            load = run["load_average"]["one_minute_during"]
+            print(f"--executor {run['executor']} (load average meanwhile: mean {load['mean']}, max {load['max']})")
+            for row in run["single_user"]:
+                r = row["release_to_redraw"]
+                print(f"{row['world']:>9}, 1 user: p50 {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms (n={r['n']})")
+            for row in run["concurrent"]:
+                r = row["release_to_redraw"]
+                print(
+                    f"{row['world']:>9}, {row['participants']} at once, {row['asking_for_proposals']} asking for "
+                    f"proposals: p50 {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms (n={r['n']}), "
+                    f"{row['proposals']['count']} proposals, {row['failed_requests']} failed requests"
+                )
+            for row in run["concurrent_browsers_elsewhere"]:
+                r = row["release_to_redraw"]
+                print(
+                    f"{row['world']:>9}, {row['participants']} at once (1 browser here), "
+                    f"{row['asking_for_proposals']} asking for proposals: p50 {r['p50_ms']:.1f} ms, p95 "
+                    f"{r['p95_ms']:.1f} ms (n={r['n']}), {row['proposals']['count']} proposals, "
+                    f"{row['failed_requests']} failed requests"
+                )
 
     emit(report, args.out or None, args.json, table)
     return 0

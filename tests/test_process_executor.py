@@ -4,7 +4,9 @@ executor plans, survives a killed worker, and serves `ard serve --executor proce
 import dataclasses
 import os
 import signal
+import sys
 import time
+import types
 
 import numpy as np
 import pytest
@@ -83,6 +85,22 @@ def test_a_planner_that_does_not_pickle_plans_in_this_process(executor, world, f
     got = plan_trajectories(TRUE_WEIGHTS[None], tasks, custom, world, executor=executor)
     expected = plan_trajectories(TRUE_WEIGHTS[None], tasks, fast_planner, world, executor=LocalExecutor())
     np.testing.assert_array_equal(got.controls, expected.controls)
+
+
+def test_a_world_the_workers_cannot_rebuild_plans_in_this_process(executor, lavaland):
+    # A world class whose module exists only in this process: it pickles here, and fails to load there.
+    module = types.ModuleType("ard_pp_tests_parent_only")
+    here_only = type("HereOnly", (LavalandWorld,), {"__module__": module.__name__})
+    module.HereOnly = here_only
+    sys.modules[module.__name__] = module
+    try:
+        world, weights, tasks, expected = lavaland
+        local = here_only()
+        assert ship(local, local.default_planner) is not None
+        got = plan_trajectories(weights[:1], tasks[:1], None, local, executor=executor)
+        np.testing.assert_array_equal(got.states, expected.states[:1])
+    finally:
+        del sys.modules[module.__name__]
 
 
 def test_a_killed_worker_is_replaced_and_planning_goes_on(executor, lavaland):
