@@ -15,7 +15,7 @@ from pathlib import Path
 import grpc
 import pytest
 
-from ard_pp_service.client import ArdClient
+from ard_pp_service.client import ArdClient, field_violations
 from ard_pp_service.launcher import SMALL_SESSION
 
 from .server_helpers import ROOT, start_server
@@ -164,6 +164,16 @@ def test_a_design_loop_on_the_plugin_world(plugin_client, installed):
 
     png = plugin_client.render(proposal.environment_id, {"w*": true_proxy}, session_id=session.session_id)
     assert png[:4] == b"\x89PNG"
+
+    # Deployment on a world without an objective solver of its own: the best of the draws' plans
+    # (its value, relative to each draw's best candidate, is at most 0); step-wise objectives need
+    # per-step rewards only such a solver sees (docs/deploy.md).
+    plan = plugin_client.plan_deployment(session.session_id, "env-0", "worst_case", num_samples=4, seed=1)
+    assert plan.solver == "best_of_samples" and plan.value <= 0.0 and plan.num_samples == 4
+    with pytest.raises(grpc.RpcError) as refused:
+        plugin_client.plan_deployment(session.session_id, "env-0", "worst_case_stepwise")
+    assert refused.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert [path for path, _ in field_violations(refused.value)] == ["objective.kind"]
 
 
 def test_an_unknown_world_is_invalid_argument_and_lists_the_installed_ones(plugin_client, plugin_server):
