@@ -37,8 +37,19 @@ SCRIPT = "benchmarks/beta_calibration.py"
 BEGIN, END = readme_block.markers("beta-calibration", SCRIPT)
 ASSUMED_BETA = 0.1
 FACTORS = (0.01, 0.1, 1.0, 10.0)
-MODELS = ("fixed", "integrated")
+# "replay": β integrated out on the fixed-β run's environments (same proxies), which isolates
+# the inference from the proposals the two models make.
+# "lognormal": β integrated out under a log-normal prior (sd LOGNORMAL_SD decades) centred on the
+# assumed β instead of the log-uniform one, in the design loop.
+MODELS = ("fixed", "integrated", "replay", "lognormal")
+LOGNORMAL_SD = 1.0
 DATE = "2026-12-16"
+LABELS = {
+    "fixed": "β fixed",
+    "integrated": "β integrated",
+    "replay": "β integrated, fixed run's maps",
+    "lognormal": "β integrated, log-normal prior",
+}
 MACHINE = "2-core shared CPU machine, no GPU"
 
 
@@ -58,9 +69,14 @@ class Sizes:
     grid_points: int = 9
 
 
-def beta_prior(sizes: Sizes) -> Any:
+def beta_prior(sizes: Sizes, model: str) -> Any:
+    """The β prior of `model` (None for "fixed")."""
     from ard_pp.model import BetaPrior
 
+    if model == "fixed":
+        return None
+    if model == "lognormal":
+        return BetaPrior(sizes.grid_decades, sizes.grid_points, shape="log-normal", log10_sd=LOGNORMAL_SD)
     return BetaPrior(decades=sizes.grid_decades, num_points=sizes.grid_points)
 
 
@@ -68,8 +84,17 @@ def run_key(model: str, factor: float, seed: int) -> str:
     return f"{model}/x{factor:g}/seed{seed}"
 
 
-def one_run(model: str, factor: float, seed: int, sizes: Sizes, world: Any, reference: Any) -> dict[str, Any]:
-    """One design run; returns its record (coverage, regret, the β posterior)."""
+def one_run(
+    model: str,
+    factor: float,
+    seed: int,
+    sizes: Sizes,
+    world: Any,
+    reference: Any,
+    replay_tasks: list[list[float]] | None = None,
+) -> dict[str, Any]:
+    """One design run; returns its record (coverage, regret, the β posterior). With
+    `replay_tasks` the proposals are not made but these environments are given, in order."""
     from ard_pp import design
     from ard_pp.acquire import AcquisitionConfig
     from ard_pp.evaluate import true_weights_for
@@ -82,7 +107,7 @@ def one_run(model: str, factor: float, seed: int, sizes: Sizes, world: Any, refe
         model=ModelConfig(
             beta=ASSUMED_BETA,
             num_normalisers=sizes.num_normalisers,
-            beta_prior=beta_prior(sizes) if model == "integrated" else None,
+            beta_prior=beta_prior(sizes, model),
         ),
         inference=SIRConfig(num_particles=sizes.num_sir_particles, rejuvenation_steps=sizes.rejuvenation_steps),
         acquisition=AcquisitionConfig(num_candidates=sizes.num_candidates, num_particles=sizes.num_proposal_particles),
@@ -92,8 +117,11 @@ def one_run(model: str, factor: float, seed: int, sizes: Sizes, world: Any, refe
     for task in world.initial_tasks():
         session = design.simulated_update(session, task[None], beta=designer_beta)
     proposed = []
-    for _ in range(sizes.num_proposals):
-        task = design.propose(session, "max_info").tasks[0]
+    for index in range(sizes.num_proposals):
+        if replay_tasks is None:
+            task = design.propose(session, "max_info").tasks[0]
+        else:
+            task = np.asarray(replay_tasks[index], np.float32)
         proposed.append(task.tolist())
         session = design.simulated_update(session, task[None], beta=designer_beta)
     posterior = session.posterior
@@ -119,8 +147,9 @@ def one_run(model: str, factor: float, seed: int, sizes: Sizes, world: Any, refe
         "regret_posterior": report["posterior"].mean_regret,
         "regret_proxy": report["proxy"].mean_regret,
         "proposed_tasks": proposed,
+        "proxies": [step.proxy.tolist() for step in session.history],
     }
-    if model == "integrated":
+    if model != "fixed":
         betas, _ = config.model.beta_grid()
         data = session.evidence.data()
         probabilities = np.asarray(
@@ -164,7 +193,7 @@ def summarise(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
                 "regret_proxy_mean": float(np.mean([r["regret_proxy"] for r in rows])),
                 "seconds_mean": float(np.mean([r["seconds"] for r in rows])),
             }
-            if model == "integrated":
+            if model != "fixed":
                 cell["beta_posterior_mean"] = np.mean([r["beta_posterior"] for r in rows], axis=0).tolist()
                 cell["beta_posterior_mean_log10_factor"] = float(
                     np.mean([r["beta_posterior_mean_log10_factor"] for r in rows])
@@ -172,12 +201,15 @@ def summarise(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
                 cell["beta_grid_factors"] = (np.asarray(rows[0]["beta_grid"]) / ASSUMED_BETA).tolist()
             cells.append(cell)
     by = {(c["factor"], c["model"]): c for c in cells}
-    holds = [
-        by[(f, "integrated")]["coverage"] >= by[(f, "fixed")]["coverage"]
-        for f in FACTORS
-        if (f, "fixed") in by and (f, "integrated") in by
-    ]
-    return {"cells": cells, "integrated_coverage_at_least_fixed_everywhere": bool(holds) and all(holds)}
+    verdicts = {}
+    for model in MODELS[1:]:
+        holds = [
+            by[(f, model)]["coverage"] >= by[(f, "fixed")]["coverage"]
+            for f in FACTORS
+            if (f, "fixed") in by and (f, model) in by
+        ]
+        verdicts[model] = bool(holds) and all(holds)
+    return {"cells": cells, "coverage_at_least_fixed_everywhere": verdicts}
 
 
 def table(results: dict[str, Any] | None = None) -> str:
@@ -201,14 +233,20 @@ def table(results: dict[str, Any] | None = None) -> str:
         "|---|---|---|---|---|---|---|---|",
     ]
     for c in results["summary"]["cells"]:
-        shift = f"{c['beta_posterior_mean_log10_factor']:+.2f}" if c["model"] == "integrated" else "–"
+        shift = f"{c['beta_posterior_mean_log10_factor']:+.2f}" if c["model"] != "fixed" else "–"
         lines.append(
-            f"| {c['factor']:g} | {c['model']} | {c['coverage']:.2f} | {c['coverage_all_features']:.2f} | "
+            f"| {c['factor']:g} | {LABELS[c['model']]} | {c['coverage']:.2f} | {c['coverage_all_features']:.2f} | "
             f"{c['centred_coverage']:.2f} | {c['mean_interval_width']:.1f} | "
             f"{c['regret_mean']:.3f} ± {c['regret_se']:.3f} | {shift} |"
         )
-    verdict = "yes" if results["summary"]["integrated_coverage_at_least_fixed_everywhere"] else "no"
-    lines += ["", f"Coverage with β integrated out ≥ with β fixed at every level: **{verdict}**.", END]
+    summary = results["summary"]
+    measured = {c["model"] for c in summary["cells"]}
+    verdicts = [
+        f"{LABELS[model]} **{'yes' if holds else 'no'}**"
+        for model, holds in summary["coverage_at_least_fixed_everywhere"].items()
+        if model in measured
+    ]
+    lines += ["", "Coverage of log w* ≥ with β fixed at every level: " + "; ".join(verdicts) + ".", END]
     return "\n".join(lines)
 
 
@@ -224,10 +262,10 @@ def results_markdown(results: dict[str, Any]) -> str:
         per_feature.append(f"- ×{c['factor']:g} {c['model']}: {values}")
     posterior = ["", "Mean posterior over the β grid (integrated runs), grid factors × β₀:", ""]
     for c in results["summary"]["cells"]:
-        if c["model"] == "integrated":
+        if c["model"] != "fixed":
             grid = " ".join(f"{f:g}" for f in c["beta_grid_factors"])
             probabilities = " ".join(f"{p:.3f}" for p in c["beta_posterior_mean"])
-            posterior.append(f"- designer ×{c['factor']:g}: grid [{grid}] → p [{probabilities}]")
+            posterior.append(f"- {c['model']}, designer ×{c['factor']:g}: grid [{grid}] → p [{probabilities}]")
     return (
         "# β calibration (generated by benchmarks/beta_calibration.py)\n\n"
         + "\n".join(text + per_feature + posterior)
@@ -245,6 +283,7 @@ def write_results(out: str, sizes: Sizes, runs: dict[str, dict[str, Any]], featu
         "features": features,
         "partial": partial,
         "summary": summarise(runs),
+        "lognormal_log10_sd": LOGNORMAL_SD,
     }
     with open(os.path.join(out, "results.json"), "w") as handle:
         json.dump(results, handle, indent=1)
@@ -252,44 +291,69 @@ def write_results(out: str, sizes: Sizes, runs: dict[str, dict[str, Any]], featu
         handle.write(results_markdown(results))
 
 
-def study(args: argparse.Namespace) -> int:
-    from ard_pp.env import make_world
-    from ard_pp.evaluate import build_deploy_reference
+def runs_file(out: str, model: str) -> str:
+    """The design runs (fixed, integrated) and the replays live in two files, so that the two
+    kinds can run in two processes."""
+    return os.path.join(out, "runs.json" if model in ("fixed", "integrated") else f"{model}_runs.json")
 
-    sizes = Sizes(num_proposals=args.proposals)
-    os.makedirs(args.out, exist_ok=True)
-    path = os.path.join(args.out, "runs.json")
+
+def load_runs(path: str, sizes: Sizes) -> dict[str, Any]:
     stored: dict[str, Any] = {"sizes": dataclasses.asdict(sizes), "runs": {}}
     if os.path.exists(path):
         with open(path) as handle:
             stored = json.load(handle)
         if stored["sizes"] != dataclasses.asdict(sizes):
             raise SystemExit(f"{path} was written with other sizes: {stored['sizes']}; use another --out")
-        print(f"resuming {path}: {len(stored['runs'])} run(s) done", flush=True)
+    return stored
+
+
+def all_runs(out: str, sizes: Sizes) -> dict[str, Any]:
+    runs: dict[str, Any] = {}
+    for model in MODELS:
+        runs.update(load_runs(runs_file(out, model), sizes)["runs"])
+    return runs
+
+
+def study(args: argparse.Namespace) -> int:
+    from ard_pp.env import make_world
+    from ard_pp.evaluate import build_deploy_reference
+
+    sizes = Sizes(num_proposals=args.proposals)
+    models = tuple(args.models.split(","))
+    if not set(models) <= set(MODELS):
+        raise SystemExit(f"--models: one or more of {MODELS}, got {args.models!r}")
+    os.makedirs(args.out, exist_ok=True)
     world = make_world("lavaland")
-    wanted = [(seed, factor, model) for seed in range(args.seeds) for factor in FACTORS for model in MODELS]
+    wanted = [(seed, factor, model) for seed in range(args.seeds) for factor in FACTORS for model in models]
     if not args.summarise_only:
         print(f"planning w* on {sizes.num_deploy_tasks} deploy maps ...", flush=True)
         reference = build_deploy_reference(world, world.default_planner, num_tasks=sizes.num_deploy_tasks)
         for number, (seed, factor, model) in enumerate(wanted, 1):
+            path = runs_file(args.out, model)
             key = run_key(model, factor, seed)
-            if key in stored["runs"]:
+            if key in load_runs(path, sizes)["runs"]:
                 continue
-            record = one_run(model, factor, seed, sizes, world, reference)
+            replay_tasks = None
+            if model == "replay":  # wait for the fixed-β run of the same seed (another process makes it)
+                fixed_key = run_key("fixed", factor, seed)
+                while fixed_key not in load_runs(runs_file(args.out, "fixed"), sizes)["runs"]:
+                    time.sleep(20)
+                replay_tasks = load_runs(runs_file(args.out, "fixed"), sizes)["runs"][fixed_key]["proposed_tasks"]
+            record = one_run(model, factor, seed, sizes, world, reference, replay_tasks)
+            stored = load_runs(path, sizes)
             stored["runs"][key] = record
             temporary = path + ".tmp"
             with open(temporary, "w") as handle:
                 json.dump(stored, handle)
-            os.replace(temporary, path)
+            os.replace(temporary, path)  # atomic: an interruption never leaves half a file
             print(
                 f"[{time.strftime('%H:%M:%S')}] {number}/{len(wanted)} {key}: covered {sum(record['covered'])}/"
                 f"{len(record['covered'])}, regret {record['regret_posterior']:.3f}, {record['seconds']:.0f} s",
                 flush=True,
             )
-            write_results(args.out, sizes, stored["runs"], list(world.features), partial=True)
-    done = {run_key(m, f, s) for s, f, m in wanted}
-    partial = not done <= set(stored["runs"])
-    write_results(args.out, sizes, stored["runs"], list(world.features), partial=partial)
+    runs = all_runs(args.out, sizes)
+    everything = {run_key(m, f, s) for s in range(args.seeds) for f in FACTORS for m in MODELS}
+    write_results(args.out, sizes, runs, list(world.features), partial=not everything <= set(runs))
     print(open(os.path.join(args.out, "results.md")).read())
     return 0
 
@@ -301,7 +365,8 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--proposals", type=int, default=Sizes.num_proposals)
     parser.add_argument("--out", default=DEFAULT_OUT)
-    parser.add_argument("--summarise-only", action="store_true", help="rewrite results from runs.json")
+    parser.add_argument("--models", default=",".join(MODELS), help=f"which of {MODELS} to run")
+    parser.add_argument("--summarise-only", action="store_true", help="rewrite results from the runs files")
     return study(parser.parse_args())
 
 
