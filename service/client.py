@@ -29,7 +29,7 @@ from ard_pp_service.ard.v1 import ard_pb2_grpc, scene_pb2
 from ard_pp_service.enums import ACQUISITIONS, BACKENDS, DEPLOY_BASELINES, DEPLOY_KINDS, MODES, to_wire
 
 if TYPE_CHECKING:  # imported where used: the studio's client imports this module, not the library
-    from ard_pp.reward_card import RewardCard
+    from ard_pp_service.reward_card import RewardCard
 
 # The name health checking reports the service under (NOT_SERVING while the server warms up).
 SERVICE_NAME = pb.DESCRIPTOR.services_by_name["RewardDesignService"].full_name
@@ -62,9 +62,9 @@ def field_violations(error: grpc.RpcError) -> list[tuple[str, str]]:
 
 
 def load_reward_card(path: str | Path) -> RewardCard:
-    """A reward card from its JSON file, validated (`ard_pp.reward_card.RewardCard.load`); its
+    """A reward card from its JSON file, validated (`ard_pp_service.reward_card.RewardCard.load`); its
     `load_samples()` reads the posterior's draws (ArviZ) after checking their sha256."""
-    from ard_pp.reward_card import RewardCard
+    from ard_pp_service.reward_card import RewardCard
 
     return RewardCard.load(path)
 
@@ -344,7 +344,7 @@ class ArdClient:
         response: pb.ExportRewardCardResponse = self.stub.ExportRewardCard(
             pb.ExportRewardCardRequest(session_id=session_id), metadata=self.metadata, timeout=timeout
         )
-        from ard_pp.reward_card import RewardCard
+        from ard_pp_service.reward_card import RewardCard
 
         card = RewardCard.model_validate_json(response.card_json)
         if card.posterior.samples.file != response.netcdf_file_name:

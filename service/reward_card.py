@@ -377,7 +377,7 @@ def build_reward_card(
 
 
 def main() -> None:
-    """`python -m ard_pp.reward_card > docs/reward-card.schema.json`: print the card's JSON Schema."""
+    """`python -m ard_pp_service.reward_card > docs/reward-card.schema.json`: print the card's JSON Schema."""
     sys.stdout.write(schema_text())
 
 

@@ -48,17 +48,6 @@ from ard_pp.executors import LocalExecutor
 from ard_pp.infer import Posterior
 from ard_pp.plan import plan_trajectories
 from ard_pp.render import render_environment_png
-from ard_pp.reward_card import (
-    AcquisitionRecord,
-    EnvironmentRecord,
-    EvidenceRecord,
-    ProxyRecord,
-    RewardCard,
-    WorldRecord,
-    build_reward_card,
-    installed_world_version,
-    map_draw,
-)
 from ard_pp.scene import Scene
 from ard_pp.validation import weights_by_name
 from ard_pp_service.ard.v1 import ard_pb2 as pb
@@ -75,6 +64,17 @@ from ard_pp_service.errors import (
 )
 from ard_pp_service.interactive import InlineExecutor
 from ard_pp_service.remote_plan import RemotePlanner
+from ard_pp_service.reward_card import (
+    AcquisitionRecord,
+    EnvironmentRecord,
+    EvidenceRecord,
+    ProxyRecord,
+    RewardCard,
+    WorldRecord,
+    build_reward_card,
+    installed_world_version,
+    map_draw,
+)
 from ard_pp_service.schemas import (
     MAX_ID_LENGTH,
     DeploymentSpec,
@@ -733,7 +733,7 @@ class SessionManager:
         return await self._run(compute)
 
     async def export_reward_card(self, owner: str, session_id: str) -> tuple[RewardCard, bytes]:
-        """The session's reward card (`ard_pp.reward_card`) and the netCDF bytes of its posterior."""
+        """The session's reward card (`ard_pp_service.reward_card`) and the netCDF bytes of its posterior."""
         live = await self.get(owner, session_id)
         async with live.lock:
             state = await self.materialise(live)

@@ -39,3 +39,15 @@ def test_the_library_logs_instead_of_printing():
                     if re.match(r"\s*print\(", line):
                         offenders.append(f"{name}:{number}")
     assert not offenders
+
+
+def test_the_library_leaves_the_wire_and_its_schemas_to_the_service():
+    # ard_pp is the science: grpc, protobuf and pydantic stay in ard_pp_service (service/).
+    offenders = []
+    for folder, _, files in os.walk(os.path.join(ROOT, "ard_pp")):
+        for name in (n for n in files if n.endswith(".py")):
+            with open(os.path.join(folder, name)) as handle:
+                for number, line in enumerate(handle, 1):
+                    if re.match(r"\s*(from|import)\s+(grpc|google\.protobuf|pydantic)\b", line):
+                        offenders.append(f"{name}:{number}: {line.strip()}")
+    assert not offenders

@@ -18,11 +18,11 @@ import pytest
 from ard_pp.deploy import MAX_SAMPLES, DeployObjective, plan_deployment
 from ard_pp.env.lavaland import LavalandWorld
 from ard_pp.errors import InvalidInputError
-from ard_pp.reward_card import RewardCard, schema_text
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.client import ArdClient, field_violations, load_reward_card
 from ard_pp_service.errors import MAX_MESSAGE
 from ard_pp_service.launcher import SMALL_SESSION
+from ard_pp_service.reward_card import RewardCard, schema_text
 
 from .server_helpers import ROOT
 
@@ -234,7 +234,8 @@ def test_the_reward_card_carries_the_sessions_posterior(designed, tmp_path):
 
 def test_the_committed_json_schema_is_current_and_cards_follow_it(designed, tmp_path):
     with open(os.path.join(ROOT, "docs", "reward-card.schema.json")) as handle:
-        assert handle.read() == schema_text(), "regenerate: python -m ard_pp.reward_card > docs/reward-card.schema.json"
+        regenerate = "regenerate: python -m ard_pp_service.reward_card > docs/reward-card.schema.json"
+        assert handle.read() == schema_text(), regenerate
     jsonschema = pytest.importorskip("jsonschema")
     card = designed.client.export_reward_card(designed.sid, tmp_path)
     jsonschema.validate(json.loads(card.to_json()), json.loads(schema_text()))
