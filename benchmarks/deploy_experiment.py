@@ -157,12 +157,12 @@ def risky_lavaland_maps(world: World, count: int, planner: Any) -> NDArray[np.fl
 
 def deploy_sets(world: World, setup: WorldSetup, planner: Any) -> dict[str, NDArray[np.float32]]:
     """name -> deploy environments: `risky` (lava on the way / the highway's deploy sample) and `free`."""
-    if world.name == "lavaland":
-        return {
-            "risky": risky_lavaland_maps(world, setup.num_risky, planner),
-            "free": lava_free_maps(world, setup.num_free),
-        }
-    return {"risky": deploy_sample(world, setup.num_risky)}
+    if world.name != "lavaland":
+        return {"risky": deploy_sample(world, setup.num_risky)}
+    sets = {"risky": risky_lavaland_maps(world, setup.num_risky, planner)}
+    if setup.num_free:
+        sets["free"] = lava_free_maps(world, setup.num_free)
+    return sets
 
 
 def replay_snapshots(
@@ -210,6 +210,9 @@ def deploy_snapshot(
     counted = setup.violations or world.violation_names
     posterior = session.posterior
     result: dict[str, Any] = {"sd_log_weights": None if posterior is None else posterior.sd().tolist(), "sets": {}}
+    if {"lava", "dirt"} <= set(world.features):  # the samples for which a lava step costs less than a dirt step
+        lava, dirt = list(world.features).index("lava"), list(world.features).index("dirt")
+        result["share_lava_cheaper_than_dirt"] = float(np.mean(samples[:, lava] < samples[:, dirt]))
     for set_name, tasks in sets.items():
         reference = references[set_name]
         rows: dict[str, dict[str, list[float]]] = {}
@@ -459,6 +462,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--samples", type=int, default=None, help=f"S posterior samples (<= {MAX_SAMPLES})")
     parser.add_argument("--risky", type=int, default=None, help="lava maps (Lavaland) / deploy tasks (highway)")
     parser.add_argument("--free", type=int, default=None, help="lava-free deploy maps (Lavaland)")
+    parser.add_argument("--methods", default=None, help="a comma-separated subset of METHODS (default: all)")
     parser.add_argument("--out", default=None, help="default: benchmarks/results/deploy_<world>")
     parser.add_argument("--fresh", action="store_true", help="start over instead of resuming")
     args = parser.parse_args(argv)
@@ -469,7 +473,9 @@ def main(argv: list[str] | None = None) -> int:
     world = make_world(args.world)
     setup = SETUPS[args.world]
     proposals = tuple(sorted(int(x) for x in args.proposals.split(",")))
+    # Another preset's sizes, on the world's planner (the highway's quick one).
     preset = setup.preset if args.preset is None else PRESETS_BY_NAME[args.preset]
+    preset = dataclasses.replace(preset, planner=setup.preset.planner)
     preset = dataclasses.replace(preset, num_iterations=max(max(proposals), 1))
     setup = dataclasses.replace(
         setup, preset=preset,
@@ -480,6 +486,9 @@ def main(argv: list[str] | None = None) -> int:
     if not 1 <= setup.num_samples <= MAX_SAMPLES:
         raise SystemExit(f"--samples must be in [1, {MAX_SAMPLES}]")
     acquisitions = args.acquisitions.split(",")
+    methods = METHODS if args.methods is None else tuple(m for m in METHODS if m.name in args.methods.split(","))
+    if not any(m.name == "mean" for m in methods):
+        raise SystemExit("--methods must include mean (the baseline of every comparison, and its b_s)")
     out = args.out or f"benchmarks/results/deploy_{args.world}"
     os.makedirs(out, exist_ok=True)
     runs_path, deployed_path = os.path.join(out, "runs.json"), os.path.join(out, "deployed.json")
@@ -496,7 +505,7 @@ def main(argv: list[str] | None = None) -> int:
     sets = deploy_sets(world, setup, planner)
     references = {name: build_deploy_reference(world, planner, tasks=tasks) for name, tasks in sets.items()}
     configuration = {"world": world.name, "setup": dataclasses.asdict(setup), "mode": MODE,
-                     "methods": [m.name for m in METHODS], "cvar_alpha": CVAR_ALPHA}  # fmt: skip
+                     "methods": [m.name for m in methods], "cvar_alpha": CVAR_ALPHA}  # fmt: skip
     deployed: dict[str, Any] = {"configuration": configuration, "snapshots": {}}
     if os.path.exists(deployed_path):
         with open(deployed_path) as handle:
@@ -513,14 +522,16 @@ def main(argv: list[str] | None = None) -> int:
         for count, session in replay_snapshots(run, preset, world, tuple(wanted)).items():
             tick = time.perf_counter()
             snapshots[run_key(spec.seed, spec.acquisition, count)] = deploy_snapshot(
-                session, sets, references, setup, METHODS
+                session, sets, references, setup, methods
             )
             save_json(deployed_path, deployed)
             rows = snapshots[run_key(spec.seed, spec.acquisition, count)]["sets"]["risky"]
-            shares = ", ".join(f"{n} {np.mean(rows[n]['violated']):.2f}" for n in ("proxy", "mean", "worst_case"))
+            shares = ", ".join(
+                f"{n} {np.mean(rows[n]['violated']):.2f}" for n in ("proxy", "mean", "worst_case") if n in rows
+            )
             log.info("  %d proposals: violating %s in %.0f s", count, shares, time.perf_counter() - tick)
 
-    cells = summarise(snapshots, seeds, acquisitions, proposals, METHODS)
+    cells = summarise(snapshots, seeds, acquisitions, proposals, methods)
     summary = {
         "benchmark": "deploy_experiment", "world": world.name, "seeds": args.seeds, "acquisitions": acquisitions,
         "proposals": list(proposals), "setup": json.loads(json.dumps(dataclasses.asdict(setup))), "mode": MODE,
