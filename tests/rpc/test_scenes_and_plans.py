@@ -166,27 +166,6 @@ def test_posterior_draws_are_planned_with_their_spreads_and_updates_are_listed(s
         assert sorted(planned.features) == sorted([*LAVA_TRUE, "near_lava"])
 
 
-def test_a_session_loaded_from_storage_lists_its_updates(tmp_path):
-    from .server_helpers import start_server
-
-    database = str(tmp_path / "ard.sqlite")
-    first = start_server(database, "--warm-up", "none")
-    try:
-        with ArdClient(first.address) as client:
-            sid = client.create_session(**{**SMALL, "world": "lavaland"}).session_id
-            client.update_belief(sid, LAVA_BLIND, ["env-1"])
-            before = client.get_session(sid).updates
-    finally:
-        first.stop()
-    second = start_server(database, "--warm-up", "none")
-    try:
-        with ArdClient(second.address) as client:
-            assert list(client.get_session(sid).updates) == list(before)
-            assert list(before[0].environment_ids) == ["env-1"]
-    finally:
-        second.stop()
-
-
 def with_weights(values, label="w"):
     return pb.Weights(weights=values, label=label)
 

@@ -215,6 +215,7 @@ def test_restart_after_sigkill_loses_nothing(tmp_path):
         with ArdClient(first.address) as client:
             session = client.create_session(**SMALL_SESSION).session_id
             answers = [client.update_belief(session, TRUE_PROXY, [e], request_id=f"u{e}") for e in ("env-0", "env-1")]
+            updates = client.get_session(session).updates
             expected = client.propose_environment(session, top_k=2)
             stream = client.propose_environment_stream(session, num_candidates=64)
             next(iter(stream))
@@ -230,6 +231,9 @@ def test_restart_after_sigkill_loses_nothing(tmp_path):
             assert restored.config.planner == "quick"
             assert restored.version == 2
             assert [e.environment_id for e in restored.environments][:2] == ["env-0", "env-1"]
+            # Loaded from storage, the session lists its updates as before (joint: every environment so far).
+            assert list(restored.updates) == list(updates)
+            assert [list(u.environment_ids) for u in updates] == [["env-0"], ["env-0", "env-1"]]
             # A retry of an acknowledged update answers from storage.
             again = client.update_belief(session, TRUE_PROXY, ["env-1"], request_id="uenv-1")
             assert again.SerializeToString() == answers[1].SerializeToString()
