@@ -10,8 +10,17 @@ import numpy as np
 import pytest
 
 from ard_pp.env import base, highway
-from ard_pp.env.highway import INITIAL_TASKS, PAPER, PRESETS, TRUE_WEIGHTS, HighwayWorld
-from ard_pp.env.highway import SCREENED as SCREENED_PRESET
+from ard_pp.env.highway import (
+    INITIAL_TASKS,
+    MULTISTART_4,
+    MULTISTART_7,
+    PAPER,
+    PRESETS,
+    SCREENED,
+    SCREENED_FAST,
+    TRUE_WEIGHTS,
+    HighwayWorld,
+)
 from ard_pp.mpc import build_multistart_solve_fn, build_solve_fn, compiled_chunk_count, starting_sequences
 from ard_pp.plan import chunk_plan, plan_trajectories
 
@@ -224,14 +233,12 @@ def test_planner_config_validation():
     assert dataclasses.replace(PAPER, num_threads=1) == PAPER
 
 
-MULTISTART = dataclasses.replace(
-    PAPER, num_steps=40, initial_guesses=("merge_left", "accelerate", "brake"), warm_start=True, name="test-multistart"
-)
-# Successive halving with every kind of start, a warm re-plan with fewer steps: the default's shape.
-SCREENED = dataclasses.replace(
-    SCREENED_PRESET, num_steps=40, screen_steps=10, keep_starts=2, replan_num_steps=20, name="test-screened"
-)
-OPTIONS = [PAPER, MULTISTART, SCREENED]
+# The multi-start and screened tests plan with the presets themselves: compiling a planner (5-15 CPU s
+# each bucket) hardly depends on its step counts, and the presets' programs are compiled for the
+# option test below anyway (the default's bucket 16 also for tests/test_highway_pinned.py).
+# MULTISTART_4: four starts, no screening; SCREENED (the default): successive halving with every kind
+# of start and a warm re-plan with fewer steps.
+MULTISTART = MULTISTART_4
 
 
 def _rewards_of_each_start(world, config, weights, task, inits, num_steps):
@@ -296,7 +303,17 @@ def test_screening_that_keeps_every_start_still_runs_all_steps(world):
     np.testing.assert_allclose(np.sort(rewards[0]), np.sort(expected), rtol=1e-4, atol=1e-4)
 
 
-@pytest.mark.parametrize("config", OPTIONS + [c for c in PRESETS.values() if c != PAPER], ids=lambda c: c.name)
+# Two presets only in `make test-slow` (15-20 CPU s to compile each): they are the fast suite's
+# planners with other step counts and starts (multistart-4x50's starts and selection; the default
+# screened-4x120's screening, keep and warm re-plan), which run here and in the tests above.
+SLOW_PRESETS = (MULTISTART_7, SCREENED_FAST)
+
+
+@pytest.mark.parametrize(
+    "config",
+    [pytest.param(c, marks=pytest.mark.slow) if c in SLOW_PRESETS else c for c in PRESETS.values()],
+    ids=lambda c: c.name,
+)
 def test_every_option_improves_on_zero_control(config, world):
     tasks = np.concatenate([INITIAL_TASKS, world.deploy_tasks()[[11, 40000]]])
     result = plan_trajectories(np.tile(TRUE_WEIGHTS, (len(tasks), 1)), tasks, config)
