@@ -17,6 +17,9 @@ with seed 1) under each objective with `plan_deployment` (the world's default pl
 - violations (share of plans with any violation, mean violating steps) of the planned, the
   best-of-samples and the risk-neutral plan (w̄, the samples' mean), and their true returns w*·Φ.
 
+Ablation (the first `--ablation-tasks` environments, worst case and BROIL): the ascent with the
+planner's own optimiser and steps, and with half and twice the default's steps.
+
 Timing (`--timing-tasks` environments, `--rounds` rounds after a warm-up, medians): wall and CPU
 seconds per environment of `plan_deployment` per objective, of `best_of_samples`, and of the
 risk-neutral plan (`plan_trajectories` of w̄ alone), at S in `--timing-samples`, in one process.
@@ -136,6 +139,39 @@ def quality(world: Any, planner: Any, samples: np.ndarray, tasks: np.ndarray) ->
     return result
 
 
+def ablation(world: Any, planner: Any, samples: np.ndarray, tasks: np.ndarray) -> dict[str, Any]:
+    """The ascent with other settings, from the same starts: the planner's own optimiser and step count
+    (Adam lr 0.1 for the default preset), and `DEFAULT_ASCENT` for half and twice its steps."""
+    import optax
+
+    from ard_pp.deploy import DeployObjective
+    from ard_pp.deploy_mpc import DEFAULT_ASCENT, Ascent, plan_objective_by_gradient, start_plan
+
+    variants = {
+        "default (Adam lr 0.01, cosine, 500 steps)": DEFAULT_ASCENT,
+        f"the planner's optimiser, {planner.num_steps} steps": Ascent(planner.optimizer, planner.num_steps),
+        "Adam lr 0.01, cosine, 250 steps": Ascent(optax.adam(optax.cosine_decay_schedule(0.01, 250), 0.9, 0.99), 250),
+        "Adam lr 0.01, cosine, 1000 steps": Ascent(
+            optax.adam(optax.cosine_decay_schedule(0.01, 1000), 0.9, 0.99), 1000
+        ),
+    }
+    result: dict[str, Any] = {}
+    for name in ("worst_case", "broil"):
+        objective = DeployObjective(**OBJECTIVES[name])  # type: ignore[arg-type]
+        starts = np.array([start_plan(world, planner, objective, samples, task).value for task in tasks])
+        rows = {}
+        for label, ascent in variants.items():
+            plans = [plan_objective_by_gradient(world, planner, objective, samples, task, ascent) for task in tasks]
+            gain = np.array([plan.value for plan in plans]) - starts
+            rows[label] = {
+                "ascent_improved": float(np.mean([plan.solver == "gradient" for plan in plans])),
+                "gain_mean": float(np.mean(gain)),
+                "gain_median": float(np.median(gain)),
+            }
+        result[name] = rows
+    return result
+
+
 def timing(world: Any, planner: Any, samples: np.ndarray, tasks: np.ndarray, rounds: int) -> dict[str, Any]:
     """Median (over rounds) wall and CPU seconds per environment of each planner on `tasks`, after a
     warm-up. The planners take turns on each environment, so a change of the shared machine's load
@@ -177,6 +213,7 @@ def main() -> None:
     parser.add_argument("--tasks", type=int, default=100, help="deploy environments for the quality numbers")
     parser.add_argument("--samples", type=int, default=32, help="posterior samples S for the quality numbers")
     parser.add_argument("--proposals", type=int, default=2, help="max-info proposals in the design loop")
+    parser.add_argument("--ablation-tasks", type=int, default=30, help="environments for the ascent's settings")
     parser.add_argument("--timing-tasks", type=int, default=10)
     parser.add_argument("--timing-samples", default="16,32,64", help="comma-separated S for the timing")
     parser.add_argument("--rounds", type=int, default=5)
@@ -208,6 +245,8 @@ def main() -> None:
         "quality": quality(world, planner, samples[: args.samples], tasks),
     }
     report["quality_seconds"] = time.perf_counter() - started
+    report["ablation_tasks"] = args.ablation_tasks
+    report["ablation"] = ablation(world, planner, samples[: args.samples], tasks[: args.ablation_tasks])
     report["timing"] = {
         "tasks": args.timing_tasks,
         "rounds": args.rounds,
