@@ -52,7 +52,8 @@ def table(results: dict[str, Any] | None = None) -> str:
         BEGIN,
         f"{results['tasks']} deploy environments, S = {results['samples']} posterior samples, planner "
         f"`{results['planner']}`; {results['machine'].get('cpu_count', '?')}-core shared CPU machine, no GPU, "
-        f"{results['date']}.",
+        f"{results['date']}, load average {results['load_average_before'][0]:.0f} → "
+        f"{results['load_average_after'][0]:.0f} (other work shared the cores: compare times within the table).",
         "",
         f"| objective | planned ≥ best of S | ascent improved | gain: median (relative) | with a violation: planned / "
         f"best of S | ms per environment (wall), S = {' / '.join(sizes)} |",
