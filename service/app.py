@@ -3,8 +3,15 @@
     ard serve --port 50051 --db ard.sqlite [--host 127.0.0.1] [--token T] [--tls-cert C --tls-key K]
 
 Every flag has an environment variable (ARD_HOST, ARD_PORT, ARD_DB, ARD_TOKEN (comma-separated),
-ARD_TLS_CERT, ARD_TLS_KEY, ARD_MAX_MESSAGE_BYTES, ARD_WORKERS, ARD_WARM_UP (comma-separated)). Binds
-127.0.0.1 unless told otherwise.
+ARD_TLS_CERT, ARD_TLS_KEY, ARD_MAX_MESSAGE_BYTES, ARD_WORKERS, ARD_WARM_UP (comma-separated),
+ARD_EXECUTOR, ARD_EXECUTOR_WORKERS, ARD_EXECUTOR_NICE). Binds 127.0.0.1 unless told otherwise.
+
+Where planning runs: interactive plans (PlanTrajectories) always run in this process, on its
+interactive threads. The rest (updates' normalisers, proposals, evaluations, renders) plans through
+`--executor`: `local` (default: threads of this process), `processes` (`--executor-workers`
+spawned worker processes, one per core by default, at `--executor-nice` (default 10) below this
+process, so the operating system runs the interactive plans first; they warm up the `--warm-up`
+worlds too) or `ray` (`--ray-address`).
 
 Warm-up: the worlds named by `--warm-up` (default: the default world, `highway`, which a session
 that names no world gets) have their default planner compiled in the background at start; until
