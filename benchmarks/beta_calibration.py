@@ -218,10 +218,15 @@ def table(results: dict[str, Any] | None = None) -> str:
         with open(os.path.join(DEFAULT_OUT, "results.json")) as handle:
             results = json.load(handle)
     sizes = results["sizes"]
-    seeds = min((c["seeds"] for c in results["summary"]["cells"]), default=0)
+    cells = results["summary"]["cells"]
+    seeds = ", ".join(
+        f"{min(c['seeds'] for c in cells if c['model'] == model)} ({LABELS[model]})"
+        for model in MODELS
+        if any(c["model"] == model for c in cells)
+    )
     lines = [
         BEGIN,
-        f"Lavaland, {seeds} seeds per cell{' (partial run)' if results.get('partial') else ''}; "
+        f"Lavaland; seeds per cell: {seeds}{' (partial run)' if results.get('partial') else ''}; "
         f"model's assumed β = {ASSUMED_BETA:g}, designer's β = factor × that; "
         f"{sizes['num_proposals']} max-info proposals after the 2 initial maps; K = {sizes['num_normalisers']}, "
         f"SIR {sizes['num_sir_particles']} particles + {sizes['rejuvenation_steps']} moves; integrated: "
@@ -229,15 +234,15 @@ def table(results: dict[str, Any] | None = None) -> str:
         f"{results['machine']}, {results['date']}.",
         "",
         "| designer β / assumed | model | coverage of log w* (90 % ETI) | all features covered | "
-        "coverage, centred log w* | mean interval width | regret (± se) | E[log10 β/β₀] |",
-        "|---|---|---|---|---|---|---|---|",
+        "coverage, centred log w* | mean interval width | regret (± se) | E[log10 β/β₀] | s / run |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for c in results["summary"]["cells"]:
         shift = f"{c['beta_posterior_mean_log10_factor']:+.2f}" if c["model"] != "fixed" else "–"
         lines.append(
             f"| {c['factor']:g} | {LABELS[c['model']]} | {c['coverage']:.2f} | {c['coverage_all_features']:.2f} | "
             f"{c['centred_coverage']:.2f} | {c['mean_interval_width']:.1f} | "
-            f"{c['regret_mean']:.3f} ± {c['regret_se']:.3f} | {shift} |"
+            f"{c['regret_mean']:.3f} ± {c['regret_se']:.3f} | {shift} | {c['seconds_mean']:.0f} |"
         )
     summary = results["summary"]
     measured = {c["model"] for c in summary["cells"]}
@@ -358,6 +363,61 @@ def study(args: argparse.Namespace) -> int:
     return 0
 
 
+BOXES = ((-15.0, 15.0), (-25.0, 25.0), (-8.0, 8.0))
+
+
+def box_check(out: str, sizes: Sizes) -> dict[str, Any]:
+    """The posterior over β on the maps of the fixed-β runs of seed 0 (designer ×10 and ×0.01),
+    inferred (SMC, 2000 particles) under three prior boxes on θ: β is identified only through the
+    box, so its posterior moves with it. Writes box_check.json."""
+    from ard_pp import design
+    from ard_pp.env import make_world
+    from ard_pp.infer import SMCConfig, infer
+    from ard_pp.model import ModelConfig, beta_posterior
+
+    world = make_world("lavaland")
+    runs = load_runs(runs_file(out, "fixed"), sizes)["runs"]
+    rows = []
+    for factor in (10.0, 0.01):
+        run = runs[run_key("fixed", factor, 0)]
+        config = design.DesignConfig(world=world, model=ModelConfig(num_normalisers=sizes.num_normalisers))
+        session = design.start_session(config, seed=0)
+        tasks = list(world.initial_tasks()) + [np.asarray(t, np.float32) for t in run["proposed_tasks"]]
+        for task in tasks:  # the fixed-β run's proxies: the same seed, maps and designer
+            session = design.simulated_update(session, np.asarray(task)[None], beta=factor * ASSUMED_BETA)
+        data = session.evidence.data()
+        for low, high in BOXES:
+            model = ModelConfig(
+                num_normalisers=sizes.num_normalisers,
+                prior_low=low,
+                prior_high=high,
+                beta_prior=beta_prior(sizes, "integrated"),
+            )
+            posterior = infer("smc", jax.random.key(0), data, model, world.features, SMCConfig(num_particles=2000))
+            probabilities = np.asarray(
+                beta_posterior(
+                    jax.numpy.asarray(posterior.log_reward_weights.reshape(-1, len(world.features))),
+                    jax.numpy.asarray(posterior.log_importance_weights.reshape(-1)),
+                    data,
+                    model,
+                )
+            )
+            shift = float(probabilities @ model.beta_prior.exponents())  # type: ignore[union-attr]
+            rows.append(
+                {
+                    "factor": factor,
+                    "box": [low, high],
+                    "beta_posterior": probabilities.tolist(),
+                    "mean_log10_factor": shift,
+                }
+            )
+            print(f"designer ×{factor:g}, box ({low:g}, {high:g}): E[log10 β/β₀] = {shift:+.2f}", flush=True)
+    result = {"date": DATE, "machine": MACHINE, "seed": 0, "rows": rows}
+    with open(os.path.join(out, "box_check.json"), "w") as handle:
+        json.dump(result, handle, indent=1)
+    return result
+
+
 def main() -> int:
     if "--check" in sys.argv or "--write" in sys.argv:
         return readme_block.main(BEGIN, END, table, "the README's β calibration block", SCRIPT)
@@ -367,7 +427,12 @@ def main() -> int:
     parser.add_argument("--out", default=DEFAULT_OUT)
     parser.add_argument("--models", default=",".join(MODELS), help=f"which of {MODELS} to run")
     parser.add_argument("--summarise-only", action="store_true", help="rewrite results from the runs files")
-    return study(parser.parse_args())
+    parser.add_argument("--box-check", action="store_true", help="the β posterior under three prior boxes")
+    args = parser.parse_args()
+    if args.box_check:
+        box_check(args.out, Sizes(num_proposals=args.proposals))
+        return 0
+    return study(args)
 
 
 if __name__ == "__main__":
