@@ -155,3 +155,19 @@ def test_a_service_with_worker_processes_answers_a_design_loop(tmp_path):
     while any(os.path.exists(f"/proc/{pid}") for pid in workers) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not any(os.path.exists(f"/proc/{pid}") for pid in workers)  # stopped with the server
+
+
+def test_serve_flags_choose_the_executor_and_refuse_bad_values(capsys, monkeypatch):
+    for variable in ("ARD_EXECUTOR", "ARD_EXECUTOR_WORKERS", "ARD_EXECUTOR_NICE"):
+        monkeypatch.delenv(variable, raising=False)
+    from ard_pp.process_executor import DEFAULT_NICE
+    from ard_pp_service.app import DEFAULT_EXECUTOR_NICE, settings_from_args
+
+    assert DEFAULT_EXECUTOR_NICE == DEFAULT_NICE  # `ard serve` keeps its own copy (it imports no JAX)
+    settings = settings_from_args(["--executor", "processes", "--executor-workers", "3", "--executor-nice", "4"])
+    assert (settings.planner_executor, settings.executor_workers, settings.executor_nice) == ("processes", 3, 4)
+    assert settings_from_args([]).planner_executor == "local"
+    for bad in (["--executor-nice", "20"], ["--executor-workers", "0"], ["--executor", "threads"]):
+        with pytest.raises(SystemExit):
+            settings_from_args(bad)
+    assert "--executor-nice must be in [0, 19]" in capsys.readouterr().err
