@@ -5,6 +5,7 @@ import dataclasses
 import os
 import signal
 import sys
+import threading
 import time
 import types
 
@@ -17,6 +18,8 @@ from ard_pp.executors import LocalExecutor, make_executor
 from ard_pp.plan import plan_trajectories
 from ard_pp.process_executor import ProcessExecutor, ship
 from ard_pp_service.launcher import SMALL_SESSION, start_server
+
+from .slow_world import DELAY_S, SlowLavaland
 
 NICE = 5
 # The highway planner's float32 results in a worker against this process's: the same program on
@@ -103,14 +106,21 @@ def test_a_world_the_workers_cannot_rebuild_plans_in_this_process(executor, lava
         del sys.modules[module.__name__]
 
 
-def test_a_killed_worker_is_replaced_and_planning_goes_on(executor, lavaland):
-    world, weights, tasks, expected = lavaland
+def test_a_worker_killed_mid_chunk_is_replaced_and_its_chunk_planned_again(executor, lavaland):
+    _, weights, tasks, expected = lavaland
+    slow = SlowLavaland()
+    plan_trajectories(weights[:2], tasks[:2], None, slow, executor=executor)  # both workers know the world
     before = executor.worker_pids()
+    result = {}
+    planning = threading.Thread(
+        target=lambda: result.update(plans=plan_trajectories(weights, tasks, None, slow, executor=executor))
+    )
+    planning.start()
+    time.sleep(DELAY_S / 3)  # a chunk is in its pause now (the first of a new bucket goes alone)
+    # One dead worker breaks the pool (the others are ended too): the chunks in flight fail, and are retried.
     os.kill(before[0], signal.SIGKILL)
-    deadline = time.monotonic() + 30
-    while os.path.exists(f"/proc/{before[0]}") and time.monotonic() < deadline:
-        time.sleep(0.05)  # reaped once the pool has seen it die (and ended the other worker)
-    assert_same_plans(plan_trajectories(weights, tasks, None, world, executor=executor), expected)
+    planning.join(timeout=120)
+    assert_same_plans(result["plans"], expected)
     after = executor.worker_pids()
     assert len(after) == 2 and not set(after) & set(before)
 
