@@ -75,17 +75,18 @@ def test_histogram_proposal_samples_the_density_it_reports():
 
 
 def test_final_moves_leave_equal_weights_and_validation():
-    # test_infer's toy problem and two of its SMC settings (the default's final moves; none in its
-    # random-walk case): the same compiled programs as test_infer's runs (~16 -> ~2 CPU s after it).
+    data = toy_data()
+    features = ("a", "b")
+    posterior = infer("smc", jax.random.key(0), data, CONFIG, features, SMCConfig(num_particles=600))
+    np.testing.assert_allclose(np.exp(posterior.log_importance_weights), 1 / 600, rtol=1e-4)
+    # Without final moves: test_infer's random-walk SMC case on its toy problem, so this run loads
+    # the program test_infer compiled (~8 CPU s less after it).
     from tests.test_infer import BACKENDS, FEATURES
     from tests.test_infer import toy_data as infer_toy_data
 
-    data = infer_toy_data("joint")
-    final_moves, no_final_moves = BACKENDS["smc"], BACKENDS["smc-rmh"]
-    assert final_moves.final_mcmc_steps > 0 and no_final_moves.final_mcmc_steps == 0
-    posterior = infer("smc", jax.random.key(0), data, CONFIG, FEATURES, final_moves)
-    np.testing.assert_allclose(np.exp(posterior.log_importance_weights), 1 / final_moves.num_particles, rtol=1e-4)
-    weighted = infer("smc", jax.random.key(0), data, CONFIG, FEATURES, no_final_moves)
+    no_final_moves = BACKENDS["smc-rmh"]
+    assert no_final_moves.final_mcmc_steps == 0
+    weighted = infer("smc", jax.random.key(0), infer_toy_data("joint"), CONFIG, FEATURES, no_final_moves)
     assert np.std(np.exp(weighted.log_importance_weights)) > 0
     assert float(posterior.info["final_tempering_param"]) == pytest.approx(1.0)
     with pytest.raises(ValueError, match="histogram_floor"):
