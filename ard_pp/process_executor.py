@@ -23,6 +23,8 @@ big batches here, in processes the operating system schedules below the server
   flight is retried once on the new pool.
 - With `compilation_cache`, workers store and load compiled planners there (JAX's persistent
   cache), so the second worker, and later starts, load what the first compiled.
+- It is meant for CPU servers: on a GPU every worker is one more JAX client of the same device
+  (none preallocates its memory), and the device, not the CPU priority, decides who goes first.
 """
 
 from __future__ import annotations
@@ -90,6 +92,8 @@ def _worker_start(
         os.environ["XLA_FLAGS"] = f"{flags} intra_op_parallelism_threads={threads}".strip()
     for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[variable] = str(threads or 1)
+    # On a GPU, the workers and the server share it: none may take most of its memory up front.
+    os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
     if compilation_cache:
         from ard_pp.compilation_cache import enable_compilation_cache
 
