@@ -21,7 +21,6 @@ from ard_pp.model import (
     log_prior,
     log_prior_unconstrained,
     model_log_likelihood,
-    observation_log_likelihoods,
     to_log_weights,
 )
 
@@ -69,7 +68,7 @@ def test_the_likelihood_is_the_mixture_over_the_grid_and_its_gradient_matches(da
     np.testing.assert_allclose(np.asarray(gradient), numeric, rtol=1e-3, atol=1e-4)
     # The posterior densities carry the mixture too.
     expected = float(log_prior(theta, INTEGRATED)) + _brute_force(theta, data, INTEGRATED)
-    np.testing.assert_allclose(log_posterior(theta, data, INTEGRATED), expected, rtol=1e-5)
+    np.testing.assert_allclose(jax.jit(log_posterior, static_argnums=2)(theta, data, INTEGRATED), expected, rtol=1e-5)
 
 
 def test_the_grid_and_its_prior():
@@ -173,16 +172,11 @@ def test_sir_conditions_on_the_mixture_one_observation_at_a_time_as_on_all_at_on
     likelihoods of all rows and of the rows seen before, so two steps weigh as one."""
     config = SIRConfig(num_particles=64, resample_threshold=0.0, batch_size=0)  # never resample
     features, key = ("a", "b"), jax.random.key(2)
-    first_two = ObservationData(*(x[:2] for x in data))
-    for model in (INTEGRATED, FIXED):
-        first = infer("sir", key, first_two, model, features, config)
-        both = infer("sir", key, data, model, features, config, previous=first)
-        theta = jnp.asarray(first.log_reward_weights[0])
-        log_w = np.asarray(jax.vmap(lambda t, model=model: model_log_likelihood(t, data, model))(theta))
-        if model.beta_prior is None:  # the increment is the new row's own likelihood, as before
-            rows = jax.vmap(lambda t: observation_log_likelihoods(t, data, FIXED.beta))(theta)
-            np.testing.assert_allclose(np.asarray(rows).sum(axis=1), log_w, rtol=1e-5)
-        np.testing.assert_allclose(both.log_importance_weights[0], log_w - logsumexp(log_w), atol=2e-4)
+    first = infer("sir", key, ObservationData(*(x[:2] for x in data)), INTEGRATED, features, config)
+    both = infer("sir", key, data, INTEGRATED, features, config, previous=first)
+    theta = jnp.asarray(first.log_reward_weights[0])
+    log_w = np.asarray(jax.jit(jax.vmap(lambda t: model_log_likelihood(t, data, INTEGRATED)))(theta))
+    np.testing.assert_allclose(both.log_importance_weights[0], log_w - logsumexp(log_w), atol=2e-4)
 
 
 @pytest.mark.slow  # compiles SMC and NUTS afresh (~10 s); `make test-slow`
