@@ -27,8 +27,11 @@ from tests.studio.studio_stack import ApiError, Studio, start_studio
 ADMIN = "admin-token-of-the-study-tests"
 ACQUISITIONS = ["max_info", "random"]
 ROUNDS = 1
+# The service tests' sizes, their 2 rejuvenation moves included, so the studios' services load the
+# inference programs the service tests compiled (the default, 10 moves, is another program).
 SESSION = {
-    k: SMALL_SESSION[k] for k in ("num_particles", "num_normalisers", "num_candidates", "num_proposal_particles")
+    k: SMALL_SESSION[k]
+    for k in ("num_particles", "num_normalisers", "num_candidates", "num_proposal_particles", "rejuvenation_steps")
 }
 FEATURES = ("target", "dirt", "grass", "lava")
 DEPLOY = 8  # deploy environments per evaluation in the export
