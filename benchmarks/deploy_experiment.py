@@ -316,7 +316,9 @@ def goal(cells: dict[str, Any]) -> dict[str, Any]:
     above the mean's (both as means over seeds; `absolute_regret_cost` is the difference)."""
     verdicts: dict[str, Any] = {}
     for key, cell in cells.items():
-        risky, free = cell.get("risky", {}), cell.get("free", cell.get("risky", {}))
+        risky = cell.get("risky", {})
+        regret_set = "free" if "free" in cell else "risky"  # without lava-free maps: the cost on the same maps
+        free = cell.get(regret_set, {})
         if "mean" not in risky or "mean" not in free:
             continue
         base_rate = risky["mean"]["violation_rate"]["mean"]
@@ -333,7 +335,7 @@ def goal(cells: dict[str, Any]) -> dict[str, Any]:
                 "rate_ratio": rate / base_rate if base_rate > 0 else float("nan"),
                 "free_regret": regret, "mean_free_regret": base_regret,
                 "relative_regret_cost": cost, "absolute_regret_cost": regret - base_regret,
-                "halves_violations": halves, "regret_cost_within_10pct": bool(cost <= 0.10),
+                "regret_set": regret_set, "halves_violations": halves, "regret_cost_within_10pct": bool(cost <= 0.10),
                 "met": None if halves is None else bool(halves and cost <= 0.10),
             }  # fmt: skip
     return verdicts
@@ -381,7 +383,8 @@ def table(summary: dict[str, Any]) -> str:
         lines += [
             "",
             "Goal: a risk-averse method's lava-entry (violation) rate at most half the mean's at the same number of "
-            "proposals, at a regret cost on lava-free maps of at most 10 % (relative to the mean's regret).",
+            "proposals, at a regret cost of at most 10 % (relative to the mean's regret) on "
+            + ("the lava-free maps." if has_free else f"the same {risky_label} (no lava-free maps in this run)."),
             "",
             "| proposals | acquisition | method | rate / mean's rate | regret cost (relative, absolute) | met |",
             "|---|---|---|---|---|---|",
