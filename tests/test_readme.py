@@ -40,23 +40,25 @@ def test_the_readme_python_example_runs(tmp_path, monkeypatch, capsys):
 
 
 def test_the_readme_python_example_runs_small_on_lavaland(tmp_path, monkeypatch, capsys):
-    """The same block, every line of it, at small sizes on Lavaland (fast; the full one is slow)."""
+    """The same block, every line of it, at small sizes on Lavaland (fast; the full one is slow):
+    test_worlds_stack's (the experiment runner's "tiny" preset), so it loads the programs that
+    file's Lavaland loop compiled."""
     monkeypatch.chdir(ROOT)
     code = first_python_block()
     for old, new in [
         ('make_world("highway")', 'make_world("lavaland")'),
-        ("num_normalisers=3000", "num_normalisers=16"),
+        ("num_normalisers=3000", "num_normalisers=100"),
         (
             "from ard_pp.infer import SIRConfig",
             "from ard_pp.acquire import AcquisitionConfig\nfrom ard_pp.infer import SIRConfig",
         ),
-        # Max-info scores its candidates with 16 posterior particles (the default: 500).
+        # Max-info scores 4 candidates with 16 posterior particles (the defaults: 500 and 64).
         (
             "SIRConfig(rejuvenation_steps=10),",
             "SIRConfig(num_particles=500, rejuvenation_steps=2), acquisition=AcquisitionConfig(num_particles=16),",
         ),
-        ('"max_info", top_k=3)', '"max_info", top_k=3, num_candidates=8)'),
-        ("config.planner, 100)", "config.planner, 4)"),
+        ('"max_info", top_k=3)', '"max_info", top_k=3, num_candidates=4)'),
+        ("config.planner, 100)", "config.planner, 12), num_samples=4"),
         ('"speed_over"', '"near_lava"'),
     ]:
         assert code.count(old) == 1, old  # the README still says what this test shrinks
