@@ -67,6 +67,7 @@ def table(results: dict[str, Any] | None = None) -> str:
     setup = results["setup"]
     header = "| proposals | acquisition | " + " | ".join(label for _, label in COLUMNS) + " |"
     rule = "|---|---|" + "---|" * len(COLUMNS)
+    paired_header = header.removesuffix(" |") + " | worst case − mean (paired) |"
     lines = [
         BEGIN,
         f"Recorded {results['date']} on a {results['machine']}; {results['seeds']} seeds, {results['mode']} mode, "
@@ -76,12 +77,14 @@ def table(results: dict[str, Any] | None = None) -> str:
         "",
         "Share of deploy paths entering lava (maps with lava):",
         "",
-        header,
-        rule,
+        paired_header,
+        rule + "---|",
     ]
     for count, acquisition, cell in rows_of(results):
         risky = cell.get("risky", {})
         values = [number(risky.get(k, {}).get("violation_rate"), interval=k in WITH_INTERVAL) for k, _ in COLUMNS]
+        difference = risky.get("worst_case", {}).get("paired_vs_mean", {}).get("violation_rate")
+        values.append("–" if difference is None else number(difference, interval=True))
         lines.append(f"| {count} | {acquisition} | " + " | ".join(values) + " |")
     lines += ["", "Relative regret under w*, maps with lava / lava-free maps:", "", header, rule]
     for count, acquisition, cell in rows_of(results):
@@ -91,7 +94,12 @@ def table(results: dict[str, Any] | None = None) -> str:
             for k, _ in COLUMNS
         ]
         lines.append(f"| {count} | {acquisition} | " + " | ".join(values) + " |")
-    verdicts = {key: v for key, v in results["goal"].items() if key.rsplit("/", 1)[1] in GOAL_METHODS}
+    first = results["acquisitions"][0]  # after 0 proposals every acquisition has the same posterior: once
+    verdicts = {
+        key: v
+        for key, v in results["goal"].items()
+        if key.rsplit("/", 1)[1] in GOAL_METHODS and (key.split("/")[1] != "0" or key.split("/")[0] == first)
+    }
     decided = {key: v for key, v in verdicts.items() if v["met"] is not None}
     met = sorted(key for key, v in decided.items() if v["met"])
     halved = sorted(key for key, v in decided.items() if v["halves_violations"])
