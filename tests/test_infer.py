@@ -151,14 +151,14 @@ def test_sir_building_blocks_vmap_over_seeds_and_equal_the_convenience_function(
     from ard_pp.infer.common import padded
 
     data = padded(toy_data("joint"))
-    settings = SIRConfig(num_particles=2000, rejuvenation_steps=2)
+    settings = BACKENDS["sir-rejuvenated"]  # infer() below runs the program the backend test compiled
     keys = jax.random.split(jax.random.key(5), 4)
     split = jax.vmap(jax.random.split)(keys)  # what infer does: (init key, update key)
     init, step = sir.algorithm(CONFIG, settings)
     states = jax.vmap(init, in_axes=(0, None))(split[:, 0], data)
     assert not states.data_mask.any()  # the prior has seen nothing
     states, info = jax.jit(jax.vmap(step, in_axes=(0, 0, None)))(split[:, 1], states, data)
-    assert states.z.shape == (4, 2000, 2) and info.resampled.shape == (4,)
+    assert states.z.shape == (4, settings.num_particles, 2) and info.resampled.shape == (4,)
     np.testing.assert_array_equal(states.data_mask, np.broadcast_to(data.mask, (4, len(data.mask))))
     for i in range(4):
         one = infer("sir", keys[i], toy_data("joint"), CONFIG, FEATURES, settings)
