@@ -48,7 +48,8 @@ def pytest_unconfigure(config: pytest.Config) -> None:
 # 30). `make test` runs two workers with `--dist loadfile --no-loadscope-reorder`: each takes the
 # next file in this order when it is done, so the long files start early and the short ones fill
 # the end (xdist's own order, most tests first, left files of 4 tests and 30-50 s to the end, when
-# the other worker had nothing left to do). Files not named follow in the order collected.
+# the other worker had nothing left to do). Files not named follow, those with more tests first
+# (xdist's own heuristic).
 LONGEST_FIRST = (
     "tests/test_infer.py",
     "tests/test_worlds_stack.py",
@@ -77,7 +78,10 @@ LONGEST_FIRST = (
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     rank = {path: i for i, path in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], len(rank)))  # stable: files keep their order
+    files = [item.nodeid.split("::", 1)[0] for item in items]
+    count = {path: files.count(path) for path in set(files)}
+    order = {id(item): (rank.get(path, len(rank)), -count[path]) for item, path in zip(items, files)}
+    items.sort(key=lambda item: order[id(item)])  # stable: a file's tests keep their order
 
 
 @pytest.fixture(scope="session")
