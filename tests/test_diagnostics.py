@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ard_pp import diagnostics
-from ard_pp.infer import Posterior, SIRConfig, infer
+from ard_pp.infer import Posterior, infer
 from tests.test_infer import BACKENDS as INFER_CASES
 
 FEATURES = ("a", "b", "c")
@@ -127,7 +127,8 @@ def test_sir_reports_the_pareto_k_of_its_last_reweighting():
     weights the reweighting gave before resampling (kept in its info and in the export)."""
     from tests.test_infer import CONFIG, toy_data
 
-    posterior = infer("sir", jax.random.key(0), toy_data("joint"), CONFIG, ("a", "b"), SIRConfig(num_particles=2000))
+    # test_infer's plain SIR (its compiled program, as the ArviZ cases below).
+    posterior = infer("sir", jax.random.key(0), toy_data("joint"), CONFIG, ("a", "b"), INFER_CASES["sir"])
     assert not diagnostics.is_weighted(posterior)
     before = posterior.info["log_importance_weights_before_resampling"]
     khat = diagnostics.summary(posterior)["pareto_k"].iloc[0]
