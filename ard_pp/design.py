@@ -350,6 +350,27 @@ def posterior_weight_samples(session: DesignSession, num_samples: int) -> NDArra
     return np.exp(session.posterior.resample(session.key(_EVALUATION), num_samples))
 
 
+def rationality_posterior(session: DesignSession) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(β grid (G,), p(β_g | data) (G,)) of a session whose model integrates β out
+    (`ModelConfig.beta_prior`): where the designer's rationality went, given every draw."""
+    from ard_pp.model import beta_posterior
+
+    model = session.config.model
+    if model.beta_prior is None:
+        raise InvalidInputError("the session's β is fixed (ModelConfig.beta_prior is None)", "beta_prior")
+    if session.posterior is None:
+        raise ValueError("no posterior yet: update the session with at least one observation first")
+    num_features = session.posterior.log_reward_weights.shape[-1]
+    log_weights = np.asarray(session.posterior.log_reward_weights, np.float32).reshape(-1, num_features)
+    log_importance = np.asarray(session.posterior.log_importance_weights, np.float64).ravel()
+    log_importance = log_importance - np.logaddexp.reduce(log_importance)  # over every chain's draws
+    probabilities = beta_posterior(
+        jax.numpy.asarray(log_weights), jax.numpy.asarray(log_importance, np.float32), session.evidence.data(), model
+    )
+    betas, _ = model.beta_grid()
+    return np.asarray(betas, np.float64), np.asarray(probabilities, np.float64)
+
+
 def evaluate(
     session: DesignSession,
     reference: DeployReference,

@@ -31,6 +31,7 @@ def design_config(spec: SessionSpec, world: World) -> design.DesignConfig:
             prior_high=spec.prior_high,
             num_normalisers=spec.num_normalisers,
             mode=spec.mode,
+            beta_prior=spec.beta_prior.library() if spec.beta_prior is not None else None,
         ),
         inference=inference,
         acquisition=AcquisitionConfig(num_candidates=spec.num_candidates, num_particles=spec.num_proposal_particles),

@@ -17,11 +17,21 @@ from ard_pp.evaluate import Evaluation
 from ard_pp.infer import Posterior
 from ard_pp.scene import Scene
 from ard_pp_service.ard.v1 import ard_pb2 as pb
-from ard_pp_service.enums import ACQUISITIONS, BACKENDS, DEPLOY_BASELINES, DEPLOY_KINDS, MODES, from_wire, to_wire
+from ard_pp_service.enums import (
+    ACQUISITIONS,
+    BACKENDS,
+    BETA_PRIOR_SHAPES,
+    DEPLOY_BASELINES,
+    DEPLOY_KINDS,
+    MODES,
+    from_wire,
+    to_wire,
+)
 from ard_pp_service.errors import InvalidArgument
 from ard_pp_service.scenes import scene_message
 from ard_pp_service.schemas import (
     MAX_ID_LENGTH,
+    BetaPriorSpec,
     DeploymentSpec,
     EnvironmentSpec,
     EvaluateSpec,
@@ -70,8 +80,31 @@ def session_spec(config: pb.SessionConfig) -> SessionSpec:
         "initial_environments": tuple(tuple(e.task) for e in config.initial_environments),
         "rejuvenation_steps": config.rejuvenation_steps if config.HasField("rejuvenation_steps") else None,
         "planner": config.planner or None,
+        "beta_prior": beta_prior_given(config.beta_prior) if config.HasField("beta_prior") else None,
     }
     return SessionSpec(**{k: v for k, v in given.items() if v is not None})
+
+
+def beta_prior_given(prior: pb.BetaPrior) -> dict[str, Any]:
+    """The fields a BetaPrior message sets (the schema fills in the rest)."""
+    given: dict[str, Any] = {
+        "decades": prior.decades if prior.HasField("decades") else None,
+        "num_points": prior.num_points if prior.HasField("num_points") else None,
+        "shape": from_wire(BETA_PRIOR_SHAPES, prior.shape, "shape", "config.beta_prior.shape"),
+        "log10_sd": prior.log10_sd if prior.HasField("log10_sd") else None,
+    }
+    return {k: v for k, v in given.items() if v is not None}
+
+
+def beta_prior_message(spec: BetaPriorSpec | None) -> pb.BetaPrior | None:
+    if spec is None:
+        return None
+    return pb.BetaPrior(
+        decades=spec.decades,
+        num_points=spec.num_points,
+        shape=to_wire(BETA_PRIOR_SHAPES, spec.shape, "shape"),
+        log10_sd=spec.log10_sd,
+    )
 
 
 def session_message(live: LiveSession) -> pb.Session:
@@ -92,6 +125,7 @@ def session_message(live: LiveSession) -> pb.Session:
         initial_environments=[pb.Environment(task=list(t)) for t in spec.initial_environments],
         rejuvenation_steps=spec.rejuvenation_steps,
         planner=spec.planner,
+        beta_prior=beta_prior_message(spec.beta_prior),
     )
     return pb.Session(
         session_id=live.session_id,
@@ -195,8 +229,14 @@ def propose_result(live: LiveSession, proposal: Proposal, version: int) -> pb.Pr
     )
 
 
-def posterior_response(live: LiveSession, posterior: Posterior, netcdf: bytes) -> pb.GetPosteriorResponse:
+def posterior_response(
+    live: LiveSession, posterior: Posterior, netcdf: bytes, rationality: tuple[NDArray[Any], NDArray[Any]] | None = None
+) -> pb.GetPosteriorResponse:
+    """GetPosterior's reply; `rationality`: (β grid, p(β | data)) where the session integrates β out."""
+    betas, probabilities = rationality if rationality is not None else ((), ())
     return pb.GetPosteriorResponse(
+        beta_grid=[float(b) for b in betas],
+        beta_posterior=[float(p) for p in probabilities],
         features=list(posterior.features),
         num_chains=posterior.log_reward_weights.shape[0],
         num_draws=posterior.log_reward_weights.shape[1],

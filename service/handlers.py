@@ -294,7 +294,12 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServiceServicer):
             from ard_pp.diagnostics import to_netcdf_bytes
 
             netcdf = await self.manager._run(to_netcdf_bytes, posterior)
-        return convert.posterior_response(live, posterior, netcdf)
+        rationality = None
+        if live.spec.beta_prior is not None and live.state is not None:
+            from ard_pp.design import rationality_posterior
+
+            rationality = await self.manager._run(rationality_posterior, live.state)
+        return convert.posterior_response(live, posterior, netcdf, rationality)
 
     @unary
     async def Evaluate(

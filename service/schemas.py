@@ -20,6 +20,7 @@ from ard_pp.deploy import MAX_SAMPLES as MAX_DEPLOY_SAMPLES
 from ard_pp.deploy import Baseline, DeployObjective, Kind
 from ard_pp.env import DEFAULT_WORLD, World, installed_worlds, make_world, world_factory
 from ard_pp.errors import InvalidInputError
+from ard_pp.model import BetaPrior
 from ard_pp_service.errors import InvalidArgument, echo, echo_all, join_path, key_path
 from ard_pp_service.remote_world import endpoint_of
 
@@ -58,6 +59,29 @@ def finite32(value: float) -> bool:
     return math.isfinite(value) and abs(value) <= FLOAT32_MAX
 
 
+class BetaPriorSpec(BaseModel):
+    """A session's prior on the designer's rationality β (`ard_pp.model.BetaPrior`, its defaults)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    decades: float = 2.0
+    num_points: int = 9
+    shape: str = "log-uniform"
+    log10_sd: float = 1.0
+
+    @model_validator(mode="after")
+    def _valid_prior(self) -> BetaPriorSpec:
+        self.library()  # the library's checks, with its field paths (beta_prior.decades, ...)
+        return self
+
+    def library(self) -> BetaPrior:
+        """The library's `BetaPrior` of this spec."""
+        try:
+            return BetaPrior(decades=self.decades, num_points=self.num_points, shape=self.shape, log10_sd=self.log10_sd)
+        except InvalidInputError as error:
+            raise InvalidArgument(str(error), error.field) from error
+
+
 class SessionSpec(BaseModel):
     """A session's configuration with defaults filled in (features: the world's defaults when empty;
     num_particles: the backend's default when 0; planner: the name of the world's default planner
@@ -81,6 +105,7 @@ class SessionSpec(BaseModel):
     rejuvenation_steps: int = Field(10, ge=0, le=1000)
     # After `world`: its validator reads the world. Empty on a remote world until it is dialled.
     planner: str = Field("", validate_default=True)
+    beta_prior: BetaPriorSpec | None = None  # None: β fixed at `beta`
 
     @model_validator(mode="before")
     @classmethod

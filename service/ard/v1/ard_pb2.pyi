@@ -43,6 +43,12 @@ class IntervalKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     INTERVAL_KIND_UNSPECIFIED: _ClassVar[IntervalKind]
     INTERVAL_KIND_EQUAL_TAILED: _ClassVar[IntervalKind]
 
+class BetaPriorShape(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    BETA_PRIOR_SHAPE_UNSPECIFIED: _ClassVar[BetaPriorShape]
+    BETA_PRIOR_SHAPE_LOG_UNIFORM: _ClassVar[BetaPriorShape]
+    BETA_PRIOR_SHAPE_LOG_NORMAL: _ClassVar[BetaPriorShape]
+
 class DeployObjectiveKind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
     DEPLOY_OBJECTIVE_KIND_UNSPECIFIED: _ClassVar[DeployObjectiveKind]
@@ -76,6 +82,9 @@ PROGRESS_STAGE_UNSPECIFIED: ProgressStage
 PROGRESS_STAGE_PLANNING: ProgressStage
 INTERVAL_KIND_UNSPECIFIED: IntervalKind
 INTERVAL_KIND_EQUAL_TAILED: IntervalKind
+BETA_PRIOR_SHAPE_UNSPECIFIED: BetaPriorShape
+BETA_PRIOR_SHAPE_LOG_UNIFORM: BetaPriorShape
+BETA_PRIOR_SHAPE_LOG_NORMAL: BetaPriorShape
 DEPLOY_OBJECTIVE_KIND_UNSPECIFIED: DeployObjectiveKind
 DEPLOY_OBJECTIVE_KIND_MEAN: DeployObjectiveKind
 DEPLOY_OBJECTIVE_KIND_MAP: DeployObjectiveKind
@@ -111,7 +120,7 @@ class KnownEnvironment(_message.Message):
     def __init__(self, environment_id: _Optional[str] = ..., environment: _Optional[_Union[Environment, _Mapping]] = ...) -> None: ...
 
 class SessionConfig(_message.Message):
-    __slots__ = ("world", "features", "prior_low", "prior_high", "backend", "mode", "num_particles", "num_normalisers", "num_candidates", "num_proposal_particles", "beta", "seed", "initial_environments", "rejuvenation_steps", "planner")
+    __slots__ = ("world", "features", "prior_low", "prior_high", "backend", "mode", "num_particles", "num_normalisers", "num_candidates", "num_proposal_particles", "beta", "seed", "initial_environments", "rejuvenation_steps", "planner", "beta_prior")
     WORLD_FIELD_NUMBER: _ClassVar[int]
     FEATURES_FIELD_NUMBER: _ClassVar[int]
     PRIOR_LOW_FIELD_NUMBER: _ClassVar[int]
@@ -127,6 +136,7 @@ class SessionConfig(_message.Message):
     INITIAL_ENVIRONMENTS_FIELD_NUMBER: _ClassVar[int]
     REJUVENATION_STEPS_FIELD_NUMBER: _ClassVar[int]
     PLANNER_FIELD_NUMBER: _ClassVar[int]
+    BETA_PRIOR_FIELD_NUMBER: _ClassVar[int]
     world: str
     features: _containers.RepeatedScalarFieldContainer[str]
     prior_low: float
@@ -142,7 +152,20 @@ class SessionConfig(_message.Message):
     initial_environments: _containers.RepeatedCompositeFieldContainer[Environment]
     rejuvenation_steps: int
     planner: str
-    def __init__(self, world: _Optional[str] = ..., features: _Optional[_Iterable[str]] = ..., prior_low: _Optional[float] = ..., prior_high: _Optional[float] = ..., backend: _Optional[_Union[Backend, str]] = ..., mode: _Optional[_Union[InferenceMode, str]] = ..., num_particles: _Optional[int] = ..., num_normalisers: _Optional[int] = ..., num_candidates: _Optional[int] = ..., num_proposal_particles: _Optional[int] = ..., beta: _Optional[float] = ..., seed: _Optional[int] = ..., initial_environments: _Optional[_Iterable[_Union[Environment, _Mapping]]] = ..., rejuvenation_steps: _Optional[int] = ..., planner: _Optional[str] = ...) -> None: ...
+    beta_prior: BetaPrior
+    def __init__(self, world: _Optional[str] = ..., features: _Optional[_Iterable[str]] = ..., prior_low: _Optional[float] = ..., prior_high: _Optional[float] = ..., backend: _Optional[_Union[Backend, str]] = ..., mode: _Optional[_Union[InferenceMode, str]] = ..., num_particles: _Optional[int] = ..., num_normalisers: _Optional[int] = ..., num_candidates: _Optional[int] = ..., num_proposal_particles: _Optional[int] = ..., beta: _Optional[float] = ..., seed: _Optional[int] = ..., initial_environments: _Optional[_Iterable[_Union[Environment, _Mapping]]] = ..., rejuvenation_steps: _Optional[int] = ..., planner: _Optional[str] = ..., beta_prior: _Optional[_Union[BetaPrior, _Mapping]] = ...) -> None: ...
+
+class BetaPrior(_message.Message):
+    __slots__ = ("decades", "num_points", "shape", "log10_sd")
+    DECADES_FIELD_NUMBER: _ClassVar[int]
+    NUM_POINTS_FIELD_NUMBER: _ClassVar[int]
+    SHAPE_FIELD_NUMBER: _ClassVar[int]
+    LOG10_SD_FIELD_NUMBER: _ClassVar[int]
+    decades: float
+    num_points: int
+    shape: BetaPriorShape
+    log10_sd: float
+    def __init__(self, decades: _Optional[float] = ..., num_points: _Optional[int] = ..., shape: _Optional[_Union[BetaPriorShape, str]] = ..., log10_sd: _Optional[float] = ...) -> None: ...
 
 class Session(_message.Message):
     __slots__ = ("session_id", "config", "version", "features", "environments", "create_time", "updates")
@@ -365,7 +388,7 @@ class GetPosteriorRequest(_message.Message):
     def __init__(self, session_id: _Optional[str] = ..., include_netcdf: _Optional[bool] = ...) -> None: ...
 
 class GetPosteriorResponse(_message.Message):
-    __slots__ = ("features", "num_chains", "num_draws", "log_weights", "log_particle_weights", "netcdf", "version", "backend")
+    __slots__ = ("features", "num_chains", "num_draws", "log_weights", "log_particle_weights", "netcdf", "version", "backend", "beta_grid", "beta_posterior")
     FEATURES_FIELD_NUMBER: _ClassVar[int]
     NUM_CHAINS_FIELD_NUMBER: _ClassVar[int]
     NUM_DRAWS_FIELD_NUMBER: _ClassVar[int]
@@ -374,6 +397,8 @@ class GetPosteriorResponse(_message.Message):
     NETCDF_FIELD_NUMBER: _ClassVar[int]
     VERSION_FIELD_NUMBER: _ClassVar[int]
     BACKEND_FIELD_NUMBER: _ClassVar[int]
+    BETA_GRID_FIELD_NUMBER: _ClassVar[int]
+    BETA_POSTERIOR_FIELD_NUMBER: _ClassVar[int]
     features: _containers.RepeatedScalarFieldContainer[str]
     num_chains: int
     num_draws: int
@@ -382,7 +407,9 @@ class GetPosteriorResponse(_message.Message):
     netcdf: bytes
     version: int
     backend: Backend
-    def __init__(self, features: _Optional[_Iterable[str]] = ..., num_chains: _Optional[int] = ..., num_draws: _Optional[int] = ..., log_weights: _Optional[_Iterable[float]] = ..., log_particle_weights: _Optional[_Iterable[float]] = ..., netcdf: _Optional[bytes] = ..., version: _Optional[int] = ..., backend: _Optional[_Union[Backend, str]] = ...) -> None: ...
+    beta_grid: _containers.RepeatedScalarFieldContainer[float]
+    beta_posterior: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, features: _Optional[_Iterable[str]] = ..., num_chains: _Optional[int] = ..., num_draws: _Optional[int] = ..., log_weights: _Optional[_Iterable[float]] = ..., log_particle_weights: _Optional[_Iterable[float]] = ..., netcdf: _Optional[bytes] = ..., version: _Optional[int] = ..., backend: _Optional[_Union[Backend, str]] = ..., beta_grid: _Optional[_Iterable[float]] = ..., beta_posterior: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class Weights(_message.Message):
     __slots__ = ("weights", "label")
