@@ -19,6 +19,15 @@ the environment, so r_s is minus the sample's regret, as IRD does: samples of ve
 (a posterior over exp(θ) spans orders of magnitude) become comparable, and what no trajectory can
 change (how good the environment is under sample s) is subtracted before samples are compared;
 without it the worst case is decided by the sample with the largest weights. `none`: b_s = 0.
+`designer`: b_s = W_s·φ̄₀, the return under sample s of reference feature sums φ̄₀ (F,) the caller
+supplies (`baseline_features`); in the design loop the mean, over the designer's environments, of
+the feature sums of the proxies' plans there (`designer_features`: the behaviour the designer
+watched and approved). Then r_s(ξ) = W_s·(Φ(ξ) − φ̄₀) is how much better or worse than the approved
+behaviour ξ is under sample s, as IRD's risk-averse planner compares samples: a feature the designer
+never saw (φ̄₀ = 0 there) counts purely as a departure from the evidence, and no sample calls a
+detour around it a regret merely because it rates the feature cheaply on this environment (what the
+`optimum` baseline does). The baseline does not depend on ξ, so it changes only how the samples are
+compared (the worst case, CVaR), never the mean's plan.
 
 Solvers, through the world contract (`ard_pp.env.base.plans_objectives`): a world with
 `plan_objective` solves the objective itself (Lavaland exactly: `ard_pp.env.lavaland_deploy`;
@@ -30,6 +39,7 @@ Returns and values are float64 (weights are float32 on the wire; see `sample_ret
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -50,7 +60,7 @@ log = logging.getLogger(__name__)
 Kind = Literal[
     "mean", "map", "worst_case", "soft_worst_case", "broil", "worst_case_stepwise", "soft_worst_case_stepwise"
 ]
-Baseline = Literal["optimum", "none"]
+Baseline = Literal["optimum", "none", "designer"]
 KINDS: tuple[str, ...] = get_args(Kind)
 BASELINES: tuple[str, ...] = get_args(Baseline)
 STEPWISE_KINDS = ("worst_case_stepwise", "soft_worst_case_stepwise")
@@ -67,10 +77,13 @@ class DeployObjective:
       temperature: τ > 0 of the soft worst cases (ignored by the others).
       broil_lambda: λ in [0, 1] of `broil` (1: the mean, 0: CVaR alone).
       cvar_alpha: α in (0, 1) of `broil`: the lower tail's share of the samples.
+      baseline_features: φ̄₀ (F,) of the `designer` baseline (refused with the others). It may be
+        left None here and given to `plan_deployment` (`baseline_features=`, which checks its shape
+        against the world's features); planning the designer baseline without it is refused.
 
     Raises:
       InvalidInputError: naming the field (`kind`, `baseline`, `temperature`, `broil_lambda`,
-        `cvar_alpha`).
+        `cvar_alpha`, `baseline_features`).
     """
 
     kind: Kind = "mean"
@@ -78,6 +91,7 @@ class DeployObjective:
     temperature: float = 1.0
     broil_lambda: float = 0.5
     cvar_alpha: float = 0.1
+    baseline_features: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -96,6 +110,13 @@ class DeployObjective:
             raise InvalidInputError(f"broil_lambda must be in [0, 1], got {self.broil_lambda}", "broil_lambda")
         if not (0.0 < self.cvar_alpha < 1.0):
             raise InvalidInputError(f"cvar_alpha must be in (0, 1), got {self.cvar_alpha}", "cvar_alpha")
+        if self.baseline == "designer":
+            if self.baseline_features is not None and not all(math.isfinite(v) for v in self.baseline_features):
+                raise InvalidInputError("baseline_features has non-finite values", "baseline_features")
+        elif self.baseline_features is not None:
+            raise InvalidInputError(
+                f"baseline_features is only used by the designer baseline, not {self.baseline!r}", "baseline_features"
+            )
 
     @property
     def stepwise(self) -> bool:
@@ -113,7 +134,7 @@ class DeployPlan(NamedTuple):
       violations: violation name -> step count.
       value: the objective's value of the plan (float64).
       returns: R_s of the plan under each sample (S,) float64.
-      baselines: b_s (S,) float64 (zeros for `none`).
+      baselines: b_s (S,) float64 (zeros for `none`, W·φ̄₀ for `designer`).
       solver: "exact" (Lavaland solved it), "gradient" (the MPC's ascent improved on the start) or
         "best_of_samples" (the generic fallback, or an MPC start the ascent did not improve).
     """
@@ -147,6 +168,65 @@ def check_samples(world: World, weights_samples: ArrayLike) -> NDArray[np.float3
     if not np.isfinite(array).all():
         raise InvalidInputError("weights_samples has non-finite values", "weights_samples")
     return array
+
+
+def check_baseline_features(world: World, baseline_features: ArrayLike) -> tuple[float, ...]:
+    """Reference feature sums φ̄₀ as a tuple of F finite floats (what `DeployObjective` holds).
+
+    Raises:
+      InvalidInputError: field `baseline_features`.
+    """
+    array = np.asarray(baseline_features, dtype=np.float64)
+    num_features = len(world.features)
+    if array.shape != (num_features,):
+        raise InvalidInputError(
+            f"baseline_features must have shape ({num_features},), got {np.shape(baseline_features)}",
+            "baseline_features",
+        )
+    if not np.isfinite(array).all():
+        raise InvalidInputError("baseline_features has non-finite values", "baseline_features")
+    return tuple(float(value) for value in array)
+
+
+def fixed_baselines(objective: DeployObjective, weights_samples: ArrayLike) -> NDArray[np.float64] | None:
+    """b (S,) float64 where it does not depend on the environment: zeros for `none`, W·φ̄₀ for
+    `designer` (summed as `sample_returns` does); None for `optimum` (each solver computes it).
+
+    Raises:
+      InvalidInputError: field `baseline_features`, for the designer baseline without it or with a
+        length other than the samples' F.
+    """
+    samples = np.asarray(weights_samples)
+    if objective.baseline == "none":
+        return np.zeros(samples.shape[0])
+    if objective.baseline == "designer":
+        if objective.baseline_features is None:
+            raise InvalidInputError(
+                "the designer baseline needs baseline_features (the reference feature sums φ̄₀)", "baseline_features"
+            )
+        reference = np.asarray(objective.baseline_features, dtype=np.float64)
+        if reference.shape != (samples.shape[1],):
+            raise InvalidInputError(
+                f"baseline_features must have shape ({samples.shape[1]},), got {reference.shape}", "baseline_features"
+            )
+        designer: NDArray[np.float64] = sample_returns(reference[None], samples)[0]
+        return designer
+    return None
+
+
+def designer_features(observations: Any) -> NDArray[np.float64]:
+    """φ̄₀ (F,) of the `designer` baseline from a session's observations (`Evidence.observations`):
+    the mean over every (observation, environment) pair of the feature sums of the proxy's plan there,
+    the trajectories the designer watched and approved (planned with the world's planner).
+
+    Raises:
+      InvalidInputError: field `baseline_features`, without observations.
+    """
+    rows = [np.asarray(observation.proxy_features, dtype=np.float64) for observation in observations]
+    if not rows:
+        raise InvalidInputError("the designer baseline needs at least one observation", "baseline_features")
+    result: NDArray[np.float64] = np.concatenate(rows).mean(axis=0)
+    return result
 
 
 def sample_returns(features: ArrayLike, weights_samples: ArrayLike) -> NDArray[np.float64]:
@@ -327,8 +407,13 @@ def plan_deployment(
     planner: Any = None,
     log_posterior: ArrayLike | None = None,
     executor: Executor | None = None,
+    baseline_features: ArrayLike | None = None,
 ) -> DeployPlan:
     """The deployment plan of one environment `task` (D,) under `objective` over samples (S, F).
+
+    `baseline_features` (F,): φ̄₀ of the `designer` baseline (e.g. `designer_features` of the
+    session's observations); it replaces the objective's own, and needs `objective.baseline` =
+    "designer".
 
     `map` is reduced to the mean objective over the MAP sample alone (maximising r_ŝ), so worlds
     never see it. A world with `plan_objective` solves the objective itself (with `planner`, where
@@ -336,19 +421,30 @@ def plan_deployment(
     the world's default when None).
 
     Raises:
-      InvalidInputError: bad samples, task, `log_posterior`, or a step-wise objective on a world
-        without `plan_objective` (field `kind`).
+      InvalidInputError: bad samples, task, `log_posterior`, `baseline_features` (missing for the
+        designer baseline, given for another, wrong shape, non-finite), or a step-wise objective on a
+        world without `plan_objective` (field `kind`).
     """
     from ard_pp.validation import check_tasks
 
     samples = check_samples(world, weights_samples)
+    if baseline_features is not None:
+        if objective.baseline != "designer":
+            raise InvalidInputError(
+                f"baseline_features is only used by the designer baseline, not {objective.baseline!r}",
+                "baseline_features",
+            )
+        objective = dataclasses.replace(objective, baseline_features=check_baseline_features(world, baseline_features))
+    elif objective.baseline_features is not None:
+        check_baseline_features(world, objective.baseline_features)
+    fixed_baselines(objective, samples)  # the designer baseline without φ̄₀ is refused before any planning
     tasks = check_tasks(world, np.asarray(task, dtype=np.float32).reshape(1, -1), name="task")
     if objective.kind == "map":
         if log_posterior is None:
             raise InvalidInputError("the map objective needs each sample's log posterior", "log_posterior")
         best = map_index(log_posterior, samples.shape[0])
         samples = samples[best : best + 1]
-        objective = DeployObjective("mean", objective.baseline)
+        objective = dataclasses.replace(objective, kind="mean")
     if plans_objectives(world):
         return world.plan_objective(objective, samples, tasks[0], planner)
     return best_of_samples(world, objective, samples, tasks[0], planner, executor)
@@ -367,8 +463,8 @@ def best_of_samples(
     Each sample's optimum is planned with the world's own planner (`plan_trajectories`), so on any
     world (a remote one included) this is the trivial robust baseline. With the `optimum` baseline,
     b_s is the best return under sample s among these S + 1 candidates (its own plan, for an exact
-    planner; never worse than it for an approximate one). Ties go to the first candidate: the
-    samples in order, then w̄.
+    planner; never worse than it for an approximate one); the others' b is `fixed_baselines`. Ties
+    go to the first candidate: the samples in order, then w̄.
 
     Raises:
       InvalidInputError: a step-wise objective (field `kind`) or `map` (use `plan_deployment`).
@@ -384,13 +480,14 @@ def best_of_samples(
     if objective.kind == "map":
         raise InvalidInputError("best_of_samples takes the MAP sample as a one-sample mean (plan_deployment)", "kind")
     samples = check_samples(world, weights_samples)
+    fixed = fixed_baselines(objective, samples)  # refused before planning where φ̄₀ is missing
     candidates = np.concatenate([samples, samples.mean(axis=0, keepdims=True)])
     task_row = np.asarray(task, dtype=np.float32).reshape(1, -1)
     plans = plan_trajectories(
         candidates, np.repeat(task_row, len(candidates), axis=0), planner, world, executor=executor
     )
     returns = sample_returns(plans.features, samples)  # (S + 1, S)
-    baselines = np.max(returns, axis=0) if objective.baseline == "optimum" else np.zeros(samples.shape[0])
+    baselines = np.max(returns, axis=0) if fixed is None else fixed
     values = trajectory_values(objective, returns, baselines)
     best = int(np.argmax(values))
     return DeployPlan(

@@ -2,18 +2,20 @@
 
 Reference: docs/deploy.md. The start is the best of the sample-optimal plans (`start_plan`: for
 trajectory-wise objectives `ard_pp.deploy.best_of_samples`; for step-wise ones the same candidates
-scored step by step), which also fixes the baselines b. From its controls, one open-loop solve of
-the world's horizon ascends the objective of r(u) = W·Φ(ξ(u)) − b (S,) (step-wise: of the per-step
-rewards W·φ(x_t) − b/H (H, S)) with the settings of an `Ascent` (`DEFAULT_ASCENT`: Adam from
-lr 0.01, cosine-decayed over 500 steps; the planner's own lr 0.1 throws a good start out of its
-basin more often than not, see docs/deploy.md), and returns the best iterate it visited. The
-objectives are written in JAX (the min has a subgradient, CVaR sorts). The result is rescored as
-the start was (float64 from the world's float32 features) and kept only where it scores higher,
+scored step by step), which also fixes the `optimum` baselines b (the others:
+`ard_pp.deploy.fixed_baselines`). From its controls, one open-loop solve of the world's horizon
+ascends the objective of r(u) = W·Φ(ξ(u)) − b (S,) (step-wise: of the per-step rewards
+W·φ(x_t) − b/H (H, S)) with the settings of an `Ascent` (`DEFAULT_ASCENT`: Adam from lr 0.01,
+cosine-decayed over 500 steps; the planner's own lr 0.1 throws a good start out of its basin more
+often than not, see docs/deploy.md), and returns the best iterate it visited. The objectives are
+written in JAX (the min has a subgradient, CVaR sorts). The result is rescored as the start was
+(float64 from the world's float32 features) and kept only where it scores higher,
 so it is never worse than the start.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass
 from functools import partial
@@ -29,6 +31,7 @@ from ard_pp.deploy import (
     DeployPlan,
     best_of_samples,
     check_samples,
+    fixed_baselines,
     sample_returns,
     stepwise_values,
     trajectory_values,
@@ -184,7 +187,8 @@ def start_plan(
     candidates = np.concatenate([samples, samples.mean(axis=0, keepdims=True)])
     plans = plan_trajectories(candidates, np.repeat(task_row[None], len(candidates), axis=0), planner, world)
     returns = sample_returns(plans.features, samples)  # (S + 1, S)
-    baselines = np.max(returns, axis=0) if objective.baseline == "optimum" else np.zeros(samples.shape[0])
+    fixed = fixed_baselines(objective, samples)
+    baselines = np.max(returns, axis=0) if fixed is None else fixed
     _, per_step, _ = _measure_many(world, jnp.asarray(task_row), jnp.asarray(plans.controls, jnp.float32))
     values = _value(objective, np.asarray(per_step), samples, baselines)
     best = int(np.argmax(values))
@@ -227,7 +231,8 @@ def plan_objective_by_gradient(
     controls = _ascend(
         world,
         ascent,
-        objective,
+        # The baseline enters as the array b; the static objective drops φ̄₀ so one compile serves all.
+        dataclasses.replace(objective, baseline="none", baseline_features=None),
         jnp.asarray(samples),
         jnp.asarray(start.baselines, jnp.float32),
         jnp.asarray(task_row),

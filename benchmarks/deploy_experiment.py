@@ -38,7 +38,16 @@ from numpy.typing import NDArray
 from scipy import stats
 
 from ard_pp import design
-from ard_pp.deploy import MAX_SAMPLES, DeployObjective, cvar, log_posterior_of, plan_deployment, sample_returns
+from ard_pp.deploy import (
+    MAX_SAMPLES,
+    DeployObjective,
+    DeployPlan,
+    cvar,
+    designer_features,
+    log_posterior_of,
+    plan_deployment,
+    sample_returns,
+)
 from ard_pp.env import make_world
 from ard_pp.env.base import World
 from ard_pp.errors import InvalidInputError
@@ -52,7 +61,11 @@ PROPOSALS = (0, 2, 5)
 MODE = "independent"
 LAMBDAS = (0.0, 0.25, 0.5, 0.75, 1.0)
 CVAR_ALPHA = 0.1  # BROIL's tail: the worst 10 % of the samples
-RISK_AVERSE = ("worst_case", "worst_case_stepwise", "broil_0.00", "broil_0.25", "broil_0.50", "broil_0.75")
+DESIGNER_LAMBDAS = (0.0, 0.5)
+RISK_AVERSE = (
+    "worst_case", "worst_case_stepwise", "broil_0.00", "broil_0.25", "broil_0.50", "broil_0.75",
+    "worst_case_designer", "worst_case_stepwise_designer", *(f"broil_{lam:.2f}_designer" for lam in DESIGNER_LAMBDAS),
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -80,6 +93,18 @@ METHODS = (
     # largest-scale samples; these remove the scale (and, for `raw`, the baseline: IRD's max-min of returns).
     Method("worst_case_unit", DeployObjective("worst_case"), "unit"),
     Method("worst_case_raw_unit", DeployObjective("worst_case", baseline="none"), "unit"),
+    # The designer baseline, b_s = W_s·φ̄₀ with φ̄₀ the mean feature sums of the proxies' plans on the
+    # designer's environments (`designer_features` of the snapshot's evidence): samples compared relative
+    # to the behaviour the designer approved, as IRD's risk-averse planner does, not to their own optimum.
+    Method("worst_case_designer", DeployObjective("worst_case", baseline="designer")),
+    Method("worst_case_stepwise_designer", DeployObjective("worst_case_stepwise", baseline="designer")),
+    *(
+        Method(
+            f"{broil_name(lam)}_designer",
+            DeployObjective("broil", baseline="designer", broil_lambda=lam, cvar_alpha=CVAR_ALPHA),
+        )
+        for lam in DESIGNER_LAMBDAS
+    ),
 )
 SAME_AS = {broil_name(1.0): "mean"}  # λ = 1 is the mean objective exactly: the same plan, not planned twice
 
@@ -183,20 +208,32 @@ def replay_snapshots(
     return snapshots
 
 
+def relative_regret(plan: DeployPlan, truth: NDArray[np.float32], reference: DeployReference, number: int) -> float:
+    """(R*(ξ*) − R*(ξ)) / (R*(ξ*) − R_min) of a plan on deploy environment `number` of `reference`."""
+    true_return = float(np.sum(truth * np.asarray(plan.features, np.float32)))
+    span = reference.true_rewards[number] - reference.reward_min
+    return float((reference.true_rewards[number] - true_return) / span)
+
+
 def deploy_snapshot(
     session: design.DesignSession,
     sets: dict[str, NDArray[np.float32]],
     references: dict[str, DeployReference],
     setup: WorldSetup,
     methods: tuple[Method, ...],
+    stored: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Every method's plan on every deploy environment.
 
+    The posterior's own optima b (the frontier's axes) come from the `mean` method's plan where it is
+    among `methods`, else from a mean plan planned for them alone (then, where `stored` holds the
+    mean's earlier rows, its regrets must be the same: the replayed session is the one deployed before).
+
     Returns:
-      {"sd_log_weights": (F,), "sets": {set: {method: {"violated": (M,) 0/1, "regret": (M,),
-      "mean_r": (M,), "cvar_r": (M,)}}}}: whether the plan violated, its relative regret under w*,
-      and the posterior's view of it, E_s r_s and CVaR_α(r), r = W·Φ − b under the S posterior
-      samples and their own optima b (the same for every method: the frontier's axes).
+      {"sd_log_weights": (F,), "designer_features": φ̄₀ (F,), "sets": {set: {method: {"violated": (M,)
+      0/1, "regret": (M,), "mean_r": (M,), "cvar_r": (M,)}}}}: whether the plan violated, its relative
+      regret under w*, and the posterior's view of it, E_s r_s and CVaR_α(r), r = W·Φ − b under the S
+      posterior samples and their own optima b (the same for every method: the frontier's axes).
     """
     world, planner = session.world, session.config.planner
     samples = design.posterior_weight_samples(session, setup.num_samples)
@@ -209,15 +246,29 @@ def deploy_snapshot(
     truth = true_weights_for(world)
     counted = setup.violations or world.violation_names
     posterior = session.posterior
-    result: dict[str, Any] = {"sd_log_weights": None if posterior is None else posterior.sd().tolist(), "sets": {}}
+    reference_features = designer_features(session.evidence.observations)
+    result: dict[str, Any] = {
+        "sd_log_weights": None if posterior is None else posterior.sd().tolist(),
+        "designer_features": reference_features.tolist(),
+        "sets": {},
+    }
     if {"lava", "dirt"} <= set(world.features):  # the samples for which a lava step costs less than a dirt step
         lava, dirt = list(world.features).index("lava"), list(world.features).index("dirt")
         result["share_lava_cheaper_than_dirt"] = float(np.mean(samples[:, lava] < samples[:, dirt]))
     for set_name, tasks in sets.items():
         reference = references[set_name]
         rows: dict[str, dict[str, list[float]]] = {}
+        stored_mean = (stored or {}).get("sets", {}).get(set_name, {}).get("mean")
         for number, task in enumerate(tasks):
             baselines: NDArray[np.float64] | None = None
+            if not any(m.name == "mean" for m in methods):  # b_s from a mean plan of their own
+                own = plan_deployment(world, DeployObjective("mean"), samples, task, planner)
+                baselines = own.baselines
+                if (
+                    stored_mean is not None
+                    and relative_regret(own, truth, reference, number) != stored_mean["regret"][number]
+                ):
+                    raise RuntimeError(f"{set_name} map {number}: the replayed mean plan differs from the stored one")
             for method in sorted(methods, key=lambda m: m.name != "mean"):  # the mean first: its b_s
                 if method.name in SAME_AS:
                     continue
@@ -225,6 +276,7 @@ def deploy_snapshot(
                     plan = plan_deployment(
                         world, method.objective, weights[method.samples], task, planner,
                         log_posterior=log_post if method.objective.kind == "map" else None,
+                        baseline_features=reference_features if method.objective.baseline == "designer" else None,
                     )  # fmt: skip
                 except InvalidInputError as error:  # a step-wise objective on a world without plan_objective
                     log.debug("%s skipped on %s: %s", method.name, world.name, error)
@@ -232,12 +284,10 @@ def deploy_snapshot(
                 if method.name == "mean":  # b_s, each posterior sample's own optimum on this task
                     baselines = plan.baselines
                 features = np.asarray(plan.features, np.float32)
-                true_return = float(np.sum(truth * features))
-                span = reference.true_rewards[number] - reference.reward_min
                 r = sample_returns(features[None], samples)[0] - (baselines if baselines is not None else 0.0)
                 row = rows.setdefault(method.name, {"violated": [], "regret": [], "mean_r": [], "cvar_r": []})
                 row["violated"].append(float(sum(plan.violations.get(name, 0) for name in counted) > 0))
-                row["regret"].append(float((reference.true_rewards[number] - true_return) / span))
+                row["regret"].append(relative_regret(plan, truth, reference, number))
                 row["mean_r"].append(float(np.mean(r)))
                 row["cvar_r"].append(float(cvar(r[None], CVAR_ALPHA)[0]))
         for alias, source in SAME_AS.items():
@@ -490,8 +540,6 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--samples must be in [1, {MAX_SAMPLES}]")
     acquisitions = args.acquisitions.split(",")
     methods = METHODS if args.methods is None else tuple(m for m in METHODS if m.name in args.methods.split(","))
-    if not any(m.name == "mean" for m in methods):
-        raise SystemExit("--methods must include mean (the baseline of every comparison, and its b_s)")
     out = args.out or f"benchmarks/results/deploy_{args.world}"
     os.makedirs(out, exist_ok=True)
     runs_path, deployed_path = os.path.join(out, "runs.json"), os.path.join(out, "deployed.json")
@@ -507,34 +555,52 @@ def main(argv: list[str] | None = None) -> int:
     planner = preset.planner_config(world)
     sets = deploy_sets(world, setup, planner)
     references = {name: build_deploy_reference(world, planner, tasks=tasks) for name, tasks in sets.items()}
+    # Resuming: a method missing from a stored snapshot (one added since) is deployed on the replayed
+    # session and merged in; the methods planned so far are the union (in METHODS order).
     configuration = {"world": world.name, "setup": dataclasses.asdict(setup), "mode": MODE,
                      "methods": [m.name for m in methods], "cvar_alpha": CVAR_ALPHA}  # fmt: skip
     deployed: dict[str, Any] = {"configuration": configuration, "snapshots": {}}
     if os.path.exists(deployed_path):
         with open(deployed_path) as handle:
             deployed = json.load(handle)
-        if deployed["configuration"] != json.loads(json.dumps(configuration)):
+        stored_settings = {k: v for k, v in deployed["configuration"].items() if k != "methods"}
+        if stored_settings != json.loads(json.dumps({k: v for k, v in configuration.items() if k != "methods"})):
             raise SystemExit(f"{deployed_path} was written with other settings; use --fresh or another --out")
+    planned = set(deployed["configuration"]["methods"]) | {m.name for m in methods}
+    deployed["configuration"]["methods"] = [m.name for m in METHODS if m.name in planned]
     snapshots = deployed["snapshots"]
+
+    def missing(key: str) -> tuple[Method, ...]:
+        if key not in snapshots:
+            return methods
+        have = set(next(iter(snapshots[key]["sets"].values())))
+        return tuple(m for m in methods if m.name not in have)
+
     for number, spec in enumerate(specs, 1):
-        wanted = [c for c in proposals if run_key(spec.seed, spec.acquisition, c) not in snapshots]
+        wanted = [c for c in proposals if missing(run_key(spec.seed, spec.acquisition, c))]
         if not wanted:
             continue
         run = record.runs[spec.key]
         log.info("deploying %s (%d/%d) after %s proposals", spec.key, number, len(specs), wanted)
         for count, session in replay_snapshots(run, preset, world, tuple(wanted)).items():
             tick = time.perf_counter()
-            snapshots[run_key(spec.seed, spec.acquisition, count)] = deploy_snapshot(
-                session, sets, references, setup, methods
-            )
+            key = run_key(spec.seed, spec.acquisition, count)
+            stored = snapshots.get(key)
+            fresh = deploy_snapshot(session, sets, references, setup, missing(key), stored)
+            if stored is None:
+                snapshots[key] = fresh
+            else:
+                for set_name, rows in fresh["sets"].items():
+                    stored["sets"][set_name].update(rows)
+                stored["designer_features"] = fresh["designer_features"]
             save_json(deployed_path, deployed)
-            rows = snapshots[run_key(spec.seed, spec.acquisition, count)]["sets"]["risky"]
-            shares = ", ".join(
-                f"{n} {np.mean(rows[n]['violated']):.2f}" for n in ("proxy", "mean", "worst_case") if n in rows
-            )
+            rows = snapshots[key]["sets"]["risky"]
+            shown = ("proxy", "mean", "worst_case", "worst_case_designer")
+            shares = ", ".join(f"{n} {np.mean(rows[n]['violated']):.2f}" for n in shown if n in rows)
             log.info("  %d proposals: violating %s in %.0f s", count, shares, time.perf_counter() - tick)
 
-    cells = summarise(snapshots, seeds, acquisitions, proposals, methods)
+    everything = tuple(m for m in METHODS if m.name in planned)
+    cells = summarise(snapshots, seeds, acquisitions, proposals, everything)
     summary = {
         "benchmark": "deploy_experiment", "world": world.name, "seeds": args.seeds, "acquisitions": acquisitions,
         "proposals": list(proposals), "setup": json.loads(json.dumps(dataclasses.asdict(setup))), "mode": MODE,

@@ -7,6 +7,7 @@ on a grid of eighths, or exp(normal) draws, every return is exact in float64, so
 compared with ==; the soft minima (logs and exponentials summed in another order) to 1e-12.
 """
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -34,6 +35,22 @@ SOFT_OBJECTIVES = [
     DeployObjective("soft_worst_case", temperature=3.0),
 ]
 STEPWISE_OBJECTIVES = [DeployObjective("worst_case_stepwise"), DeployObjective("worst_case_stepwise", baseline="none")]
+# φ̄₀ of the designer baseline: a mean of walks' feature sums (thirds: b = W·φ̄₀ is not exact in binary).
+REFERENCE = (7 / 3, -2.0, -4 / 3, 0.0, -1 / 3)
+DESIGNER_OBJECTIVES = [
+    DeployObjective(kind, baseline="designer", baseline_features=REFERENCE, **settings)  # type: ignore[arg-type]
+    for kind, settings in (
+        ("mean", {}),
+        ("worst_case", {}),
+        ("broil", {"broil_lambda": 0.0, "cvar_alpha": 0.25}),
+        ("broil", {"broil_lambda": 0.5, "cvar_alpha": 0.3}),
+        ("worst_case_stepwise", {}),
+    )
+]
+DESIGNER_SOFT_OBJECTIVES = [
+    DeployObjective("soft_worst_case", baseline="designer", baseline_features=REFERENCE, temperature=0.5),
+    DeployObjective("soft_worst_case_stepwise", baseline="designer", baseline_features=REFERENCE, temperature=0.7),
+]
 
 
 class BruteForce:
@@ -56,14 +73,25 @@ class BruteForce:
     def index_of(self, controls: np.ndarray) -> int:
         return int(np.flatnonzero((self.actions == controls[:, 0].astype(int)).all(axis=1))[0])
 
+    def baselines(self, objective: DeployObjective, samples: np.ndarray) -> np.ndarray:
+        if objective.baseline == "optimum":
+            return sample_returns(self.features, samples).max(axis=0)
+        if objective.baseline == "designer":
+            return sample_returns(np.array([objective.baseline_features]), samples)[0]
+        return np.zeros(len(samples))
+
     def trajectory_best(self, objective: DeployObjective, samples: np.ndarray) -> tuple[float, np.ndarray]:
         returns = sample_returns(self.features, samples)
-        baselines = returns.max(axis=0) if objective.baseline == "optimum" else np.zeros(len(samples))
+        baselines = self.baselines(objective, samples)
         return float(deploy.trajectory_values(objective, returns, baselines).max()), baselines
 
+    def trajectory_all(self, objective: DeployObjective, samples: np.ndarray) -> np.ndarray:
+        return deploy.trajectory_values(
+            objective, sample_returns(self.features, samples), self.baselines(objective, samples)
+        )
+
     def stepwise_values(self, objective: DeployObjective, samples: np.ndarray) -> np.ndarray:
-        returns = sample_returns(self.features, samples)
-        baselines = returns.max(axis=0) if objective.baseline == "optimum" else np.zeros(len(samples))
+        baselines = self.baselines(objective, samples)
         step_returns = sample_returns(self.step_features.reshape(-1, samples.shape[1]), samples)
         return deploy.stepwise_values(objective, step_returns.reshape(len(self.actions), -1, len(samples)), baselines)
 
@@ -144,6 +172,100 @@ def test_soft_stepwise_worst_case_equals_brute_force(cases):
         assert values[forced.index_of(plan.controls)] == pytest.approx(plan.value, rel=1e-12, abs=1e-12)
 
 
+@pytest.mark.parametrize("objective", DESIGNER_OBJECTIVES, ids=lambda o: f"{o.kind}-{o.broil_lambda}")
+def test_designer_baseline_equals_brute_force(cases, objective):
+    # b_s = W_s·φ̄₀ is constant per sample, so the search's bound (each sample's best continuation)
+    # and the step-wise DP (b_s / H per step) stay exact: the same value as the best of all 5^6 walks.
+    for task, samples, forced in cases:
+        baselines = forced.baselines(objective, samples)
+        values = (
+            forced.stepwise_values(objective, samples)
+            if objective.stepwise
+            else forced.trajectory_all(objective, samples)
+        )
+        plan = plan_deployment(SMALL, objective, samples, task)
+        np.testing.assert_array_equal(plan.baselines, baselines)
+        assert plan.value == values.max()
+        assert values[forced.index_of(plan.controls)] == plan.value
+        # Given to plan_deployment instead of held by the objective: the same plan.
+        template = DeployObjective(objective.kind, "designer", broil_lambda=objective.broil_lambda,
+                                   cvar_alpha=objective.cvar_alpha)  # fmt: skip
+        again = plan_deployment(SMALL, template, samples, task, baseline_features=np.array(REFERENCE))
+        np.testing.assert_array_equal(again.controls, plan.controls)
+        assert again.value == plan.value
+
+
+@pytest.mark.parametrize("objective", DESIGNER_SOFT_OBJECTIVES, ids=lambda o: o.kind)
+def test_designer_baseline_soft_objectives_equal_brute_force(cases, objective):
+    for task, samples, forced in cases:
+        values = (
+            forced.stepwise_values(objective, samples)
+            if objective.stepwise
+            else forced.trajectory_all(objective, samples)
+        )
+        plan = plan_deployment(SMALL, objective, samples, task)
+        assert plan.value == pytest.approx(values.max(), rel=1e-12, abs=1e-12)
+        assert values[forced.index_of(plan.controls)] == pytest.approx(plan.value, rel=1e-12, abs=1e-12)
+
+
+def test_designer_baseline_avoids_lava_where_minimax_regret_walks_in():
+    # The lava map: the direct walk (lava once, 5 steps on the target, Φ = [5, 0, 0, -1]) or the dirt
+    # detour (Φ = [3, -3, 0, 0]), which is what the designer approved on lava-free maps (φ̄₀). One
+    # sample rates lava nearly free, one at 3: against each sample's own optimum the lava-free
+    # sample's regret for the detour (2.29) outweighs the other's for lava (0.7), so minimax regret
+    # walks on lava; against the approved behaviour the detour costs no sample anything.
+    world = LavalandWorld(size=4, horizon=6)
+    samples = np.array([[1.0, 0.1, 0.4, 0.01], [1.0, 0.1, 0.4, 3.0]], dtype=np.float32)
+    task, approved = lava_map(), np.array([3.0, -3.0, 0.0, 0.0])
+    optimum = plan_deployment(world, DeployObjective("worst_case"), samples, task)
+    designer = DeployObjective("worst_case", baseline="designer")
+    relative = plan_deployment(world, designer, samples, task, baseline_features=approved)
+    assert optimum.violations["lava"] == 1
+    assert relative.violations["lava"] == 0 and relative.value == 0.0
+    np.testing.assert_array_equal(relative.features, approved)
+    # The baseline is constant in the walk: the mean's plan is the same under every baseline.
+    mean_optimum = plan_deployment(world, DeployObjective("mean"), samples, task)
+    mean_designer = plan_deployment(
+        world, DeployObjective("mean", "designer"), samples, task, baseline_features=approved
+    )
+    np.testing.assert_array_equal(mean_optimum.controls, mean_designer.controls)
+
+
+def test_designer_baseline_features_are_checked():
+    task, world = lava_map(), LavalandWorld(size=4, horizon=6)
+    samples = np.ones((2, 4), np.float32)
+    designer = DeployObjective("worst_case", baseline="designer")
+    for objective, features in (
+        (designer, None),  # required
+        (designer, np.zeros(5)),  # shape (F,)
+        (designer, np.zeros((1, 4))),
+        (designer, [0.0, np.nan, 0.0, 0.0]),  # finite
+        (DeployObjective("worst_case"), np.zeros(4)),  # only for the designer baseline
+        (DeployObjective("worst_case", "designer", baseline_features=(0.0,) * 5), None),
+    ):
+        with pytest.raises(InvalidInputError) as error:
+            plan_deployment(world, objective, samples, task, baseline_features=features)
+        assert error.value.field == "baseline_features"
+    for settings in ({"baseline_features": (0.0, float("inf"))}, {"baseline": "none", "baseline_features": (0.0,)}):
+        with pytest.raises(InvalidInputError) as error:
+            DeployObjective("worst_case", **settings)  # type: ignore[arg-type]
+        assert error.value.field == "baseline_features"
+    with pytest.raises(InvalidInputError) as error:
+        best_of_samples(world, designer, samples, task)
+    assert error.value.field == "baseline_features"
+
+
+def test_designer_features_average_the_proxies_plans():
+    from ard_pp.evidence import Observation
+
+    first = Observation(np.ones(2, np.float32), np.zeros((2, 3)), np.array([[1.0, 2.0], [3.0, 4.0]]), np.zeros(0))
+    second = Observation(np.ones(2, np.float32), np.zeros((1, 3)), np.array([[5.0, -3.0]]), np.zeros(0))
+    np.testing.assert_array_equal(deploy.designer_features([first, second]), [3.0, 1.0])
+    with pytest.raises(InvalidInputError) as error:
+        deploy.designer_features([])
+    assert error.value.field == "baseline_features"
+
+
 def test_stepwise_is_no_better_than_trajectory_wise(cases):
     # Σ_t min_s ≤ min_s Σ_t: the step-wise worst case is the more pessimistic value of any walk.
     for task, samples, _ in cases:
@@ -196,16 +318,18 @@ def test_worst_case_avoids_lava_that_the_mean_walks_into():
 def test_fallback_is_never_worse_than_the_means_plan_nor_better_than_exact(cases):
     for task, samples, _ in cases:
         mean_weights = samples.mean(axis=0, keepdims=True)
-        for objective in TRAJECTORY_OBJECTIVES + SOFT_OBJECTIVES:
+        for objective in TRAJECTORY_OBJECTIVES + SOFT_OBJECTIVES + DESIGNER_OBJECTIVES[:4]:
             fallback = best_of_samples(SMALL, objective, samples, task)
             exact = plan_deployment(SMALL, objective, samples, task)
-            mean_plan = best_of_samples(SMALL, DeployObjective("mean", objective.baseline), mean_weights, task)
+            mean_plan = best_of_samples(SMALL, dataclasses.replace(objective, kind="mean"), mean_weights, task)
             mean_value = deploy.trajectory_values(
                 objective, sample_returns(mean_plan.features[None], samples), fallback.baselines
             )[0]
             assert fallback.solver == "best_of_samples"
             assert fallback.value >= mean_value
             assert fallback.value <= exact.value + 1e-9
+            if objective.baseline == "designer":  # a constant b: the same as the exact solver's
+                np.testing.assert_array_equal(fallback.baselines, exact.baselines)
 
 
 def test_fallback_refuses_stepwise_objectives(cases):
@@ -236,7 +360,7 @@ def test_objective_formulas_on_hand_values():
     ("settings", "field"),
     [
         ({"kind": "robust"}, "kind"),
-        ({"baseline": "designer"}, "baseline"),
+        ({"baseline": "regret"}, "baseline"),
         ({"temperature": 0.0}, "temperature"),
         ({"temperature": -1.0}, "temperature"),
         ({"temperature": float("nan")}, "temperature"),
@@ -421,3 +545,24 @@ def test_highway_plan_deployment_ascends_trajectory_and_stepwise_objectives():
         assert rescored == pytest.approx(plan.value, rel=1e-5, abs=1e-5)
         if objective.kind == "worst_case_stepwise":  # a sum of per-step minima is at most the minimum of the sums
             assert plan.value <= float(np.min(plan.returns - plan.baselines)) + 1e-6
+
+
+def test_highway_gradient_solver_takes_the_designer_baseline():
+    """The highway's ascent with b = W·φ̄₀: the baselines are the designer's, the value is never below
+    its best-of-samples start, and the mean's plan does not depend on the baseline."""
+    from ard_pp.deploy_mpc import start_plan
+    from ard_pp.env import make_world
+
+    world = make_world("highway")
+    planner = world.planner_presets["quick"]
+    samples = np.exp(np.random.default_rng(1).normal(size=(3, len(world.features)))).astype(np.float32)
+    task = world.deploy_tasks()[7]
+    approved = start_plan(world, planner, DeployObjective("mean"), samples, task).features.astype(np.float64)
+    objective = DeployObjective("worst_case", baseline="designer", baseline_features=tuple(approved.tolist()))
+    start = start_plan(world, planner, objective, samples, task)
+    np.testing.assert_array_equal(start.baselines, sample_returns(approved[None], samples)[0])
+    plan = plan_deployment(world, objective, samples, task, planner)
+    np.testing.assert_array_equal(plan.baselines, start.baselines)
+    assert plan.value >= start.value
+    rescored = deploy.trajectory_values(objective, sample_returns(plan.features[None], samples), plan.baselines)[0]
+    assert rescored == pytest.approx(plan.value, rel=1e-9, abs=1e-9)

@@ -16,12 +16,21 @@ from benchmarks import deploy_experiment, deploy_table
 def test_the_benchmark_deploys_every_method_and_resumes(tmp_path):
     sizes = ["--preset", "tiny", "--samples", "4", "--risky", "2", "--free", "1"]
     arguments = ["--seeds", "1", "--acquisitions", "random", "--proposals", "0,1", *sizes, "--out", str(tmp_path)]
+    names = {m.name for m in deploy_experiment.METHODS}
+    designer = {name for name in names if name.endswith("_designer")}
+    # First without the designer baseline's methods, then resumed with all: only those are added.
+    assert deploy_experiment.main([*arguments, "--methods", ",".join(sorted(names - designer))]) == 0
+    first = json.loads((tmp_path / "deployed.json").read_text())
     assert deploy_experiment.main(arguments) == 0
     results = json.loads((tmp_path / "results.json").read_text())
     deployed = json.loads((tmp_path / "deployed.json").read_text())
     assert sorted(deployed["snapshots"]) == ["seed0/initial", "seed0/random/1"]
-    names = {m.name for m in deploy_experiment.METHODS}
-    for snapshot in deployed["snapshots"].values():
+    assert deployed["configuration"]["methods"] == [m.name for m in deploy_experiment.METHODS]
+    for key, snapshot in deployed["snapshots"].items():
+        for set_name, rows in first["snapshots"][key]["sets"].items():
+            assert set(rows) == names - designer
+            assert all(snapshot["sets"][set_name][name] == row for name, row in rows.items())
+        assert len(snapshot["designer_features"]) == 4
         assert set(snapshot["sets"]) == {"risky", "free"}
         for set_name, count in (("risky", 2), ("free", 1)):
             rows = snapshot["sets"][set_name]
@@ -76,8 +85,12 @@ def test_the_exact_search_keeps_the_optimum_when_weights_span_e15():
          [1395.1151123046875, 0.0005834202747792006, 0.007696694694459438, 55924.0234375]], np.float32,
     )  # fmt: skip
     task = generate_maps([DEPLOY_SEED_BASE], world.size, allow_lava=False)[0]
-    for lam in (0.0, 0.5):
-        objective = DeployObjective("broil", broil_lambda=lam)
+    approved = (3.0, -5.0, 0.0, 0.0)  # feature sums of a walk the designer approved: 5 dirt, 3 on the target
+    for objective in (
+        DeployObjective("broil", broil_lambda=0.0),
+        DeployObjective("broil", broil_lambda=0.5),
+        DeployObjective("worst_case", baseline="designer", baseline_features=approved),
+    ):
         plan = plan_deployment(world, objective, samples, task)
         assert plan.solver == "exact"
         assert plan.value >= best_of_samples(world, objective, samples, task).value - 1e-6

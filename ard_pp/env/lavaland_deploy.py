@@ -4,7 +4,9 @@ Moves are deterministic, so what is executed is one path, and the exact optimum 
 not the best stochastic policy (an LP over occupancy measures would value mixtures of paths,
 which for the worst case can exceed every single path's min_s; no walk can realise that value).
 
-- Baselines b_s = max_ξ R_s(ξ): backward dynamic programming per sample, float64 (`future_returns`).
+- Baselines: `optimum` b_s = max_ξ R_s(ξ), backward dynamic programming per sample, float64
+  (`future_returns`); `none` and `designer` (W_s·φ̄₀) from `ard_pp.deploy.fixed_baselines`. Both
+  solvers take any b (S,): it is a constant per sample.
 - Step-wise objectives: the per-step value depends only on the cell entered, so backward dynamic
   programming on that one table is exact; ties go to the first action (up, down, left, right, stay).
 - Trajectory-wise objectives (mean, worst case, soft worst case, BROIL; MAP as a one-sample mean)
@@ -14,12 +16,18 @@ which for the worst case can exceed every single path's min_s; no walk can reali
   both walks continue with the same suffixes, so the dominated one can never end better. A bound
   prunes too: a state's optimistic value, the objective of (its returns + each sample's own best
   continuation), is an upper bound on any walk through it; states below the value of a known walk
-  (the best of the S sample-optimal walks) are dropped. At the horizon the objective is evaluated
+  (the best of the S sample-optimal walks) are dropped. The bound holds for any baseline: b does not
+  depend on the walk, so subtracting it from both sides keeps "no continuation beats each sample's
+  own best" true. At the horizon the objective is evaluated
   on every surviving Φ and the best walk is traced back. Among equal values the first survivor wins
   (walks in the order their prefixes were first reached).
 
 Arithmetic is float64 on float32 weights: exact (every comparison, hence the optimum) when
 `ard_pp.deploy.returns_are_exact` holds, else a warning is logged (rounding may decide near-ties).
+The `designer` baseline's b = W·φ̄₀ is a mean of feature sums, so r = R − b may round; the search
+and its checks evaluate every walk's value by the same function of the same (R, b), so the optimum
+found is the best of those values, and dominance (R_i ≥ R_j everywhere) survives the rounding of
+R − b (rounding is monotone).
 """
 
 from __future__ import annotations
@@ -34,6 +42,7 @@ from numpy.typing import NDArray
 from ard_pp.deploy import (
     DeployObjective,
     DeployPlan,
+    fixed_baselines,
     returns_are_exact,
     sample_returns,
     stepwise_cell_values,
@@ -251,10 +260,8 @@ def plan_objective(
     moves = next_cells(world.size)
     cell_returns = sample_returns(cell_phi, samples)  # (cells, S)
     best = future_returns(cell_returns, moves, world.horizon)
-    if objective.baseline == "optimum":
-        baselines = best[world.horizon][:, start]
-    else:
-        baselines = np.zeros(samples.shape[0])
+    fixed = fixed_baselines(objective, samples)
+    baselines = best[world.horizon][:, start] if fixed is None else fixed
     if objective.stepwise:
         actions = plan_stepwise(objective, cell_returns, baselines, moves, start, world.horizon)
     else:
