@@ -8,19 +8,19 @@ from collections.abc import Iterator
 
 import pytest
 
-from ard_pp_service.launcher import RunningServer, start_server
+from ard_pp_service.launcher import SMALL_SESSION, RunningServer, start_server
 
 from .browser_fixtures import *  # noqa: F401,F403
 from .studio_stack import Studio, start_studio
 
-# Small enough that a proposal takes seconds: the tests check the studio, not the inference.
+SIZES = ("num_particles", "num_normalisers", "num_candidates", "num_proposal_particles", "rejuvenation_steps")
+# Small enough that a proposal takes seconds: the tests check the studio, not the inference. The
+# service tests' session sizes (SMALL_SESSION, as test_studies' sessions), so in a run the studio's
+# service loads the Lavaland programs the rpc servers compiled (inference, proposals: same shapes
+# and static settings) instead of compiling its own.
 SMALL_DESIGN = {
     "world": "lavaland",
-    "num_particles": 200,
-    "num_normalisers": 100,
-    "num_candidates": 8,
-    "num_proposal_particles": 32,
-    "rejuvenation_steps": 2,
+    **{name: SMALL_SESSION[name] for name in SIZES},
     "seed": 3,
 }
 

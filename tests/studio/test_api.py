@@ -349,7 +349,8 @@ def test_participants_touch_only_their_own_designs(studio: Studio, service: Runn
 
 
 def test_a_plan_never_waits_behind_another_designs_proposal(studio: Studio) -> None:
-    slow, quick = create(studio, num_candidates=256)["id"], create(studio)["id"]
+    # 32 scoring particles (SMALL_DESIGN's 8 would make the proposal too short to overlap the plan).
+    slow, quick = create(studio, num_candidates=256, num_proposal_particles=32)["id"], create(studio)["id"]
     studio.api("POST", f"/api/designs/{slow}/answers", {"environment_id": "env-0", "proxy": BOLD})
     studio.api("POST", f"/api/designs/{quick}/plan", {"environment_ids": ["env-0"], "weights": BOLD})  # compiled
     seen: list[tuple[float, str]] = []
@@ -440,7 +441,7 @@ def test_request_bodies_need_a_length_within_the_limit(studio: Studio) -> None:
 
 
 def test_leaving_a_proposal_cancels_it(studio: Studio) -> None:
-    design = create(studio, num_candidates=256)
+    design = create(studio, num_candidates=256, num_proposal_particles=32)  # long enough to leave mid-way
     did = design["id"]
     studio.api("POST", f"/api/designs/{did}/answers", {"environment_id": "env-0", "proxy": BOLD})
     host, port = studio.base_url.removeprefix("http://").split(":")
