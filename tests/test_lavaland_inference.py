@@ -17,11 +17,13 @@ BACKENDS = {
     "mcmc": NUTSConfig(num_chains=4, num_warmup=400, num_draws=1000),
     "rwm": RWMConfig(num_chains=2, num_draws=20_000),
 }
-# The default run checks every backend on the joint, augmented case and SMC in independent mode;
+# The default run checks every backend on the joint, augmented case and independent mode's evidence
+# with random-walk Metropolis (its program compiles in about 2 s, SMC's in 11: the time here is
+# compilation, as the model's mode is a static setting, each mode's programs are their own);
 # `make test-slow` runs the whole matrix (the toy brute-force tests in test_infer.py cover both
-# modes for every backend in the default run).
+# modes for every backend in the default run, SMC on Lavaland is the joint case's).
 CASES = ["independent", "joint", "joint+near_lava"]
-DEFAULT_RUN = {("joint+near_lava", b) for b in ("sir", "smc", "mcmc", "rwm")} | {("independent", "smc")}
+DEFAULT_RUN = {("joint+near_lava", b) for b in ("sir", "smc", "mcmc", "rwm")} | {("independent", "rwm")}
 
 
 @pytest.fixture(scope="module")
