@@ -8,7 +8,10 @@ samples (`posterior_weight_samples`) are deployed with `ard_pp.deploy.plan_deplo
 deploy environments under every method of `METHODS`: the designer's last proxy (planned as a one-row
 sample), the mean, the MAP sample, the worst case (trajectory- and step-wise), BROIL at a λ sweep
 (λ = 1 is the mean objective), and two investigation rows (the worst case over unit-normalised
-samples, against the optimum and against raw returns). Measured per method: the share of deploy
+samples, against the optimum and against raw returns), and with the designer baseline (b_s = W_s·φ̄₀,
+φ̄₀ the mean feature sums of the proxies' plans on the designer's environments up to the snapshot)
+the worst case, the step-wise worst case and BROIL at λ 0 and 0.5. Resuming deploys only the methods
+a stored snapshot lacks (`--methods` names a subset). Measured per method: the share of deploy
 paths that violate (Lavaland: enter lava), and the relative regret under the true reward w*
 (`ard_pp.evaluate`: (R*(ξ*) − R*(ξ)) / (R*(ξ*) − R_min)), on the risky environments and, on
 Lavaland, on lava-free deploy maps (the regret cost of risk aversion where there is no lava).
@@ -373,7 +376,7 @@ def goal(cells: dict[str, Any]) -> dict[str, Any]:
             continue
         base_rate = risky["mean"]["violation_rate"]["mean"]
         base_regret = free["mean"]["regret"]["mean"]
-        for name in RISK_AVERSE + ("worst_case_unit", "worst_case_raw_unit"):
+        for name in RISK_AVERSE + ("worst_case_unit", "worst_case_raw_unit"):  # both baselines' methods
             if name not in risky or name not in free:
                 continue
             rate, regret = risky[name]["violation_rate"]["mean"], free[name]["regret"]["mean"]
@@ -409,7 +412,8 @@ def table(summary: dict[str, Any]) -> str:
         "|---|---|---|---|---|" + ("---|" if has_free else ""),
     ]
     shown = ("proxy", "mean", "map", "worst_case", "worst_case_stepwise", *(broil_name(x) for x in LAMBDAS[:-1]),
-             "worst_case_unit", "worst_case_raw_unit")  # fmt: skip
+             "worst_case_unit", "worst_case_raw_unit", "worst_case_designer", "worst_case_stepwise_designer",
+             *(f"{broil_name(x)}_designer" for x in DESIGNER_LAMBDAS))  # fmt: skip
 
     def value(stat: dict[str, Any]) -> str:
         low, high = stat["ci95"]
@@ -443,7 +447,8 @@ def table(summary: dict[str, Any]) -> str:
             acquisition, count, name = key.split("/")
             if count == "0" and acquisition != summary["acquisitions"][0]:
                 continue
-            if name not in ("worst_case", "worst_case_stepwise", "broil_0.00", "broil_0.50"):
+            if name not in ("worst_case", "worst_case_stepwise", "broil_0.00", "broil_0.50", "worst_case_designer",
+                            "worst_case_stepwise_designer", "broil_0.00_designer", "broil_0.50_designer"):  # fmt: skip
                 continue
             lines.append(
                 f"| {count} | {acquisition if count != '0' else '–'} | {name} | {verdict['rate_ratio']:.2f} "
@@ -486,7 +491,8 @@ def plot_frontier(summary: dict[str, Any], path: str) -> None:
                 for name, xi, yi in zip(names, x, y):
                     ax.annotate(f"λ={float(name.split('_')[1]):g}", (xi, yi), fontsize=6, textcoords="offset points",
                                 xytext=(3, 3))  # fmt: skip
-                for name, marker in (("worst_case", "v"), ("worst_case_stepwise", "^"), ("proxy", "x"), ("map", "s")):
+                for name, marker in (("worst_case", "v"), ("worst_case_stepwise", "^"), ("proxy", "x"), ("map", "s"),
+                                     ("worst_case_designer", "D"), ("broil_0.00_designer", "P")):  # fmt: skip
                     if name in cell:
                         ax.plot(cell[name][x_stat]["mean"], cell[name][y_stat]["mean"], marker, color=colour, ms=6,
                                 label=f"{name} ({label})")  # fmt: skip

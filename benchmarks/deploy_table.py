@@ -34,9 +34,18 @@ COLUMNS = (
     ("broil_0.00", "BROIL λ=0"),
     ("broil_0.50", "λ=0.5"),
     ("worst_case_unit", "worst case, unit"),
+    ("worst_case_designer", "worst case, designer b"),
+    ("worst_case_stepwise_designer", "step-wise, designer b"),
+    ("broil_0.00_designer", "BROIL λ=0, designer b"),
+    ("broil_0.50_designer", "λ=0.5, designer b"),
 )
-WITH_INTERVAL = ("mean", "worst_case")
-GOAL_METHODS = ("worst_case", "worst_case_stepwise", "broil_0.00", "broil_0.25", "broil_0.50", "broil_0.75")
+WITH_INTERVAL = ("mean", "worst_case", "worst_case_designer")
+# The goal's risk-averse methods per baseline: each sample's own optimum, the designer's behaviour.
+GOAL_METHODS = {
+    "optimum": ("worst_case", "worst_case_stepwise", "broil_0.00", "broil_0.25", "broil_0.50", "broil_0.75"),
+    "designer": ("worst_case_designer", "worst_case_stepwise_designer", "broil_0.00_designer", "broil_0.50_designer"),
+}
+PAIRED = (("worst_case", "worst case − mean"), ("worst_case_designer", "worst case, designer b − mean"))
 
 
 def number(stat: dict[str, Any] | None, interval: bool = False, digits: int = 2) -> str:
@@ -67,7 +76,7 @@ def table(results: dict[str, Any] | None = None) -> str:
     setup = results["setup"]
     header = "| proposals | acquisition | " + " | ".join(label for _, label in COLUMNS) + " |"
     rule = "|---|---|" + "---|" * len(COLUMNS)
-    paired_header = header.removesuffix(" |") + " | worst case − mean (paired) |"
+    paired_header = header.removesuffix(" |") + "".join(f" | {label} (paired)" for _, label in PAIRED) + " |"
     lines = [
         BEGIN,
         f"Recorded {results['date']} on a {results['machine']}; {results['seeds']} seeds, {results['mode']} mode, "
@@ -78,13 +87,14 @@ def table(results: dict[str, Any] | None = None) -> str:
         "Share of deploy paths entering lava (maps with lava):",
         "",
         paired_header,
-        rule + "---|",
+        rule + "---|" * len(PAIRED),
     ]
     for count, acquisition, cell in rows_of(results):
         risky = cell.get("risky", {})
         values = [number(risky.get(k, {}).get("violation_rate"), interval=k in WITH_INTERVAL) for k, _ in COLUMNS]
-        difference = risky.get("worst_case", {}).get("paired_vs_mean", {}).get("violation_rate")
-        values.append("–" if difference is None else number(difference, interval=True))
+        for name, _ in PAIRED:
+            difference = risky.get(name, {}).get("paired_vs_mean", {}).get("violation_rate")
+            values.append("–" if difference is None else number(difference, interval=True))
         lines.append(f"| {count} | {acquisition} | " + " | ".join(values) + " |")
     lines += ["", "Relative regret under w*, maps with lava / lava-free maps:", "", header, rule]
     for count, acquisition, cell in rows_of(results):
@@ -94,28 +104,37 @@ def table(results: dict[str, Any] | None = None) -> str:
             for k, _ in COLUMNS
         ]
         lines.append(f"| {count} | {acquisition} | " + " | ".join(values) + " |")
-    first = results["acquisitions"][0]  # after 0 proposals every acquisition has the same posterior: once
-    verdicts = {
-        key: v
-        for key, v in results["goal"].items()
-        if key.rsplit("/", 1)[1] in GOAL_METHODS and (key.split("/")[1] != "0" or key.split("/")[0] == first)
-    }
-    decided = {key: v for key, v in verdicts.items() if v["met"] is not None}
-    met = sorted(key for key, v in decided.items() if v["met"])
-    halved = sorted(key for key, v in decided.items() if v["halves_violations"])
-    ratios = [v["rate_ratio"] for v in decided.values()]
     lines += [
         "",
         "Goal (a risk-averse method – worst case, step-wise, BROIL λ < 1 – enters lava at most half as often as "
         "the mean at the same number of proposals, at a regret cost on the lava-free maps of at most 10 % of the "
-        f"mean's): met in {len(met)} of {len(decided)} (proposals, acquisition, method) cells"
-        + (f" ({', '.join(met)})" if met else "")
-        + f"; the lava-entry rate halved in {len(halved)}"
-        + (f"; risk-averse / mean lava-entry rate {min(ratios):.2f} – {max(ratios):.2f}" if ratios else "")
-        + ".",
+        f"mean's): {goal_text(results, 'optimum')}; with the designer baseline (worst case, step-wise, BROIL "
+        f"λ ∈ {{0, 0.5}}): {goal_text(results, 'designer')}.",
         END,
     ]
     return "\n".join(lines)
+
+
+def goal_text(results: dict[str, Any], baseline: str) -> str:
+    """How many decided (proposals, acquisition, method) cells of `baseline`'s methods meet the goal."""
+    first = results["acquisitions"][0]  # after 0 proposals every acquisition has the same posterior: once
+    verdicts = {
+        key: v
+        for key, v in results["goal"].items()
+        if key.rsplit("/", 1)[1] in GOAL_METHODS[baseline] and (key.split("/")[1] != "0" or key.split("/")[0] == first)
+    }
+    decided = {key: v for key, v in verdicts.items() if v["met"] is not None}
+    if not decided:
+        return "not measured"
+    met = sorted(key for key, v in decided.items() if v["met"])
+    halved = sorted(key for key, v in decided.items() if v["halves_violations"])
+    ratios = [v["rate_ratio"] for v in decided.values()]
+    return (
+        f"met in {len(met)} of {len(decided)} (proposals, acquisition, method) cells"
+        + (f" ({', '.join(met)})" if met else "")
+        + f", the lava-entry rate halved in {len(halved)}"
+        + f", risk-averse / mean lava-entry rate {min(ratios):.2f} – {max(ratios):.2f}"
+    )
 
 
 if __name__ == "__main__":
