@@ -466,7 +466,8 @@ def plot_frontier(summary: dict[str, Any], path: str) -> None:
     """The λ sweep on the risky environments (means over seeds), one column per number of proposals, a
     line per acquisition. Top: BROIL's return–CVaR frontier under the posterior (r = W·Φ − b; symlog
     axes, the samples' scales span orders of magnitude). Bottom: what it does under w*, the share of
-    paths violating (entering lava) against the relative regret; the mean, worst case and proxy marked."""
+    paths violating (entering lava) against the relative regret; the worst cases (both baselines), the
+    designer baseline's BROIL λ = 0, MAP and the proxy marked."""
     from matplotlib.figure import Figure
 
     from ard_pp import figures

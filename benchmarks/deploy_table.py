@@ -1,9 +1,10 @@
 """The README's deployment table, generated from benchmarks/results/deploy_lavaland/results.json.
 
 Per number of proposals and acquisition: the share of deploy paths entering lava (mean over seeds,
-95 % t interval for the mean and the worst case) and the relative regret under w* on the lava maps
-and on the lava-free maps, for the proxy, the posterior mean, MAP, the worst cases and BROIL; then
-the issue's goal per risk-averse method (`benchmarks/deploy_experiment.py`, `goal`).
+95 % t interval for the mean and the two worst cases) and the relative regret under w* on the lava maps
+and on the lava-free maps, for the proxy, the posterior mean, MAP, the worst cases and BROIL (with
+each sample's own optimum as baseline, and with the designer baseline); then the issue's goal per
+risk-averse method (`benchmarks/deploy_experiment.py`, `goal`).
 
     python -m benchmarks.deploy_table            # print the block
     python -m benchmarks.deploy_table --check    # exit 1 if the README's block differs
@@ -82,7 +83,7 @@ def table(results: dict[str, Any] | None = None) -> str:
         f"Recorded {results['date']} on a {results['machine']}; {results['seeds']} seeds, {results['mode']} mode, "
         f"S = {setup['num_samples']} posterior samples, {setup['num_risky']} deploy maps with lava on the way, "
         f"{setup['num_free']} lava-free deploy maps, BROIL α = {results['cvar_alpha']}. Means over seeds "
-        "(95 % t interval for the mean and the worst case).",
+        "(95 % t interval for the mean and the worst cases of both baselines).",
         "",
         "Share of deploy paths entering lava (maps with lava):",
         "",

@@ -1,6 +1,7 @@
 """Deployment objectives (ard_pp.deploy, docs/deploy.md): Lavaland's exact solvers against brute force
-over all 5^6 action sequences on 4 x 4 maps, the worst case avoiding lava the mean walks into, the
-generic best-of-samples fallback, and parameter validation.
+over all 5^6 action sequences on 4 x 4 maps (every baseline: optimum, none, designer), the worst case
+avoiding lava the mean walks into, the generic best-of-samples fallback, the highway's ascent, and
+parameter validation.
 
 Numbers: weights are float32, returns and objective values float64 (`sample_returns`). With weights
 on a grid of eighths, or exp(normal) draws, every return is exact in float64, so hard objectives are
