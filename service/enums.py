@@ -27,7 +27,11 @@ DEPLOY_KINDS = {
     "soft_worst_case_stepwise": pb.DEPLOY_OBJECTIVE_KIND_SOFT_WORST_CASE_STEPWISE,
 }
 BETA_PRIOR_SHAPES = {"log-uniform": pb.BETA_PRIOR_SHAPE_LOG_UNIFORM, "log-normal": pb.BETA_PRIOR_SHAPE_LOG_NORMAL}
-DEPLOY_BASELINES = {"optimum": pb.DEPLOY_BASELINE_OPTIMUM, "none": pb.DEPLOY_BASELINE_NONE}
+DEPLOY_BASELINES = {
+    "optimum": pb.DEPLOY_BASELINE_OPTIMUM,
+    "none": pb.DEPLOY_BASELINE_NONE,
+    "designer": pb.DEPLOY_BASELINE_DESIGNER,
+}
 
 
 def to_wire[E: int](table: Mapping[str, E], value: str | int, what: str) -> E:

@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ard_pp import design
 from ard_pp.acquire import Proposal
-from ard_pp.deploy import DeployObjective, DeployPlan, log_posterior_of, plan_deployment
+from ard_pp.deploy import DeployObjective, DeployPlan, designer_features, log_posterior_of, plan_deployment
 from ard_pp.env import World, can_draw, has_scene, installed_worlds, make_world, renders_itself, supports_difficulty
 from ard_pp.env.base import plans_objectives
 from ard_pp.errors import InvalidInputError
@@ -712,6 +712,8 @@ class SessionManager:
             log_posterior = None
             if objective.kind == "map":
                 log_posterior = log_posterior_of(samples, state.evidence.data(), state.config.model)
+            # The designer baseline's φ̄₀ comes from the session's own evidence (what was approved).
+            approved = designer_features(state.evidence.observations) if objective.baseline == "designer" else None
             try:
                 plan = plan_deployment(
                     world,
@@ -721,6 +723,7 @@ class SessionManager:
                     planner,
                     log_posterior=log_posterior,
                     executor=self.planning_executor,
+                    baseline_features=approved,
                 )
             except InvalidInputError as error:  # a world's refusal of the objective (a kind it cannot solve)
                 if error.field in OBJECTIVE_FIELDS:

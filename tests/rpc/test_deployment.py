@@ -259,3 +259,25 @@ def test_ard_export_writes_a_card(designed, server, tmp_path):
     from ard_pp_service.export_cli import main
 
     assert main(["no-such-session", "--target", server.address, "--out", str(tmp_path / "none")]) == 1
+
+
+def test_the_designer_baseline_is_what_the_sessions_proxies_were_approved_on(designed):
+    """φ̄₀ = the mean feature sums of each update's proxy planned on the environments it counted
+    for: the server takes it from the session's evidence, the test plans it here."""
+    from ard_pp.plan import plan_trajectories
+
+    world = LavalandWorld()
+    session = designed.client.get_session(designed.sid)
+    tasks = {known.environment_id: list(known.environment.task) for known in session.environments}
+    pairs = [(update.proxy, tasks[env]) for update in session.updates for env in update.environment_ids]
+    proxies = np.array([[proxy[f] for f in TRUE] for proxy, _ in pairs], np.float32)
+    approved = plan_trajectories(proxies, np.array([t for _, t in pairs], np.float32), None, world)
+    phi0 = np.asarray(approved.features, np.float64).mean(axis=0)
+    kind = objective("worst_case", baseline=pb.DEPLOY_BASELINE_DESIGNER)
+    reply = designed.deploy(kind, num_samples=16, seed=3)
+    library = plan_deployment(
+        world, DeployObjective("worst_case", "designer"), designed.draws(16, 3), designed.map, baseline_features=phi0
+    )
+    assert reply.objective.baseline == pb.DEPLOY_BASELINE_DESIGNER and reply.solver == "exact"
+    assert reply.value == pytest.approx(library.value, rel=1e-12)
+    assert [reply.features[f] for f in TRUE] == library.features.tolist()

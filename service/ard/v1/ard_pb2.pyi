@@ -65,6 +65,7 @@ class DeployBaseline(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     DEPLOY_BASELINE_UNSPECIFIED: _ClassVar[DeployBaseline]
     DEPLOY_BASELINE_OPTIMUM: _ClassVar[DeployBaseline]
     DEPLOY_BASELINE_NONE: _ClassVar[DeployBaseline]
+    DEPLOY_BASELINE_DESIGNER: _ClassVar[DeployBaseline]
 BACKEND_UNSPECIFIED: Backend
 BACKEND_SIR: Backend
 BACKEND_SMC: Backend
@@ -96,6 +97,7 @@ DEPLOY_OBJECTIVE_KIND_SOFT_WORST_CASE_STEPWISE: DeployObjectiveKind
 DEPLOY_BASELINE_UNSPECIFIED: DeployBaseline
 DEPLOY_BASELINE_OPTIMUM: DeployBaseline
 DEPLOY_BASELINE_NONE: DeployBaseline
+DEPLOY_BASELINE_DESIGNER: DeployBaseline
 
 class Environment(_message.Message):
     __slots__ = ("task",)
