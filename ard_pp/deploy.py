@@ -40,6 +40,7 @@ Returns and values are float64 (weights are float32 on the wire; see `sample_ret
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 from dataclasses import dataclass
@@ -389,14 +390,19 @@ def log_posterior_of(weights_samples: ArrayLike, data: ObservationData, config: 
     `Posterior` carries no per-draw density, so the MAP sample is found by evaluating the model
     (`ard_pp.model.log_posterior`) on the session's observations (`Evidence.data()`).
     """
+    log_weights = np.log(np.asarray(weights_samples, dtype=np.float32))
+    return np.asarray(_batched_log_posterior()(log_weights, data, config), dtype=np.float64)
+
+
+@functools.cache
+def _batched_log_posterior() -> Any:
+    """`ard_pp.model.log_posterior` over a batch of θ (S, F), compiled once per shape and model
+    config (JAX is imported on first use: the service's schemas import this module)."""
     import jax
-    import jax.numpy as jnp
 
     from ard_pp.model import log_posterior
 
-    log_weights = jnp.log(jnp.asarray(np.asarray(weights_samples, dtype=np.float32)))
-    values = jax.vmap(lambda theta: log_posterior(theta, data, config))(log_weights)
-    return np.asarray(values, dtype=np.float64)
+    return jax.jit(jax.vmap(log_posterior, in_axes=(0, None, None)), static_argnums=2)
 
 
 def plan_deployment(
