@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -125,6 +126,7 @@ def _demo(args: argparse.Namespace) -> int:
     from ard_pp import figures
     from ard_pp.env import can_draw, make_world
     from ard_pp.experiment import RunSpec, run_experiment
+    from ard_pp.model import BetaPrior, ModelConfig
 
     world = make_world(args.world)
     preset = _preset(args)
@@ -132,11 +134,18 @@ def _demo(args: argparse.Namespace) -> int:
     executor = _executor(args)  # passed to everything that plans
     _initial(args, executor)
     specs = [RunSpec(seed=args.seed, acquisition=a, mode=args.mode) for a in args.acquisitions.split(",")]
-    path = os.path.join(args.out, "demo_runs.json")
+    # The file does not record the designer's or the model's β: runs with other ones get their own.
+    designer_beta = args.designer_beta if args.designer_beta is not None else ModelConfig().beta
+    beta_prior = BetaPrior() if args.beta_prior else None
+    suffix = ("" if args.designer_beta is None else f"_designer-beta-{designer_beta:g}") + (
+        "_beta-prior" if args.beta_prior else ""
+    )
+    path = os.path.join(args.out, f"demo_runs{suffix}.json")
     print(
         f"\nassisted design on {world.name!r} ({args.mode} mode, seed {args.seed}, preset {preset.name!r}: "
         f"K={preset.num_normalisers}, N_p={preset.num_particles}, N_cand={preset.num_candidates}, "
-        f"{preset.num_iterations} iterations, planner {planner_name(world, planner)!r}); progress is saved to {path}"
+        f"{preset.num_iterations} iterations, planner {planner_name(world, planner)!r}; designer β {designer_beta:g}, "
+        f"model β {'integrated out' if beta_prior else 'fixed'}); progress is saved to {path}"
     )
     bar = tqdm(total=len(specs) * preset.num_iterations, desc="design iterations", unit="it", leave=False)
     header = (
@@ -151,7 +160,17 @@ def _demo(args: argparse.Namespace) -> int:
             tqdm.write(message)
 
     try:
-        record = run_experiment(specs, preset, path, resume=not args.fresh, log=log, world=world, executor=executor)
+        record = run_experiment(
+            specs,
+            preset,
+            path,
+            resume=not args.fresh,
+            log=log,
+            world=world,
+            executor=executor,
+            designer_beta=designer_beta,
+            beta_prior=beta_prior,
+        )
     except ValueError as error:  # a saved run with other sizes
         bar.close()
         print(f"error: {error} (or pass --fresh to start over)", file=sys.stderr)
@@ -246,6 +265,17 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--candidates", type=int, default=None, help="override N_cand (paper: 64)")
     demo.add_argument("--planner", default=None, help="one of the world's planner presets (default: its default)")
     demo.add_argument("--fresh", action="store_true", help="ignore a saved run in --out instead of resuming it")
+    demo.add_argument(
+        "--designer-beta",
+        type=float,
+        default=None,
+        help="the simulated designer's rationality (default: the model's 0.1)",
+    )
+    demo.add_argument(
+        "--beta-prior",
+        action="store_true",
+        help="integrate the designer's rationality out (log-uniform, 0.01x-100x the model's beta) instead of fixing it",
+    )
     add_executor_arguments(demo)
     demo.set_defaults(handler=_demo)
     initial = commands.add_parser("initial", help="plan and render a world's initial environments")
@@ -277,6 +307,9 @@ def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Non
         unknown = [a for a in args.acquisitions.split(",") if a not in ACQUISITIONS]
         if unknown or not args.acquisitions:
             parser.error(f"unknown acquisition(s) {unknown}; known: {', '.join(ACQUISITIONS)}")
+    beta = getattr(args, "designer_beta", None)
+    if beta is not None and not (math.isfinite(beta) and beta > 0):
+        parser.error(f"--designer-beta must be a positive finite number, got {beta}")
     for name in ("iterations", "normalisers", "particles", "candidates", "workers"):
         value = getattr(args, name, None)
         if value is not None and value < 1:

@@ -135,6 +135,7 @@ def test_bad_flags_fail_before_any_work(tmp_path):
         (["demo", "--acquisitions", "max_info,foo", "--out", str(tmp_path)], "unknown acquisition"),
         (["demo", "--world", "racetrack", "--out", str(tmp_path)], "unknown world"),
         (["demo", "--iterations", "0", "--out", str(tmp_path)], "positive integer"),
+        (["demo", "--designer-beta", "0", "--out", str(tmp_path)], "--designer-beta must be a positive"),
         (["serve", "--tls-cert", str(tmp_path / "missing.pem"), "--tls-key", str(tmp_path / "k.pem")], "cannot read"),
         (["world", "serve", "--world", "racetrack"], "unknown world"),
     ]
