@@ -141,11 +141,14 @@ def _demo(args: argparse.Namespace) -> int:
         "_beta-prior" if args.beta_prior else ""
     )
     path = os.path.join(args.out, f"demo_runs{suffix}.json")
+    rationality = (
+        f", designer β {designer_beta:g}, model β {'integrated out' if beta_prior else 'fixed'}" if suffix else ""
+    )
     print(
         f"\nassisted design on {world.name!r} ({args.mode} mode, seed {args.seed}, preset {preset.name!r}: "
         f"K={preset.num_normalisers}, N_p={preset.num_particles}, N_cand={preset.num_candidates}, "
-        f"{preset.num_iterations} iterations, planner {planner_name(world, planner)!r}; designer β {designer_beta:g}, "
-        f"model β {'integrated out' if beta_prior else 'fixed'}); progress is saved to {path}"
+        f"{preset.num_iterations} iterations{rationality}, planner {planner_name(world, planner)!r}); "
+        f"progress is saved to {path}"
     )
     bar = tqdm(total=len(specs) * preset.num_iterations, desc="design iterations", unit="it", leave=False)
     header = (
