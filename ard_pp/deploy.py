@@ -495,6 +495,14 @@ def best_of_samples(
     returns = sample_returns(plans.features, samples)  # (S + 1, S)
     baselines = np.max(returns, axis=0) if fixed is None else fixed
     values = trajectory_values(objective, returns, baselines)
+    return best_candidate(plans, values, returns, baselines)
+
+
+def best_candidate(
+    plans: Any, values: NDArray[np.float64], returns: NDArray[np.float64], baselines: NDArray[np.float64]
+) -> DeployPlan:
+    """The `best_of_samples` plan: candidate argmax(values) (the first among equals) of planned
+    candidates `plans` (a `plan_trajectories` result of C rows), values (C,), returns (C, S)."""
     best = int(np.argmax(values))
     return DeployPlan(
         controls=plans.controls[best],

@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from ard_pp.deploy import (
     DeployObjective,
     DeployPlan,
+    best_candidate,
     best_of_samples,
     check_samples,
     fixed_baselines,
@@ -191,17 +192,7 @@ def start_plan(
     baselines = np.max(returns, axis=0) if fixed is None else fixed
     _, per_step, _ = _measure_many(world, jnp.asarray(task_row), jnp.asarray(plans.controls, jnp.float32))
     values = _value(objective, np.asarray(per_step), samples, baselines)
-    best = int(np.argmax(values))
-    return DeployPlan(
-        controls=plans.controls[best],
-        states=plans.states[best],
-        features=plans.features[best],
-        violations={name: int(counts[best]) for name, counts in plans.violations.items()},
-        value=float(values[best]),
-        returns=returns[best],
-        baselines=baselines,
-        solver="best_of_samples",
-    )
+    return best_candidate(plans, values, returns, baselines)
 
 
 def plan_objective_by_gradient(
