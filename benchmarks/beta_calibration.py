@@ -7,7 +7,7 @@ proposals answered by the same designer; on the final posterior it records, per 
 the equal-tailed 90 % interval of θ = log w (the interval `ard_pp.diagnostics.summary` reports)
 covers log w*, the same for the scale-free centred log weights θ_f − mean_f θ, the mean relative
 regret of posterior draws on a deploy sample (`design.evaluate`), and, with β integrated out,
-the posterior over the β grid (`model.beta_posterior`). A fixed and an integrated run of the same
+the posterior over the β grid (`design.rationality_posterior`). A fixed and an integrated run of the same
 seed share the normalisers and the designer's key stream. Runs are saved to runs.json after each
 one and skipped when present, so an interrupted study resumes.
 
@@ -99,7 +99,7 @@ def one_run(
     from ard_pp.acquire import AcquisitionConfig
     from ard_pp.evaluate import true_weights_for
     from ard_pp.infer import SIRConfig
-    from ard_pp.model import ModelConfig, beta_posterior
+    from ard_pp.model import ModelConfig
 
     started = time.perf_counter()
     config = design.DesignConfig(
@@ -150,16 +150,7 @@ def one_run(
         "proxies": [step.proxy.tolist() for step in session.history],
     }
     if model != "fixed":
-        betas, _ = config.model.beta_grid()
-        data = session.evidence.data()
-        probabilities = np.asarray(
-            beta_posterior(
-                jax.numpy.asarray(posterior.log_reward_weights[0]),
-                jax.numpy.asarray(posterior.log_importance_weights[0]),
-                data,
-                config.model,
-            )
-        )
+        betas, probabilities = design.rationality_posterior(session)
         record["beta_grid"] = betas.tolist()
         record["beta_posterior"] = probabilities.tolist()
         record["beta_posterior_mean_log10_factor"] = float(probabilities @ np.log10(betas / ASSUMED_BETA))
