@@ -110,6 +110,13 @@ class WorldConnection:
                 self._generation += 1
 
     @property
+    def generation(self) -> int:
+        """How many times the channel lost its connection (left READY) or a call found the world
+        unavailable: each time, the next call checks the world again."""
+        with self._state_lock:
+            return self._generation
+
+    @property
     def needs_check(self) -> bool:
         """Whether the next call first checks that the world is still the one described (the
         channel lost its connection, or a call found the world unavailable, since the last check)."""

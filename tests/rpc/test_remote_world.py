@@ -475,11 +475,14 @@ def test_a_restarted_world_is_described_again_and_refused_if_its_description_or_
 
         def restart(servicer: PreciseWorld):
             nonlocal server
+            before = world.connection.generation
             server.stop(None).wait()
             # The channel notices the lost connection in a few milliseconds; a world process takes
-            # far longer to come back, but this one is back at once, so wait for the notice.
+            # far longer to come back, but this one is back at once, so wait for the notice. (Not
+            # for `needs_check`: after a refused world it is already true, and a notice arriving
+            # after the next check would make the call after it check once more.)
             deadline = time.monotonic() + 10
-            while not world.connection.needs_check and time.monotonic() < deadline:
+            while world.connection.generation == before and time.monotonic() < deadline:
                 time.sleep(0.01)
             assert world.connection.needs_check
             server = serve(servicer, port)
