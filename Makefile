@@ -46,9 +46,18 @@ $(STUDIO_NODE_STAMP): studio/frontend/package.json studio/frontend/package-lock.
 # The type check first; then two workers, one test file each at a time (files share their compiled
 # functions and servers), the longest files first (tests/conftest.py's LONGEST_FIRST, not xdist's
 # order by number of tests).
+# Most of the suite's time is XLA compiling many small programs, so it compiles them at XLA's
+# optimisation level 0 (every process the tests start inherits the flag): half the compile time,
+# the same computations, rounded as unoptimised code rounds (20 min of CPU -> 15.5 here). Not
+# tests/test_nuts_defaults.py: its long NUTS runs are 4x slower unoptimised, and it counts divergent
+# transitions, which depend on the rounding; it runs after, at the default level, as do the
+# cross-machine tests (test-cpu-variants) and the installs' design loops in .ci/run.
+FAST_COMPILE := --xla_backend_optimization_level=0
 test: $(STAMP) $(NODE_STAMP) $(STUDIO_NODE_STAMP) $(CHROMIUM)
 	./scripts/typecheck
-	$(BIN)/python -m pytest -m "not slow" -q -n 2 --dist loadfile --no-loadscope-reorder --durations=25
+	XLA_FLAGS="$(FAST_COMPILE) $$XLA_FLAGS" $(BIN)/python -m pytest -m "not slow" -q -n 2 --dist loadfile \
+	  --no-loadscope-reorder --durations=25 --ignore=tests/test_nuts_defaults.py
+	$(BIN)/python -m pytest -m "not slow" -q -n 2 --durations=5 tests/test_nuts_defaults.py
 
 # The tests that compare with values computed elsewhere (pins from another machine, other processes,
 # Ray workers, the JavaScript world and client) once more under two other CPU configurations: XLA

@@ -44,35 +44,35 @@ def pytest_unconfigure(config: pytest.Config) -> None:
         shutil.rmtree(folder, ignore_errors=True)
 
 
-# The longest files first (their seconds in a clean `make test` here, 2026-12-16, from 100 down to
-# 30). `make test` runs two workers with `--dist loadfile --no-loadscope-reorder`: each takes the
-# next file in this order when it is done, so the long files start early and the short ones fill
-# the end (xdist's own order, most tests first, left files of 4 tests and 30-50 s to the end, when
-# the other worker had nothing left to do). Files not named follow, those with more tests first
-# (xdist's own heuristic).
+# The longest files first (their seconds in `make test` here, 2026-12-22, compiled at XLA's
+# optimisation level 0 as `make test` does, from 65 down to 14). `make test` runs two workers with
+# `--dist loadfile --no-loadscope-reorder`: each takes the next file in this order when it is done,
+# so the long files start early and the short ones fill the end (xdist's own order, most tests
+# first, left files of 4 tests and 30-50 s to the end, when the other worker had nothing left to
+# do). Files not named follow, those with more tests first (xdist's own heuristic).
 LONGEST_FIRST = (
     "tests/test_infer.py",
     "tests/test_worlds_stack.py",
+    "tests/test_lavaland_inference.py",
     "tests/rpc/test_service.py",
     "tests/test_plan.py",
-    "tests/test_nuts_defaults.py",
-    "tests/rpc/test_scenes_and_plans.py",
-    "tests/test_lavaland_inference.py",
-    "tests/test_readme.py",
-    "tests/studio/test_studies.py",
-    "tests/test_smc_kernels.py",
     "tests/rpc/test_remote_world.py",
-    "tests/test_design.py",
-    "tests/test_highway_pinned.py",
-    "tests/test_kernel_api.py",
-    "tests/test_experiment.py",
-    "tests/studio/test_page.py",
-    "tests/rpc/test_plugin_world.py",
-    "tests/test_evidence.py",
     "tests/test_executors.py",
-    "tests/test_session_snapshots.py",
+    "tests/test_design.py",
+    "tests/rpc/test_scenes_and_plans.py",
+    "tests/studio/test_api.py",
+    "tests/test_experiment.py",
+    "tests/studio/test_studies.py",
+    "tests/studio/test_page.py",
+    "tests/test_kernel_api.py",
+    "tests/test_process_executor.py",
     "tests/rpc/test_security_and_clients.py",
-    "tests/rpc/test_wire_errors.py",
+    "tests/test_deploy.py",
+    "tests/rpc/test_plugin_world.py",
+    "tests/studio/test_untrusted_world.py",
+    "tests/test_readme.py",
+    "tests/test_diagnostics.py",
+    "tests/test_smc_kernels.py",
 )
 
 
