@@ -1,7 +1,8 @@
 #!/usr/bin/env node
 // Drives a whole assisted-design loop against a running ard.v1 server, the way a tool written in
 // another language would: create a session, hand over proxies, ask for proposals, answer them,
-// evaluate, render, delete. Loads the .proto at run time (no generated JavaScript).
+// evaluate, plan a risk-averse deployment, export the reward card, render, delete. Loads the
+// .proto at run time (no generated JavaScript).
 //
 //   node design_loop.js 127.0.0.1:50051 [--token T] [--iterations 2] [--world highway|lavaland]
 //                       [--planner PRESET]   (one of the world's planner presets; default: its default)
@@ -9,6 +10,7 @@
 // Exits 0 and prints "design loop ok" when every call behaved; non-zero with the error otherwise.
 "use strict";
 
+const crypto = require("crypto");
 const grpc = require("@grpc/grpc-js");
 const { loadArdV1 } = require("./proto");
 const protobuf = require("protobufjs");
@@ -201,6 +203,48 @@ async function main() {
   });
   for (const e of evaluation.evaluations) console.log(`evaluate ${e.label}: mean regret ${e.mean_regret.toFixed(4)}`);
   check(Math.abs(evaluation.evaluations[0].mean_regret) < 1e-4, "the true reward has no regret");
+
+  // Deployment: the risk-averse plan of a designer's environment under the posterior's draws.
+  const deployment = await call(client, metadata, "PlanDeployment", {
+    session_id: id,
+    environment: { environment_id: "env-0" },
+    objective: { kind: "DEPLOY_OBJECTIVE_KIND_WORST_CASE" },
+    num_samples: 8,
+  });
+  check(deployment.objective.baseline === "DEPLOY_BASELINE_OPTIMUM", "the default baseline is filled in");
+  check(deployment.num_samples === 8 && deployment.version === version, "planned on this version's 8 draws");
+  check(Number.isFinite(deployment.value), "the objective's value");
+  if (deployment.solver === "exact") {
+    // Relative to each draw's exact optimum no plan is better than 0 (an MPC's optimum is a local one).
+    check(deployment.value <= 1e-6, `relative to each draw's optimum the worst case is <= 0, got ${deployment.value}`);
+  }
+  check(
+    deployment.states.length % deployment.state_dim === 0 &&
+      deployment.controls.length === (deployment.states.length / deployment.state_dim - 1) * deployment.control_dim,
+    "H controls for H + 1 states",
+  );
+  check(features.every((f) => Number.isFinite(deployment.features[f])), "feature sums of the deployed plan");
+  console.log(`deployment (${deployment.solver}): worst case ${deployment.value.toFixed(4)}`);
+  try {
+    await call(client, metadata, "PlanDeployment", {
+      session_id: id,
+      environment: { environment_id: "env-0" },
+      objective: { kind: "DEPLOY_OBJECTIVE_KIND_BROIL", broil_lambda: 2 },
+    });
+    throw new Error("check failed: broil_lambda 2 was accepted");
+  } catch (error) {
+    check(error.code === grpc.status.INVALID_ARGUMENT, `expected INVALID_ARGUMENT, got ${error.code}`);
+    check(fieldViolations(error).some(([field]) => field === "objective.broil_lambda"), "names objective.broil_lambda");
+  }
+
+  // The reward card a robot stack loads, and the samples it names by their sha256.
+  const exported = await call(client, metadata, "ExportRewardCard", { session_id: id });
+  const card = JSON.parse(exported.card_json);
+  check(JSON.stringify(card.features) === JSON.stringify(features), "the card's features are the session's");
+  const digest = crypto.createHash("sha256").update(exported.netcdf).digest("hex");
+  check(digest === card.posterior.samples.sha256, "the netCDF is the file the card names");
+  check(exported.netcdf_file_name === card.posterior.samples.file && exported.version === version, "card file and version");
+  console.log(`reward card: ${features.length} features, samples ${exported.netcdf_file_name} (${exported.netcdf.length} bytes)`);
 
   const picture = await call(client, metadata, "Render", {
     session_id: id,
