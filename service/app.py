@@ -4,14 +4,17 @@
 
 Every flag has an environment variable (ARD_HOST, ARD_PORT, ARD_DB, ARD_TOKEN (comma-separated),
 ARD_TLS_CERT, ARD_TLS_KEY, ARD_MAX_MESSAGE_BYTES, ARD_WORKERS, ARD_WARM_UP (comma-separated),
-ARD_EXECUTOR, ARD_EXECUTOR_WORKERS, ARD_EXECUTOR_NICE). Binds 127.0.0.1 unless told otherwise.
+ARD_EXECUTOR, ARD_EXECUTOR_WORKERS, ARD_EXECUTOR_NICE, ARD_COMPUTE_NICE). Binds 127.0.0.1 unless
+told otherwise.
 
 Where planning runs: interactive plans (PlanTrajectories) always run in this process, on its
 interactive threads. The rest (updates' normalisers, proposals, evaluations, renders) plans through
 `--executor`: `local` (default: threads of this process), `processes` (`--executor-workers`
 spawned worker processes, one per core by default, at `--executor-nice` (default 10) below this
 process, so the operating system runs the interactive plans first; they warm up the `--warm-up`
-worlds too) or `ray` (`--ray-address`).
+worlds too) or `ray` (`--ray-address`). The compute threads that run those calls (and the threads
+they plan on, and what they compile) run `--compute-nice` (default 10, Linux) below the interactive
+threads, whichever the executor.
 
 Warm-up: the worlds named by `--warm-up` (default: the default world, `highway`, which a session
 that names no world gets) have their default planner compiled in the background at start; until
@@ -36,6 +39,9 @@ from ard_pp_service.remote_settings import WorldCallPolicy, parse_endpoint
 INTERACTIVE_SWITCH_INTERVAL_S = 0.001
 # `--executor-nice`'s default: ard_pp.process_executor.DEFAULT_NICE (not imported: it imports JAX).
 DEFAULT_EXECUTOR_NICE = 10
+# `--compute-nice`'s default: the background threads (updates, proposals, evaluations) at a tenth of
+# the CPU weight of the interactive ones (nice 10), so a slider's plan is not queued behind them.
+DEFAULT_COMPUTE_NICE = 10
 EXECUTORS = ("local", "processes", "ray")
 
 
@@ -49,6 +55,7 @@ class ServerSettings:
     tls_key: str | None = None
     max_message_bytes: int = 16 * 1024 * 1024
     workers: int = 2
+    compute_nice: int = DEFAULT_COMPUTE_NICE  # how much lower the background threads' CPU priority is (Linux)
     warm_up: tuple[str, ...] = (DEFAULT_WORLD,)  # installed worlds whose default planner is compiled at start
     planner_executor: str = "local"  # where background planning runs: "local", "processes" or "ray"
     ray_address: str | None = None
@@ -123,6 +130,14 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         help=f"with --executor processes: how much lower the workers' CPU priority is, 0-19 (default "
         f"{DEFAULT_EXECUTOR_NICE})",
     )
+    parser.add_argument(
+        "--compute-nice",
+        type=int,
+        default=int(env.get("ARD_COMPUTE_NICE", DEFAULT_COMPUTE_NICE)),
+        help="how much lower the CPU priority of the threads that run updates, proposals and evaluations "
+        "(and of the threads they plan on) is than that of the interactive calls' threads, 0-19 (Linux; "
+        f"default {DEFAULT_COMPUTE_NICE}; or ARD_COMPUTE_NICE)",
+    )
     parser.add_argument("--ray-address", default=env.get("ARD_RAY_ADDRESS"), help="Ray cluster (default: local)")
     parser.add_argument(
         "--allow-world-endpoint",
@@ -186,6 +201,8 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         parser.error(f"--executor-workers must be >= 1, got {args.executor_workers}")
     if not 0 <= args.executor_nice <= 19:
         parser.error(f"--executor-nice must be in [0, 19], got {args.executor_nice}")
+    if not 0 <= args.compute_nice <= 19:
+        parser.error(f"--compute-nice must be in [0, 19], got {args.compute_nice}")
     cache = args.compilation_cache
     if cache is None:
         cache = os.path.join(os.path.dirname(os.path.abspath(args.db)), "ard-jax-cache")
@@ -198,6 +215,7 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         tls_key=args.tls_key,
         max_message_bytes=args.max_message_bytes,
         workers=args.workers,
+        compute_nice=args.compute_nice,
         warm_up=warm_up_worlds(parser, args),
         planner_executor=args.executor,
         ray_address=args.ray_address,

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
 import signal
 import sys
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING
 
@@ -41,6 +43,20 @@ def use_compilation_cache(directory: str | None) -> None:
     enable_compilation_cache(directory)
 
 
+def lower_thread_priority(nice: int) -> None:
+    """Lower the calling thread's CPU priority by `nice` (0-19; capped at 19), and with it that of
+    every thread it starts from now on (the local executor's planning threads). Linux gives each
+    thread a niceness of its own; elsewhere a process has one, shared with the interactive threads,
+    so nothing is changed there."""
+    if nice <= 0:
+        return
+    if not sys.platform.startswith("linux"):
+        log.debug("compute threads keep the process's priority: per-thread niceness is Linux's")
+        return
+    thread = threading.get_native_id()
+    os.setpriority(os.PRIO_PROCESS, thread, min(19, os.getpriority(os.PRIO_PROCESS, thread) + nice))
+
+
 async def build_server(
     settings: ServerSettings,
 ) -> tuple[grpc.aio.Server, int, Storage, asyncio.Future[None] | None, PlanningExecutor]:
@@ -67,7 +83,18 @@ async def build_server(
     )
     server = grpc.aio.server(options=options)
     storage = Storage(settings.db)
-    executor = ThreadPoolExecutor(max_workers=settings.workers, thread_name_prefix="ard-compute")
+    # JAX's CPU client starts its own thread pools when it is first used; threads inherit the
+    # priority of the thread that starts them, so it starts here, at this thread's priority, not on
+    # a (lowered) compute thread, which would lower the interactive plans' XLA threads too.
+    import jax
+
+    jax.devices()
+    executor = ThreadPoolExecutor(
+        max_workers=settings.workers,
+        thread_name_prefix="ard-compute",
+        initializer=lower_thread_priority,
+        initargs=(settings.compute_nice,),
+    )
     root_certificates = None
     if settings.world_tls_ca:
         with open(settings.world_tls_ca, "rb") as handle:

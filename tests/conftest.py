@@ -35,6 +35,10 @@ def pytest_configure(config: pytest.Config) -> None:
     # The same thresholds for the processes the tests start (JAX reads them from the environment).
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", str(MIN_COMPILE_SECONDS))
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+    # The servers the tests start keep their background threads at normal priority: beside the
+    # other pytest worker's compiles a niced service would get a small share of a core and every
+    # service test would wait on it (`ard serve --compute-nice`; tested with its own server).
+    os.environ.setdefault("ARD_COMPUTE_NICE", "0")
     ard_pp.enable_compilation_cache(os.environ["JAX_COMPILATION_CACHE_DIR"], min_compile_seconds=MIN_COMPILE_SECONDS)
 
 

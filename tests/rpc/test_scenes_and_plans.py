@@ -1,9 +1,12 @@
 """The studio's calls through the real server: ListWorlds, GetScene, PlanTrajectories (positions,
 features equal to the library's plans, posterior draws and their spreads, refusals with field
-paths), Session.updates, and plans answered while a long proposal runs on another session."""
+paths), Session.updates, plans answered while a long proposal runs on another session, and the
+background threads' lower priority."""
 
 import math
+import os
 import statistics
+import sys
 import threading
 import time
 
@@ -288,6 +291,50 @@ def test_plans_are_answered_while_a_long_proposal_runs(server):
         assert max(calm_ms) < 1000 * proposal["seconds"] / 4
         for latencies_ms in (calm_ms, busy_ms):
             assert statistics.median(latencies_ms) < min(500, 1000 * proposal["seconds"] / 10)
+
+
+def thread_niceness(pid: int) -> dict[int, tuple[str, int]]:
+    """(OS thread name, niceness) of each thread of process `pid`, from /proc."""
+    threads = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{tid}/stat") as stat, open(f"/proc/{pid}/task/{tid}/comm") as comm:
+            fields = stat.read().rsplit(")", 1)[1].split()
+            threads[int(tid)] = (comm.read().strip(), int(fields[16]))  # stat's 19th field: nice
+    return threads
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread niceness is Linux's")
+def test_background_threads_run_below_the_interactive_ones(tmp_path, capsys, monkeypatch):
+    """Updates, proposals and evaluations run on compute threads `--compute-nice` below the rest;
+    XLA's own execution threads, which interactive plans use too, keep the process's priority (JAX's
+    client is started before the compute threads exist). (The suite's servers run at
+    `--compute-nice 0`, tests/conftest.py; this one names its own.)"""
+    from ard_pp_service.app import DEFAULT_COMPUTE_NICE, settings_from_args
+    from ard_pp_service.launcher import start_server
+
+    nice = 7
+    running = start_server(str(tmp_path / "ard.sqlite"), "--warm-up", "none", "--compute-nice", str(nice))
+    try:
+        with ArdClient(running.address) as client:
+            created = client.create_session(**{**SMALL, "world": "lavaland"})
+            client.update_belief(created.session_id, LAVA_BLIND, ["env-0"])  # on a compute thread
+            client.plan_trajectories(created.session_id, "env-1", {"w": LAVA_TRUE})  # on an interactive one
+        pid = running.process.pid
+        threads = thread_niceness(pid)
+    finally:
+        running.stop()
+    base = threads[pid][1]  # the main thread's
+    xla = [n for name, n in threads.values() if name.startswith(("tf_XLAEigen", "tf_XLAExecute"))]
+    assert xla and set(xla) == {base}, threads
+    assert sum(n == base + nice for _, n in threads.values()) >= 1, threads
+    assert sum(n == base for _, n in threads.values()) > len(xla), threads  # gRPC's, interactive ones
+
+    monkeypatch.delenv("ARD_COMPUTE_NICE", raising=False)
+    assert settings_from_args([]).compute_nice == DEFAULT_COMPUTE_NICE == 10
+    assert settings_from_args(["--compute-nice", "3"]).compute_nice == 3
+    with pytest.raises(SystemExit):
+        settings_from_args(["--compute-nice", "20"])
+    assert "--compute-nice must be in [0, 19]" in capsys.readouterr().err
 
 
 @pytest.fixture(scope="module")
