@@ -55,7 +55,11 @@ def is_loopback(host: str) -> bool:
 def bind(host: str, port: int) -> socket.socket:
     """A listening TCP socket on host:port (0: a free port), so the port is known before serving."""
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    return socket.create_server((host, port), family=family, backlog=128)
+    listener = socket.create_server((host, port), family=family, backlog=128)
+    # The same socket, saying it is TCP (create_server leaves its protocol 0): asyncio turns Nagle's
+    # algorithm off (TCP_NODELAY) only on accepted connections whose socket says so, and with it on
+    # an answer's body, written after its headers, waits for the browser's delayed ACK (~40 ms).
+    return socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP, fileno=listener.detach())
 
 
 def url_of(host: str, port: int) -> str:

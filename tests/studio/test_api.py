@@ -96,6 +96,32 @@ def test_a_public_host_needs_an_explicit_admin_token(tmp_path: Path) -> None:
     assert "--admin-token" in result.stderr
 
 
+def test_the_studios_connections_send_small_writes_at_once() -> None:
+    """Nagle's algorithm is off on the connections the studio's listener accepts: with it on, an
+    answer's body (written after its headers) waited for the browser's delayed ACK, ~40 ms a plan."""
+    import asyncio
+
+    from ard_pp_studio.launcher import bind
+
+    async def accept_one() -> int:
+        listener = bind("127.0.0.1", 0)
+        accepted: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+
+        def connected(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            connection = writer.get_extra_info("socket")
+            accepted.set_result(connection.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY))
+            writer.close()
+
+        server = await asyncio.start_server(connected, sock=listener)
+        async with server:
+            _, writer = await asyncio.open_connection(*listener.getsockname()[:2])
+            nodelay = await asyncio.wait_for(accepted, 10)
+            writer.close()
+        return nodelay
+
+    assert asyncio.run(accept_one()) != 0
+
+
 def test_worlds(studio: Studio) -> None:
     worlds = {w["name"]: w for w in studio.api("GET", "/api/worlds")["worlds"]}
     lavaland = worlds["lavaland"]
