@@ -127,10 +127,11 @@ class Evidence:
             raise ValueError("no observations yet")
         proxy = np.stack([o.proxy_features.mean(axis=0) for o in self.observations])
         normalisers = np.stack([self.normaliser_features_on(o.tasks).T for o in self.observations])  # (N, F, K)
+        # jax.device_put, not jnp.asarray: the latter compiles a copy for every new number of observations.
         return ObservationData(
-            proxy_features=jax.numpy.asarray(proxy),
-            normaliser_features=jax.numpy.asarray(normalisers),
-            mask=jax.numpy.ones(len(self.observations)),
+            proxy_features=jax.device_put(proxy),
+            normaliser_features=jax.device_put(normalisers),
+            mask=jax.device_put(np.ones(len(self.observations), np.float32)),
         )
 
 

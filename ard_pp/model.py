@@ -152,7 +152,14 @@ def pad_observations(data: ObservationData, size: int) -> ObservationData:
         return data
 
     def pad(x: jax.Array) -> jax.Array:
-        return jnp.concatenate([jnp.asarray(x), jnp.zeros((extra,) + x.shape[1:], x.dtype)])
+        if isinstance(x, jax.core.Tracer):
+            return jnp.concatenate([x, jnp.zeros((extra,) + x.shape[1:], x.dtype)])
+        # Concrete data is padded on the host and put on the device as it is (jax.device_put
+        # compiles nothing; jnp.asarray compiles a copy per shape): as JAX operations each new
+        # (observations, bucket) shape compiled its own concatenate and zeros, tens of ms a round.
+        host = np.asarray(x)
+        padded: jax.Array = jax.device_put(np.concatenate([host, np.zeros((extra,) + host.shape[1:], host.dtype)]))
+        return padded
 
     return ObservationData(pad(data.proxy_features), pad(data.normaliser_features), pad(data.mask))
 

@@ -1,6 +1,8 @@
 """The observation model: its formula, the NumPyro program agreeing with the pure JAX density,
 the prior's reparameterisation, and bad settings."""
 
+import logging
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -119,6 +121,20 @@ def test_padding_changes_nothing(data):
     assert padded.proxy_features.shape == (8, 2) and padded.num_observations == 3
     np.testing.assert_allclose(log_likelihood(theta, padded, 0.7), log_likelihood(theta, data, 0.7), rtol=1e-6)
     assert [observation_bucket(n) for n in (1, 4, 5, 9, 17)] == [4, 4, 8, 12, 20]
+
+
+def test_padding_concrete_data_compiles_nothing_and_traced_data_pads_alike(data, caplog):
+    """A design round pads its data to the bucket on the host: a new (observations, bucket) shape
+    compiled its own concatenate and zeros before (tens of ms a round in a service)."""
+    # Two observations padded to 12: a shape no other test makes.
+    odd = ObservationData(data.proxy_features[:2] + 0.5, data.normaliser_features[:2], data.mask[:2])
+    with caplog.at_level(logging.WARNING, logger="jax"), jax.log_compiles(True):
+        padded = pad_observations(odd, 12)
+    assert not [r for r in caplog.records if "Compiling" in r.getMessage()], [r.getMessage() for r in caplog.records]
+    traced = jax.jit(lambda d: pad_observations(d, 12))(odd)
+    for host, device in zip(padded, traced):
+        np.testing.assert_array_equal(np.asarray(host), np.asarray(device))
+    assert padded.num_observations == 2 and np.all(np.asarray(padded.proxy_features[2:]) == 0)
 
 
 @pytest.mark.parametrize(
