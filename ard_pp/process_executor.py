@@ -4,7 +4,7 @@ A server that answers interactive calls (a plan per slider release, ~2 ms) while
 updates plan thousands of pairs cannot keep the two apart inside one process: XLA's intra-op thread
 pool is shared and first-come first-served, so a small plan waits behind the big ones. Planning the
 big batches here, in processes the operating system schedules below the server
-(`os.nice(nice)`), leaves the server's own threads the cores whenever they have work.
+(`nice` below the thread that made the executor), leaves the server's own threads the cores whenever they have work.
 
 - Workers are started with the 'spawn' method (a process that has started JAX is never forked),
   at once, and kept: each keeps the worlds and jitted planners it has seen warm between chunks.
@@ -69,7 +69,7 @@ class Shipped(NamedTuple):
 
 
 def _worker_start(
-    nice: int,
+    niceness: int,
     threads: int | None,
     compilation_cache: str | None,
     parent: int,
@@ -77,14 +77,19 @@ def _worker_start(
     ready: Any,
     log_level: int | None,
 ) -> None:
-    """The initializer of every worker: lower its priority, limit XLA's threads (None: as JAX sets
+    """The initializer of every worker: set its priority (`niceness`), limit XLA's threads (None: as JAX sets
     them; set before JAX's CPU backend starts: nothing has planned in this fresh process yet), watch
     for the parent's death, warm up the named worlds, then say it is ready (`ready`: a semaphore).
     `log_level`: the level to log at to stderr, as the parent does (None: the parent logs nowhere)."""
     if log_level is not None:
         logging.basicConfig(level=log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    if nice > 0:
-        os.nice(nice)
+    # Absolute, not os.nice: a worker started later (replacing a dead one) is spawned by whichever
+    # thread found the pool broken, perhaps a server's lowered compute thread, whose niceness it inherits.
+    if os.getpriority(os.PRIO_PROCESS, 0) != niceness:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, niceness)
+        except PermissionError:  # above the wanted priority already: raising it needs privileges
+            log.debug("worker %d keeps niceness %d", os.getpid(), os.getpriority(os.PRIO_PROCESS, 0))
     if threads is not None:
         flags = os.environ.get("XLA_FLAGS", "")
         if threads == 1:
@@ -212,6 +217,8 @@ class ProcessExecutor:
             raise ValueError(f"threads_per_worker must be >= 1, got {threads_per_worker}")
         self.num_workers = num_workers or os.cpu_count() or 1
         self.nice = nice
+        # The workers' niceness: `nice` below the thread making the executor, whichever thread starts them.
+        self._niceness = min(19, os.getpriority(os.PRIO_PROCESS, 0) + nice)
         self.threads_per_worker = threads_per_worker
         self.compilation_cache = compilation_cache
         self.warm_up = tuple(warm_up)
@@ -240,7 +247,7 @@ class ProcessExecutor:
             mp_context=self._context,
             initializer=_worker_start,
             initargs=(
-                self.nice,
+                self._niceness,
                 self.threads_per_worker,
                 self.compilation_cache,
                 os.getpid(),

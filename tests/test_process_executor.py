@@ -112,9 +112,14 @@ def test_a_worker_killed_mid_chunk_is_replaced_and_its_chunk_planned_again(execu
     plan_trajectories(weights[:2], tasks[:2], None, slow, executor=executor)  # both workers know the world
     before = executor.worker_pids()
     result = {}
-    planning = threading.Thread(
-        target=lambda: result.update(plans=plan_trajectories(weights, tasks, None, slow, executor=executor))
-    )
+
+    def plan_on_a_lowered_thread():
+        # As a server's compute thread: the replacement workers it spawns inherit its niceness.
+        thread = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, thread, os.getpriority(os.PRIO_PROCESS, thread) + 3)
+        result.update(plans=plan_trajectories(weights, tasks, None, slow, executor=executor))
+
+    planning = threading.Thread(target=plan_on_a_lowered_thread)
     planning.start()
     time.sleep(DELAY_S / 3)  # a chunk is in its pause now (the first of a new bucket goes alone)
     # One dead worker breaks the pool (the others are ended too): the chunks in flight fail, and are retried.
@@ -123,6 +128,8 @@ def test_a_worker_killed_mid_chunk_is_replaced_and_its_chunk_planned_again(execu
     assert_same_plans(result["plans"], expected)
     after = executor.worker_pids()
     assert len(after) == 2 and not set(after) & set(before)
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    assert all(os.getpriority(os.PRIO_PROCESS, pid) == own + NICE for pid in after)  # not own + 3 + NICE
 
 
 def workers_of(pid: int) -> list[int]:
