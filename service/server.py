@@ -57,6 +57,63 @@ def lower_thread_priority(nice: int) -> None:
     os.setpriority(os.PRIO_PROCESS, thread, min(19, os.getpriority(os.PRIO_PROCESS, thread) + nice))
 
 
+# XLA's thread pools that run compiled programs: interactive plans execute on them (their
+# intra-op work), so they keep the server's priority.
+EXECUTION_THREAD_NAMES = ("tf_XLAEigen", "tf_XLAExecute")
+
+
+def _native_threads() -> dict[int, str]:
+    """This process's thread ids -> their kernel names (Linux's /proc; {} elsewhere)."""
+    names: dict[int, str] = {}
+    try:
+        tids = os.listdir("/proc/self/task")
+    except OSError:
+        return names
+    for tid in tids:
+        try:
+            with open(f"/proc/self/task/{tid}/comm") as handle:
+                names[int(tid)] = handle.read().strip()
+        except OSError:  # the thread ended meanwhile
+            continue
+    return names
+
+
+def start_jax(compute_nice: int) -> tuple[int, ...]:
+    """Start JAX's CPU client and its compiler here, then lower its compiling threads by `compute_nice`.
+
+    Threads inherit the priority of the thread that starts them, so the client starts on this
+    thread, at the server's priority, not on a (lowered) compute thread, which would lower the
+    interactive plans' execution pools too. XLA compiles on a pool of its own, started by the first
+    compilation and used by every later one whoever asks (measured, jaxlib 0.12): left at the
+    server's priority, a proposal's first update in a new observation bucket kept two of its threads
+    busy for seconds beside the participants' re-planning (0.9 of a core while proposals ran, with
+    the process executor). So a first compilation is made here, and then every thread that is
+    neither Python's nor an execution pool's (`EXECUTION_THREAD_NAMES`) – the compiler's pools, and
+    BLAS's, which interactive plans do not use – runs at the compute threads' priority.
+
+    Returns:
+      The ids of the threads lowered (none off Linux or with `compute_nice` 0).
+    """
+    import jax
+    import numpy as np
+
+    jax.jit(lambda x: x + 1)(np.float32(0)).block_until_ready()  # the compiler's pool exists from here on
+    if compute_nice <= 0 or not sys.platform.startswith("linux"):
+        return ()
+    python_threads = {thread.native_id for thread in threading.enumerate()}
+    lowered = []
+    for tid, name in _native_threads().items():
+        if tid in python_threads or name.startswith(EXECUTION_THREAD_NAMES):
+            continue
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + compute_nice))
+        except OSError:  # the thread ended meanwhile
+            continue
+        lowered.append(tid)
+    log.debug("XLA's compiling threads (and BLAS's) %s lowered by %d", lowered, compute_nice)
+    return tuple(lowered)
+
+
 async def build_server(
     settings: ServerSettings,
 ) -> tuple[grpc.aio.Server, int, Storage, asyncio.Future[None] | None, PlanningExecutor]:
@@ -73,6 +130,7 @@ async def build_server(
     # Where planning runs, handed to the session manager and from it to every planning call made on
     # the compute threads (explicitly: nothing process-wide is set). Interactive plans never use it:
     # they run inline on the interactive threads (ard_pp_service.interactive).
+    start_jax(settings.compute_nice)  # before anything else here touches JAX
     planning_executor = make_executor(
         settings.planner_executor,
         settings.ray_address,
@@ -83,12 +141,6 @@ async def build_server(
     )
     server = grpc.aio.server(options=options)
     storage = Storage(settings.db)
-    # JAX's CPU client starts its own thread pools when it is first used; threads inherit the
-    # priority of the thread that starts them, so it starts here, at this thread's priority, not on
-    # a (lowered) compute thread, which would lower the interactive plans' XLA threads too.
-    import jax
-
-    jax.devices()
     executor = ThreadPoolExecutor(
         max_workers=settings.workers,
         thread_name_prefix="ard-compute",

@@ -6,6 +6,7 @@ background threads' lower priority."""
 import math
 import os
 import statistics
+import subprocess
 import sys
 import threading
 import time
@@ -326,6 +327,8 @@ def test_background_threads_run_below_the_interactive_ones(tmp_path, capsys, mon
     base = threads[pid][1]  # the main thread's
     xla = [n for name, n in threads.values() if name.startswith(("tf_XLAEigen", "tf_XLAExecute"))]
     assert xla and set(xla) == {base}, threads
+    compiling = [n for name, n in threads.values() if name.startswith("tf_XLACompile")]
+    assert compiling and set(compiling) == {base + nice}, threads  # XLA's compiler: background work
     assert sum(n == base + nice for _, n in threads.values()) >= 1, threads
     assert sum(n == base for _, n in threads.values()) > len(xla), threads  # gRPC's, interactive ones
 
@@ -335,6 +338,55 @@ def test_background_threads_run_below_the_interactive_ones(tmp_path, capsys, mon
     with pytest.raises(SystemExit):
         settings_from_args(["--compute-nice", "20"])
     assert "--compute-nice must be in [0, 19]" in capsys.readouterr().err
+
+
+# Compiles a program with many operations on the main thread (at the process's priority) after
+# `start_jax`, and prints the CPU ticks of the threads at the base priority (other than the main
+# thread, which traces and lowers) and of the lowered ones during the compilation.
+COMPILE_AFTER_START_JAX = """
+import os, threading
+import jax, jax.numpy as jnp
+from ard_pp_service.server import start_jax
+
+def ticks():
+    out = {}
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{tid}/stat") as handle:
+                fields = handle.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        out[int(tid)] = (int(fields[11]) + int(fields[12]), int(fields[16]))
+    return out
+
+lowered = start_jax(5)
+def many(x):
+    for i in range(400):
+        x = jnp.sin(x) * jnp.cos(x + i) + x[::-1]
+    return x.sum()
+before = ticks()
+jax.jit(many).lower(jnp.ones(1000)).compile()
+after = ticks()
+main = threading.main_thread().native_id
+spent = {tid: (t - before.get(tid, (0, 0))[0], nice) for tid, (t, nice) in after.items() if tid != main}
+base = after[main][1]
+print(len(lowered), sum(t for t, n in spent.values() if n == base), sum(t for t, n in spent.values() if n > base))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread niceness is Linux's")
+def test_xla_compiles_below_the_interactive_threads_whoever_asks():
+    """XLA compiles on a pool of its own that the first compilation starts (its priority is its
+    starter's); after `start_jax` that pool runs at the compute threads' priority, so even a
+    compilation asked for at the base priority does its work below it."""
+    result = subprocess.run(
+        [sys.executable, "-c", COMPILE_AFTER_START_JAX], capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    lowered, at_base, below = map(int, result.stdout.split())
+    assert lowered >= 1
+    assert below >= 5, result.stdout  # the compiler's pool worked (ticks of 10 ms) ...
+    assert at_base <= max(2, below // 10), result.stdout  # ... and almost nothing at the base priority
 
 
 @pytest.fixture(scope="module")
