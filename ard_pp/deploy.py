@@ -29,6 +29,17 @@ detour around it a regret merely because it rates the feature cheaply on this en
 `optimum` baseline does). The baseline does not depend on ξ, so it changes only how the samples are
 compared (the worst case, CVaR), never the mean's plan.
 
+The scale (`SCALES`): `none` (default) leaves the samples as they are; `designer` divides each by
+the size of its return of the approved behaviour, W_s / (|W_s|·|φ̄₀|) (needs `baseline_features`,
+as the designer baseline does), before anything else. A proxy barely pins down the posterior's
+overall scale (under a log-uniform prior the samples' weights span e^±15), so without it whichever
+sample has the largest weights decides a worst case or a CVaR; with it every sample speaks in units
+of what the designer approved, and a feature the designer never exercised (φ̄₀ = 0: lava on
+lava-free maps) does not enter the unit, so a sample that fears it keeps its full say. On
+Lavaland's deploy experiment the step-wise worst case over designer-scaled samples against the
+designer baseline enters lava 10-30x less often than the posterior mean (docs/deploy.md). Values,
+returns and baselines are then in the scaled units; `map` picks its sample before scaling.
+
 Solvers, through the world contract (`ard_pp.env.base.plans_objectives`): a world with
 `plan_objective` solves the objective itself (Lavaland exactly: `ard_pp.env.lavaland_deploy`;
 the highway by gradient ascent from the best sample-optimal plan: `ard_pp.deploy_mpc`);
@@ -62,8 +73,10 @@ Kind = Literal[
     "mean", "map", "worst_case", "soft_worst_case", "broil", "worst_case_stepwise", "soft_worst_case_stepwise"
 ]
 Baseline = Literal["optimum", "none", "designer"]
+Scale = Literal["none", "designer"]
 KINDS: tuple[str, ...] = get_args(Kind)
 BASELINES: tuple[str, ...] = get_args(Baseline)
+SCALES: tuple[str, ...] = get_args(Scale)
 STEPWISE_KINDS = ("worst_case_stepwise", "soft_worst_case_stepwise")
 MAX_SAMPLES = 256  # S cap: the exact search compares (S,) return vectors pairwise per cell and step
 
@@ -78,13 +91,14 @@ class DeployObjective:
       temperature: τ > 0 of the soft worst cases (ignored by the others).
       broil_lambda: λ in [0, 1] of `broil` (1: the mean, 0: CVaR alone).
       cvar_alpha: α in (0, 1) of `broil`: the lower tail's share of the samples.
-      baseline_features: φ̄₀ (F,) of the `designer` baseline (refused with the others). It may be
-        left None here and given to `plan_deployment` (`baseline_features=`, which checks its shape
-        against the world's features); planning the designer baseline without it is refused.
+      baseline_features: φ̄₀ (F,) of the `designer` baseline and scale (refused without either). It
+        may be left None here and given to `plan_deployment` (`baseline_features=`, which checks its
+        shape against the world's features); planning either without it is refused.
+      scale: one of `SCALES` (default `none`; `designer`: each sample divided by |W_s|·|φ̄₀|).
 
     Raises:
       InvalidInputError: naming the field (`kind`, `baseline`, `temperature`, `broil_lambda`,
-        `cvar_alpha`, `baseline_features`).
+        `cvar_alpha`, `baseline_features`, `scale`).
     """
 
     kind: Kind = "mean"
@@ -93,6 +107,7 @@ class DeployObjective:
     broil_lambda: float = 0.5
     cvar_alpha: float = 0.1
     baseline_features: tuple[float, ...] | None = None
+    scale: Scale = "none"
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -111,13 +126,22 @@ class DeployObjective:
             raise InvalidInputError(f"broil_lambda must be in [0, 1], got {self.broil_lambda}", "broil_lambda")
         if not (0.0 < self.cvar_alpha < 1.0):
             raise InvalidInputError(f"cvar_alpha must be in (0, 1), got {self.cvar_alpha}", "cvar_alpha")
-        if self.baseline == "designer":
+        if self.scale not in SCALES:
+            raise InvalidInputError(f"unknown scale {str(self.scale)[:64]!r}; known: {list(SCALES)}", "scale")
+        if self.uses_designer_features:
             if self.baseline_features is not None and not all(math.isfinite(v) for v in self.baseline_features):
                 raise InvalidInputError("baseline_features has non-finite values", "baseline_features")
         elif self.baseline_features is not None:
             raise InvalidInputError(
-                f"baseline_features is only used by the designer baseline, not {self.baseline!r}", "baseline_features"
+                f"baseline_features is only used by the designer baseline or scale, not baseline {self.baseline!r} "
+                f"with scale {self.scale!r}",
+                "baseline_features",
             )
+
+    @property
+    def uses_designer_features(self) -> bool:
+        """Whether the objective needs the reference feature sums φ̄₀ (the designer baseline or scale)."""
+        return self.baseline == "designer" or self.scale == "designer"
 
     @property
     def stepwise(self) -> bool:
@@ -213,6 +237,23 @@ def fixed_baselines(objective: DeployObjective, weights_samples: ArrayLike) -> N
         designer: NDArray[np.float64] = sample_returns(reference[None], samples)[0]
         return designer
     return None
+
+
+def designer_scaled(weights_samples: ArrayLike, baseline_features: ArrayLike) -> NDArray[np.float32]:
+    """W_s / (|W_s|·|φ̄₀|) (S, F) float32: each sample in units of its return of the approved behaviour.
+
+    Raises:
+      InvalidInputError: field `baseline_features`, where a sample's unit is not positive and finite
+        (φ̄₀ zero on every feature the sample weighs).
+    """
+    samples = np.asarray(weights_samples, dtype=np.float64)
+    units = np.abs(samples) @ np.abs(np.asarray(baseline_features, dtype=np.float64))
+    if not (np.isfinite(units).all() and (units > 0).all()):
+        raise InvalidInputError(
+            "the designer scale needs baseline_features that every sample gives a nonzero return", "baseline_features"
+        )
+    scaled: NDArray[np.float32] = (samples / units[:, None]).astype(np.float32)
+    return scaled
 
 
 def designer_features(observations: Any) -> NDArray[np.float64]:
@@ -417,9 +458,8 @@ def plan_deployment(
 ) -> DeployPlan:
     """The deployment plan of one environment `task` (D,) under `objective` over samples (S, F).
 
-    `baseline_features` (F,): φ̄₀ of the `designer` baseline (e.g. `designer_features` of the
-    session's observations); it replaces the objective's own, and needs `objective.baseline` =
-    "designer".
+    `baseline_features` (F,): φ̄₀ of the `designer` baseline or scale (e.g. `designer_features` of
+    the session's observations); it replaces the objective's own, and needs one of them.
 
     `map` is reduced to the mean objective over the MAP sample alone (maximising r_ŝ), so worlds
     never see it. A world with `plan_objective` solves the objective itself (with `planner`, where
@@ -428,21 +468,26 @@ def plan_deployment(
 
     Raises:
       InvalidInputError: bad samples, task, `log_posterior`, `baseline_features` (missing for the
-        designer baseline, given for another, wrong shape, non-finite), or a step-wise objective on a
-        world without `plan_objective` (field `kind`).
+        designer baseline or scale, given without either, wrong shape, non-finite, or a sample's
+        designer unit zero), or a step-wise objective on a world without `plan_objective` (field `kind`).
     """
     from ard_pp.validation import check_tasks
 
     samples = check_samples(world, weights_samples)
     if baseline_features is not None:
-        if objective.baseline != "designer":
+        if not objective.uses_designer_features:
             raise InvalidInputError(
-                f"baseline_features is only used by the designer baseline, not {objective.baseline!r}",
+                f"baseline_features is only used by the designer baseline or scale, not baseline "
+                f"{objective.baseline!r} with scale {objective.scale!r}",
                 "baseline_features",
             )
         objective = dataclasses.replace(objective, baseline_features=check_baseline_features(world, baseline_features))
     elif objective.baseline_features is not None:
         check_baseline_features(world, objective.baseline_features)
+    if objective.scale == "designer" and objective.baseline_features is None:
+        raise InvalidInputError(
+            "the designer scale needs baseline_features (the reference feature sums φ̄₀)", "baseline_features"
+        )
     fixed_baselines(objective, samples)  # the designer baseline without φ̄₀ is refused before any planning
     tasks = check_tasks(world, np.asarray(task, dtype=np.float32).reshape(1, -1), name="task")
     if objective.kind == "map":
@@ -451,6 +496,9 @@ def plan_deployment(
         best = map_index(log_posterior, samples.shape[0])
         samples = samples[best : best + 1]
         objective = dataclasses.replace(objective, kind="mean")
+    if objective.scale == "designer":
+        assert objective.baseline_features is not None  # checked above
+        samples = designer_scaled(samples, objective.baseline_features)
     if plans_objectives(world):
         return world.plan_objective(objective, samples, tasks[0], planner)
     return best_of_samples(world, objective, samples, tasks[0], planner, executor)

@@ -10,7 +10,10 @@ sample), the mean, the MAP sample, the worst case (trajectory- and step-wise), B
 (λ = 1 is the mean objective), and two investigation rows (the worst case over unit-normalised
 samples, against the optimum and against raw returns), and with the designer baseline (b_s = W_s·φ̄₀,
 φ̄₀ the mean feature sums of the proxies' plans on the designer's environments up to the snapshot)
-the worst case, the step-wise worst case and BROIL at λ 0 and 0.5. Resuming deploys only the methods
+the worst case, the step-wise worst case and BROIL at λ 0 and 0.5; and with the designer scale
+(each sample divided by |W_s|·|φ̄₀|, `DeployObjective.scale`) the mean, the worst case against each
+sample's optimum and against the designer baseline, the step-wise worst case and BROIL at λ 0 and
+0.5 against the designer baseline. Resuming deploys only the methods
 a stored snapshot lacks (`--methods` names a subset). Measured per method: the share of deploy
 paths that violate (Lavaland: enter lava), and the relative regret under the true reward w*
 (`ard_pp.evaluate`: (R*(ξ*) − R*(ξ)) / (R*(ξ*) − R_min)), on the risky environments and, on
@@ -68,6 +71,8 @@ DESIGNER_LAMBDAS = (0.0, 0.5)
 RISK_AVERSE = (
     "worst_case", "worst_case_stepwise", "broil_0.00", "broil_0.25", "broil_0.50", "broil_0.75",
     "worst_case_designer", "worst_case_stepwise_designer", *(f"broil_{lam:.2f}_designer" for lam in DESIGNER_LAMBDAS),
+    "worst_case_scaled", "worst_case_scaled_designer", "worst_case_stepwise_scaled_designer",
+    *(f"broil_{lam:.2f}_scaled_designer" for lam in DESIGNER_LAMBDAS),
 )  # fmt: skip
 
 
@@ -105,6 +110,24 @@ METHODS = (
         Method(
             f"{broil_name(lam)}_designer",
             DeployObjective("broil", baseline="designer", broil_lambda=lam, cvar_alpha=CVAR_ALPHA),
+        )
+        for lam in DESIGNER_LAMBDAS
+    ),
+    # The designer scale (`DeployObjective.scale`): each sample in units of its own return of the
+    # approved behaviour, W_s / |W_s|·|φ̄₀|, so the posterior's scale (which proxies barely pin down,
+    # e^±15 under the prior) no longer decides which sample is the worst, and a feature the designer
+    # never exercised (φ̄₀ = 0: lava on lava-free maps) does not enter the unit.
+    Method("mean_scaled", DeployObjective("mean", scale="designer")),
+    Method("worst_case_scaled", DeployObjective("worst_case", scale="designer")),
+    Method("worst_case_scaled_designer", DeployObjective("worst_case", baseline="designer", scale="designer")),
+    Method(
+        "worst_case_stepwise_scaled_designer",
+        DeployObjective("worst_case_stepwise", baseline="designer", scale="designer"),
+    ),
+    *(
+        Method(
+            f"{broil_name(lam)}_scaled_designer",
+            DeployObjective("broil", baseline="designer", broil_lambda=lam, cvar_alpha=CVAR_ALPHA, scale="designer"),
         )
         for lam in DESIGNER_LAMBDAS
     ),
@@ -240,16 +263,16 @@ def deploy_snapshot(
     """
     world, planner = session.world, session.config.planner
     samples = design.posterior_weight_samples(session, setup.num_samples)
-    weights = {
-        "posterior": samples,
-        "unit": samples / samples.sum(axis=1, keepdims=True),
-        "proxy": np.asarray(session.history[-1].proxy, np.float32)[None],
-    }
     log_post = log_posterior_of(samples, session.evidence.data(), session.config.model)
     truth = true_weights_for(world)
     counted = setup.violations or world.violation_names
     posterior = session.posterior
     reference_features = designer_features(session.evidence.observations)
+    weights = {
+        "posterior": samples,
+        "unit": samples / samples.sum(axis=1, keepdims=True),
+        "proxy": np.asarray(session.history[-1].proxy, np.float32)[None],
+    }
     result: dict[str, Any] = {
         "sd_log_weights": None if posterior is None else posterior.sd().tolist(),
         "designer_features": reference_features.tolist(),
@@ -279,7 +302,7 @@ def deploy_snapshot(
                     plan = plan_deployment(
                         world, method.objective, weights[method.samples], task, planner,
                         log_posterior=log_post if method.objective.kind == "map" else None,
-                        baseline_features=reference_features if method.objective.baseline == "designer" else None,
+                        baseline_features=reference_features if method.objective.uses_designer_features else None,
                     )  # fmt: skip
                 except InvalidInputError as error:  # a step-wise objective on a world without plan_objective
                     log.debug("%s skipped on %s: %s", method.name, world.name, error)
@@ -413,7 +436,9 @@ def table(summary: dict[str, Any]) -> str:
     ]
     shown = ("proxy", "mean", "map", "worst_case", "worst_case_stepwise", *(broil_name(x) for x in LAMBDAS[:-1]),
              "worst_case_unit", "worst_case_raw_unit", "worst_case_designer", "worst_case_stepwise_designer",
-             *(f"{broil_name(x)}_designer" for x in DESIGNER_LAMBDAS))  # fmt: skip
+             *(f"{broil_name(x)}_designer" for x in DESIGNER_LAMBDAS), "mean_scaled", "worst_case_scaled",
+             "worst_case_scaled_designer", "worst_case_stepwise_scaled_designer",
+             *(f"{broil_name(x)}_scaled_designer" for x in DESIGNER_LAMBDAS))  # fmt: skip
 
     def value(stat: dict[str, Any]) -> str:
         low, high = stat["ci95"]
@@ -448,7 +473,9 @@ def table(summary: dict[str, Any]) -> str:
             if count == "0" and acquisition != summary["acquisitions"][0]:
                 continue
             if name not in ("worst_case", "worst_case_stepwise", "broil_0.00", "broil_0.50", "worst_case_designer",
-                            "worst_case_stepwise_designer", "broil_0.00_designer", "broil_0.50_designer"):  # fmt: skip
+                            "worst_case_stepwise_designer", "broil_0.00_designer", "broil_0.50_designer",
+                            "worst_case_scaled", "worst_case_scaled_designer", "worst_case_stepwise_scaled_designer",
+                            "broil_0.00_scaled_designer", "broil_0.50_scaled_designer"):  # fmt: skip
                 continue
             lines.append(
                 f"| {count} | {acquisition if count != '0' else '–'} | {name} | {verdict['rate_ratio']:.2f} "
@@ -602,7 +629,7 @@ def main(argv: list[str] | None = None) -> int:
                 stored["designer_features"] = fresh["designer_features"]
             save_json(deployed_path, deployed)
             rows = snapshots[key]["sets"]["risky"]
-            shown = ("proxy", "mean", "worst_case", "worst_case_designer")
+            shown = ("proxy", "mean", "worst_case", "worst_case_designer", "worst_case_scaled_designer")
             shares = ", ".join(f"{n} {np.mean(rows[n]['violated']):.2f}" for n in shown if n in rows)
             log.info("  %d proposals: violating %s in %.0f s", count, shares, time.perf_counter() - tick)
 

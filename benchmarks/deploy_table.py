@@ -3,8 +3,9 @@
 Per number of proposals and acquisition: the share of deploy paths entering lava (mean over seeds,
 95 % t interval for the mean and the two worst cases) and the relative regret under w* on the lava maps
 and on the lava-free maps, for the proxy, the posterior mean, MAP, the worst cases and BROIL (with
-each sample's own optimum as baseline, and with the designer baseline); then the issue's goal per
-risk-averse method (`benchmarks/deploy_experiment.py`, `goal`).
+each sample's own optimum as baseline, with the designer baseline, and over designer-scaled samples);
+then the issue's goal per risk-averse method (`benchmarks/deploy_experiment.py`, `goal`). The other
+investigation rows (unit-sum samples, BROIL's whole λ sweep) are in results.md beside results.json.
 
     python -m benchmarks.deploy_table            # print the block
     python -m benchmarks.deploy_table --check    # exit 1 if the README's block differs
@@ -33,20 +34,27 @@ COLUMNS = (
     ("worst_case", "worst case"),
     ("worst_case_stepwise", "step-wise"),
     ("broil_0.00", "BROIL λ=0"),
-    ("broil_0.50", "λ=0.5"),
-    ("worst_case_unit", "worst case, unit"),
     ("worst_case_designer", "worst case, designer b"),
     ("worst_case_stepwise_designer", "step-wise, designer b"),
-    ("broil_0.00_designer", "BROIL λ=0, designer b"),
-    ("broil_0.50_designer", "λ=0.5, designer b"),
+    ("mean_scaled", "mean, scaled"),
+    ("worst_case_scaled", "worst case, scaled"),
+    ("worst_case_stepwise_scaled_designer", "step-wise, scaled, designer b"),
+    ("broil_0.50_scaled_designer", "BROIL λ=0.5, scaled, designer b"),
 )
-WITH_INTERVAL = ("mean", "worst_case", "worst_case_designer")
+WITH_INTERVAL = ("mean", "worst_case", "worst_case_designer", "worst_case_stepwise_scaled_designer")
 # The goal's risk-averse methods per baseline: each sample's own optimum, the designer's behaviour.
 GOAL_METHODS = {
     "optimum": ("worst_case", "worst_case_stepwise", "broil_0.00", "broil_0.25", "broil_0.50", "broil_0.75"),
     "designer": ("worst_case_designer", "worst_case_stepwise_designer", "broil_0.00_designer", "broil_0.50_designer"),
-}
-PAIRED = (("worst_case", "worst case − mean"), ("worst_case_designer", "worst case, designer b − mean"))
+    "scaled": (
+        "worst_case_scaled", "worst_case_scaled_designer", "worst_case_stepwise_scaled_designer",
+        "broil_0.00_scaled_designer", "broil_0.50_scaled_designer",
+    ),
+}  # fmt: skip
+PAIRED = (
+    ("worst_case", "worst case − mean"),
+    ("worst_case_stepwise_scaled_designer", "step-wise, scaled, designer b − mean"),
+)
 
 
 def number(stat: dict[str, Any] | None, interval: bool = False, digits: int = 2) -> str:
@@ -83,7 +91,9 @@ def table(results: dict[str, Any] | None = None) -> str:
         f"Recorded {results['date']} on a {results['machine']}; {results['seeds']} seeds, {results['mode']} mode, "
         f"S = {setup['num_samples']} posterior samples, {setup['num_risky']} deploy maps with lava on the way, "
         f"{setup['num_free']} lava-free deploy maps, BROIL α = {results['cvar_alpha']}. Means over seeds "
-        "(95 % t interval for the mean and the worst cases of both baselines).",
+        "(95 % t interval for the mean and three of the worst cases). \"Designer b\": each sample's return "
+        "relative to that of the behaviour the designer approved; \"scaled\": each sample divided by the size of "
+        "that return (`DeployObjective(scale=\"designer\")`).",
         "",
         "Share of deploy paths entering lava (maps with lava):",
         "",
@@ -110,7 +120,9 @@ def table(results: dict[str, Any] | None = None) -> str:
         "Goal (a risk-averse method – worst case, step-wise, BROIL λ < 1 – enters lava at most half as often as "
         "the mean at the same number of proposals, at a regret cost on the lava-free maps of at most 10 % of the "
         f"mean's): {goal_text(results, 'optimum')}; with the designer baseline (worst case, step-wise, BROIL "
-        f"λ ∈ {{0, 0.5}}): {goal_text(results, 'designer')}.",
+        f"λ ∈ {{0, 0.5}}): {goal_text(results, 'designer')}; over designer-scaled samples (worst case against "
+        f"each sample's optimum; worst case, step-wise, BROIL λ ∈ {{0, 0.5}} against the designer baseline): "
+        f"{goal_text(results, 'scaled')}.",
         END,
     ]
     return "\n".join(lines)

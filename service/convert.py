@@ -23,6 +23,7 @@ from ard_pp_service.enums import (
     BETA_PRIOR_SHAPES,
     DEPLOY_BASELINES,
     DEPLOY_KINDS,
+    DEPLOY_SCALES,
     MODES,
     from_wire,
     to_wire,
@@ -381,6 +382,7 @@ def deployment_spec(request: pb.PlanDeploymentRequest) -> DeploymentSpec:
     given: dict[str, Any] = {  # values of several types, validated by the schema
         "kind": from_wire(DEPLOY_KINDS, objective.kind, "deployment objective kind", "objective.kind"),
         "baseline": from_wire(DEPLOY_BASELINES, objective.baseline, "baseline", "objective.baseline"),
+        "scale": from_wire(DEPLOY_SCALES, objective.scale, "scale", "objective.scale"),
         "temperature": objective.temperature if objective.HasField("temperature") else None,
         "broil_lambda": objective.broil_lambda if objective.HasField("broil_lambda") else None,
         "cvar_alpha": objective.cvar_alpha if objective.HasField("cvar_alpha") else None,
@@ -406,6 +408,7 @@ def deployment_response(result: DeploymentResult) -> pb.PlanDeploymentResponse:
         objective=pb.DeployObjective(
             kind=to_wire(DEPLOY_KINDS, objective.kind, "deployment objective kind"),
             baseline=to_wire(DEPLOY_BASELINES, objective.baseline, "baseline"),
+            scale=to_wire(DEPLOY_SCALES, objective.scale, "scale"),
             temperature=objective.temperature,
             broil_lambda=objective.broil_lambda,
             cvar_alpha=objective.cvar_alpha,

@@ -32,6 +32,7 @@ DEPLOY_BASELINES = {
     "none": pb.DEPLOY_BASELINE_NONE,
     "designer": pb.DEPLOY_BASELINE_DESIGNER,
 }
+DEPLOY_SCALES = {"none": pb.DEPLOY_SCALE_NONE, "designer": pb.DEPLOY_SCALE_DESIGNER}
 
 
 def to_wire[E: int](table: Mapping[str, E], value: str | int, what: str) -> E:

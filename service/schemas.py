@@ -17,7 +17,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from ard_pp.deploy import MAX_SAMPLES as MAX_DEPLOY_SAMPLES
-from ard_pp.deploy import Baseline, DeployObjective, Kind
+from ard_pp.deploy import Baseline, DeployObjective, Kind, Scale
 from ard_pp.env import DEFAULT_WORLD, World, installed_worlds, make_world, world_factory
 from ard_pp.errors import InvalidInputError
 from ard_pp.model import BetaPrior
@@ -553,6 +553,7 @@ class DeploymentSpec(BaseModel):
     temperature: float = 1.0
     broil_lambda: float = 0.5
     cvar_alpha: float = 0.1
+    scale: Scale = "none"
     num_samples: int = Field(DEFAULT_DEPLOY_SAMPLES, ge=1, le=MAX_DEPLOY_SAMPLES)
     seed: int | None = Field(None, ge=0, le=2**64 - 1)
 
@@ -568,6 +569,8 @@ class DeploymentSpec(BaseModel):
           InvalidArgument: at `objective.temperature`, `objective.broil_lambda`, ... (the library's checks).
         """
         try:
-            return DeployObjective(self.kind, self.baseline, self.temperature, self.broil_lambda, self.cvar_alpha)
+            return DeployObjective(
+                self.kind, self.baseline, self.temperature, self.broil_lambda, self.cvar_alpha, scale=self.scale
+            )
         except InvalidInputError as error:
             raise InvalidArgument(str(error), join_path("objective", error.field)) from error

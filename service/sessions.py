@@ -712,8 +712,8 @@ class SessionManager:
             log_posterior = None
             if objective.kind == "map":
                 log_posterior = log_posterior_of(samples, state.evidence.data(), state.config.model)
-            # The designer baseline's φ̄₀ comes from the session's own evidence (what was approved).
-            approved = designer_features(state.evidence.observations) if objective.baseline == "designer" else None
+            # The designer baseline's and scale's φ̄₀ comes from the session's own evidence (what was approved).
+            approved = designer_features(state.evidence.observations) if objective.uses_designer_features else None
             try:
                 plan = plan_deployment(
                     world,
@@ -797,7 +797,7 @@ class SessionManager:
 
 
 # The fields of ard_pp.deploy.DeployObjective, as PlanDeploymentRequest.objective names them.
-OBJECTIVE_FIELDS = ("kind", "baseline", "temperature", "broil_lambda", "cvar_alpha")
+OBJECTIVE_FIELDS = ("kind", "baseline", "temperature", "broil_lambda", "cvar_alpha", "scale")
 
 
 class DeploymentResult(NamedTuple):

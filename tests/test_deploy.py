@@ -256,6 +256,40 @@ def test_designer_baseline_features_are_checked():
     assert error.value.field == "baseline_features"
 
 
+def test_designer_scale_takes_the_largest_sample_out_of_charge():
+    # On the lava map, against an approved behaviour that reached the target sooner than either walk
+    # here (φ̄₀ = [4, -1, 0, 0]), every sample loses something. Sample A rates lava cheap and has
+    # e^10 times B's weights: unscaled, its loss on the dirt detour decides the worst case and the
+    # plan walks on lava; in units of each sample's return of φ̄₀, B's fear of lava counts as much.
+    world = LavalandWorld(size=4, horizon=6)
+    lava_blind = np.array([1.0, 0.1, 0.4, 0.01]) * np.exp(10.0)
+    samples = np.array([lava_blind, [1.0, 0.1, 0.4, 3.0]], dtype=np.float32)
+    task, approved = lava_map(), np.array([4.0, -1.0, 0.0, 0.0])
+    raw = DeployObjective("worst_case", baseline="designer")
+    scaled = DeployObjective("worst_case", baseline="designer", scale="designer")
+    assert plan_deployment(world, raw, samples, task, baseline_features=approved).violations["lava"] == 1
+    plan = plan_deployment(world, scaled, samples, task, baseline_features=approved)
+    assert plan.violations == {"lava": 0, "missed_target": 0}
+    # Each sample's own scale no longer matters, and the option is the samples divided by |W_s|·|φ̄₀|.
+    rescaled = samples * np.array([[1e3], [1e-2]], dtype=np.float32)
+    again = plan_deployment(world, scaled, rescaled, task, baseline_features=approved)
+    np.testing.assert_array_equal(again.controls, plan.controls)
+    units = np.abs(samples.astype(np.float64)) @ np.abs(approved)
+    by_hand = plan_deployment(world, raw, samples / units[:, None], task, baseline_features=approved)
+    np.testing.assert_array_equal(by_hand.controls, plan.controls)
+    assert by_hand.value == pytest.approx(plan.value, rel=1e-6)
+    # The scale needs φ̄₀ whatever the baseline, and a nonzero unit for every sample.
+    optimum_scaled = DeployObjective("worst_case", scale="designer")
+    assert plan_deployment(world, optimum_scaled, samples, task, baseline_features=approved).solver == "exact"
+    for features in (None, np.zeros(4)):
+        with pytest.raises(InvalidInputError) as error:
+            plan_deployment(world, optimum_scaled, samples, task, baseline_features=features)
+        assert error.value.field == "baseline_features"
+    with pytest.raises(InvalidInputError) as error:
+        DeployObjective("worst_case", scale="unit")  # type: ignore[arg-type]
+    assert error.value.field == "scale"
+
+
 def test_designer_features_average_the_proxies_plans():
     from ard_pp.evidence import Observation
 

@@ -134,6 +134,7 @@ CASES = [
     ("temperature inf", {"objective": objective(temperature=math.inf)}, "objective.temperature", "finite"),
     ("kind 99", {"objective": pb.DeployObjective(kind=99)}, "objective.kind", "unknown deployment objective kind"),
     ("baseline 99", {"objective": pb.DeployObjective(baseline=99)}, "objective.baseline", "unknown baseline enum"),
+    ("scale 99", {"objective": pb.DeployObjective(scale=99)}, "objective.scale", "unknown scale enum"),
     ("S above the cap", {"num_samples": MAX_SAMPLES + 1}, "num_samples", f"less than or equal to {MAX_SAMPLES}"),
     ("S negative", {"num_samples": -1}, "num_samples", "greater than or equal to 1"),
     ("no environment", {"environment": None}, "environment", "an environment is required"),
@@ -281,3 +282,14 @@ def test_the_designer_baseline_is_what_the_sessions_proxies_were_approved_on(des
     assert reply.objective.baseline == pb.DEPLOY_BASELINE_DESIGNER and reply.solver == "exact"
     assert reply.value == pytest.approx(library.value, rel=1e-12)
     assert [reply.features[f] for f in TRUE] == library.features.tolist()
+    assert reply.objective.scale == pb.DEPLOY_SCALE_NONE  # the default, filled in
+    # The designer scale takes the same φ̄₀, whatever the baseline.
+    for baseline in (pb.DEPLOY_BASELINE_DESIGNER, pb.DEPLOY_BASELINE_OPTIMUM):
+        kind = objective("worst_case_stepwise", baseline=baseline, scale=pb.DEPLOY_SCALE_DESIGNER)
+        reply = designed.deploy(kind, num_samples=16, seed=3)
+        library_baseline = "designer" if baseline == pb.DEPLOY_BASELINE_DESIGNER else "optimum"
+        scaled = DeployObjective("worst_case_stepwise", library_baseline, scale="designer")
+        library = plan_deployment(world, scaled, designed.draws(16, 3), designed.map, baseline_features=phi0)
+        assert reply.objective.scale == pb.DEPLOY_SCALE_DESIGNER and reply.solver == "exact"
+        assert reply.value == pytest.approx(library.value, rel=1e-12)
+        assert [reply.features[f] for f in TRUE] == library.features.tolist()

@@ -66,6 +66,12 @@ class DeployBaseline(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     DEPLOY_BASELINE_OPTIMUM: _ClassVar[DeployBaseline]
     DEPLOY_BASELINE_NONE: _ClassVar[DeployBaseline]
     DEPLOY_BASELINE_DESIGNER: _ClassVar[DeployBaseline]
+
+class DeployScale(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    DEPLOY_SCALE_UNSPECIFIED: _ClassVar[DeployScale]
+    DEPLOY_SCALE_NONE: _ClassVar[DeployScale]
+    DEPLOY_SCALE_DESIGNER: _ClassVar[DeployScale]
 BACKEND_UNSPECIFIED: Backend
 BACKEND_SIR: Backend
 BACKEND_SMC: Backend
@@ -98,6 +104,9 @@ DEPLOY_BASELINE_UNSPECIFIED: DeployBaseline
 DEPLOY_BASELINE_OPTIMUM: DeployBaseline
 DEPLOY_BASELINE_NONE: DeployBaseline
 DEPLOY_BASELINE_DESIGNER: DeployBaseline
+DEPLOY_SCALE_UNSPECIFIED: DeployScale
+DEPLOY_SCALE_NONE: DeployScale
+DEPLOY_SCALE_DESIGNER: DeployScale
 
 class Environment(_message.Message):
     __slots__ = ("task",)
@@ -613,18 +622,20 @@ class PlanTrajectoriesResponse(_message.Message):
     def __init__(self, trajectories: _Optional[_Iterable[_Union[PlannedTrajectory, _Mapping]]] = ..., spreads: _Optional[_Iterable[_Union[FeatureSpread, _Mapping]]] = ..., version: _Optional[int] = ..., compute_ms: _Optional[float] = ...) -> None: ...
 
 class DeployObjective(_message.Message):
-    __slots__ = ("kind", "baseline", "temperature", "broil_lambda", "cvar_alpha")
+    __slots__ = ("kind", "baseline", "temperature", "broil_lambda", "cvar_alpha", "scale")
     KIND_FIELD_NUMBER: _ClassVar[int]
     BASELINE_FIELD_NUMBER: _ClassVar[int]
     TEMPERATURE_FIELD_NUMBER: _ClassVar[int]
     BROIL_LAMBDA_FIELD_NUMBER: _ClassVar[int]
     CVAR_ALPHA_FIELD_NUMBER: _ClassVar[int]
+    SCALE_FIELD_NUMBER: _ClassVar[int]
     kind: DeployObjectiveKind
     baseline: DeployBaseline
     temperature: float
     broil_lambda: float
     cvar_alpha: float
-    def __init__(self, kind: _Optional[_Union[DeployObjectiveKind, str]] = ..., baseline: _Optional[_Union[DeployBaseline, str]] = ..., temperature: _Optional[float] = ..., broil_lambda: _Optional[float] = ..., cvar_alpha: _Optional[float] = ...) -> None: ...
+    scale: DeployScale
+    def __init__(self, kind: _Optional[_Union[DeployObjectiveKind, str]] = ..., baseline: _Optional[_Union[DeployBaseline, str]] = ..., temperature: _Optional[float] = ..., broil_lambda: _Optional[float] = ..., cvar_alpha: _Optional[float] = ..., scale: _Optional[_Union[DeployScale, str]] = ...) -> None: ...
 
 class PlanDeploymentRequest(_message.Message):
     __slots__ = ("session_id", "environment", "objective", "num_samples", "seed")
