@@ -26,14 +26,17 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 RESULTS = os.path.join(HERE, "results", "deploy_lavaland", "results.json")
 SCRIPT = "benchmarks/deploy_table.py"
 BEGIN, END = readme_block.markers("deploy-lavaland", SCRIPT)
-# (method key, column label), in the table's order
-COLUMNS = (
+# (method key, column label), in the table's order: the methods every world's table shows first
+FIRST_COLUMNS = (
     ("proxy", "proxy"),
     ("mean", "mean"),
     ("map", "MAP"),
     ("worst_case", "worst case"),
     ("worst_case_stepwise", "step-wise"),
     ("broil_0.00", "BROIL λ=0"),
+)
+COLUMNS = (
+    *FIRST_COLUMNS,
     ("worst_case_designer", "worst case, designer b"),
     ("worst_case_stepwise_designer", "step-wise, designer b"),
     ("mean_scaled", "mean, scaled"),
