@@ -41,14 +41,19 @@ FACTORS = (0.01, 0.1, 1.0, 10.0)
 # the inference from the proposals the two models make.
 # "lognormal": β integrated out under a log-normal prior (sd LOGNORMAL_SD decades) centred on the
 # assumed β instead of the log-uniform one, in the design loop.
-MODELS = ("fixed", "integrated", "replay", "lognormal")
+# "oracle": β fixed at the designer's own β (a reference, not an option: nobody knows it), which
+# tells how well the model covers w* when β is right, at the same sizes.
+MODELS = ("fixed", "integrated", "replay", "lognormal", "oracle")
+REFERENCES = ("oracle",)  # not compared with β fixed in the verdict
 LOGNORMAL_SD = 1.0
 DATE = "2026-12-16"
+REFERENCE_DATE = "2026-12-22"  # the oracle rows, on another machine of this kind
 LABELS = {
     "fixed": "β fixed",
     "integrated": "β integrated",
     "replay": "β integrated, fixed run's maps",
     "lognormal": "β integrated, log-normal prior",
+    "oracle": "β fixed at the designer's (reference)",
 }
 MACHINE = "2-core shared CPU machine, no GPU"
 
@@ -73,7 +78,7 @@ def beta_prior(sizes: Sizes, model: str) -> Any:
     """The β prior of `model` (None for "fixed")."""
     from ard_pp.model import BetaPrior
 
-    if model == "fixed":
+    if model in ("fixed", "oracle"):
         return None
     if model == "lognormal":
         return BetaPrior(sizes.grid_decades, sizes.grid_points, shape="log-normal", log10_sd=LOGNORMAL_SD)
@@ -102,17 +107,17 @@ def one_run(
     from ard_pp.model import ModelConfig
 
     started = time.perf_counter()
+    designer_beta = factor * ASSUMED_BETA
     config = design.DesignConfig(
         world=world,
         model=ModelConfig(
-            beta=ASSUMED_BETA,
+            beta=designer_beta if model == "oracle" else ASSUMED_BETA,
             num_normalisers=sizes.num_normalisers,
             beta_prior=beta_prior(sizes, model),
         ),
         inference=SIRConfig(num_particles=sizes.num_sir_particles, rejuvenation_steps=sizes.rejuvenation_steps),
         acquisition=AcquisitionConfig(num_candidates=sizes.num_candidates, num_particles=sizes.num_proposal_particles),
     )
-    designer_beta = factor * ASSUMED_BETA
     session = design.start_session(config, seed=seed)
     for task in world.initial_tasks():
         session = design.simulated_update(session, task[None], beta=designer_beta)
@@ -149,7 +154,7 @@ def one_run(
         "proposed_tasks": proposed,
         "proxies": [step.proxy.tolist() for step in session.history],
     }
-    if model != "fixed":
+    if beta_prior(sizes, model) is not None:
         betas, probabilities = design.rationality_posterior(session)
         record["beta_grid"] = betas.tolist()
         record["beta_posterior"] = probabilities.tolist()
@@ -184,7 +189,7 @@ def summarise(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
                 "regret_proxy_mean": float(np.mean([r["regret_proxy"] for r in rows])),
                 "seconds_mean": float(np.mean([r["seconds"] for r in rows])),
             }
-            if model != "fixed":
+            if rows[0].get("beta_posterior") is not None:
                 cell["beta_posterior_mean"] = np.mean([r["beta_posterior"] for r in rows], axis=0).tolist()
                 cell["beta_posterior_mean_log10_factor"] = float(
                     np.mean([r["beta_posterior_mean_log10_factor"] for r in rows])
@@ -193,7 +198,7 @@ def summarise(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
             cells.append(cell)
     by = {(c["factor"], c["model"]): c for c in cells}
     verdicts = {}
-    for model in MODELS[1:]:
+    for model in (m for m in MODELS[1:] if m not in REFERENCES):
         holds = [
             by[(f, model)]["coverage"] >= by[(f, "fixed")]["coverage"]
             for f in FACTORS
@@ -229,7 +234,7 @@ def table(results: dict[str, Any] | None = None) -> str:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for c in results["summary"]["cells"]:
-        shift = f"{c['beta_posterior_mean_log10_factor']:+.2f}" if c["model"] != "fixed" else "–"
+        shift = f"{c['beta_posterior_mean_log10_factor']:+.2f}" if "beta_posterior_mean_log10_factor" in c else "–"
         lines.append(
             f"| {c['factor']:g} | {LABELS[c['model']]} | {c['coverage']:.2f} | {c['coverage_all_features']:.2f} | "
             f"{c['centred_coverage']:.2f} | {c['mean_interval_width']:.1f} | "
@@ -258,7 +263,7 @@ def results_markdown(results: dict[str, Any]) -> str:
         per_feature.append(f"- ×{c['factor']:g} {c['model']}: {values}")
     posterior = ["", "Mean posterior over the β grid (integrated runs), grid factors × β₀:", ""]
     for c in results["summary"]["cells"]:
-        if c["model"] != "fixed":
+        if "beta_grid_factors" in c:
             grid = " ".join(f"{f:g}" for f in c["beta_grid_factors"])
             probabilities = " ".join(f"{p:.3f}" for p in c["beta_posterior_mean"])
             posterior.append(f"- {c['model']}, designer ×{c['factor']:g}: grid [{grid}] → p [{probabilities}]")
@@ -270,8 +275,9 @@ def results_markdown(results: dict[str, Any]) -> str:
 
 
 def write_results(out: str, sizes: Sizes, runs: dict[str, dict[str, Any]], features: list[str], partial: bool) -> None:
+    references = any(r["model"] in REFERENCES for r in runs.values())
     results = {
-        "date": DATE,
+        "date": f"{DATE} (the reference rows {REFERENCE_DATE})" if references else DATE,
         "machine": MACHINE,
         "sizes": dataclasses.asdict(sizes),
         "assumed_beta": ASSUMED_BETA,

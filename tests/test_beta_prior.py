@@ -227,6 +227,11 @@ def test_the_calibration_summary_counts_coverage_per_cell_and_compares_it_with_f
     assert cells[(10.0, "integrated")]["coverage"] == 0.75 and cells[(10.0, "integrated")]["seeds"] == 2
     assert cells[(1.0, "integrated")]["beta_posterior_mean"] == [0.2, 0.3, 0.5]
     assert summary["coverage_at_least_fixed_everywhere"] == {"integrated": True, "replay": True, "lognormal": False}
+    # The oracle (β fixed at the designer's own) is a reference: summarised, never judged against fixed.
+    runs["o1.0"] = {**_run("fixed", 1.0, [True, True]), "model": "oracle"}
+    summary = summarise(runs)
+    assert "oracle" not in summary["coverage_at_least_fixed_everywhere"]
+    assert {(c["factor"], c["model"]) for c in summary["cells"]} >= {(1.0, "oracle")}
     runs["f10.00"] = _run("fixed", 10.0, [True, True])
     runs["f10.01"] = _run("fixed", 10.0, [True, True])
     assert not summarise(runs)["coverage_at_least_fixed_everywhere"]["integrated"]

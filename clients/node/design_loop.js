@@ -225,6 +225,24 @@ async function main() {
   );
   check(features.every((f) => Number.isFinite(deployment.features[f])), "feature sums of the deployed plan");
   console.log(`deployment (${deployment.solver}): worst case ${deployment.value.toFixed(4)}`);
+  check(deployment.objective.scale === "DEPLOY_SCALE_NONE", "the default scale is filled in");
+  // The draws compared in units of the behaviour the designer approved, against that behaviour.
+  const scaled = await call(client, metadata, "PlanDeployment", {
+    session_id: id,
+    environment: { environment_id: "env-0" },
+    objective: {
+      kind: "DEPLOY_OBJECTIVE_KIND_WORST_CASE",
+      baseline: "DEPLOY_BASELINE_DESIGNER",
+      scale: "DEPLOY_SCALE_DESIGNER",
+    },
+    num_samples: 8,
+  });
+  check(
+    scaled.objective.scale === "DEPLOY_SCALE_DESIGNER" && scaled.objective.baseline === "DEPLOY_BASELINE_DESIGNER",
+    "the designer's scale and baseline are echoed",
+  );
+  check(Number.isFinite(scaled.value) && features.every((f) => Number.isFinite(scaled.features[f])), "a scaled plan");
+  console.log(`deployment, designer scale (${scaled.solver}): worst case ${scaled.value.toFixed(4)}`);
   try {
     await call(client, metadata, "PlanDeployment", {
       session_id: id,
