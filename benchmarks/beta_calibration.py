@@ -320,13 +320,18 @@ def study(args: argparse.Namespace) -> int:
     from ard_pp.env import make_world
     from ard_pp.evaluate import build_deploy_reference
 
-    sizes = Sizes(num_proposals=args.proposals)
+    sizes = Sizes(
+        num_proposals=args.proposals, num_normalisers=args.normalisers, num_sir_particles=args.particles
+    )
     models = tuple(args.models.split(","))
     if not set(models) <= set(MODELS):
         raise SystemExit(f"--models: one or more of {MODELS}, got {args.models!r}")
+    factors = tuple(float(f) for f in args.factors.split(","))
+    if not set(factors) <= set(FACTORS):
+        raise SystemExit(f"--factors: one or more of {FACTORS}, got {args.factors!r}")
     os.makedirs(args.out, exist_ok=True)
     world = make_world("lavaland")
-    wanted = [(seed, factor, model) for seed in range(args.seeds) for factor in FACTORS for model in models]
+    wanted = [(seed, factor, model) for seed in range(args.seeds) for factor in factors for model in models]
     if not args.summarise_only:
         print(f"planning w* on {sizes.num_deploy_tasks} deploy maps ...", flush=True)
         reference = build_deploy_reference(world, world.default_planner, num_tasks=sizes.num_deploy_tasks)
@@ -423,6 +428,9 @@ def main() -> int:
     parser.add_argument("--proposals", type=int, default=Sizes.num_proposals)
     parser.add_argument("--out", default=DEFAULT_OUT)
     parser.add_argument("--models", default=",".join(MODELS), help=f"which of {MODELS} to run")
+    parser.add_argument("--factors", default=",".join(f"{f:g}" for f in FACTORS), help="designer β / assumed")
+    parser.add_argument("--normalisers", type=int, default=Sizes.num_normalisers, help="K (another --out)")
+    parser.add_argument("--particles", type=int, default=Sizes.num_sir_particles, help="SIR's (another --out)")
     parser.add_argument("--summarise-only", action="store_true", help="rewrite results from the runs files")
     parser.add_argument("--box-check", action="store_true", help="the β posterior under three prior boxes")
     args = parser.parse_args()
