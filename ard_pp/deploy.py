@@ -37,7 +37,7 @@ sample has the largest weights decides a worst case or a CVaR; with it every sam
 of what the designer approved, and a feature the designer never exercised (φ̄₀ = 0: lava on
 lava-free maps) does not enter the unit, so a sample that fears it keeps its full say. On
 Lavaland's deploy experiment the step-wise worst case over designer-scaled samples against the
-designer baseline enters lava 10-30x less often than the posterior mean (docs/deploy.md). Values,
+designer baseline enters lava 9-30x less often than the posterior mean (docs/deploy.md). Values,
 returns and baselines are then in the scaled units; `map` picks its sample before scaling.
 
 Solvers, through the world contract (`ard_pp.env.base.plans_objectives`): a world with
