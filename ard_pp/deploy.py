@@ -240,7 +240,8 @@ def fixed_baselines(objective: DeployObjective, weights_samples: ArrayLike) -> N
 
 
 def designer_scaled(weights_samples: ArrayLike, baseline_features: ArrayLike) -> NDArray[np.float32]:
-    """W_s / (|W_s|·|φ̄₀|) (S, F) float32: each sample in units of its return of the approved behaviour.
+    """W_s / (|W_s|·|φ̄₀|) (S, F) float32: each sample in units of the size of its return of the
+    approved behaviour (|W_s|·|φ̄₀| bounds |W_s·φ̄₀| and equals it where each feature keeps one sign).
 
     Raises:
       InvalidInputError: field `baseline_features`, where a sample's unit is not positive and finite
@@ -253,6 +254,8 @@ def designer_scaled(weights_samples: ArrayLike, baseline_features: ArrayLike) ->
             "the designer scale needs baseline_features that every sample gives a nonzero return", "baseline_features"
         )
     scaled: NDArray[np.float32] = (samples / units[:, None]).astype(np.float32)
+    if not np.isfinite(scaled).all():  # float32 overflow: units far below the weights' size
+        raise InvalidInputError("the designer-scaled samples overflow float32", "baseline_features")
     return scaled
 
 
@@ -499,6 +502,9 @@ def plan_deployment(
     if objective.scale == "designer":
         assert objective.baseline_features is not None  # checked above
         samples = designer_scaled(samples, objective.baseline_features)
+        # Solvers see the scaled samples and an unscaled objective (φ̄₀ kept for the designer baseline).
+        kept = objective.baseline_features if objective.baseline == "designer" else None
+        objective = dataclasses.replace(objective, scale="none", baseline_features=kept)
     if plans_objectives(world):
         return world.plan_objective(objective, samples, tasks[0], planner)
     return best_of_samples(world, objective, samples, tasks[0], planner, executor)

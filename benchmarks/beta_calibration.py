@@ -75,7 +75,7 @@ class Sizes:
 
 
 def beta_prior(sizes: Sizes, model: str) -> Any:
-    """The β prior of `model` (None for "fixed")."""
+    """The β prior of `model` (None for "fixed" and "oracle")."""
     from ard_pp.model import BetaPrior
 
     if model in ("fixed", "oracle"):
@@ -276,8 +276,12 @@ def results_markdown(results: dict[str, Any]) -> str:
 
 def write_results(out: str, sizes: Sizes, runs: dict[str, dict[str, Any]], features: list[str], partial: bool) -> None:
     references = any(r["model"] in REFERENCES for r in runs.values())
+    if sizes != Sizes(num_proposals=sizes.num_proposals):  # a study at other sizes: recorded today
+        date = time.strftime("%Y-%m-%d")
+    else:
+        date = f"{DATE} (the reference rows {REFERENCE_DATE})" if references else DATE
     results = {
-        "date": f"{DATE} (the reference rows {REFERENCE_DATE})" if references else DATE,
+        "date": date,
         "machine": MACHINE,
         "sizes": dataclasses.asdict(sizes),
         "assumed_beta": ASSUMED_BETA,
@@ -320,9 +324,7 @@ def study(args: argparse.Namespace) -> int:
     from ard_pp.env import make_world
     from ard_pp.evaluate import build_deploy_reference
 
-    sizes = Sizes(
-        num_proposals=args.proposals, num_normalisers=args.normalisers, num_sir_particles=args.particles
-    )
+    sizes = Sizes(num_proposals=args.proposals, num_normalisers=args.normalisers, num_sir_particles=args.particles)
     models = tuple(args.models.split(","))
     if not set(models) <= set(MODELS):
         raise SystemExit(f"--models: one or more of {MODELS}, got {args.models!r}")
@@ -359,7 +361,7 @@ def study(args: argparse.Namespace) -> int:
                 flush=True,
             )
     runs = all_runs(args.out, sizes)
-    everything = {run_key(m, f, s) for s in range(args.seeds) for f in FACTORS for m in MODELS}
+    everything = {run_key(m, f, s) for s in range(args.seeds) for f in factors for m in models}  # what was asked
     write_results(args.out, sizes, runs, list(world.features), partial=not everything <= set(runs))
     print(open(os.path.join(args.out, "results.md")).read())
     return 0
@@ -435,7 +437,10 @@ def main() -> int:
     parser.add_argument("--box-check", action="store_true", help="the β posterior under three prior boxes")
     args = parser.parse_args()
     if args.box_check:
-        box_check(args.out, Sizes(num_proposals=args.proposals))
+        box_check(
+            args.out,
+            Sizes(num_proposals=args.proposals, num_normalisers=args.normalisers, num_sir_particles=args.particles),
+        )
         return 0
     return study(args)
 

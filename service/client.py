@@ -26,7 +26,7 @@ from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.ard.v1 import ard_pb2_grpc, scene_pb2
-from ard_pp_service.enums import ACQUISITIONS, BACKENDS, DEPLOY_BASELINES, DEPLOY_KINDS, MODES, to_wire
+from ard_pp_service.enums import ACQUISITIONS, BACKENDS, DEPLOY_BASELINES, DEPLOY_KINDS, DEPLOY_SCALES, MODES, to_wire
 
 if TYPE_CHECKING:  # imported where used: the studio's client imports this module, not the library
     from ard_pp_service.reward_card import RewardCard
@@ -317,12 +317,15 @@ class ArdClient:
         num_samples: int = 0,
         seed: int | None = None,
         timeout: float | None = None,
+        scale: str | int = "none",
     ) -> pb.PlanDeploymentResponse:
         """The deployment plan of one environment under an objective (docs/deploy.md) over
         `num_samples` posterior draws (0: the service's default); unset parameters take the
-        service's defaults."""
+        service's defaults. `scale="designer"`: the draws in units of the approved behaviour."""
         objective = pb.DeployObjective(
-            kind=to_wire(DEPLOY_KINDS, kind, "kind"), baseline=to_wire(DEPLOY_BASELINES, baseline, "baseline")
+            kind=to_wire(DEPLOY_KINDS, kind, "kind"),
+            baseline=to_wire(DEPLOY_BASELINES, baseline, "baseline"),
+            scale=to_wire(DEPLOY_SCALES, scale, "scale"),
         )
         for name, value in (("temperature", temperature), ("broil_lambda", broil_lambda), ("cvar_alpha", cvar_alpha)):
             if value is not None:

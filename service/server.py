@@ -79,17 +79,22 @@ def _native_threads() -> dict[int, str]:
 
 
 def start_jax(compute_nice: int) -> tuple[int, ...]:
-    """Start JAX's CPU client and its compiler here, then lower its compiling threads by `compute_nice`.
+    """Make sure JAX's CPU client and its compiler pool exist, then lower the compiler's threads by
+    `compute_nice`.
 
-    Threads inherit the priority of the thread that starts them, so the client starts on this
-    thread, at the server's priority, not on a (lowered) compute thread, which would lower the
-    interactive plans' execution pools too. XLA compiles on a pool of its own, started by the first
-    compilation and used by every later one whoever asks (measured, jaxlib 0.12): left at the
-    server's priority, a proposal's first update in a new observation bucket kept two of its threads
-    busy for seconds beside the participants' re-planning (0.9 of a core while proposals ran, with
-    the process executor). So a first compilation is made here, and then every thread that is
-    neither Python's nor an execution pool's (`EXECUTION_THREAD_NAMES`) – the compiler's pools, and
-    BLAS's, which interactive plans do not use – runs at the compute threads' priority.
+    Threads inherit the priority of the thread that starts them. JAX's client starts on the main
+    thread, at the server's priority (importing BlackJAX already starts it), not on a lowered
+    compute thread, which would lower the interactive plans' execution pools too. XLA compiles on a
+    pool of its own, started by the first compilation and used by every later one whoever asks
+    (measured, jaxlib 0.12): left at the server's priority, a proposal's first update in a new
+    observation bucket kept two of its threads busy for seconds beside the participants'
+    re-planning (0.9 of a core while proposals ran, with the process executor). So a first
+    compilation is made here if none was, and then every thread that is neither Python's nor an
+    execution pool's (`EXECUTION_THREAD_NAMES`) – the compiler's pools, and BLAS's, which
+    interactive plans do not use – runs at the compute threads' priority. Two consequences: a
+    world's first interactive plan compiles at that priority too (slower while proposals run;
+    `--warm-up` compiles before anyone plans), and helper threads LLVM starts later, for a large
+    compilation, take the priority of the thread that asked (little work, measured).
 
     Returns:
       The ids of the threads lowered (none off Linux or with `compute_nice` 0).
@@ -100,9 +105,10 @@ def start_jax(compute_nice: int) -> tuple[int, ...]:
     jax.jit(lambda x: x + 1)(np.float32(0)).block_until_ready()  # the compiler's pool exists from here on
     if compute_nice <= 0 or not sys.platform.startswith("linux"):
         return ()
+    native = _native_threads()  # before Python's list: a Python thread started between is never lowered
     python_threads = {thread.native_id for thread in threading.enumerate()}
     lowered = []
-    for tid, name in _native_threads().items():
+    for tid, name in native.items():
         if tid in python_threads or name.startswith(EXECUTION_THREAD_NAMES):
             continue
         try:
@@ -130,7 +136,7 @@ async def build_server(
     # Where planning runs, handed to the session manager and from it to every planning call made on
     # the compute threads (explicitly: nothing process-wide is set). Interactive plans never use it:
     # they run inline on the interactive threads (ard_pp_service.interactive).
-    start_jax(settings.compute_nice)  # before anything else here touches JAX
+    start_jax(settings.compute_nice)  # before the compute threads and any worker exist
     planning_executor = make_executor(
         settings.planner_executor,
         settings.ray_address,

@@ -728,6 +728,10 @@ class SessionManager:
             except InvalidInputError as error:  # a world's refusal of the objective (a kind it cannot solve)
                 if error.field in OBJECTIVE_FIELDS:
                     raise InvalidArgument(str(error), f"objective.{error.field}") from error
+                if error.field == "baseline_features":  # φ̄₀ is the session's, not the request's
+                    raise PreconditionFailed(
+                        f"the session's approved behaviour cannot serve as the designer's reference: {error}"
+                    ) from error
                 raise
             positions = world.scene_positions(np.asarray(plan.states)[None])[0] if has_scene(world) else None
             compute_ms = (time.perf_counter() - started) * 1000

@@ -288,6 +288,9 @@ def test_designer_scale_takes_the_largest_sample_out_of_charge():
     with pytest.raises(InvalidInputError) as error:
         DeployObjective("worst_case", scale="unit")  # type: ignore[arg-type]
     assert error.value.field == "scale"
+    with pytest.raises(InvalidInputError) as error:  # a unit so small that the scaled weights overflow float32
+        deploy.designer_scaled(np.array([[1e-30, 1e-30, 1e-30, 1e30]], np.float32), np.array([1e-15, 0.0, 0.0, 0.0]))
+    assert error.value.field == "baseline_features"
 
 
 def test_designer_features_average_the_proxies_plans():

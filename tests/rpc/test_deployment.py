@@ -293,3 +293,8 @@ def test_the_designer_baseline_is_what_the_sessions_proxies_were_approved_on(des
         assert reply.objective.scale == pb.DEPLOY_SCALE_DESIGNER and reply.solver == "exact"
         assert reply.value == pytest.approx(library.value, rel=1e-12)
         assert [reply.features[f] for f in TRUE] == library.features.tolist()
+    # The Python client asks for it by name.
+    named = designed.client.plan_deployment(
+        designed.sid, "env-0", kind="worst_case_stepwise", baseline="optimum", scale="designer", num_samples=16, seed=3
+    )
+    assert named.objective.scale == pb.DEPLOY_SCALE_DESIGNER and named.value == reply.value
