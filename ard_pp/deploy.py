@@ -253,7 +253,8 @@ def designer_scaled(weights_samples: ArrayLike, baseline_features: ArrayLike) ->
         raise InvalidInputError(
             "the designer scale needs baseline_features that every sample gives a nonzero return", "baseline_features"
         )
-    scaled: NDArray[np.float32] = (samples / units[:, None]).astype(np.float32)
+    with np.errstate(over="ignore"):  # an overflow is refused just below, with the field named
+        scaled: NDArray[np.float32] = (samples / units[:, None]).astype(np.float32)
     if not np.isfinite(scaled).all():  # float32 overflow: units far below the weights' size
         raise InvalidInputError("the designer-scaled samples overflow float32", "baseline_features")
     return scaled
