@@ -478,13 +478,7 @@ def plan_deployment(
     from ard_pp.validation import check_tasks
 
     samples = check_samples(world, weights_samples)
-    if baseline_features is not None:
-        if not objective.uses_designer_features:
-            raise InvalidInputError(
-                f"baseline_features is only used by the designer baseline or scale, not baseline "
-                f"{objective.baseline!r} with scale {objective.scale!r}",
-                "baseline_features",
-            )
+    if baseline_features is not None:  # DeployObjective refuses it where neither designer option needs it
         objective = dataclasses.replace(objective, baseline_features=check_baseline_features(world, baseline_features))
     elif objective.baseline_features is not None:
         check_baseline_features(world, objective.baseline_features)

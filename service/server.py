@@ -53,7 +53,11 @@ def lower_thread_priority(nice: int) -> None:
     if not sys.platform.startswith("linux"):
         log.debug("compute threads keep the process's priority: per-thread niceness is Linux's")
         return
-    thread = threading.get_native_id()
+    _lower_priority(threading.get_native_id(), nice)
+
+
+def _lower_priority(thread: int, nice: int) -> None:
+    """Raise thread `thread`'s niceness by `nice`, capped at 19 (Linux: per thread)."""
     os.setpriority(os.PRIO_PROCESS, thread, min(19, os.getpriority(os.PRIO_PROCESS, thread) + nice))
 
 
@@ -112,7 +116,7 @@ def start_jax(compute_nice: int) -> tuple[int, ...]:
         if tid in python_threads or name.startswith(EXECUTION_THREAD_NAMES):
             continue
         try:
-            os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + compute_nice))
+            _lower_priority(tid, compute_nice)
         except OSError:  # the thread ended meanwhile
             continue
         lowered.append(tid)
