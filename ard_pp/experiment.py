@@ -6,6 +6,11 @@ ratio, and the designer's proxy on the proposed environment. Runs are written to
 interrupted file is resumed by replaying the recorded environments (the simulated designer is
 seeded, so the replayed session is the one that was interrupted) and carrying on. All planning
 runs on the `executor` given (`ard_pp.executors`; a fresh `LocalExecutor()` when omitted).
+
+A run may grow its world mid-design (`RunSpec.add_feature`, feature augmentation, docs/model.md):
+the designer starts without a feature, as one who forgot it, and adds it after `add_after`
+proposals; from then on the simulated designer weighs it too. Each iteration's regret is under w*
+on the features active at that iteration (the feature's weight in w* counts only once it is added).
 """
 
 from __future__ import annotations
@@ -83,15 +88,38 @@ PRESETS_BY_NAME = {
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One run of an experiment."""
+    """One run of an experiment.
+
+    Attributes:
+      add_feature: None, or one of the run world's `extra_features`, added by `design.add_feature`
+        once `add_after` proposals have been answered (before the next evaluation and proposal).
+    """
 
     seed: int
     acquisition: str
     mode: str
+    add_feature: str | None = None
+    add_after: int = 0
+
+    def __post_init__(self) -> None:
+        if self.add_feature is None and self.add_after:
+            raise ValueError("add_after is set but add_feature is not")
+        if self.add_after < 0:
+            raise ValueError(f"add_after must be >= 0, got {self.add_after}")
 
     @property
     def key(self) -> str:
-        return f"{self.mode}/{self.acquisition}/seed{self.seed}"
+        base = f"{self.mode}/{self.acquisition}/seed{self.seed}"
+        return base if self.add_feature is None else f"{base}/+{self.add_feature}@{self.add_after}"
+
+    def augmented(
+        self, session: design.DesignSession, proposals: int, executor: Executor | None = None
+    ) -> design.DesignSession:
+        """`session` after `proposals` answered proposals: with the feature added when this is the
+        spec's moment for it (re-scored evidence, new normalisers, the posterior inferred afresh)."""
+        if self.add_feature is None or proposals != self.add_after:
+            return session
+        return design.add_feature(session, self.add_feature, executor=executor)
 
 
 @dataclass
@@ -121,9 +149,7 @@ def design_config(
         world=world,
         model=ModelConfig(num_normalisers=preset.num_normalisers, mode=mode, beta_prior=beta_prior),
         planner=preset.planner_config(world),
-        inference=SIRConfig(
-            num_particles=preset.num_sir_particles, rejuvenation_steps=preset.rejuvenation_steps
-        ),
+        inference=SIRConfig(num_particles=preset.num_sir_particles, rejuvenation_steps=preset.rejuvenation_steps),
         acquisition=AcquisitionConfig(num_candidates=preset.num_candidates, num_particles=preset.num_particles),
     )
 
@@ -199,17 +225,39 @@ def run_one(
       ratio and its seconds.
     """
     config = design_config(preset, spec.mode, world, beta_prior)
+    if spec.add_feature is not None and spec.add_feature not in config.world.extra_features:
+        raise ValueError(
+            f"world {config.world.name!r} cannot add {spec.add_feature!r}; "
+            f"its extra features: {config.world.extra_features}"
+        )
+    if spec.add_after > preset.num_iterations:
+        raise ValueError(f"add_after {spec.add_after} is beyond the run's {preset.num_iterations} proposals")
     session = design.start_session(config, seed=spec.seed)
     for task in config.world.initial_tasks():
         session = design.simulated_update(session, task[None], beta=designer_beta, executor=executor)
     record: dict[str, Any] = previous or {"spec": dataclasses.asdict(spec), "iterations": [], "complete": False}
     # Replay what was recorded: the proposals' environments, answered by the seeded designer.
-    for iteration in record["iterations"]:
+    for answered, iteration in enumerate(record["iterations"]):
+        session = spec.augmented(session, answered, executor)
         proposed = np.asarray(iteration["proposed_task"], np.float32)[None]
         session = design.simulated_update(session, proposed, beta=designer_beta, executor=executor)
+
+    references = {config.world.features: reference}
+
+    def reference_for(session: design.DesignSession) -> DeployReference:
+        """w*'s plans on the session's active features (planned again once, when a feature is added)."""
+        features = session.world.features
+        if features not in references:
+            references[features] = build_deploy_reference(
+                session.world, config.planner, tasks=reference.tasks, executor=executor
+            )
+        return references[features]
+
     for index in range(len(record["iterations"]), preset.num_iterations):
         started = time.perf_counter()
-        row = {"iteration": index, **_evaluate(session, reference, preset, executor), **_posterior_summary(session)}
+        session = spec.augmented(session, index, executor)
+        evaluated = _evaluate(session, reference_for(session), preset, executor)
+        row = {"iteration": index, "features": list(session.world.features), **evaluated, **_posterior_summary(session)}
         row["proxy"] = session.history[-1].proxy.tolist()
         proposal = design.propose(session, spec.acquisition, executor=executor)
         task = proposal.tasks[0]
@@ -222,7 +270,8 @@ def run_one(
         record["iterations"].append(row)
         if on_iteration is not None:
             on_iteration(record)
-    final = {**_evaluate(session, reference, preset, executor), **_posterior_summary(session)}
+    session = spec.augmented(session, preset.num_iterations, executor)
+    final = {**_evaluate(session, reference_for(session), preset, executor), **_posterior_summary(session)}
     record["final"] = final
     record["machine"] = recording_machine()
     record["complete"] = True

@@ -206,6 +206,17 @@ def risky_lavaland_maps(world: World, count: int, planner: Any) -> NDArray[np.fl
     return deploy[chosen[:count]]
 
 
+def augmentation_worlds(world: World, name: str) -> tuple[World, World]:
+    """(the world the design loop starts in, the world with `name`) for a run that adds `name` late:
+    `world` without it when it is one of its active features, else `world` and `world` with it."""
+    if name in world.features:
+        rest = tuple(f for f in world.features if f != name)
+        return make_world(world.name, features=rest), make_world(world.name, features=(*rest, name))
+    if name not in world.extra_features:
+        raise SystemExit(f"--add-feature: world {world.name!r} has no feature {name!r}")
+    return world, world.with_feature(name)
+
+
 def deploy_sets(world: World, setup: WorldSetup, planner: Any) -> dict[str, NDArray[np.float32]]:
     """name -> deploy environments: `risky` (lava on the way / the highway's deploy sample) and `free`."""
     if world.name != "lavaland":
@@ -220,23 +231,31 @@ def replay_snapshots(
     run: dict[str, Any], preset: ExperimentPreset, world: World, proposals: tuple[int, ...]
 ) -> dict[int, design.DesignSession]:
     """The run's session after each number of proposals in `proposals`, replayed from its record (the
-    simulated designer is seeded, so the replay is the session the loop had)."""
+    simulated designer is seeded, so the replay is the session the loop had). A run that adds a
+    feature (`RunSpec.add_feature`) adds it at the same point, so its snapshot after `add_after`
+    proposals is the session that made the next proposal: with the feature."""
     spec = RunSpec(**run["spec"])
     config = design_config(preset, spec.mode, world)
     session = design.start_session(config, seed=spec.seed)
     for task in world.initial_tasks():
         session = design.simulated_update(session, task[None])
-    snapshots = {0: session} if 0 in proposals else {}
-    for index, row in enumerate(run["iterations"][: max(proposals)], 1):
-        session = design.simulated_update(session, np.asarray(row["proposed_task"], np.float32)[None])
-        if index in proposals:
-            snapshots[index] = session
+    snapshots = {}
+    for answered in range(max(proposals) + 1):
+        session = spec.augmented(session, answered)
+        if answered in proposals:
+            snapshots[answered] = session
+        if answered < max(proposals):
+            proposed = np.asarray(run["iterations"][answered]["proposed_task"], np.float32)[None]
+            session = design.simulated_update(session, proposed)
     return snapshots
 
 
-def relative_regret(plan: DeployPlan, truth: NDArray[np.float32], reference: DeployReference, number: int) -> float:
-    """(R*(ξ*) − R*(ξ)) / (R*(ξ*) − R_min) of a plan on deploy environment `number` of `reference`."""
-    true_return = float(np.sum(truth * np.asarray(plan.features, np.float32)))
+def relative_regret(
+    features: NDArray[np.float32], truth: NDArray[np.float32], reference: DeployReference, number: int
+) -> float:
+    """(R*(ξ*) − R*(ξ)) / (R*(ξ*) − R_min) of a plan with feature sums `features` (F,) on deploy
+    environment `number` of `reference`."""
+    true_return = float(np.sum(truth * np.asarray(features, np.float32)))
     span = reference.true_rewards[number] - reference.reward_min
     return float((reference.true_rewards[number] - true_return) / span)
 
@@ -248,8 +267,13 @@ def deploy_snapshot(
     setup: WorldSetup,
     methods: tuple[Method, ...],
     stored: dict[str, Any] | None = None,
+    truth_world: World | None = None,
 ) -> dict[str, Any]:
     """Every method's plan on every deploy environment.
+
+    Plans are made in the session's world; violations and regret are judged in `truth_world` (the
+    session's world when None), whose w* the references were planned with: a session that lacks one
+    of its features (a run that adds it later) has its plans re-scored there (`World.rescore`).
 
     The posterior's own optima b (the frontier's axes) come from the `mean` method's plan where it is
     among `methods`, else from a mean plan planned for them alone (then, where `stored` holds the
@@ -259,12 +283,20 @@ def deploy_snapshot(
       {"sd_log_weights": (F,), "designer_features": φ̄₀ (F,), "sets": {set: {method: {"violated": (M,)
       0/1, "regret": (M,), "mean_r": (M,), "cvar_r": (M,)}}}}: whether the plan violated, its relative
       regret under w*, and the posterior's view of it, E_s r_s and CVaR_α(r), r = W·Φ − b under the S
-      posterior samples and their own optima b (the same for every method: the frontier's axes).
+      posterior samples and their own optima b (the same for every method: the frontier's axes);
+      where more than one violation counts, also "violated_by": {violation: (M,) 0/1}.
     """
     world, planner = session.world, session.config.planner
+    truth_world = truth_world if truth_world is not None else world
     samples = design.posterior_weight_samples(session, setup.num_samples)
     log_post = log_posterior_of(samples, session.evidence.data(), session.config.model)
-    truth = true_weights_for(world)
+    truth = true_weights_for(truth_world)
+
+    def true_features(plan: DeployPlan, task: NDArray[np.float32]) -> NDArray[np.float32]:
+        if truth_world.features == world.features:
+            return np.asarray(plan.features, np.float32)
+        return np.asarray(truth_world.rescore(task[None], np.asarray(plan.controls)[None])[0], np.float32)
+
     counted = setup.violations or world.violation_names
     posterior = session.posterior
     reference_features = designer_features(session.evidence.observations)
@@ -292,7 +324,8 @@ def deploy_snapshot(
                 baselines = own.baselines
                 if (
                     stored_mean is not None
-                    and relative_regret(own, truth, reference, number) != stored_mean["regret"][number]
+                    and relative_regret(true_features(own, task), truth, reference, number)
+                    != stored_mean["regret"][number]
                 ):
                     raise RuntimeError(f"{set_name} map {number}: the replayed mean plan differs from the stored one")
             for method in sorted(methods, key=lambda m: m.name != "mean"):  # the mean first: its b_s
@@ -313,7 +346,11 @@ def deploy_snapshot(
                 r = sample_returns(features[None], samples)[0] - (baselines if baselines is not None else 0.0)
                 row = rows.setdefault(method.name, {"violated": [], "regret": [], "mean_r": [], "cvar_r": []})
                 row["violated"].append(float(sum(plan.violations.get(name, 0) for name in counted) > 0))
-                row["regret"].append(relative_regret(plan, truth, reference, number))
+                if len(counted) > 1:  # which of them: each violation's own 0/1 per environment
+                    by_name = row.setdefault("violated_by", {name: [] for name in counted})
+                    for name in counted:
+                        by_name[name].append(float(plan.violations.get(name, 0) > 0))
+                row["regret"].append(relative_regret(true_features(plan, task), truth, reference, number))
                 row["mean_r"].append(float(np.mean(r)))
                 row["cvar_r"].append(float(cvar(r[None], CVAR_ALPHA)[0]))
         for alias, source in SAME_AS.items():
@@ -366,6 +403,8 @@ def summarise(deployed: dict[str, Any], seeds: list[int], acquisitions: list[str
                         if row is None:
                             continue
                         stats_of["violation_rate"][seed] = float(np.mean(row["violated"]))
+                        for name, flags in row.get("violated_by", {}).items():
+                            stats_of.setdefault(f"violation_rate_{name}", {})[seed] = float(np.mean(flags))
                         for name in ("regret", "mean_r", "cvar_r"):
                             stats_of[name][seed] = float(np.mean(row[name]))
                     if stats_of["regret"]:
@@ -552,12 +591,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--methods", default=None, help="a comma-separated subset of METHODS (default: all)")
     parser.add_argument("--out", default=None, help="default: benchmarks/results/deploy_<world>")
     parser.add_argument("--fresh", action="store_true", help="start over instead of resuming")
+    parser.add_argument(
+        "--add-feature", default=None, metavar="NAME",
+        help="feature augmentation: the design loop starts without NAME (an active feature, or one of the "
+        "world's extra features) and adds it after --add-after proposals; deployments are judged with it",
+    )  # fmt: skip
+    parser.add_argument("--add-after", type=int, default=2, help="proposals before --add-feature is added")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     logging.getLogger("ard_pp").setLevel(logging.WARNING)  # the planner's per-chunk lines
     logging.getLogger("ard_pp.env.lavaland_deploy").setLevel(logging.ERROR)  # exactness warnings: e^±15 weights
 
-    world = make_world(args.world)
+    world = make_world(args.world)  # the world the deployments are judged in: every feature of w*
+    run_world = world
+    if args.add_feature is not None:
+        run_world, world = augmentation_worlds(world, args.add_feature)
     setup = SETUPS[args.world]
     proposals = tuple(sorted(int(x) for x in args.proposals.split(",")))
     # Another preset's sizes, on the world's planner (the highway's quick one).
@@ -574,7 +622,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--samples must be in [1, {MAX_SAMPLES}]")
     acquisitions = args.acquisitions.split(",")
     methods = METHODS if args.methods is None else tuple(m for m in METHODS if m.name in args.methods.split(","))
-    out = args.out or f"benchmarks/results/deploy_{args.world}"
+    out = args.out or f"benchmarks/results/deploy_{args.world}" + ("_augmented" if args.add_feature else "")
     os.makedirs(out, exist_ok=True)
     runs_path, deployed_path = os.path.join(out, "runs.json"), os.path.join(out, "deployed.json")
     if args.fresh:
@@ -583,8 +631,9 @@ def main(argv: list[str] | None = None) -> int:
                 os.remove(path)
     started = time.perf_counter()
     seeds = list(range(args.seeds))
-    specs = [RunSpec(seed, acquisition, MODE) for seed in seeds for acquisition in acquisitions]
-    record = run_experiment(specs, preset, runs_path, log=log.info, world=world)
+    augmentation = {} if args.add_feature is None else {"add_feature": args.add_feature, "add_after": args.add_after}
+    specs = [RunSpec(seed, acquisition, MODE, **augmentation) for seed in seeds for acquisition in acquisitions]
+    record = run_experiment(specs, preset, runs_path, log=log.info, world=run_world)
 
     planner = preset.planner_config(world)
     sets = deploy_sets(world, setup, planner)
@@ -592,7 +641,7 @@ def main(argv: list[str] | None = None) -> int:
     # Resuming: a method missing from a stored snapshot (one added since) is deployed on the replayed
     # session and merged in; the methods planned so far are the union (in METHODS order).
     configuration = {"world": world.name, "setup": dataclasses.asdict(setup), "mode": MODE,
-                     "methods": [m.name for m in methods], "cvar_alpha": CVAR_ALPHA}  # fmt: skip
+                     "methods": [m.name for m in methods], "cvar_alpha": CVAR_ALPHA, **augmentation}  # fmt: skip
     deployed: dict[str, Any] = {"configuration": configuration, "snapshots": {}}
     if os.path.exists(deployed_path):
         with open(deployed_path) as handle:
@@ -616,11 +665,11 @@ def main(argv: list[str] | None = None) -> int:
             continue
         run = record.runs[spec.key]
         log.info("deploying %s (%d/%d) after %s proposals", spec.key, number, len(specs), wanted)
-        for count, session in replay_snapshots(run, preset, world, tuple(wanted)).items():
+        for count, session in replay_snapshots(run, preset, run_world, tuple(wanted)).items():
             tick = time.perf_counter()
             key = run_key(spec.seed, spec.acquisition, count)
             stored = snapshots.get(key)
-            fresh = deploy_snapshot(session, sets, references, setup, missing(key), stored)
+            fresh = deploy_snapshot(session, sets, references, setup, missing(key), stored, truth_world=world)
             if stored is None:
                 snapshots[key] = fresh
             else:
@@ -638,7 +687,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = {
         "benchmark": "deploy_experiment", "world": world.name, "seeds": args.seeds, "acquisitions": acquisitions,
         "proposals": list(proposals), "setup": json.loads(json.dumps(dataclasses.asdict(setup))), "mode": MODE,
-        "lambdas": list(LAMBDAS), "cvar_alpha": CVAR_ALPHA, "cells": cells, "goal": goal(cells),
+        "lambdas": list(LAMBDAS), "cvar_alpha": CVAR_ALPHA, **augmentation, "cells": cells, "goal": goal(cells),
         "date": time.strftime("%Y-%m-%d"), "machine": machine(),
         "seconds_this_invocation": time.perf_counter() - started,
     }  # fmt: skip

@@ -33,34 +33,34 @@ COLUMNS = (
 WITH_INTERVAL = ("mean", "worst_case", "worst_case_scaled")
 
 
+def section(results: dict[str, Any], stat: str, title: str, digits: int = 2) -> list[str]:
+    """One table of the block: `stat` of the risky set per (proposals, acquisition) row and method."""
+    header = "| proposals | acquisition | " + " | ".join(label for _, label in COLUMNS) + " |"
+    lines = ["", title, "", header, "|---|---|" + "---|" * len(COLUMNS)]
+    for count, acquisition, cell in rows_of(results):
+        risky = cell.get("risky", {})
+        values = [number(risky.get(k, {}).get(stat), interval=k in WITH_INTERVAL, digits=digits) for k, _ in COLUMNS]
+        lines.append(f"| {count} | {acquisition} | " + " | ".join(values) + " |")
+    return lines
+
+
+def caption(results: dict[str, Any]) -> str:
+    setup = results["setup"]
+    return (
+        f"Recorded {results['date']} on a {results['machine']}; {results['seeds']} seeds, {results['mode']} mode, "
+        f"preset `{setup['preset']['name']}` on the `{setup['preset']['planner']}` planner, S = {setup['num_samples']} "
+        f"posterior samples, {setup['num_risky']} deploy tasks. Means over seeds (95 % t interval for three "
+        "methods)."
+    )
+
+
 def table(results: dict[str, Any] | None = None) -> str:
     if results is None:
         with open(RESULTS) as handle:
             results = json.load(handle)
-    setup = results["setup"]
-    header = "| proposals | acquisition | " + " | ".join(label for _, label in COLUMNS) + " |"
-    rule = "|---|---|" + "---|" * len(COLUMNS)
-    lines = [
-        BEGIN,
-        f"Recorded {results['date']} on a {results['machine']}; {results['seeds']} seeds, {results['mode']} mode, "
-        f"preset `{setup['preset']['name']}` on the `{setup['preset']['planner']}` planner, S = {setup['num_samples']} "
-        f"posterior samples, {setup['num_risky']} deploy tasks. Means over seeds (95 % t interval for three "
-        "methods).",
-        "",
-        "Share of deploy tasks whose plan violates anything:",
-        "",
-        header,
-        rule,
-    ]
-    for count, acquisition, cell in rows_of(results):
-        risky = cell.get("risky", {})
-        values = [number(risky.get(k, {}).get("violation_rate"), interval=k in WITH_INTERVAL) for k, _ in COLUMNS]
-        lines.append(f"| {count} | {acquisition} | " + " | ".join(values) + " |")
-    lines += ["", "Relative regret under w*:", "", header, rule]
-    for count, acquisition, cell in rows_of(results):
-        risky = cell.get("risky", {})
-        values = [number(risky.get(k, {}).get("regret"), interval=k in WITH_INTERVAL, digits=3) for k, _ in COLUMNS]
-        lines.append(f"| {count} | {acquisition} | " + " | ".join(values) + " |")
+    lines = [BEGIN, caption(results)]
+    lines += section(results, "violation_rate", "Share of deploy tasks whose plan violates anything:")
+    lines += section(results, "regret", "Relative regret under w*:", digits=3)
     lines.append(END)
     return "\n".join(lines)
 

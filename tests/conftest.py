@@ -105,3 +105,17 @@ def fast_planner():
     from ard_pp.env.highway import PRESETS
 
     return PRESETS["quick"]
+
+
+@pytest.fixture(scope="session")
+def augmented_run(tmp_path_factory):
+    """(world, spec, record): a tiny Lavaland design run whose designer forgot lava and adds it after
+    the first proposal (`RunSpec.add_feature`); used by the experiment's and the deploy benchmark's tests."""
+    from ard_pp.env import make_world
+    from ard_pp.experiment import PRESETS_BY_NAME, RunSpec, run_experiment
+
+    world = make_world("lavaland", features=("target", "dirt", "grass"))
+    spec = RunSpec(0, "random", "independent", add_feature="lava", add_after=1)
+    path = tmp_path_factory.mktemp("augmented") / "runs.json"
+    record = run_experiment([spec], PRESETS_BY_NAME["tiny"], str(path), log=lambda m: None, world=world)
+    return world, spec, record

@@ -94,3 +94,41 @@ def test_the_exact_search_keeps_the_optimum_when_weights_span_e15():
         plan = plan_deployment(world, objective, samples, task)
         assert plan.solver == "exact"
         assert plan.value >= best_of_samples(world, objective, samples, task).value - 1e-6
+
+
+def test_a_run_that_adds_a_feature_is_replayed_with_it_and_judged_with_every_feature(augmented_run):
+    from ard_pp.evaluate import build_deploy_reference
+    from ard_pp.experiment import PRESETS_BY_NAME
+
+    run_world, spec, record = augmented_run
+    run = record.runs[spec.key]
+    started, truth_world = deploy_experiment.augmentation_worlds(make_world("lavaland"), "lava")
+    assert started.features == run_world.features == ("target", "dirt", "grass")
+    assert truth_world.features == ("target", "dirt", "grass", "lava")  # the augmented session's order
+    preset = PRESETS_BY_NAME["tiny"]
+    snapshots = deploy_experiment.replay_snapshots(run, preset, run_world, (0, 1))
+    assert snapshots[0].world.features == run_world.features
+    assert snapshots[1].world.features == truth_world.features
+    # The replay is the session the loop had: the one that made the second proposal, lava added.
+    recorded = run["iterations"][1]["posterior_mean_log_weights"]
+    assert np.asarray(snapshots[1].posterior.mean()) == pytest.approx(recorded, rel=1e-5)
+
+    setup = deploy_experiment.WorldSetup(preset, 4, 2, 1, ("lava",))
+    planner = preset.planner_config(truth_world)
+    sets = deploy_experiment.deploy_sets(truth_world, setup, planner)
+    references = {name: build_deploy_reference(truth_world, planner, tasks=tasks) for name, tasks in sets.items()}
+    methods = tuple(m for m in deploy_experiment.METHODS if m.name in ("mean", "worst_case"))
+    for session in snapshots.values():
+        result = deploy_experiment.deploy_snapshot(session, sets, references, setup, methods, truth_world=truth_world)
+        assert len(result["designer_features"]) == len(session.world.features)
+        for rows in result["sets"].values():
+            assert set(rows) == {"mean", "worst_case"}
+            # Judged under the four-feature w* (re-scored walks): a regret in [0, 1] on every map.
+            assert all(-1e-6 <= r <= 1 + 1e-6 for row in rows.values() for r in row["regret"])
+    # A walk planned without lava, re-scored with it, is charged for the lava it walks through.
+    samples = np.ones((1, 3), np.float32)
+    task = sets["risky"][0]
+    plan = plan_deployment(run_world, DeployObjective("mean"), samples, task, planner)
+    rescored = truth_world.rescore(task[None], np.asarray(plan.controls)[None])[0]
+    assert rescored[:3] == pytest.approx(np.asarray(plan.features), abs=1e-6)
+    assert (rescored[3] < 0) == (plan.violations["lava"] > 0)

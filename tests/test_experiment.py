@@ -99,3 +99,38 @@ def test_demo_refuses_a_saved_run_of_other_sizes_with_a_clear_message(tmp_path, 
     assert main(["demo", "--preset", "tiny", "--out", str(tmp_path), "--iterations", "1"]) == 0
     assert main(["demo", "--preset", "tiny", "--out", str(tmp_path), "--iterations", "2"]) == 2
     assert "--fresh" in capsys.readouterr().err
+
+
+def test_a_run_spec_names_its_augmentation_and_refuses_a_moment_without_a_feature():
+    assert RunSpec(3, "random", "joint").key == "joint/random/seed3"
+    assert RunSpec(3, "random", "joint", "lava", 2).key == "joint/random/seed3/+lava@2"
+    with pytest.raises(ValueError, match="add_after is set but add_feature is not"):
+        RunSpec(0, "random", "joint", add_after=1)
+    with pytest.raises(ValueError, match="add_after must be >= 0"):
+        RunSpec(0, "random", "joint", "lava", -1)
+
+
+def test_a_run_adds_its_feature_after_the_named_proposal_and_resumes_to_the_same_run(augmented_run, tmp_path):
+    world, spec, record = augmented_run
+    run = record.runs[spec.key]
+    assert run["spec"]["add_feature"] == "lava" and run["spec"]["add_after"] == 1
+    assert [row["features"] for row in run["iterations"]] == [list(world.features), [*world.features, "lava"]]
+    assert [len(row["posterior_mean_log_weights"]) for row in run["iterations"]] == [3, 4]
+    assert len(run["final"]["posterior_mean_log_weights"]) == 4
+    # Cut after the first proposal: the replay adds the feature at the same point and carries on alike.
+    partial = json.loads(json.dumps(run))
+    partial["iterations"], partial["complete"] = partial["iterations"][:1], False
+    partial.pop("final")
+    cut = tmp_path / "runs.json"
+    cut.write_text(json.dumps({"preset": record.preset, "world": "lavaland", "runs": {spec.key: partial}}))
+    again = run_experiment([spec], TINY, str(cut), log=lambda m: None, world=world).runs[spec.key]
+    assert again["iterations"][1]["proposed_task"] == run["iterations"][1]["proposed_task"]
+    assert again["final"]["posterior_mean_log_weights"] == pytest.approx(run["final"]["posterior_mean_log_weights"])
+
+
+def test_a_run_refuses_a_feature_its_world_cannot_add():
+    from ard_pp.env import make_world
+
+    with pytest.raises(ValueError, match="cannot add 'speed'"):
+        run_experiment([RunSpec(0, "random", "joint", "speed", 1)], TINY, "/nonexistent/runs.json",
+                       log=lambda m: None, world=make_world("lavaland"))  # fmt: skip

@@ -5,6 +5,7 @@ import os
 import pytest
 
 from benchmarks import (
+    deploy_highway_augmented_table,
     deploy_highway_table,
     deploy_table,
     inference_table,
@@ -15,7 +16,9 @@ from benchmarks import (
 
 
 @pytest.mark.parametrize(
-    "generator", [paper_claim_table, inference_table, deploy_table, deploy_highway_table], ids=lambda g: g.__name__
+    "generator",
+    [paper_claim_table, inference_table, deploy_table, deploy_highway_table, deploy_highway_augmented_table],
+    ids=lambda g: g.__name__,
 )
 def test_the_readme_table_matches_the_result_files(generator):
     current = readme_block.readme_block(generator.BEGIN, generator.END)
