@@ -4,8 +4,8 @@
 
 Every flag has an environment variable (ARD_HOST, ARD_PORT, ARD_DB, ARD_TOKEN (comma-separated),
 ARD_TLS_CERT, ARD_TLS_KEY, ARD_MAX_MESSAGE_BYTES, ARD_WORKERS, ARD_WARM_UP (comma-separated),
-ARD_EXECUTOR, ARD_EXECUTOR_WORKERS, ARD_EXECUTOR_NICE, ARD_COMPUTE_NICE). Binds 127.0.0.1 unless
-told otherwise.
+ARD_EXECUTOR, ARD_EXECUTOR_WORKERS, ARD_EXECUTOR_NICE, ARD_COMPUTE_NICE, ARD_ASYNC_DISPATCH). Binds
+127.0.0.1 unless told otherwise.
 
 Where planning runs: interactive plans (PlanTrajectories) always run in this process, on its
 interactive threads. The rest (updates' normalisers, proposals, evaluations, renders) plans through
@@ -14,7 +14,9 @@ spawned worker processes, one per core by default, at `--executor-nice` (default
 process, so the operating system runs the interactive plans first; they warm up the `--warm-up`
 worlds too) or `ray` (`--ray-address`). The compute threads that run those calls (and the threads
 they plan on, and what they compile) run `--compute-nice` (default 10, Linux) below the interactive
-threads, whichever the executor.
+threads, whichever the executor. JAX runs each computation on the thread that asks for it
+(`run_computations_inline`; `--async-dispatch` for JAX's own asynchronous dispatch), so those
+priorities hold for the computations themselves.
 
 Warm-up: the worlds named by `--warm-up` (default: the default world, `highway`, which a session
 that names no world gets) have their default planner compiled in the background at start; until
@@ -66,6 +68,7 @@ class ServerSettings:
     world_tls_ca: str | None = None  # PEM roots for TLS to the world endpoints
     world_calls: WorldCallPolicy = field(default_factory=WorldCallPolicy)  # timeouts, retries of world calls
     compilation_cache: str | None = None  # JAX's persistent cache; None: none
+    async_dispatch: bool = False  # JAX's CPU client dispatching asynchronously (see run_computations_inline)
 
 
 def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
@@ -137,6 +140,14 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         help="how much lower the CPU priority of the threads that run updates, proposals and evaluations "
         "(and of the threads they plan on) is than that of the interactive calls' threads, 0-19 (Linux; "
         f"default {DEFAULT_COMPUTE_NICE}; or ARD_COMPUTE_NICE)",
+    )
+    parser.add_argument(
+        "--async-dispatch",
+        action="store_true",
+        default=env.get("ARD_ASYNC_DISPATCH", "") not in ("", "0", "false"),
+        help="let JAX's CPU client run computations asynchronously on its own threads, one after another "
+        "(default: each on the thread that asks, so a slider's plan never waits behind an update or a "
+        "proposal; or ARD_ASYNC_DISPATCH=1)",
     )
     parser.add_argument("--ray-address", default=env.get("ARD_RAY_ADDRESS"), help="Ray cluster (default: local)")
     parser.add_argument(
@@ -226,6 +237,7 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         world_tls_ca=args.world_tls_ca,
         world_calls=world_calls,
         compilation_cache=None if cache == "none" else cache,
+        async_dispatch=args.async_dispatch,
     )
 
 
@@ -255,9 +267,27 @@ def read_text(parser: argparse.ArgumentParser, path: str) -> str:
         parser.error(f"cannot read {path}: {error.strerror}")
 
 
+def run_computations_inline(inline: bool = True) -> None:
+    """Make JAX's CPU client run each computation on the thread that calls it (`inline`, the
+    server's default) or dispatch them asynchronously (JAX's default; `--async-dispatch`). Call
+    before JAX's backend starts: the server's imports start it, and the client keeps its mode.
+
+    With async dispatch, the CPU client runs the computations of the process on execution threads
+    of its own, one after another: a slider's 2 ms plan waited behind whatever update or proposal
+    step was executing, and those steps ran on threads at the interactive priority, not at the
+    compute threads' (measured, jaxlib 0.12, 2 cores: a small computation beside two threads running
+    100 ms computations took 80 ms at the median, 0.4 ms inline). Inline, each computation runs on
+    its caller's thread, at its caller's priority, and does not queue behind the others. The process
+    is the server's own (its entry point), so no library user's JAX changes."""
+    import jax
+
+    jax.config.update("jax_cpu_enable_async_dispatch", not inline)  # type: ignore[no-untyped-call]
+
+
 def main(argv: list[str] | None = None) -> int:
     settings = settings_from_args(argv)  # before anything heavy is imported: --help answers at once
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    run_computations_inline(not settings.async_dispatch)  # before the server's imports start JAX's CPU client
     from ard_pp_service.server import serve
 
     # Interactive calls (a plan per slider release, ~2 ms of work) share this process's GIL with

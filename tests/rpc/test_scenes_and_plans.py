@@ -339,6 +339,44 @@ def test_background_threads_run_below_the_interactive_ones(tmp_path, capsys, mon
         settings_from_args(["--compute-nice", "20"])
     assert "--compute-nice must be in [0, 19]" in capsys.readouterr().err
 
+    monkeypatch.delenv("ARD_ASYNC_DISPATCH", raising=False)
+    assert settings_from_args([]).async_dispatch is False
+    assert settings_from_args(["--async-dispatch"]).async_dispatch is True
+    monkeypatch.setenv("ARD_ASYNC_DISPATCH", "1")
+    assert settings_from_args([]).async_dispatch is True
+
+
+# Runs a long computation after `run_computations_inline(INLINE)` and prints whether its result was
+# ready when the call returned: inline, the caller's thread computed it; dispatched, it is queued.
+DISPATCH_AFTER_CONFIGURING = """
+import sys
+from ard_pp_service.app import run_computations_inline
+run_computations_inline(sys.argv[1] == "inline")
+import jax, jax.numpy as jnp
+
+@jax.jit
+def long(x):
+    for _ in range(6):
+        x = jnp.tanh(x @ x)
+    return x
+
+x = jnp.ones((1500, 1500), jnp.float32)
+long(x).block_until_ready()  # compiled
+print(long(x).is_ready())
+"""
+
+
+@pytest.mark.parametrize("mode, ready", [("inline", "True"), ("dispatched", "False")])
+def test_the_server_computes_on_the_thread_that_asks(mode, ready):
+    """`ard serve` makes JAX run each computation on its caller's thread (`--async-dispatch`: JAX's
+    own queue), so a compute thread's computation runs at its priority and an interactive plan does
+    not queue behind it."""
+    result = subprocess.run(
+        [sys.executable, "-c", DISPATCH_AFTER_CONFIGURING, mode], capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.split()[-1] == ready
+
 
 # Compiles a program with many operations on the main thread (at the process's priority) after
 # `start_jax`, and prints the CPU ticks of the threads at the base priority (other than the main
