@@ -15,7 +15,7 @@ big batches here, in processes the operating system schedules below the server
   worker cannot rebuild, plans in this process instead (a LocalExecutor; logged once). Remote
   worlds cut their batches themselves and never reach an executor.
 - One worker per core by default, each planning one chunk at a time; OpenMP/BLAS pools get one
-  thread. XLA's own threads are left as JAX sets them unless `threads_per_worker` is given: its
+  thread. XLA's own threads are left as JAX sets them unless `threads_per_worker` is 1: its
   flags are part of JAX's persistent-cache key, so with the server's flags a worker loads what the
   server (or an earlier start) compiled instead of compiling anew, and the workers' low priority
   already keeps their threads off the cores the server's own threads want.
@@ -90,11 +90,8 @@ def _worker_start(
             os.setpriority(os.PRIO_PROCESS, 0, niceness)
         except PermissionError:  # above the wanted priority already: raising it needs privileges
             log.debug("worker %d keeps niceness %d", os.getpid(), os.getpriority(os.PRIO_PROCESS, 0))
-    if threads is not None:
-        flags = os.environ.get("XLA_FLAGS", "")
-        if threads == 1:
-            flags += " --xla_cpu_multi_thread_eigen=false"
-        os.environ["XLA_FLAGS"] = f"{flags} intra_op_parallelism_threads={threads}".strip()
+    if threads == 1:  # XLA:CPU has a switch for its intra-op pool, not a size
+        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_cpu_multi_thread_eigen=false".strip()
     for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[variable] = str(threads or 1)
     # On a GPU, the workers and the server share it: none may take most of its memory up front.
@@ -192,8 +189,10 @@ class ProcessExecutor:
     Args:
       num_workers: worker processes, each planning one chunk at a time; None = one per CPU core.
       nice: how much lower the workers' CPU priority is (added to this process's niceness; 0-19).
-      threads_per_worker: XLA threads of each worker (set through XLA_FLAGS, so the workers compile
-        their own programs); None: as JAX sets them, the server's flags.
+      threads_per_worker: threads of each worker's OpenMP/BLAS pools; 1 also runs its XLA
+        computations on one thread (`--xla_cpu_multi_thread_eigen=false` in XLA_FLAGS, so the
+        workers compile their own programs; XLA:CPU has no flag for its pool's size, so n > 1
+        leaves XLA as JAX sets it); None: one BLAS thread, XLA as JAX sets it, the server's flags.
       compilation_cache: a folder for JAX's persistent cache in the workers (None: none).
       warm_up: installed worlds whose default planner each worker compiles when it starts
         (`wait_ready` waits for it).

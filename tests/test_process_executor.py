@@ -67,6 +67,16 @@ def test_lavaland_plans_exactly_what_the_local_executor_plans(executor, lavaland
     assert_same_plans(plan_trajectories(weights, tasks, None, world, executor=executor), expected)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_workers_with_their_own_thread_counts_plan_the_same(threads, lavaland):
+    # 1: XLA single-threaded (a flag in the worker's XLA_FLAGS); 2: BLAS's pools only (XLA has no
+    # size flag: an XLA_FLAGS entry naming one made every worker exit at JAX's start).
+    world, weights, tasks, expected = lavaland
+    with ProcessExecutor(num_workers=1, nice=NICE, threads_per_worker=threads) as running:
+        assert running.wait_ready(120)
+        assert_same_plans(plan_trajectories(weights, tasks, None, world, executor=running), expected)
+
+
 def test_highway_quick_plans_match_within_float32_tolerance(executor, world, fast_planner):
     weights = np.tile(TRUE_WEIGHTS, (2, 1)) * np.array([[1.0], [0.5]], np.float32)
     tasks = np.asarray(INITIAL_TASKS, np.float32)
