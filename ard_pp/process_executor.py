@@ -77,8 +77,9 @@ def _worker_start(
     ready: Any,
     log_level: int | None,
 ) -> None:
-    """The initializer of every worker: set its priority (`niceness`), limit XLA's threads (None: as JAX sets
-    them; set before JAX's CPU backend starts: nothing has planned in this fresh process yet), watch
+    """The initializer of every worker: set its priority (`niceness`), size its BLAS/OpenMP pools to
+    `threads` (None: one thread) and, for 1, run XLA single-threaded (set before JAX's CPU backend
+    starts: nothing has planned in this fresh process yet; otherwise XLA's threads are JAX's), watch
     for the parent's death, warm up the named worlds, then say it is ready (`ready`: a semaphore).
     `log_level`: the level to log at to stderr, as the parent does (None: the parent logs nowhere)."""
     if log_level is not None:

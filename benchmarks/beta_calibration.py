@@ -1,5 +1,6 @@
 """Calibration of the posterior when the designer's rationality β is misspecified: β fixed at the
-assumed value against β integrated out (`ModelConfig.beta_prior`), on Lavaland.
+assumed value against β integrated out (`ModelConfig.beta_prior`), on Lavaland (or `--world
+highway`, on its `quick` planner unless `--planner` names another preset).
 
 The simulated designer answers with β_d = factor × the model's assumed β (0.1), factor in
 {0.01, 0.1, 1, 10}. Each run gives proxies on the two initial maps, then `--proposals` max-info
@@ -12,6 +13,8 @@ seed share the normalisers and the designer's key stream. Runs are saved to runs
 one and skipped when present, so an interrupted study resumes.
 
     python -m benchmarks.beta_calibration --seeds 10 --out benchmarks/results/beta_calibration
+    python -m benchmarks.beta_calibration --world highway --models fixed,integrated --seeds 5 \
+        --out benchmarks/results/beta_calibration_highway
     python -m benchmarks.beta_calibration --summarise-only --out benchmarks/results/beta_calibration
     python -m benchmarks.beta_calibration --check | --write   # the README block
 """
@@ -56,6 +59,7 @@ LABELS = {
     "oracle": "β fixed at the designer's (reference)",
 }
 MACHINE = "2-core shared CPU machine, no GPU"
+WORLD_PLANNERS = {"highway": "quick"}  # the planner preset of a world's study (others: the world's default)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,9 +101,11 @@ def one_run(
     world: Any,
     reference: Any,
     replay_tasks: list[list[float]] | None = None,
+    planner: Any = None,
 ) -> dict[str, Any]:
     """One design run; returns its record (coverage, regret, the β posterior). With
-    `replay_tasks` the proposals are not made but these environments are given, in order."""
+    `replay_tasks` the proposals are not made but these environments are given, in order; `planner`:
+    the world's planner settings (None: its default)."""
     from ard_pp import design
     from ard_pp.acquire import AcquisitionConfig
     from ard_pp.evaluate import true_weights_for
@@ -110,6 +116,7 @@ def one_run(
     designer_beta = factor * ASSUMED_BETA
     config = design.DesignConfig(
         world=world,
+        planner=planner if planner is not None else world.default_planner,
         model=ModelConfig(
             beta=designer_beta if model == "oracle" else ASSUMED_BETA,
             num_normalisers=sizes.num_normalisers,
@@ -220,11 +227,14 @@ def table(results: dict[str, Any] | None = None) -> str:
         for model in MODELS
         if any(c["model"] == model for c in cells)
     )
+    world = results.get("world", "lavaland")  # files from before --world are Lavaland's
+    where = "Lavaland" if world == "lavaland" else f"{world} on its `{results['planner']}` planner"
+    initial = "the 2 initial maps" if world == "lavaland" else "the world's initial environments"
     lines = [
         BEGIN,
-        f"Lavaland; seeds per cell: {seeds}{' (partial run)' if results.get('partial') else ''}; "
+        f"{where}; seeds per cell: {seeds}{' (partial run)' if results.get('partial') else ''}; "
         f"model's assumed β = {ASSUMED_BETA:g}, designer's β = factor × that; "
-        f"{sizes['num_proposals']} max-info proposals after the 2 initial maps; K = {sizes['num_normalisers']}, "
+        f"{sizes['num_proposals']} max-info proposals after {initial}; K = {sizes['num_normalisers']}, "
         f"SIR {sizes['num_sir_particles']} particles + {sizes['rejuvenation_steps']} moves; integrated: "
         f"log-uniform β grid of {sizes['grid_points']} points over ±{sizes['grid_decades']:g} decades. "
         f"{results['machine']}, {results['date']}.",
@@ -274,13 +284,23 @@ def results_markdown(results: dict[str, Any]) -> str:
     )
 
 
-def write_results(out: str, sizes: Sizes, runs: dict[str, dict[str, Any]], features: list[str], partial: bool) -> None:
+def write_results(
+    out: str,
+    sizes: Sizes,
+    runs: dict[str, dict[str, Any]],
+    features: list[str],
+    partial: bool,
+    world: str = "lavaland",
+    planner: str | None = None,
+) -> None:
     references = any(r["model"] in REFERENCES for r in runs.values())
-    if sizes != Sizes(num_proposals=sizes.num_proposals):  # a study at other sizes: recorded today
+    if sizes != Sizes(num_proposals=sizes.num_proposals) or world != "lavaland":  # another study: recorded today
         date = time.strftime("%Y-%m-%d")
     else:
         date = f"{DATE} (the reference rows {REFERENCE_DATE})" if references else DATE
     results = {
+        "world": world,
+        "planner": planner,
         "date": date,
         "machine": MACHINE,
         "sizes": dataclasses.asdict(sizes),
@@ -303,20 +323,22 @@ def runs_file(out: str, model: str) -> str:
     return os.path.join(out, "runs.json" if model in ("fixed", "integrated") else f"{model}_runs.json")
 
 
-def load_runs(path: str, sizes: Sizes) -> dict[str, Any]:
-    stored: dict[str, Any] = {"sizes": dataclasses.asdict(sizes), "runs": {}}
+def load_runs(path: str, sizes: Sizes, world: str = "lavaland") -> dict[str, Any]:
+    stored: dict[str, Any] = {"sizes": dataclasses.asdict(sizes), "world": world, "runs": {}}
     if os.path.exists(path):
         with open(path) as handle:
             stored = json.load(handle)
         if stored["sizes"] != dataclasses.asdict(sizes):
             raise SystemExit(f"{path} was written with other sizes: {stored['sizes']}; use another --out")
+        if stored.get("world", "lavaland") != world:  # files from before --world are Lavaland's
+            raise SystemExit(f"{path} was written on world {stored.get('world', 'lavaland')!r}; use another --out")
     return stored
 
 
-def all_runs(out: str, sizes: Sizes) -> dict[str, Any]:
+def all_runs(out: str, sizes: Sizes, world: str = "lavaland") -> dict[str, Any]:
     runs: dict[str, Any] = {}
     for model in MODELS:
-        runs.update(load_runs(runs_file(out, model), sizes)["runs"])
+        runs.update(load_runs(runs_file(out, model), sizes, world)["runs"])
     return runs
 
 
@@ -332,24 +354,29 @@ def study(args: argparse.Namespace) -> int:
     if not set(factors) <= set(FACTORS):
         raise SystemExit(f"--factors: one or more of {FACTORS}, got {args.factors!r}")
     os.makedirs(args.out, exist_ok=True)
-    world = make_world("lavaland")
+    world = make_world(args.world)
+    planner_name = args.planner or WORLD_PLANNERS.get(args.world)
+    if planner_name is not None and planner_name not in world.planner_presets:
+        raise SystemExit(f"--planner: one of {sorted(world.planner_presets)}, got {planner_name!r}")
+    planner = world.default_planner if planner_name is None else world.planner_presets[planner_name]
     wanted = [(seed, factor, model) for seed in range(args.seeds) for factor in factors for model in models]
     if not args.summarise_only:
-        print(f"planning w* on {sizes.num_deploy_tasks} deploy maps ...", flush=True)
-        reference = build_deploy_reference(world, world.default_planner, num_tasks=sizes.num_deploy_tasks)
+        print(f"planning w* on {sizes.num_deploy_tasks} deploy environments ...", flush=True)
+        reference = build_deploy_reference(world, planner, num_tasks=sizes.num_deploy_tasks)
         for number, (seed, factor, model) in enumerate(wanted, 1):
             path = runs_file(args.out, model)
             key = run_key(model, factor, seed)
-            if key in load_runs(path, sizes)["runs"]:
+            if key in load_runs(path, sizes, args.world)["runs"]:
                 continue
             replay_tasks = None
             if model == "replay":  # wait for the fixed-β run of the same seed (another process makes it)
                 fixed_key = run_key("fixed", factor, seed)
-                while fixed_key not in load_runs(runs_file(args.out, "fixed"), sizes)["runs"]:
+                fixed_file = runs_file(args.out, "fixed")
+                while fixed_key not in load_runs(fixed_file, sizes, args.world)["runs"]:
                     time.sleep(20)
-                replay_tasks = load_runs(runs_file(args.out, "fixed"), sizes)["runs"][fixed_key]["proposed_tasks"]
-            record = one_run(model, factor, seed, sizes, world, reference, replay_tasks)
-            stored = load_runs(path, sizes)
+                replay_tasks = load_runs(fixed_file, sizes, args.world)["runs"][fixed_key]["proposed_tasks"]
+            record = one_run(model, factor, seed, sizes, world, reference, replay_tasks, planner)
+            stored = load_runs(path, sizes, args.world)
             stored["runs"][key] = record
             temporary = path + ".tmp"
             with open(temporary, "w") as handle:
@@ -360,9 +387,10 @@ def study(args: argparse.Namespace) -> int:
                 f"{len(record['covered'])}, regret {record['regret_posterior']:.3f}, {record['seconds']:.0f} s",
                 flush=True,
             )
-    runs = all_runs(args.out, sizes)
+    runs = all_runs(args.out, sizes, args.world)
     everything = {run_key(m, f, s) for s in range(args.seeds) for f in factors for m in models}  # what was asked
-    write_results(args.out, sizes, runs, list(world.features), partial=not everything <= set(runs))
+    partial = not everything <= set(runs)
+    write_results(args.out, sizes, runs, list(world.features), partial, args.world, planner_name)
     print(open(os.path.join(args.out, "results.md")).read())
     return 0
 
@@ -427,6 +455,8 @@ def main() -> int:
         return readme_block.main(BEGIN, END, table, "the README's β calibration block", SCRIPT)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--world", default="lavaland", choices=("lavaland", "highway"))
+    parser.add_argument("--planner", default=None, help="a planner preset of the world (highway default: quick)")
     parser.add_argument("--proposals", type=int, default=Sizes.num_proposals)
     parser.add_argument("--out", default=DEFAULT_OUT)
     parser.add_argument("--models", default=",".join(MODELS), help=f"which of {MODELS} to run")

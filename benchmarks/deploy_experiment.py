@@ -407,6 +407,12 @@ def summarise(deployed: dict[str, Any], seeds: list[int], acquisitions: list[str
                             stats_of.setdefault(f"violation_rate_{name}", {})[seed] = float(np.mean(flags))
                         for name in ("regret", "mean_r", "cvar_r"):
                             stats_of[name][seed] = float(np.mean(row[name]))
+                    # A violation's own share only where every seed recorded it (snapshots deployed
+                    # before `violated_by` existed have only the "any violation" flag).
+                    stats_of = {
+                        k: v for k, v in stats_of.items()
+                        if not k.startswith("violation_rate_") or len(v) == len(stats_of["regret"])
+                    }  # fmt: skip
                     if stats_of["regret"]:
                         per_seed[method.name] = stats_of
                 block: dict[str, Any] = {}
@@ -467,7 +473,13 @@ def table(summary: dict[str, Any]) -> str:
         f"{setup['num_risky']} {risky_label}"
         + (f" and {setup['num_free']} lava-free maps" if has_free else "")
         + f", BROIL α = {CVAR_ALPHA}; {summary['machine']}, {summary['date']}. Share of deploy paths {entry} and "
-        "relative regret under w* (means over seeds, 95 % t intervals).",
+        "relative regret under w* (means over seeds, 95 % t intervals)."
+        + (
+            f" The design loop starts without `{summary['add_feature']}` and adds it after {summary['add_after']} "
+            "proposals; plans are judged with it."
+            if summary.get("add_feature")
+            else ""
+        ),
         "",
         f"| proposals | acquisition | method | {entry} ({risky_label}) | regret ({risky_label}) |"
         + (" regret (lava-free) |" if has_free else ""),
@@ -596,8 +608,10 @@ def main(argv: list[str] | None = None) -> int:
         help="feature augmentation: the design loop starts without NAME (an active feature, or one of the "
         "world's extra features) and adds it after --add-after proposals; deployments are judged with it",
     )  # fmt: skip
-    parser.add_argument("--add-after", type=int, default=2, help="proposals before --add-feature is added")
+    parser.add_argument("--add-after", type=int, default=None, help="proposals before --add-feature is added")
     args = parser.parse_args(argv)
+    if (args.add_feature is None) != (args.add_after is None):
+        parser.error("--add-feature and --add-after go together")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     logging.getLogger("ard_pp").setLevel(logging.WARNING)  # the planner's per-chunk lines
     logging.getLogger("ard_pp.env.lavaland_deploy").setLevel(logging.ERROR)  # exactness warnings: e^±15 weights
@@ -622,7 +636,9 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--samples must be in [1, {MAX_SAMPLES}]")
     acquisitions = args.acquisitions.split(",")
     methods = METHODS if args.methods is None else tuple(m for m in METHODS if m.name in args.methods.split(","))
-    out = args.out or f"benchmarks/results/deploy_{args.world}" + ("_augmented" if args.add_feature else "")
+    out = args.out or f"benchmarks/results/deploy_{args.world}"
+    if args.add_feature is not None and args.out is None:
+        out += "_augmented" + (f"_after{args.add_after}" if args.add_after != 2 else "")
     os.makedirs(out, exist_ok=True)
     runs_path, deployed_path = os.path.join(out, "runs.json"), os.path.join(out, "deployed.json")
     if args.fresh:
@@ -633,13 +649,9 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(args.seeds))
     augmentation = {} if args.add_feature is None else {"add_feature": args.add_feature, "add_after": args.add_after}
     specs = [RunSpec(seed, acquisition, MODE, **augmentation) for seed in seeds for acquisition in acquisitions]
-    record = run_experiment(specs, preset, runs_path, log=log.info, world=run_world)
-
-    planner = preset.planner_config(world)
-    sets = deploy_sets(world, setup, planner)
-    references = {name: build_deploy_reference(world, planner, tasks=tasks) for name, tasks in sets.items()}
     # Resuming: a method missing from a stored snapshot (one added since) is deployed on the replayed
-    # session and merged in; the methods planned so far are the union (in METHODS order).
+    # session and merged in; the methods planned so far are the union (in METHODS order). Files of
+    # other settings are refused before any design loop runs.
     configuration = {"world": world.name, "setup": dataclasses.asdict(setup), "mode": MODE,
                      "methods": [m.name for m in methods], "cvar_alpha": CVAR_ALPHA, **augmentation}  # fmt: skip
     deployed: dict[str, Any] = {"configuration": configuration, "snapshots": {}}
@@ -649,6 +661,11 @@ def main(argv: list[str] | None = None) -> int:
         stored_settings = {k: v for k, v in deployed["configuration"].items() if k != "methods"}
         if stored_settings != json.loads(json.dumps({k: v for k, v in configuration.items() if k != "methods"})):
             raise SystemExit(f"{deployed_path} was written with other settings; use --fresh or another --out")
+    record = run_experiment(specs, preset, runs_path, log=log.info, world=run_world)
+
+    planner = preset.planner_config(world)
+    sets = deploy_sets(world, setup, planner)
+    references = {name: build_deploy_reference(world, planner, tasks=tasks) for name, tasks in sets.items()}
     planned = set(deployed["configuration"]["methods"]) | {m.name for m in methods}
     deployed["configuration"]["methods"] = [m.name for m in METHODS if m.name in planned]
     snapshots = deployed["snapshots"]

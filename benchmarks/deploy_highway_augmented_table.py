@@ -1,5 +1,6 @@
 """The README's table of highway deployment with a feature added late, generated from
-benchmarks/results/deploy_highway_augmented/results.json.
+benchmarks/results/deploy_highway_augmented/results.json (the feature added after 2 proposals) and,
+for the before/after table, benchmarks/results/deploy_highway_augmented_after5/ (after 5).
 
 The design loop starts without a feature (by default the cones, `dist_objects`: a designer who
 forgot them) and adds it after a number of proposals (`benchmarks/deploy_experiment.py --world
@@ -32,16 +33,40 @@ BEGIN, END = readme_block.markers("deploy-highway-augmented", SCRIPT)
 VIOLATION_OF = {"dist_objects": ("crash_objects", "hits a cone")}  # the feature -> its violation, in words
 
 
+def read_json(path: str) -> dict[str, Any]:
+    with open(path) as handle:
+        data: dict[str, Any] = json.load(handle)
+    return data
+
+
+def same_sessions_until(results: dict[str, Any], later: dict[str, Any], proposals: int) -> None:
+    """Refuse a pair of runs whose sessions differ before `proposals`: other sizes, seeds or feature,
+    or other environments proposed (compared in their runs.json files)."""
+    for key in ("world", "seeds", "acquisitions", "setup", "mode", "add_feature"):
+        if results.get(key) != later.get(key):
+            raise ValueError(f"the two augmented runs differ in {key!r}: not the same sessions")
+    runs = [os.path.join(os.path.dirname(path), "runs.json") for path in (RESULTS, LATER)]
+    if all(os.path.exists(path) for path in runs):
+        early, late = (read_json(path)["runs"] for path in runs)
+        for key, run in early.items():
+            other = late[key.replace(f"@{results['add_after']}", f"@{later['add_after']}")]
+            tasks = [[row["proposed_task"] for row in r["iterations"][:proposals]] for r in (run, other)]
+            if tasks[0] != tasks[1]:
+                raise ValueError(f"{key}: the two runs proposed other environments before {proposals} proposals")
+
+
 def before_and_after(results: dict[str, Any], later: dict[str, Any], violation: str, words: str) -> list[str]:
     """At `results`' add_after proposals: each method's share of tasks with `violation` and its regret
     on the posterior just before the feature is added (`later`'s row) and just after (`results`')."""
     after = results["add_after"]
+    same_sessions_until(results, later, after)
     labels = dict(COLUMNS)
+    root = os.path.dirname(HERE)
     lines = [
         "",
         f"Just before and just after adding it, at {after} proposals (the same sessions until then:"
-        f" the loop of `{os.path.relpath(LATER, HERE)}` adds it after {later['add_after']}); share of"
-        f" tasks whose plan {words}, and regret, before → after:",
+        f" the loop of `{os.path.relpath(os.path.dirname(LATER), root)}/` adds it after {later['add_after']});"
+        f" share of tasks whose plan {words}, and regret, before → after:",
         "",
         "| acquisition | " + " | ".join(labels[k] for k in PAIRED) + " |",
         "|---|" + "---|" * len(PAIRED),
@@ -53,6 +78,8 @@ def before_and_after(results: dict[str, Any], later: dict[str, Any], violation: 
         values = [
             f"{without[k][rate]['mean']:.2f} → {with_it[k][rate]['mean']:.2f};"
             f" {without[k]['regret']['mean']:.3f} → {with_it[k]['regret']['mean']:.3f}"
+            if rate in without.get(k, {}) and rate in with_it.get(k, {})
+            else "–"
             for k in PAIRED
         ]
         lines.append(f"| {acquisition.replace('_', '-')} | " + " | ".join(values) + " |")

@@ -37,6 +37,8 @@ from dataclasses import dataclass, field
 from ard_pp.names import DEFAULT_WORLD
 from ard_pp_service.remote_settings import WorldCallPolicy, parse_endpoint
 
+log = logging.getLogger(__name__)
+
 # The interpreter's GIL switch interval in the server process (see main).
 INTERACTIVE_SWITCH_INTERVAL_S = 0.001
 # `--executor-nice`'s default: ard_pp.process_executor.DEFAULT_NICE (not imported: it imports JAX).
@@ -144,7 +146,7 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
     parser.add_argument(
         "--async-dispatch",
         action="store_true",
-        default=env.get("ARD_ASYNC_DISPATCH", "") not in ("", "0", "false"),
+        default=env.get("ARD_ASYNC_DISPATCH", "").strip().lower() not in ("", "0", "false", "no", "off"),
         help="let JAX's CPU client run computations asynchronously on its own threads, one after another "
         "(default: each on the thread that asks, so a slider's plan never waits behind an update or a "
         "proposal; or ARD_ASYNC_DISPATCH=1)",
@@ -272,15 +274,18 @@ def run_computations_inline(inline: bool = True) -> None:
     server's default) or dispatch them asynchronously (JAX's default; `--async-dispatch`). Call
     before JAX's backend starts: the server's imports start it, and the client keeps its mode.
 
-    With async dispatch, the CPU client runs the computations of the process on execution threads
-    of its own, one after another: a slider's 2 ms plan waited behind whatever update or proposal
-    step was executing, and those steps ran on threads at the interactive priority, not at the
-    compute threads' (measured, jaxlib 0.12, 2 cores: a small computation beside two threads running
-    100 ms computations took 80 ms at the median, 0.4 ms inline). Inline, each computation runs on
-    its caller's thread, at its caller's priority, and does not queue behind the others. The process
-    is the server's own (its entry point), so no library user's JAX changes."""
+    With async dispatch, the CPU client queues the process's computations and runs them one after
+    another: a slider's 2 ms plan waited behind whatever update or proposal step was executing
+    (`benchmarks/bench_dispatch.py`, jaxlib 0.12, 2 cores: a small computation beside two threads
+    running 0.1 s computations took 97 ms at the median, 0.55 ms inline). Inline, each computation
+    runs on its caller's thread, at its caller's priority, and does not queue behind the others; a
+    plan alone costs about 1 ms more (Lavaland, 1.4 → 2.4 ms: Python no longer overlaps the next
+    dispatch). The process is the server's own (its entry point), so no library user's JAX changes."""
     import jax
+    from jax._src import xla_bridge
 
+    if xla_bridge.backends_are_initialized():  # too late: the client keeps the mode it was made with
+        log.warning("JAX's backend has started: computations keep its dispatch (asynchronous by default)")
     jax.config.update("jax_cpu_enable_async_dispatch", not inline)  # type: ignore[no-untyped-call]
 
 

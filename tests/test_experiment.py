@@ -117,14 +117,15 @@ def test_a_run_adds_its_feature_after_the_named_proposal_and_resumes_to_the_same
     assert [row["features"] for row in run["iterations"]] == [list(world.features), [*world.features, "lava"]]
     assert [len(row["posterior_mean_log_weights"]) for row in run["iterations"]] == [3, 4]
     assert len(run["final"]["posterior_mean_log_weights"]) == 4
-    # Cut after the first proposal: the replay adds the feature at the same point and carries on alike.
+    # Cut before the final evaluation: the replay of both recorded proposals must add the feature
+    # between them (after the first), or the final posterior has 3 weights, not 4.
     partial = json.loads(json.dumps(run))
-    partial["iterations"], partial["complete"] = partial["iterations"][:1], False
+    partial["complete"] = False
     partial.pop("final")
     cut = tmp_path / "runs.json"
     cut.write_text(json.dumps({"preset": record.preset, "world": "lavaland", "runs": {spec.key: partial}}))
     again = run_experiment([spec], TINY, str(cut), log=lambda m: None, world=world).runs[spec.key]
-    assert again["iterations"][1]["proposed_task"] == run["iterations"][1]["proposed_task"]
+    assert again["complete"] and again["iterations"] == run["iterations"]
     assert again["final"]["posterior_mean_log_weights"] == pytest.approx(run["final"]["posterior_mean_log_weights"])
 
 

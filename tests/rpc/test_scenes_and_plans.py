@@ -342,8 +342,9 @@ def test_background_threads_run_below_the_interactive_ones(tmp_path, capsys, mon
     monkeypatch.delenv("ARD_ASYNC_DISPATCH", raising=False)
     assert settings_from_args([]).async_dispatch is False
     assert settings_from_args(["--async-dispatch"]).async_dispatch is True
-    monkeypatch.setenv("ARD_ASYNC_DISPATCH", "1")
-    assert settings_from_args([]).async_dispatch is True
+    for value, expected in (("1", True), ("yes", True), ("False", False), ("off", False), ("0", False)):
+        monkeypatch.setenv("ARD_ASYNC_DISPATCH", value)
+        assert settings_from_args([]).async_dispatch is expected, value
 
 
 # Runs a long computation after `run_computations_inline(INLINE)` and prints whether its result was
@@ -372,7 +373,11 @@ def test_the_server_computes_on_the_thread_that_asks(mode, ready):
     own queue), so a compute thread's computation runs at its priority and an interactive plan does
     not queue behind it."""
     result = subprocess.run(
-        [sys.executable, "-c", DISPATCH_AFTER_CONFIGURING, mode], capture_output=True, text=True, timeout=300
+        [sys.executable, "-c", DISPATCH_AFTER_CONFIGURING, mode],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "JAX_PLATFORMS": "cpu"},  # the CPU client's dispatch, whatever else is installed
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.split()[-1] == ready
