@@ -128,6 +128,12 @@ def plot_proposals(
     rows = run["iterations"][:max_rows]
     if not rows:
         return
+    grown = [row["features"] for row in rows if row.get("features", list(world.features)) != list(world.features)]
+    if grown:  # a run that adds a feature (RunSpec.add_feature) plans its rows in more than one world
+        raise ValueError(
+            f"the run's rows have features {grown[0]}, not world {world.name!r}'s {list(world.features)}: "
+            "plot the rows of one feature set with the world that has it"
+        )
     tasks = np.array([row["proposed_task"] for row in rows], np.float32)
     plans_of = {"posterior mean": np.exp(np.array([row["posterior_mean_log_weights"] for row in rows], np.float32))}
     if all("proxy" in row for row in rows):

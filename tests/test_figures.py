@@ -37,3 +37,13 @@ def test_edge_case_ratios_are_numbered_from_one_and_zeros_stay_on_the_chart():
 def test_a_mode_without_complete_runs_says_so():
     fig = edge_case_ratio_figure({"a": {**_run("max_info", 0, [1.0]), "complete": False}}, ["joint"])
     assert [text.get_text() for text in fig.axes[0].texts] == ["no complete runs yet"]
+
+
+def test_the_proposals_of_a_run_that_grew_a_feature_are_refused_with_the_features_named(augmented_run, tmp_path):
+    import pytest
+
+    from ard_pp.figures import plot_proposals
+
+    world, spec, record = augmented_run  # lava added after the first proposal
+    with pytest.raises(ValueError, match=r"features \['target', 'dirt', 'grass', 'lava'\], not world 'lavaland'"):
+        plot_proposals(record.runs[spec.key], world.default_planner, str(tmp_path / "p.png"), world=world)
