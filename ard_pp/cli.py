@@ -277,7 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--beta-prior",
         action="store_true",
-        help="integrate the designer's rationality out (log-uniform, 0.01x-100x the model's beta) instead of fixing it",
+        help="integrate the designer's rationality out (log-uniform, 0.01x-1x the model's beta) instead of fixing it",
     )
     add_executor_arguments(demo)
     demo.set_defaults(handler=_demo)

@@ -41,24 +41,36 @@ BETA_PRIOR_SHAPES = ("log-uniform", "log-normal")
 class BetaPrior:
     """A prior on the designer's rationality β, on a fixed log-spaced grid around the assumed β.
 
-    The grid is β_g = ModelConfig.beta · 10^x_g, x_g = linspace(−decades, decades, num_points).
+    The grid is β_g = ModelConfig.beta · 10^x_g, x_g = linspace(−decades, decades_above, num_points).
 
     Attributes:
-      decades: the grid's half-width in decades (> 0): 2 spans 0.01x to 100x the assumed β.
+      decades: how far below the assumed β the grid reaches, in decades (> 0): 2 reaches 0.01x.
       num_points: G, the grid's size (>= 2); the likelihood costs G fixed-β reductions.
       shape: "log-uniform" (equal prior mass on every grid point) or "log-normal" (mass ∝
         exp(−x_g² / (2 log10_sd²)), centred on the assumed β).
       log10_sd: the log-normal's sd in decades (> 0); unused by the log-uniform.
+      decades_above: how far above the assumed β the grid reaches, in decades, in [0, 10]. The
+        default 0 makes the assumed β a ceiling: the designer may be less rational than assumed,
+        never more. Only βw enters the likelihood, so β is told apart from the scale of w by the
+        box prior alone, and a sharp designer's data pull β past its true value and narrow the
+        posterior in the wrong place (docs/model.md, "The designer's rationality"); with the
+        ceiling the intervals cover w* at least as often as with β fixed. `decades_above=decades`
+        is the symmetric grid.
     """
 
     decades: float = 2.0
     num_points: int = 9
     shape: str = "log-uniform"
     log10_sd: float = 1.0
+    decades_above: float = 0.0
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.decades) and 0 < self.decades <= 10):
             raise InvalidInputError(f"decades must be in (0, 10], got {self.decades}", "beta_prior.decades")
+        above = self.decades_above
+        a_number = isinstance(above, (int, float)) and not isinstance(above, bool)
+        if not (a_number and np.isfinite(above) and 0 <= above <= 10):
+            raise InvalidInputError(f"decades_above must be in [0, 10], got {above!r}", "beta_prior.decades_above")
         if isinstance(self.num_points, bool) or not isinstance(self.num_points, int) or not 2 <= self.num_points <= 101:
             raise InvalidInputError(
                 f"num_points must be an integer in [2, 101], got {self.num_points!r}", "beta_prior.num_points"
@@ -72,7 +84,11 @@ class BetaPrior:
 
     def exponents(self) -> np.ndarray:
         """x_g (G,): the grid's decades relative to the assumed β."""
-        return np.linspace(-self.decades, self.decades, self.num_points)
+        return np.linspace(-self.decades, self.decades_above, self.num_points)
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        # A prior pickled before decades_above existed (a service snapshot) had the symmetric grid.
+        object.__setattr__(self, "__dict__", {"decades_above": state.get("decades", 2.0), **state})
 
     def log_probabilities(self) -> np.ndarray:
         """log p(β_g) (G,), normalised over the grid."""

@@ -44,18 +44,23 @@ FACTORS = (0.01, 0.1, 1.0, 10.0)
 # the inference from the proposals the two models make.
 # "lognormal": β integrated out under a log-normal prior (sd LOGNORMAL_SD decades) centred on the
 # assumed β instead of the log-uniform one, in the design loop.
+# "ceiling": β integrated out under a log-uniform prior that stops at the assumed β (the designer
+# may be less rational than assumed, never more): the library's default, `BetaPrior()`.
 # "oracle": β fixed at the designer's own β (a reference, not an option: nobody knows it), which
 # tells how well the model covers w* when β is right, at the same sizes.
-MODELS = ("fixed", "integrated", "replay", "lognormal", "oracle")
+MODELS = ("fixed", "integrated", "replay", "lognormal", "ceiling", "oracle")
 REFERENCES = ("oracle",)  # not compared with β fixed in the verdict
 LOGNORMAL_SD = 1.0
 DATE = "2026-12-16"
-REFERENCE_DATE = "2026-12-22"  # the oracle rows, on another machine of this kind
+# The default study's rows made later, on other machines of this kind (runs made since carry their
+# own date; a study at other sizes or on another world keeps the date its results file had).
+LATER_DATES = {"oracle": "2026-12-22", "ceiling": "2026-12-23"}
 LABELS = {
     "fixed": "β fixed",
-    "integrated": "β integrated",
+    "integrated": "β integrated, symmetric grid",
     "replay": "β integrated, fixed run's maps",
     "lognormal": "β integrated, log-normal prior",
+    "ceiling": "β integrated, at most the assumed",
     "oracle": "β fixed at the designer's (reference)",
 }
 MACHINE = "2-core shared CPU machine, no GPU"
@@ -84,9 +89,12 @@ def beta_prior(sizes: Sizes, model: str) -> Any:
 
     if model in ("fixed", "oracle"):
         return None
+    symmetric = {"decades": sizes.grid_decades, "num_points": sizes.grid_points, "decades_above": sizes.grid_decades}
     if model == "lognormal":
-        return BetaPrior(sizes.grid_decades, sizes.grid_points, shape="log-normal", log10_sd=LOGNORMAL_SD)
-    return BetaPrior(decades=sizes.grid_decades, num_points=sizes.grid_points)
+        return BetaPrior(**symmetric, shape="log-normal", log10_sd=LOGNORMAL_SD)
+    if model == "ceiling":  # the library's default (BetaPrior() at the default sizes)
+        return BetaPrior(decades=sizes.grid_decades, num_points=sizes.grid_points, decades_above=0.0)
+    return BetaPrior(**symmetric)
 
 
 def run_key(model: str, factor: float, seed: int) -> str:
@@ -167,6 +175,7 @@ def one_run(
         record["beta_posterior"] = probabilities.tolist()
         record["beta_posterior_mean_log10_factor"] = float(probabilities @ np.log10(betas / ASSUMED_BETA))
     record["seconds"] = time.perf_counter() - started
+    record["date"] = time.strftime("%Y-%m-%d")
     return record
 
 
@@ -181,6 +190,7 @@ def summarise(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
             covered = np.array([r["covered"] for r in rows], float)  # (seeds, F)
             centred = np.array([r["centred_covered"] for r in rows], float)
             regret = np.array([r["regret_posterior"] for r in rows])
+            newest = max(r.get("date", "") for r in rows)
             widths = np.array([np.subtract(r["interval_high"], r["interval_low"]) for r in rows])
             cell: dict[str, Any] = {
                 "factor": factor,
@@ -194,7 +204,8 @@ def summarise(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
                 "regret_mean": float(regret.mean()),
                 "regret_se": float(regret.std(ddof=1) / np.sqrt(len(regret))) if len(regret) > 1 else float("nan"),
                 "regret_proxy_mean": float(np.mean([r["regret_proxy"] for r in rows])),
-                "seconds_mean": float(np.mean([r["seconds"] for r in rows])),
+                # Runs of several days ran on several machines: the seconds of the newest runs only.
+                "seconds_mean": float(np.mean([r["seconds"] for r in rows if r.get("date", "") == newest])),
             }
             if rows[0].get("beta_posterior") is not None:
                 cell["beta_posterior_mean"] = np.mean([r["beta_posterior"] for r in rows], axis=0).tolist()
@@ -236,11 +247,13 @@ def table(results: dict[str, Any] | None = None) -> str:
         f"model's assumed β = {ASSUMED_BETA:g}, designer's β = factor × that; "
         f"{sizes['num_proposals']} max-info proposals after {initial}; K = {sizes['num_normalisers']}, "
         f"SIR {sizes['num_sir_particles']} particles + {sizes['rejuvenation_steps']} moves; integrated: "
-        f"log-uniform β grid of {sizes['grid_points']} points over ±{sizes['grid_decades']:g} decades. "
+        f"log-uniform β grid of {sizes['grid_points']} points over ±{sizes['grid_decades']:g} decades "
+        f"(at most the assumed: {sizes['grid_points']} points from −{sizes['grid_decades']:g} to 0 decades, "
+        "the library's default). "
         f"{results['machine']}, {results['date']}.",
         "",
         "| designer β / assumed | model | coverage of log w* (90 % ETI) | all features covered | "
-        "coverage, centred log w* | mean interval width | regret (± se) | E[log10 β/β₀] | s / run |",
+        "coverage, centred log w* | mean interval width | regret (± se) | E[log10 β/β₀] | s / run (newest runs) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for c in results["summary"]["cells"]:
@@ -284,6 +297,34 @@ def results_markdown(results: dict[str, Any]) -> str:
     )
 
 
+def study_date(out: str, sizes: Sizes, world: str) -> str:
+    """When the study's runs without a date of their own were made: the default study's DATE, or
+    the date an earlier results file of this study gave (today for a new study)."""
+    if sizes == Sizes(num_proposals=sizes.num_proposals) and world == "lavaland":
+        return DATE
+    try:
+        with open(os.path.join(out, "results.json")) as handle:
+            return str(json.load(handle)["date"])[:10]
+    except (OSError, KeyError, ValueError):
+        return time.strftime("%Y-%m-%d")
+
+
+def run_dates(runs: dict[str, dict[str, Any]], undated: str) -> str:
+    """The dates the runs were made, and which rows each is for when there are several."""
+    by_date: dict[str, list[str]] = {}
+    for model in MODELS:
+        dates = {
+            r.get("date") or (LATER_DATES.get(model, undated) if undated == DATE else undated)
+            for r in runs.values()
+            if r["model"] == model
+        }
+        for date in sorted(dates):
+            by_date.setdefault(date, []).append(LABELS[model])
+    if len(by_date) <= 1:
+        return next(iter(by_date), time.strftime("%Y-%m-%d"))
+    return "; ".join(f"{date} ({' / '.join(labels)})" for date, labels in sorted(by_date.items()))
+
+
 def write_results(
     out: str,
     sizes: Sizes,
@@ -293,11 +334,7 @@ def write_results(
     world: str = "lavaland",
     planner: str | None = None,
 ) -> None:
-    references = any(r["model"] in REFERENCES for r in runs.values())
-    if sizes != Sizes(num_proposals=sizes.num_proposals) or world != "lavaland":  # another study: recorded today
-        date = time.strftime("%Y-%m-%d")
-    else:
-        date = f"{DATE} (the reference rows {REFERENCE_DATE})" if references else DATE
+    date = run_dates(runs, study_date(out, sizes, world))
     results = {
         "world": world,
         "planner": planner,

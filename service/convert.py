@@ -93,6 +93,7 @@ def beta_prior_given(prior: pb.BetaPrior) -> dict[str, Any]:
         "num_points": prior.num_points if prior.HasField("num_points") else None,
         "shape": from_wire(BETA_PRIOR_SHAPES, prior.shape, "shape", "config.beta_prior.shape"),
         "log10_sd": prior.log10_sd if prior.HasField("log10_sd") else None,
+        "decades_above": prior.decades_above if prior.HasField("decades_above") else None,
     }
     return {k: v for k, v in given.items() if v is not None}
 
@@ -105,6 +106,7 @@ def beta_prior_message(spec: BetaPriorSpec | None) -> pb.BetaPrior | None:
         num_points=spec.num_points,
         shape=to_wire(BETA_PRIOR_SHAPES, spec.shape, "shape"),
         log10_sd=spec.log10_sd,
+        decades_above=spec.decades_above,
     )
 
 

@@ -68,6 +68,7 @@ class BetaPriorSpec(BaseModel):
     num_points: int = 9
     shape: str = "log-uniform"
     log10_sd: float = 1.0
+    decades_above: float = 0.0
 
     @model_validator(mode="after")
     def _valid_prior(self) -> BetaPriorSpec:
@@ -77,7 +78,13 @@ class BetaPriorSpec(BaseModel):
     def library(self) -> BetaPrior:
         """The library's `BetaPrior` of this spec."""
         try:
-            return BetaPrior(decades=self.decades, num_points=self.num_points, shape=self.shape, log10_sd=self.log10_sd)
+            return BetaPrior(
+                decades=self.decades,
+                num_points=self.num_points,
+                shape=self.shape,
+                log10_sd=self.log10_sd,
+                decades_above=self.decades_above,
+            )
         except InvalidInputError as error:
             raise InvalidArgument(str(error), error.field) from error
 
@@ -106,6 +113,15 @@ class SessionSpec(BaseModel):
     # After `world`: its validator reads the world. Empty on a remote world until it is dialled.
     planner: str = Field("", validate_default=True)
     beta_prior: BetaPriorSpec | None = None  # None: β fixed at `beta`
+
+    @classmethod
+    def stored(cls, config: Mapping[str, Any]) -> SessionSpec:
+        """A spec read back from storage. A β prior stored before `decades_above` existed had the
+        grid symmetric about β (its default then), so it keeps that grid."""
+        prior = config.get("beta_prior")
+        if isinstance(prior, Mapping) and "decades_above" not in prior:
+            config = {**config, "beta_prior": {**prior, "decades_above": prior.get("decades", 2.0)}}
+        return cls(**config)
 
     @model_validator(mode="before")
     @classmethod

@@ -320,7 +320,7 @@ class SessionManager:
                 raise NotFound(f"no session {echo(session_id)}")
             stored_owner, config, create_time = stored
             environments = await self._io(self.storage.environments, session_id)
-            live = LiveSession(session_id, stored_owner, SessionSpec(**config), create_time, environments)
+            live = LiveSession(session_id, stored_owner, SessionSpec.stored(config), create_time, environments)
             live.version = await self._io(self.storage.latest_version, session_id)
             stored_updates = await self._io(self.storage.updates, session_id)
             live.updates = [acknowledged(u.version, u.request, u.response) for u in stored_updates]

@@ -4,6 +4,7 @@ option is validated, the fixed-β model is what it was, and the backends run wit
 
 import dataclasses
 import json
+import pickle
 
 import jax
 import jax.numpy as jnp
@@ -27,7 +28,7 @@ from ard_pp.model import (
     to_log_weights,
 )
 
-PRIOR = BetaPrior(decades=1.0, num_points=5)
+PRIOR = BetaPrior(decades=1.0, num_points=5, decades_above=1.0)  # symmetric
 INTEGRATED = ModelConfig(beta=0.5, prior_low=-3.0, prior_high=3.0, num_normalisers=6, beta_prior=PRIOR)
 FIXED = ModelConfig(beta=0.5, prior_low=-3.0, prior_high=3.0, num_normalisers=6)
 
@@ -45,7 +46,7 @@ def data():
 def _brute_force(theta, data, config):
     """log Σ_g p(β_g) Π_n P(w̃_n | w, β_g), written out from the IRD formula in NumPy."""
     w = np.exp(np.asarray(theta, np.float64))
-    betas = config.beta * 10.0 ** np.linspace(-PRIOR.decades, PRIOR.decades, PRIOR.num_points)
+    betas = config.beta * 10.0 ** np.linspace(-PRIOR.decades, PRIOR.decades_above, PRIOR.num_points)
     terms = []
     for beta in betas:
         total = 0.0
@@ -78,10 +79,33 @@ def test_the_grid_and_its_prior():
     betas, log_p = INTEGRATED.beta_grid()
     np.testing.assert_allclose(betas, 0.5 * np.array([0.1, 10**-0.5, 1.0, 10**0.5, 10.0]))
     np.testing.assert_allclose(np.exp(log_p), np.full(5, 0.2))
-    normal = BetaPrior(decades=2.0, num_points=5, shape="log-normal", log10_sd=1.0).log_probabilities()
+    symmetric_normal = BetaPrior(decades=2.0, num_points=5, shape="log-normal", log10_sd=1.0, decades_above=2.0)
+    normal = symmetric_normal.log_probabilities()
     np.testing.assert_allclose(np.exp(normal).sum(), 1.0)
     assert np.argmax(normal) == 2 and np.isclose(normal[1], normal[3])
     assert FIXED.beta_grid()[0].tolist() == [0.5]
+
+
+def test_the_default_grid_stops_at_the_assumed_beta():
+    """By default the designer may be less rational than assumed, never more: 9 points from 0.01x
+    to 1x; `decades_above` reaches above (the symmetric grid: decades_above = decades)."""
+    np.testing.assert_allclose(BetaPrior().exponents(), np.linspace(-2.0, 0.0, 9))
+    np.testing.assert_allclose(BetaPrior(decades_above=2.0).exponents(), np.linspace(-2.0, 2.0, 9))
+    np.testing.assert_allclose(BetaPrior(decades=1.0, num_points=3, decades_above=0.5).exponents(), [-1.0, -0.25, 0.5])
+    betas, _ = ModelConfig(beta=0.1, beta_prior=BetaPrior()).beta_grid()
+    assert betas.max() == pytest.approx(0.1) and betas.min() == pytest.approx(0.001)
+
+
+def test_a_prior_pickled_before_decades_above_keeps_its_symmetric_grid():
+    """A service snapshot of a session made when every grid was symmetric unpickles to that grid;
+    a prior pickled now keeps its own."""
+    now = BetaPrior(decades=1.5, num_points=7)
+    assert pickle.loads(pickle.dumps(now)) == now
+    _, _, state = now.__reduce_ex__(pickle.HIGHEST_PROTOCOL)[:3]
+    old = object.__new__(BetaPrior)
+    old.__setstate__({k: v for k, v in state.items() if k != "decades_above"})  # what unpickling calls
+    assert old.decades_above == 1.5
+    np.testing.assert_allclose(old.exponents(), np.linspace(-1.5, 1.5, 7))
 
 
 def test_beta_and_the_scale_of_w_are_one_parameter(data):
@@ -115,7 +139,8 @@ def test_the_beta_posterior_concentrates_on_the_true_beta_when_the_scale_of_w_is
     (10x the assumed one) gets most of the posterior's mass."""
     rng = np.random.default_rng(0)
     data = _synthetic(rng, beta=1.0, weights=np.ones(3), num_observations=40, num_normalisers=100)
-    config = ModelConfig(beta=0.1, prior_low=-0.05, prior_high=0.05, beta_prior=BetaPrior(decades=2.0, num_points=9))
+    symmetric = BetaPrior(decades=2.0, num_points=9, decades_above=2.0)
+    config = ModelConfig(beta=0.1, prior_low=-0.05, prior_high=0.05, beta_prior=symmetric)
     theta = jax.random.uniform(jax.random.key(1), (500, 3), minval=-0.05, maxval=0.05)
     log_w = jax.jit(jax.vmap(lambda t: model_log_likelihood(t, data, config)))(theta)
     probabilities = np.asarray(
@@ -137,6 +162,10 @@ def test_the_beta_posterior_concentrates_on_the_true_beta_when_the_scale_of_w_is
         ({"decades": float("inf")}, "beta_prior.decades"),
         ({"shape": "uniform"}, "beta_prior.shape"),
         ({"log10_sd": -1.0}, "beta_prior.log10_sd"),
+        ({"decades_above": -0.5}, "beta_prior.decades_above"),
+        ({"decades_above": 10.5}, "beta_prior.decades_above"),
+        ({"decades_above": float("nan")}, "beta_prior.decades_above"),
+        ({"decades_above": True}, "beta_prior.decades_above"),
     ],
 )
 def test_bad_beta_priors_name_their_field(settings, field):
@@ -229,7 +258,12 @@ def test_the_calibration_summary_counts_coverage_per_cell_and_compares_it_with_f
     assert cells[(1.0, "fixed")]["coverage"] == 0.5 and cells[(1.0, "fixed")]["coverage_all_features"] == 0.0
     assert cells[(10.0, "integrated")]["coverage"] == 0.75 and cells[(10.0, "integrated")]["seeds"] == 2
     assert cells[(1.0, "integrated")]["beta_posterior_mean"] == [0.2, 0.3, 0.5]
-    assert summary["coverage_at_least_fixed_everywhere"] == {"integrated": True, "replay": True, "lognormal": False}
+    assert summary["coverage_at_least_fixed_everywhere"] == {
+        "integrated": True,
+        "replay": True,
+        "lognormal": False,
+        "ceiling": False,
+    }
     # The oracle (β fixed at the designer's own) is a reference: summarised, never judged against fixed.
     runs["o1.0"] = {**_run("fixed", 1.0, [True, True]), "model": "oracle"}
     summary = summarise(runs)

@@ -167,16 +167,18 @@ class SessionConfig(_message.Message):
     def __init__(self, world: _Optional[str] = ..., features: _Optional[_Iterable[str]] = ..., prior_low: _Optional[float] = ..., prior_high: _Optional[float] = ..., backend: _Optional[_Union[Backend, str]] = ..., mode: _Optional[_Union[InferenceMode, str]] = ..., num_particles: _Optional[int] = ..., num_normalisers: _Optional[int] = ..., num_candidates: _Optional[int] = ..., num_proposal_particles: _Optional[int] = ..., beta: _Optional[float] = ..., seed: _Optional[int] = ..., initial_environments: _Optional[_Iterable[_Union[Environment, _Mapping]]] = ..., rejuvenation_steps: _Optional[int] = ..., planner: _Optional[str] = ..., beta_prior: _Optional[_Union[BetaPrior, _Mapping]] = ...) -> None: ...
 
 class BetaPrior(_message.Message):
-    __slots__ = ("decades", "num_points", "shape", "log10_sd")
+    __slots__ = ("decades", "num_points", "shape", "log10_sd", "decades_above")
     DECADES_FIELD_NUMBER: _ClassVar[int]
     NUM_POINTS_FIELD_NUMBER: _ClassVar[int]
     SHAPE_FIELD_NUMBER: _ClassVar[int]
     LOG10_SD_FIELD_NUMBER: _ClassVar[int]
+    DECADES_ABOVE_FIELD_NUMBER: _ClassVar[int]
     decades: float
     num_points: int
     shape: BetaPriorShape
     log10_sd: float
-    def __init__(self, decades: _Optional[float] = ..., num_points: _Optional[int] = ..., shape: _Optional[_Union[BetaPriorShape, str]] = ..., log10_sd: _Optional[float] = ...) -> None: ...
+    decades_above: float
+    def __init__(self, decades: _Optional[float] = ..., num_points: _Optional[int] = ..., shape: _Optional[_Union[BetaPriorShape, str]] = ..., log10_sd: _Optional[float] = ..., decades_above: _Optional[float] = ...) -> None: ...
 
 class Session(_message.Message):
     __slots__ = ("session_id", "config", "version", "features", "environments", "create_time", "updates")
