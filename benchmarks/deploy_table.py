@@ -54,6 +54,9 @@ GOAL_METHODS = {
         "broil_0.00_scaled_designer", "broil_0.50_scaled_designer",
     ),
 }  # fmt: skip
+# The method the regret-cost line reports: the one that halves the mean's lava entry in every cell.
+COST_METHOD = "worst_case_stepwise_scaled_designer"
+COST_LABEL = "step-wise worst case over scaled samples against the designer baseline"
 PAIRED = (
     ("worst_case", "worst case − mean"),
     ("worst_case_stepwise_scaled_designer", "step-wise, scaled, designer b − mean"),
@@ -126,9 +129,31 @@ def table(results: dict[str, Any] | None = None) -> str:
         f"λ ∈ {{0, 0.5}}): {goal_text(results, 'designer')}; over designer-scaled samples (worst case against "
         f"each sample's optimum; worst case, step-wise, BROIL λ ∈ {{0, 0.5}} against the designer baseline): "
         f"{goal_text(results, 'scaled')}.",
+        "",
+        f"Regret cost of the {COST_LABEL} on the lava-free maps, relative to the mean's regret there (paired "
+        f"over seeds, 95 % t interval): {regret_cost_text(results, COST_METHOD)}.",
         END,
     ]
     return "\n".join(lines)
+
+
+def regret_cost_text(results: dict[str, Any], method: str) -> str:
+    """Per (proposals, acquisition): the method's lava-free regret over the mean's, minus 1, with the
+    paired interval of the difference divided by the mean's regret (the goal's bound is +10 %)."""
+    parts = []
+    for count, acquisition, cell in rows_of(results):
+        free = cell.get("free", {})
+        if method not in free or "mean" not in free:
+            continue
+        base = free["mean"]["regret"]["mean"]
+        paired = free[method]["paired_vs_mean"]["regret"]
+        if base <= 0:
+            continue
+        low, high = (bound / base for bound in paired["ci95"])
+        where = f"{count} proposals" + (f", {acquisition}" if count != "0" else "")
+        interval = f" [{100 * low:+.0f} %, {100 * high:+.0f} %]" if math.isfinite(low) else ""
+        parts.append(f"{where} {100 * paired['mean'] / base:+.0f} %{interval}")
+    return "; ".join(parts) if parts else "not measured"
 
 
 def goal_text(results: dict[str, Any], baseline: str) -> str:

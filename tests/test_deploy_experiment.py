@@ -73,6 +73,29 @@ def test_the_goal_needs_half_the_lava_at_most_a_tenth_more_regret():
     assert verdicts["random/2/worst_case"]["met"] is None  # the mean never enters lava: undecided
 
 
+def test_the_regret_cost_line_divides_the_paired_difference_by_the_mean_regret():
+    def cell(regret, paired=None):
+        entry = {"regret": {"mean": regret}}
+        if paired is not None:
+            entry["paired_vs_mean"] = {"regret": {"mean": paired[0], "ci95": paired[1:]}}
+        return entry
+
+    method = deploy_table.COST_METHOD
+    results = {
+        "proposals": [0, 2],
+        "acquisitions": ["max_info", "random"],
+        "cells": {
+            "max_info/0": {"free": {"mean": cell(0.02), method: cell(0.022, (0.002, -0.001, 0.005))}},
+            "max_info/2": {"free": {"mean": cell(0.01), method: cell(0.009, (-0.001, -0.004, 0.002))}},
+            "random/2": {"free": {"mean": cell(0.0), method: cell(0.0, (0.0, 0.0, 0.0))}},  # no regret: left out
+        },
+    }
+    assert deploy_table.regret_cost_text(results, method) == (
+        "0 proposals +10 % [-5 %, +25 %]; 2 proposals, max-info -10 % [-40 %, +20 %]"
+    )
+    assert deploy_table.regret_cost_text({**results, "cells": {}}, method) == "not measured"
+
+
 def test_the_exact_search_keeps_the_optimum_when_weights_span_e15():
     # Posterior samples of the benchmark (log w from −15 to 15): each sample's own optimal walk is
     # 1e-8 off its baseline after rounding; a bound margin relative to the floor alone pruned every
