@@ -138,7 +138,7 @@ def _demo(args: argparse.Namespace) -> int:
     designer_beta = args.designer_beta if args.designer_beta is not None else ModelConfig().beta
     beta_prior = BetaPrior() if args.beta_prior else None
     suffix = ("" if args.designer_beta is None else f"_designer-beta-{designer_beta:g}") + (
-        "_beta-prior" if args.beta_prior else ""
+        "_beta-ceiling" if args.beta_prior else ""  # the prior's grid stops at the model's β (since 2026-12-23)
     )
     path = os.path.join(args.out, f"demo_runs{suffix}.json")
     rationality = (

@@ -22,6 +22,7 @@ prior density is smooth, so HMC never meets the box's walls.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -37,9 +38,15 @@ from ard_pp.errors import InvalidInputError
 BETA_PRIOR_SHAPES = ("log-uniform", "log-normal")
 
 
+def _real(value: object) -> bool:
+    """A real number that is not a boolean (Python's or NumPy's)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
 @dataclass(frozen=True)
 class BetaPrior:
-    """A prior on the designer's rationality β, on a fixed log-spaced grid around the assumed β.
+    """A prior on the designer's rationality β, on a fixed log-spaced grid up to the assumed β (by
+    default) or beyond it.
 
     The grid is β_g = ModelConfig.beta · 10^x_g, x_g = linspace(−decades, decades_above, num_points).
 
@@ -54,8 +61,9 @@ class BetaPrior:
         never more. Only βw enters the likelihood, so β is told apart from the scale of w by the
         box prior alone, and a sharp designer's data pull β past its true value and narrow the
         posterior in the wrong place (docs/model.md, "The designer's rationality"); with the
-        ceiling the intervals cover w* at least as often as with β fixed. `decades_above=decades`
-        is the symmetric grid.
+        ceiling, in the calibration study on Lavaland and the highway, the intervals covered w* at
+        least as often as with β fixed. `decades_above=decades` is the symmetric grid. With the
+        ceiling the log-normal shape is a half-normal peaked at the assumed β.
     """
 
     decades: float = 2.0
@@ -65,11 +73,10 @@ class BetaPrior:
     decades_above: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.decades) and 0 < self.decades <= 10):
-            raise InvalidInputError(f"decades must be in (0, 10], got {self.decades}", "beta_prior.decades")
+        if not (_real(self.decades) and np.isfinite(self.decades) and 0 < self.decades <= 10):
+            raise InvalidInputError(f"decades must be in (0, 10], got {self.decades!r}", "beta_prior.decades")
         above = self.decades_above
-        a_number = isinstance(above, (int, float)) and not isinstance(above, bool)
-        if not (a_number and np.isfinite(above) and 0 <= above <= 10):
+        if not (_real(above) and np.isfinite(above) and 0 <= above <= 10):
             raise InvalidInputError(f"decades_above must be in [0, 10], got {above!r}", "beta_prior.decades_above")
         if isinstance(self.num_points, bool) or not isinstance(self.num_points, int) or not 2 <= self.num_points <= 101:
             raise InvalidInputError(
@@ -109,7 +116,7 @@ class ModelConfig:
       mode: "independent" (a proxy is evidence about its newest environment only) or "joint"
         (about every environment so far).
       beta_prior: None (β fixed at `beta`, the default) or a `BetaPrior`: β integrated out over
-        a grid around `beta` (docs/model.md, "The designer's rationality").
+        a grid below (by default up to) `beta` (docs/model.md, "The designer's rationality").
     """
 
     beta: float = 0.1

@@ -253,7 +253,8 @@ def table(results: dict[str, Any] | None = None) -> str:
         f"{results['machine']}, {results['date']}.",
         "",
         "| designer β / assumed | model | coverage of log w* (90 % ETI) | all features covered | "
-        "coverage, centred log w* | mean interval width | regret (± se) | E[log10 β/β₀] | s / run (newest runs) |",
+        "coverage, centred log w* | mean interval width | regret (± se) | E[log10 β/β₀] | "
+        "s / run (newest day's runs) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for c in results["summary"]["cells"]:
@@ -309,12 +310,12 @@ def study_date(out: str, sizes: Sizes, world: str) -> str:
         return time.strftime("%Y-%m-%d")
 
 
-def run_dates(runs: dict[str, dict[str, Any]], undated: str) -> str:
+def run_dates(runs: dict[str, dict[str, Any]], undated: str, later: dict[str, str] | None = None) -> str:
     """The dates the runs were made, and which rows each is for when there are several."""
     by_date: dict[str, list[str]] = {}
     for model in MODELS:
         dates = {
-            r.get("date") or (LATER_DATES.get(model, undated) if undated == DATE else undated)
+            r.get("date") or (later or {}).get(model, undated)
             for r in runs.values()
             if r["model"] == model
         }
@@ -334,7 +335,8 @@ def write_results(
     world: str = "lavaland",
     planner: str | None = None,
 ) -> None:
-    date = run_dates(runs, study_date(out, sizes, world))
+    default_study = sizes == Sizes(num_proposals=sizes.num_proposals) and world == "lavaland"
+    date = run_dates(runs, study_date(out, sizes, world), LATER_DATES if default_study else None)
     results = {
         "world": world,
         "planner": planner,

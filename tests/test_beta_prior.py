@@ -92,6 +92,8 @@ def test_the_default_grid_stops_at_the_assumed_beta():
     np.testing.assert_allclose(BetaPrior().exponents(), np.linspace(-2.0, 0.0, 9))
     np.testing.assert_allclose(BetaPrior(decades_above=2.0).exponents(), np.linspace(-2.0, 2.0, 9))
     np.testing.assert_allclose(BetaPrior(decades=1.0, num_points=3, decades_above=0.5).exponents(), [-1.0, -0.25, 0.5])
+    numpy_numbers = BetaPrior(decades=np.float32(1.0), num_points=3, decades_above=np.int64(1))  # NumPy's reals too
+    np.testing.assert_allclose(numpy_numbers.exponents(), [-1.0, 0.0, 1.0])
     betas, _ = ModelConfig(beta=0.1, beta_prior=BetaPrior()).beta_grid()
     assert betas.max() == pytest.approx(0.1) and betas.min() == pytest.approx(0.001)
 
@@ -166,6 +168,8 @@ def test_the_beta_posterior_concentrates_on_the_true_beta_when_the_scale_of_w_is
         ({"decades_above": 10.5}, "beta_prior.decades_above"),
         ({"decades_above": float("nan")}, "beta_prior.decades_above"),
         ({"decades_above": True}, "beta_prior.decades_above"),
+        ({"decades_above": np.True_}, "beta_prior.decades_above"),
+        ({"decades": True}, "beta_prior.decades"),
     ],
 )
 def test_bad_beta_priors_name_their_field(settings, field):
