@@ -45,6 +45,10 @@ from ard_pp.validation import check_same_batch, check_tasks, check_weights
 
 log = logging.getLogger(__name__)
 PROGRESS_STEPS = 8  # a planning call logs its progress in eighths: at most 7 lines between start and end
+# Calls of fewer pairs (a slider's re-plan, a fan of posterior draws: the service plans one per
+# slider release) log at DEBUG, unless they take LONG_CALL_S (a first compilation); larger ones at INFO.
+INFO_FROM_PAIRS = 16
+LONG_CALL_S = 1.0
 
 
 class PlanResult(NamedTuple):
@@ -136,14 +140,16 @@ def build_progress_fn(
     world: World, total: int, progress: Callable[[int, int], None] | None = None, num_chunks: int | None = None
 ) -> tuple[Callable[[int, int], None], Callable[[], None]]:
     """Logging for one planning call of `total` pairs on `world`: logs its start line at once and
-    returns (on_progress(done, total), finish()).
+    returns (on_progress(done, total), finish()). Calls of fewer than `INFO_FROM_PAIRS` pairs log
+    at DEBUG (their end line at INFO if they took `LONG_CALL_S` or more).
 
     `on_progress` logs a line when `done` passes the next 1/`PROGRESS_STEPS` of the batch (not at
     the end: `finish` has that line, with the total time), then calls `progress`.
     """
     started = time.perf_counter()
     chunks = f" in {num_chunks} chunk{'s' if num_chunks != 1 else ''}" if num_chunks is not None else ""
-    log.info("planning %d pairs on %s%s", total, world.name, chunks)
+    level = logging.INFO if total >= INFO_FROM_PAIRS else logging.DEBUG
+    log.log(level, "planning %d pairs on %s%s", total, world.name, chunks)
     reported = 0
 
     def on_progress(done: int, of: int) -> None:
@@ -151,12 +157,14 @@ def build_progress_fn(
         step = done * PROGRESS_STEPS // max(of, 1)
         if step > reported and done < of:
             reported = step
-            log.info("planning %d pairs on %s: %d/%d", of, world.name, done, of)
+            log.log(level, "planning %d pairs on %s: %d/%d", of, world.name, done, of)
         if progress is not None:
             progress(done, of)
 
     def finish() -> None:
-        log.info("planned %d pairs on %s in %.1f s", total, world.name, time.perf_counter() - started)
+        seconds = time.perf_counter() - started
+        end_level = logging.INFO if seconds >= LONG_CALL_S else level
+        log.log(end_level, "planned %d pairs on %s in %.1f s", total, world.name, seconds)
 
     return on_progress, finish
 

@@ -180,6 +180,25 @@ def test_a_planning_call_logs_at_most_ten_lines_however_many_chunks(caplog):
     assert done == sorted(done) and all(d < 300 for d in done)
 
 
+def test_a_small_planning_call_logs_at_debug(caplog):
+    """A slider's re-plan (one pair; the service plans one per release) keeps the INFO log quiet:
+    its two lines are DEBUG; a batch from INFO_FROM_PAIRS pairs on logs at INFO."""
+    from ard_pp.env.lavaland import LavalandWorld
+    from ard_pp.plan import INFO_FROM_PAIRS
+
+    world = LavalandWorld()
+    tasks = world.devel_tasks()[:INFO_FROM_PAIRS]
+    caplog.set_level(logging.DEBUG, logger="ard_pp")
+    plan_trajectories(np.ones((1, 4), np.float32), tasks[:1], world=world)  # compiled here, if first: may be slow
+    caplog.clear()
+    plan_trajectories(np.ones((1, 4), np.float32), tasks[:1], world=world)
+    levels = {r.levelno for r in caplog.records if r.name == "ard_pp.plan"}
+    assert levels == {logging.DEBUG}, caplog.records
+    caplog.clear()
+    plan_trajectories(np.ones((INFO_FROM_PAIRS, 4), np.float32), tasks, world=world)
+    assert {r.levelno for r in caplog.records if r.name == "ard_pp.plan"} == {logging.INFO}
+
+
 def test_planning_logs_nothing_unless_asked(caplog):
     """Library loggers only: at the default WARNING level nothing of planning is emitted."""
     from ard_pp.env.lavaland import LavalandWorld
