@@ -50,8 +50,10 @@ def bearer_token(request: Request) -> str | None:
     return token.strip()
 
 
-def authenticate(request: Request, studio: Annotated[StudioContext, Depends(studio_of)]) -> Caller:
-    """The caller of a request (a FastAPI dependency); 401 without a valid token."""
+async def authenticate(request: Request, studio: Annotated[StudioContext, Depends(studio_of)]) -> Caller:
+    """The caller of a request (a FastAPI dependency); 401 without a valid token. Asynchronous, as
+    every dependency here: FastAPI runs a plain function's dependency on a worker thread, two thread
+    hops per request (the participants' token lookup is one indexed SQLite read, as check_design's)."""
     token = bearer_token(request)
     if token is None:
         raise ApiError(401, UNAUTHENTICATED)
@@ -63,7 +65,7 @@ def authenticate(request: Request, studio: Annotated[StudioContext, Depends(stud
     return Caller("participant", participant.participant_id, participant.study_id)
 
 
-def require_admin(caller: Annotated[Caller, Depends(authenticate)]) -> Caller:
+async def require_admin(caller: Annotated[Caller, Depends(authenticate)]) -> Caller:
     """The admin (a FastAPI dependency); 403 for a participant."""
     if not caller.is_admin:
         raise ApiError(403, "only the studio's admin may do this")

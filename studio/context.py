@@ -48,7 +48,7 @@ class StudioContext:
     worlds: dict[str, pb.WorldInfo] = field(default_factory=dict)
 
 
-def studio_of(request: Request) -> StudioContext:
+async def studio_of(request: Request) -> StudioContext:
     """The studio a request reached (a FastAPI dependency)."""
     context: StudioContext = request.app.state.studio
     return context

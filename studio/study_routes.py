@@ -84,7 +84,7 @@ class Empty(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-def participant_of(caller: AnyCaller, studio: Studio) -> Participant:
+async def participant_of(caller: AnyCaller, studio: Studio) -> Participant:
     """The calling participant (a FastAPI dependency); 403 for the admin, who takes no study steps."""
     if caller.participant_id is None:
         raise ApiError(403, "only a participant has a study step; open a participant's link")
