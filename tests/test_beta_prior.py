@@ -103,10 +103,14 @@ def test_a_prior_pickled_before_decades_above_keeps_its_symmetric_grid():
     a prior pickled now keeps its own."""
     now = BetaPrior(decades=1.5, num_points=7)
     assert pickle.loads(pickle.dumps(now)) == now
-    _, _, state = now.__reduce_ex__(pickle.HIGHEST_PROTOCOL)[:3]
-    old = object.__new__(BetaPrior)
-    old.__setstate__({k: v for k, v in state.items() if k != "decades_above"})  # what unpickling calls
-    assert old.decades_above == 1.5
+    state = now.__reduce_ex__(pickle.HIGHEST_PROTOCOL)[2]
+
+    class Before:  # pickles as a BetaPrior made before decades_above: the class by reference, its old state
+        def __reduce__(self):
+            return object.__new__, (BetaPrior,), {k: v for k, v in state.items() if k != "decades_above"}
+
+    old = pickle.loads(pickle.dumps(Before(), pickle.HIGHEST_PROTOCOL))
+    assert isinstance(old, BetaPrior) and old.decades_above == 1.5
     np.testing.assert_allclose(old.exponents(), np.linspace(-1.5, 1.5, 7))
 
 
