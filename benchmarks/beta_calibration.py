@@ -298,10 +298,15 @@ def results_markdown(results: dict[str, Any]) -> str:
     )
 
 
+def is_default_study(sizes: Sizes, world: str) -> bool:
+    """The README's study: Lavaland at the default sizes (any number of proposals)."""
+    return sizes == Sizes(num_proposals=sizes.num_proposals) and world == "lavaland"
+
+
 def study_date(out: str, sizes: Sizes, world: str) -> str:
     """When the study's runs without a date of their own were made: the default study's DATE, or
     the date an earlier results file of this study gave (today for a new study)."""
-    if sizes == Sizes(num_proposals=sizes.num_proposals) and world == "lavaland":
+    if is_default_study(sizes, world):
         return DATE
     try:
         with open(os.path.join(out, "results.json")) as handle:
@@ -335,8 +340,8 @@ def write_results(
     world: str = "lavaland",
     planner: str | None = None,
 ) -> None:
-    default_study = sizes == Sizes(num_proposals=sizes.num_proposals) and world == "lavaland"
-    date = run_dates(runs, study_date(out, sizes, world), LATER_DATES if default_study else None)
+    later = LATER_DATES if is_default_study(sizes, world) else None
+    date = run_dates(runs, study_date(out, sizes, world), later)
     results = {
         "world": world,
         "planner": planner,
