@@ -47,6 +47,7 @@ DEFAULT_EXECUTOR_NICE = 10
 # the CPU weight of the interactive ones (nice 10), so a slider's plan is not queued behind them.
 DEFAULT_COMPUTE_NICE = 10
 EXECUTORS = ("local", "processes", "ray")
+COMPUTE_MODES = ("process", "threads")
 
 
 @dataclass
@@ -71,6 +72,7 @@ class ServerSettings:
     world_calls: WorldCallPolicy = field(default_factory=WorldCallPolicy)  # timeouts, retries of world calls
     compilation_cache: str | None = None  # JAX's persistent cache; None: none
     async_dispatch: bool = False  # JAX's CPU client dispatching asynchronously (see run_computations_inline)
+    compute: str = "process"  # where updates and proposals compute: "process" (their own) or "threads"
 
 
 def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
@@ -151,6 +153,14 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         "(default: each on the thread that asks, so a slider's plan never waits behind an update or a "
         "proposal; or ARD_ASYNC_DISPATCH=1)",
     )
+    parser.add_argument(
+        "--compute",
+        choices=COMPUTE_MODES,
+        default=env.get("ARD_COMPUTE", "process"),
+        help="where updates and proposals compute: 'process', a process of their own whose every thread "
+        "runs --compute-nice below the server's (default; with --executor local), or 'threads', the "
+        "server's own compute threads (or ARD_COMPUTE)",
+    )
     parser.add_argument("--ray-address", default=env.get("ARD_RAY_ADDRESS"), help="Ray cluster (default: local)")
     parser.add_argument(
         "--allow-world-endpoint",
@@ -216,6 +226,8 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         parser.error(f"--executor-nice must be in [0, 19], got {args.executor_nice}")
     if not 0 <= args.compute_nice <= 19:
         parser.error(f"--compute-nice must be in [0, 19], got {args.compute_nice}")
+    if args.compute not in COMPUTE_MODES:  # ARD_COMPUTE, which argparse does not check
+        parser.error(f"--compute must be one of {', '.join(COMPUTE_MODES)}, got {args.compute!r}")
     cache = args.compilation_cache
     if cache is None:
         cache = os.path.join(os.path.dirname(os.path.abspath(args.db)), "ard-jax-cache")
@@ -229,6 +241,7 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         max_message_bytes=args.max_message_bytes,
         workers=args.workers,
         compute_nice=args.compute_nice,
+        compute=args.compute,
         warm_up=warm_up_worlds(parser, args),
         planner_executor=args.executor,
         ray_address=args.ray_address,

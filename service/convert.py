@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from typing import Any, TypedDict
+from typing import Any
 
 import numpy as np
 from google.protobuf.timestamp_pb2 import Timestamp
 from numpy.typing import NDArray
 
-from ard_pp import design, diagnostics
+from ard_pp import design
 from ard_pp.acquire import Proposal
 from ard_pp.evaluate import Evaluation
 from ard_pp.infer import Posterior
@@ -43,19 +43,7 @@ from ard_pp_service.schemas import (
     UpdateSpec,
 )
 from ard_pp_service.sessions import DeploymentResult, EnvironmentRef, LiveSession, PlannedSet, WorldSummary
-
-
-class FeatureRow(TypedDict):
-    """One feature's posterior summary: the fields of a pb.FeatureSummary."""
-
-    feature: str
-    mean: float
-    sd: float
-    interval_low: float
-    interval_high: float
-    ess: float
-    rhat: float
-    weight_mean: float
+from ard_pp_service.summaries import FeatureRow, Summary, summary_rows  # noqa: F401  (FeatureRow: re-exported)
 
 
 def session_spec(config: pb.SessionConfig) -> SessionSpec:
@@ -185,11 +173,17 @@ def update_spec(request: pb.UpdateBeliefRequest, tasks: tuple[tuple[float, ...],
 
 
 def update_response(
-    live: LiveSession, state: design.DesignSession, environment_set: NDArray[Any], version: int
+    live: LiveSession,
+    state: design.DesignSession,
+    environment_set: NDArray[Any],
+    version: int,
+    summary: Summary | None = None,
 ) -> pb.UpdateBeliefResponse:
+    """UpdateBelief's reply; `summary`: the posterior's rows and warnings where they were computed
+    already (by the computing process), else computed here."""
     posterior = state.posterior
     assert posterior is not None  # an update always infers one
-    rows, warnings = summary_rows(posterior)
+    rows, warnings = summary if summary is not None else summary_rows(posterior)
     summary = pb.PosteriorSummary(
         features=[pb.FeatureSummary(**row) for row in rows],
         interval_kind=pb.INTERVAL_KIND_EQUAL_TAILED,
@@ -290,30 +284,6 @@ def evaluate_response(results: Sequence[tuple[str, Evaluation]], num_tasks: int)
 
 def finite_or_nan(value: float) -> float:
     return value if math.isfinite(value) else float("nan")
-
-
-def summary_rows(posterior: Posterior) -> tuple[list[FeatureRow], list[str]]:
-    """Per-feature summary rows and warnings for the wire."""
-    table = diagnostics.summary(posterior, ci_prob=0.9)
-    draws, p = posterior.flat()
-    weight_means = p @ np.exp(draws)
-    rows: list[FeatureRow] = []
-    for i, feature in enumerate(posterior.features):
-        row = table.loc[feature]
-        rows.append(
-            {
-                "feature": feature,
-                "mean": float(row["mean"]),
-                "sd": float(row["sd"]),
-                "interval_low": float(row["eti90_lb"]),
-                "interval_high": float(row["eti90_ub"]),
-                # Particle sets: their particle ESS, and no R-hat (NaN).
-                "ess": float(row["particle_ess"] if "particle_ess" in table.columns else row["ess_bulk"]),
-                "rhat": float(row["r_hat"]) if "r_hat" in table.columns else float("nan"),
-                "weight_mean": float(weight_means[i]),
-            }
-        )
-    return rows, diagnostics.warnings(posterior)
 
 
 def environment_spec(

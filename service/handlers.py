@@ -35,6 +35,7 @@ from ard_pp_service.errors import (
 )
 from ard_pp_service.remote_world import WorldDeadlineExceeded, planning_deadline
 from ard_pp_service.sessions import LiveSession, SessionManager
+from ard_pp_service.summaries import Summary
 from ard_pp_service.worlds import EndpointNotAllowed
 
 log = logging.getLogger(__name__)
@@ -227,8 +228,10 @@ class RewardDesignServicer(ard_pb2_grpc.RewardDesignServiceServicer):
         spec = convert.update_spec(request, tasks)
         expected = request.expected_version if request.HasField("expected_version") else None
 
-        def build(live: LiveSession, state: design.DesignSession, _new: list[tuple[str, list[float]]]) -> bytes:
-            response = convert.update_response(live, state, state.history[-1].tasks, live.version + 1)
+        def build(
+            live: LiveSession, state: design.DesignSession, _new: list[tuple[str, list[float]]], summary: Summary | None
+        ) -> bytes:
+            response = convert.update_response(live, state, state.history[-1].tasks, live.version + 1, summary)
             data: bytes = response.SerializeToString()  # protobuf ships no type information
             return data
 

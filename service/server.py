@@ -19,13 +19,18 @@ from ard_pp_service.app import ServerSettings
 from ard_pp_service.ard.v1 import ard_pb2, ard_pb2_grpc
 from ard_pp_service.auth import Authenticator
 from ard_pp_service.handlers import RewardDesignServicer
+from ard_pp_service.heap import freeze_startup_heap
 from ard_pp_service.sessions import SessionManager
 from ard_pp_service.storage import Storage
 from ard_pp_service.worlds import WorldCatalog
 
 if TYPE_CHECKING:
     from ard_pp.executors import Executor as PlanningExecutor
+    from ard_pp_service.compute_process import ComputeProcess
 
+# The largest interactive plan warmed up at start: a slider's plan (1 pair), a proposal's posterior
+# draws (the studio plans 6 with the weights), a joint design's environments.
+INTERACTIVE_WARM_PAIRS = 16
 SERVICE_NAME = ard_pb2.DESCRIPTOR.services_by_name["RewardDesignService"].full_name
 log = logging.getLogger(__name__)
 
@@ -126,10 +131,11 @@ def start_jax(compute_nice: int) -> tuple[int, ...]:
 
 async def build_server(
     settings: ServerSettings,
-) -> tuple[grpc.aio.Server, int, Storage, asyncio.Future[None] | None, PlanningExecutor]:
+) -> tuple[grpc.aio.Server, int, Storage, asyncio.Future[None] | None, PlanningExecutor, ComputeProcess | None]:
     """The server with the RewardDesign service, health checking and reflection; returns it, its
-    port, its storage, the warm-up's readiness task (None without warm-up) and the planning executor
-    (shut down with the server)."""
+    port, its storage, the warm-up's readiness task (None without warm-up), the planning executor
+    and the computing process (None: updates and proposals on the compute threads), both shut down
+    with the server."""
     options = [
         ("grpc.max_receive_message_length", settings.max_message_bytes),
         ("grpc.max_send_message_length", max(settings.max_message_bytes, 64 * 1024 * 1024)),
@@ -164,7 +170,16 @@ async def build_server(
     worlds = WorldCatalog(
         tuple(settings.allowed_world_endpoints), settings.world_token, root_certificates, settings.world_calls
     )
-    manager = SessionManager(storage, executor, worlds, planning_executor=planning_executor)
+    compute_process = None
+    if settings.compute == "process" and planning_executor.name == "local":
+        # Updates and proposals in a process of their own, every thread of it below this one's;
+        # with worker processes or Ray the planning leaves this process already (threads wait for it).
+        from ard_pp_service.compute_process import ComputeProcess
+
+        compute_process = ComputeProcess(settings.compute_nice, settings.workers, settings.compilation_cache)
+    manager = SessionManager(
+        storage, executor, worlds, planning_executor=planning_executor, compute_process=compute_process
+    )
     ard_pb2_grpc.add_RewardDesignServiceServicer_to_server(
         RewardDesignServicer(manager, Authenticator(settings.tokens)), server
     )
@@ -192,17 +207,21 @@ async def build_server(
             except Exception:  # a failed warm-up costs speed, never service
                 log.exception("warm-up failed")
             await health_servicer.set(SERVICE_NAME, health_pb2.HealthCheckResponse.SERVING)
+            freeze_startup_heap("after the warm-up")  # its compiled planners live as long as the server
 
-        return server, port, storage, asyncio.ensure_future(ready()), planning_executor
+        return server, port, storage, asyncio.ensure_future(ready()), planning_executor, compute_process
     await health_servicer.set(SERVICE_NAME, health_pb2.HealthCheckResponse.SERVING)
-    return server, port, storage, None, planning_executor
+    return server, port, storage, None, planning_executor, compute_process
 
 
 def _warm_up(world_names: tuple[str, ...], planning_executor: PlanningExecutor) -> None:
     """Compile the default planner of each named installed world: plan its initial environments
     under w* (or unit weights where it has no true reward), in this process (where interactive
     plans run) and, where planning runs elsewhere, there too (worker processes warm themselves up:
-    this waits for them)."""
+    this waits for them); then, as interactive calls plan (inline), every bucket of up to
+    `INTERACTIVE_WARM_PAIRS` pairs: a first plan of a bucket traces the planner while holding the
+    GIL (a tenth of a second and more), which would stall every call of this process the first
+    time a page asks for a proposal's posterior draws."""
     import time
 
     import numpy as np
@@ -211,8 +230,10 @@ def _warm_up(world_names: tuple[str, ...], planning_executor: PlanningExecutor) 
     from ard_pp.executors import LocalExecutor
     from ard_pp.plan import plan_trajectories
     from ard_pp.process_executor import ProcessExecutor
+    from ard_pp_service.interactive import InlineExecutor
 
     here = LocalExecutor()
+    inline = InlineExecutor()
     elsewhere = not isinstance(planning_executor, (LocalExecutor, ProcessExecutor))
     for name in world_names:
         started = time.perf_counter()
@@ -221,6 +242,10 @@ def _warm_up(world_names: tuple[str, ...], planning_executor: PlanningExecutor) 
         weights = true_weight_vector(world) if has_true_weights(world) else np.ones(len(world.features), np.float32)
         for executor in (here, planning_executor) if elsewhere else (here,):
             plan_trajectories(np.tile(weights, (len(tasks), 1)), tasks, None, world, executor=executor)
+        for bucket in world.default_planner.chunk_sizes:
+            if bucket <= INTERACTIVE_WARM_PAIRS:
+                pairs = np.tile(weights, (bucket, 1)), np.tile(tasks[:1], (bucket, 1))
+                plan_trajectories(*pairs, None, world, executor=inline)
         seconds = time.perf_counter() - started
         log.info("warm-up: %s planner of world %s ready in %.1f s", world.default_planner.name, name, seconds)
     if isinstance(planning_executor, ProcessExecutor):
@@ -233,11 +258,12 @@ def _warm_up(world_names: tuple[str, ...], planning_executor: PlanningExecutor) 
 async def serve(settings: ServerSettings) -> None:
     use_compilation_cache(settings.compilation_cache)
     try:
-        server, port, storage, _ready, planning_executor = await build_server(settings)
+        server, port, storage, _ready, planning_executor, compute_process = await build_server(settings)
         await server.start()
     except (RuntimeError, OSError) as error:  # a port in use, a TLS file missing: one clear line
         sys.stderr.write(f"ard serve: cannot start on {settings.host}:{settings.port}: {error}\n")
         raise SystemExit(2) from None
+    freeze_startup_heap("started")
     # One line that tools (and tests) can wait for.
     print(
         f"ard serving on {settings.host}:{port} (db {settings.db}, tls {'on' if settings.tls_cert else 'off'}, "
@@ -251,6 +277,8 @@ async def serve(settings: ServerSettings) -> None:
         loop.add_signal_handler(signum, stop.set)
     await stop.wait()
     await server.stop(grace=5)
+    if compute_process is not None:
+        compute_process.close()
     storage.close()
     shutdown = getattr(planning_executor, "shutdown", None)  # worker processes, a Ray cluster
     if shutdown is not None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import builtins
 import contextvars
+import functools
 import hashlib
 import json
 import logging
@@ -52,6 +53,7 @@ from ard_pp.scene import Scene
 from ard_pp.validation import weights_by_name
 from ard_pp_service.ard.v1 import ard_pb2 as pb
 from ard_pp_service.checks import check_evaluate, check_proposal, check_render, check_update, check_weights
+from ard_pp_service.compute_process import ComputeProcess
 from ard_pp_service.configs import design_config
 from ard_pp_service.errors import (
     Cancelled,
@@ -88,8 +90,10 @@ from ard_pp_service.schemas import (
     check_environments,
     planner_named,
 )
+from ard_pp_service.session_compute import apply_update
 from ard_pp_service.snapshots import state_from_bytes, state_to_bytes
 from ard_pp_service.storage import Storage, StoredProposal, StoredUpdate
+from ard_pp_service.summaries import Summary
 from ard_pp_service.worlds import WorldCatalog
 
 DEFAULT_PAGE_SIZE = 50
@@ -211,6 +215,12 @@ class LiveSession:
     state: design.DesignSession | None = None
     lock: asyncio.Lock = field(default_factory=asyncio.Lock)
     updates: list[AcknowledgedUpdate] = field(default_factory=list)  # oldest first
+    # The snapshot of `state` where one was written or read (the computing process takes it as is).
+    snapshot: bytes | None = None
+
+    def set_state(self, state: design.DesignSession | None, snapshot: bytes | None = None) -> None:
+        """Replace the design state (and its snapshot, None where none was made)."""
+        self.state, self.snapshot = state, snapshot
 
     def environment_id(self, task: ArrayLike) -> str | None:
         key = task_key(np.asarray(task, np.float32))
@@ -234,8 +244,9 @@ class LiveSession:
         return self.state.world.features if self.state is not None else tuple(self.spec.features)
 
 
-# An update's reply from (the session, its new state, the environments the update added): stored, then sent.
-BuildResponse = Callable[[LiveSession, design.DesignSession, list[tuple[str, list[float]]]], bytes]
+# An update's reply from (the session, its new state, the environments the update added, and its
+# posterior's summary where the computing process made it): stored, then sent.
+BuildResponse = Callable[[LiveSession, design.DesignSession, list[tuple[str, list[float]]], Summary | None], bytes]
 
 
 def request_hash(spec: UpdateSpec) -> str:
@@ -246,7 +257,9 @@ def request_hash(spec: UpdateSpec) -> str:
 
 class SessionManager:
     """Every session of this server, backed by `storage`, computing on the threads of `executor`,
-    planning through `planning_executor` (`ard_pp.executors`; a LocalExecutor when None)."""
+    planning through `planning_executor` (`ard_pp.executors`; a LocalExecutor when None); with a
+    `compute_process`, updates and proposals of sessions on installed worlds compute there instead
+    (`ard_pp_service.compute_process`), the threads only waiting for it."""
 
     def __init__(
         self,
@@ -255,8 +268,10 @@ class SessionManager:
         worlds: WorldCatalog | None = None,
         max_states: int = 64,
         planning_executor: PlanningExecutor | None = None,
+        compute_process: ComputeProcess | None = None,
     ) -> None:
         self.storage = storage
+        self.compute_process = compute_process
         self.executor = executor
         self.planning_executor = planning_executor if planning_executor is not None else LocalExecutor()
         self.worlds = worlds if worlds is not None else WorldCatalog()
@@ -300,7 +315,7 @@ class SessionManager:
         # A session that names no initial environments starts from the world's own.
         live.register(spec.initial_environments or (await self._run(world.initial_tasks)).tolist())
         # Drawing the normalisers is cheap; planning them waits for the first update.
-        live.state = await self._run(design.start_session, design_config(spec, world), spec.seed)
+        live.set_state(await self._run(design.start_session, design_config(spec, world), spec.seed))
         await self._io(
             self.storage.create_session, session_id, owner, spec.model_dump(mode="json"), create_time, live.environments
         )
@@ -363,12 +378,17 @@ class SessionManager:
     async def materialise(self, live: LiveSession) -> design.DesignSession:
         """The session's design state after a restart (or an eviction): from its latest snapshot,
         else by replaying the stored updates. Hold live.lock."""
-        if live.state is None:
+        state = live.state
+        if state is None:
             blob = await self._io(self.storage.snapshot, live.session_id, live.version) if live.version else None
             state = await self._run(state_from_bytes, blob, self.worlds.resolve, live.version) if blob else None
-            live.state = state if state is not None else await self._run(self._replay, live)
+            if state is not None:
+                live.set_state(state, blob)
+            else:
+                state = await self._run(self._replay, live)
+                live.set_state(state)
         self._touch(live)
-        return live.state
+        return state
 
     def _touch(self, live: LiveSession) -> None:
         """Mark `live` recently used; drop the design state of the least recently used sessions
@@ -380,7 +400,7 @@ class SessionManager:
             if oldest.lock.locked():  # in use: keep it, look again next time
                 self._recent[oldest.session_id] = oldest
                 break
-            oldest.state = None
+            oldest.set_state(None)
 
     def _replay(self, live: LiveSession) -> design.DesignSession:
         state = design.start_session(design_config(live.spec, live.spec.make_world(self.worlds)), live.spec.seed)
@@ -389,11 +409,34 @@ class SessionManager:
         return state
 
     def _apply(self, state: design.DesignSession, spec: UpdateSpec) -> design.DesignSession:
-        executor = self.planning_executor
-        if spec.add_feature:
-            state = design.add_feature(state, spec.add_feature, reinfer=False, executor=executor)
-        proxy = weights_by_name(state.world, spec.proxy)
-        return design.update(state, proxy, np.array(spec.tasks, np.float32), executor=executor)
+        return apply_update(state, spec, self.planning_executor)
+
+    def _in_process(self, live: LiveSession) -> ComputeProcess | None:
+        """The computing process for `live`'s updates and proposals, or None: on this server's threads
+        (no such process, or a remote world, whose connection is this server's)."""
+        return None if live.spec.is_remote else self.compute_process
+
+    async def _snapshot_of(self, live: LiveSession, state: design.DesignSession) -> bytes:
+        """`state`'s snapshot: the one written or read with it, else made now."""
+        if live.snapshot is None or live.state is not state:
+            live.set_state(state, await self._run(state_to_bytes, state))
+        assert live.snapshot is not None  # set just above
+        return live.snapshot
+
+    def _state_back(self, blob: bytes, before: design.DesignSession) -> design.DesignSession:
+        """The state the computing process sent back, on this server's world object where the world is
+        the same (its interactive planners stay warm; a feature added makes a new one)."""
+
+        def resolve(name: str, features: tuple[str, ...]) -> World:
+            world = before.world
+            if name == world.name and tuple(features) == tuple(world.features):
+                return world
+            return self.worlds.resolve(name, features)
+
+        state = state_from_bytes(blob, resolve, before.version + 1)
+        if state is None:
+            raise RuntimeError("the computing process sent back a snapshot this server cannot read")
+        return state
 
     # --- updates ----------------------------------------------------------------------------------
 
@@ -453,20 +496,31 @@ class SessionManager:
             state = await self.materialise(live)
             check_update(state.world, spec)  # before any planning
             started = time.perf_counter()
-            new_state = await self._run(self._apply, state, spec)
+            process = self._in_process(live)
+            snapshot: bytes | None = None
+            summary: Summary | None = None
+            if process is None:
+                new_state = await self._run(self._apply, state, spec)
+            else:
+                blob = await self._snapshot_of(live, state)
+                spec_json = spec.model_dump(mode="json")
+                snapshot, summary = await self._run(process.call, "update", blob, state.version, spec_json)
+                new_state = await self._run(self._state_back, snapshot, state)
             compute_seconds = time.perf_counter() - started
             environment_set = new_state.history[-1].tasks
             catalogue_before = list(live.environments)
             new_environments = live.register(environment_set)
             try:
-                response = build_response(live, new_state, new_environments)
+                # Off the event loop: the reply's posterior summary (diagnostics) takes milliseconds.
+                response = await self._run(build_response, live, new_state, new_environments, summary)
                 record = StoredUpdate(live.version + 1, request_id, digest, spec.model_dump(mode="json"), response)
-                snapshot = await self._run(state_to_bytes, new_state)
+                if snapshot is None:
+                    snapshot = await self._run(state_to_bytes, new_state)
                 await self._io(self.storage.acknowledge_update, session_id, record, snapshot, new_environments)
             except BaseException:
                 live.environments[:] = catalogue_before
                 raise
-            live.state = new_state
+            live.set_state(new_state, snapshot)
             live.version += 1
             live.updates.append(acknowledged(live.version, record.request, response))
             self._touch(live)
@@ -496,17 +550,32 @@ class SessionManager:
                     raise Cancelled("the client cancelled the proposal")
                 on_progress(done, total)
 
-            proposal = await self._run(
-                lambda: design.propose(
-                    state,
-                    spec.acquisition,
-                    spec.top_k,
-                    spec.num_candidates,
-                    spec.seed,
-                    progress=progress,
-                    executor=self.planning_executor,
+            process = self._in_process(live)
+            if process is None:
+                proposal = await self._run(
+                    lambda: design.propose(
+                        state,
+                        spec.acquisition,
+                        spec.top_k,
+                        spec.num_candidates,
+                        spec.seed,
+                        progress=progress,
+                        executor=self.planning_executor,
+                    )
                 )
-            )
+            else:
+                blob = await self._snapshot_of(live, state)
+                request = {
+                    "acquisition": spec.acquisition,
+                    "top_k": spec.top_k,
+                    "num_candidates": spec.num_candidates,
+                    "seed": spec.seed,
+                }
+                proposal = await self._run(
+                    functools.partial(
+                        process.call, "propose", blob, state.version, request, on_progress=on_progress, cancel=cancel
+                    )
+                )
             new = live.register(proposal.tasks)
             ids = [live.environment_id(task) or "" for task in proposal.tasks]
             record = StoredProposal(live.version, proposal.acquisition, ids, [float(x) for x in proposal.scores])

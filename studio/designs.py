@@ -71,6 +71,15 @@ async def state(
     if session is None:
         session = await studio.service.get_session(design_id)
     world = await world_info(studio, session.config.world)
+    # Off the event loop: reading the rounds and building the view grow with the design's rounds,
+    # and every participant's slider request waits for the loop.
+    return await asyncio.to_thread(design_view, studio, design_id, owner, session, world)
+
+
+def design_view(
+    studio: StudioContext, design_id: str, owner: str | None, session: pb.Session, world: pb.WorldInfo | None
+) -> schemas.Design:
+    """The page's view of a design from its session and the studio's records (blocking: SQLite)."""
     stored = studio.store.latest_proposal(design_id)
     proposal = schemas.Proposal.model_validate(stored) if stored is not None else None
     environments = views.environments(session)

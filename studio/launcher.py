@@ -140,6 +140,9 @@ async def serve(settings: StudioSettings, listener: socket.socket, url: str) -> 
     while not server.started and not task.done():
         await asyncio.sleep(0.05)
     if server.started:
+        from ard_pp_service.heap import freeze_startup_heap
+
+        freeze_startup_heap("studio started")
         host, port = listener.getsockname()[:2]
         sys.stdout.write(f"ard studio serving on {host}:{port}\n")
         sys.stdout.write(f"open {url}#token={settings.admin_token}\n")
