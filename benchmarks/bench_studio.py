@@ -5,9 +5,10 @@ pages in this machine's Chromium, and one page here with the others' browsers el
 requests through the API, as their pages send them).
 
 Starts a real `ard studio` (which starts its own `ard serve`) on free ports over a temporary home,
-once per `--executors` value (where the service plans proposals, updates and evaluations: threads of
-its own process, or worker processes at a lower priority); each run measures its own single-user
-baseline. Goal: p95 <= 100 ms for one user, <= 200 ms with 8 at once, and (issue 24) within twice
+once per `--executors` value (where the service's updates and proposals plan: with `local`, in the
+service's computing process; with `processes`, on its threads with the planning in worker processes
+at a lower priority), with `--lock-memory` unless `--no-lock-memory`; each run measures its own
+single-user baseline. Goal: p95 <= 100 ms for one user, <= 200 ms with 8 at once, and (issue 24) within twice
 the same run's single-user p95.
 
     python -m benchmarks.bench_studio --json
@@ -343,7 +344,8 @@ def run_suite(args: argparse.Namespace, executor: str) -> dict[str, Any]:
     """Every measurement of one studio whose service plans its background work with `executor`
     (`ard serve --executor`); the single-user rows are this run's own baseline."""
     with tempfile.TemporaryDirectory(prefix="ard-bench-studio-") as home, LoadSampler() as load:
-        studio = start_studio(home, env={**os.environ, "ARD_EXECUTOR": executor})
+        extra = ("--lock-memory",) if args.lock_memory else ()
+        studio = start_studio(home, *extra, env={**os.environ, "ARD_EXECUTOR": executor})
         try:
             with sync_playwright() as playwright:
                 browser = launch_chromium(playwright)
@@ -368,6 +370,7 @@ def run_suite(args: argparse.Namespace, executor: str) -> dict[str, Any]:
     worst_single = max((p95(row) for row in single), default=0.0)
     return {
         "executor": executor,
+        "lock_memory": args.lock_memory,
         "single_user": single,
         "concurrent": together,
         "concurrent_browsers_elsewhere": elsewhere,
@@ -407,6 +410,12 @@ def main() -> int:
         default="local,processes",
         help="comma-separated `ard serve --executor` values: one whole run (a new studio) each, in this order",
     )
+    parser.add_argument(
+        "--lock-memory",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="start the studio with --lock-memory (default), as on a host that pages out idle memory",
+    )
     args = parser.parse_args()
 
     runs = [run_suite(args, executor) for executor in args.executors.split(",") if executor]
@@ -421,7 +430,11 @@ def main() -> int:
     def table() -> None:
         for run in runs:
             load = run["load_average"]["one_minute_during"]
-            print(f"--executor {run['executor']} (load average meanwhile: mean {load['mean']}, max {load['max']})")
+            lock = "on" if run.get("lock_memory") else "off"
+            print(
+                f"--executor {run['executor']}, --lock-memory {lock} "
+                f"(load average meanwhile: mean {load['mean']}, max {load['max']})"
+            )
             for row in run["single_user"]:
                 r = row["release_to_redraw"]
                 print(f"{row['world']:>9}, 1 user: p50 {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms (n={r['n']})")

@@ -73,6 +73,7 @@ class ServerSettings:
     compilation_cache: str | None = None  # JAX's persistent cache; None: none
     async_dispatch: bool = False  # JAX's CPU client dispatching asynchronously (see run_computations_inline)
     compute: str = "process"  # where updates and proposals compute: "process" (their own) or "threads"
+    lock_memory: bool = False  # keep the server's pages in RAM (ard_pp_service.memory_lock)
 
 
 def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
@@ -161,6 +162,13 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         "runs --compute-nice below the server's (default; with --executor local), or 'threads', the "
         "server's own compute threads (or ARD_COMPUTE)",
     )
+    parser.add_argument(
+        "--lock-memory",
+        action=argparse.BooleanOptionalAction,
+        default=env.get("ARD_LOCK_MEMORY", "") == "1",
+        help="keep the server's pages in RAM (mlockall), where the host pages out idle memory on its own; "
+        "needs CAP_IPC_LOCK or an unlimited `ulimit -l`, else a warning (or ARD_LOCK_MEMORY=1)",
+    )
     parser.add_argument("--ray-address", default=env.get("ARD_RAY_ADDRESS"), help="Ray cluster (default: local)")
     parser.add_argument(
         "--allow-world-endpoint",
@@ -242,6 +250,7 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         workers=args.workers,
         compute_nice=args.compute_nice,
         compute=args.compute,
+        lock_memory=args.lock_memory,
         warm_up=warm_up_worlds(parser, args),
         planner_executor=args.executor,
         ray_address=args.ray_address,
@@ -306,6 +315,10 @@ def main(argv: list[str] | None = None) -> int:
     settings = settings_from_args(argv)  # before anything heavy is imported: --help answers at once
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     run_computations_inline(not settings.async_dispatch)  # before the server's imports start JAX's CPU client
+    if settings.lock_memory:
+        from ard_pp_service.memory_lock import lock_memory
+
+        lock_memory("ard serve")
     from ard_pp_service.server import serve
 
     # Interactive calls (a plan per slider release, ~2 ms of work) share this process's GIL with

@@ -176,15 +176,19 @@ def _child_main(connection: Connection, nice: int, threads: int, log_level: int,
             pool.submit(run, call_id, kind, args)
         elif message[0] == "cancel" and message[1] in cancels:
             cancels[message[1]].set()
+        elif message[0] == "exit":  # the server stops: calls in flight end with the process
+            os._exit(0)
 
 
 # --- in the server ------------------------------------------------------------------------------
 
 
 class _Pending:
-    def __init__(self, on_progress: Callable[[int, int], None] | None) -> None:
+    def __init__(self, on_progress: Callable[[int, int], None] | None, cancel: threading.Event | None) -> None:
         self.future: Future[Any] = Future()
         self.on_progress = on_progress
+        self.cancel = cancel
+        self.cancel_sent = False
 
 
 class _Child:
@@ -226,6 +230,7 @@ class _Child:
                         pending.on_progress(message[2], message[3])
                     except Exception:  # a listener's failure must not stop the reader
                         log.exception("a progress listener failed")
+                self.cancel_if_asked(message[1], pending)  # before the next report, not at the next poll
                 continue
             self.pending.pop(message[1], None)
             try:
@@ -244,6 +249,15 @@ class _Child:
         for pending in orphans:
             pending.future.set_exception(ComputeProcessDied("the computing process ended during the call"))
 
+    def cancel_if_asked(self, call_id: int, pending: _Pending) -> None:
+        """Tell the process to stop call `call_id` once its caller cancelled it (once)."""
+        if pending.cancel is not None and pending.cancel.is_set() and not pending.cancel_sent:
+            pending.cancel_sent = True
+            try:
+                self.send(("cancel", call_id))
+            except (ComputeProcessDied, OSError):
+                pass  # the reader fails the call
+
     def send(self, message: tuple[Any, ...]) -> None:
         with self.lock:
             if self.dead:
@@ -251,8 +265,14 @@ class _Child:
             self.connection.send_bytes(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
 
     def close(self) -> None:
-        self.connection.close()
+        # Said, not left to the end of the pipe: closing it while the reader thread blocks on it
+        # does not end the socket, so the process would not see the server go.
+        try:
+            self.send(("exit",))
+        except (ComputeProcessDied, OSError):
+            pass
         self.process.join(timeout=10)
+        self.connection.close()
         if self.process.is_alive():
             self.process.kill()
             self.process.join(timeout=10)
@@ -324,24 +344,18 @@ class ComputeProcess:
         if not child.ready.wait(START_TIMEOUT_S) or child.dead:
             raise ComputeProcessDied(f"the computing process did not start within {START_TIMEOUT_S:.0f} s")
         call_id = next(self._ids)
-        pending = _Pending(on_progress)
+        pending = _Pending(on_progress, cancel)
         child.pending[call_id] = pending
         try:
             child.send(("call", call_id, kind, args))
         except (ComputeProcessDied, OSError) as error:
             child.pending.pop(call_id, None)
             raise ComputeProcessDied(str(error)) from error
-        cancel_sent = False
         while True:
             try:
                 return pending.future.result(timeout=CANCEL_POLL_S)
             except concurrent.futures.TimeoutError:
-                if cancel is not None and cancel.is_set() and not cancel_sent:
-                    cancel_sent = True
-                    try:
-                        child.send(("cancel", call_id))
-                    except (ComputeProcessDied, OSError):
-                        pass  # the reader fails the call
+                child.cancel_if_asked(call_id, pending)
 
     def close(self) -> None:
         """End the process (the calls in flight fail with ComputeProcessDied)."""

@@ -65,6 +65,13 @@ def parse_options(argv: list[str]) -> StudioOptions:
         metavar="WORLD",
         help="a world the studio's own service compiles before the studio opens (repeatable; default none)",
     )
+    parser.add_argument(
+        "--lock-memory",
+        action=argparse.BooleanOptionalAction,
+        default=env.get("ARD_LOCK_MEMORY", "") == "1",
+        help="keep the studio's pages (and its own service's) in RAM, where the host pages out idle memory "
+        "on its own; needs CAP_IPC_LOCK or an unlimited `ulimit -l` (or ARD_LOCK_MEMORY=1)",
+    )
     args = parser.parse_args(argv)
     if not 0 <= args.port <= 65535:
         parser.error(f"--port must be in 0..65535, got {args.port}")
@@ -83,6 +90,7 @@ def parse_options(argv: list[str]) -> StudioOptions:
         admin_token=args.admin_token or None,
         service_token=args.service_token or None,
         warm_up=tuple(args.warm_up or ()),
+        lock_memory=args.lock_memory,
     )
 
 

@@ -41,6 +41,7 @@ class StudioOptions:
     admin_token: str | None = None  # None: a fresh one
     service_token: str | None = None
     warm_up: tuple[str, ...] = ()  # worlds the studio's own service compiles at start
+    lock_memory: bool = False  # keep the studio's pages (and its own service's) in RAM
 
 
 def is_loopback(host: str) -> bool:
@@ -89,7 +90,7 @@ class OwnService:
     """An `ard serve` of the studio's own over HOME/ard.sqlite on a free loopback port, with its token
     (own_service_token) passed in its environment (not on its command line, where `ps` would show it)."""
 
-    def __init__(self, home: Path, warm_up: tuple[str, ...]) -> None:
+    def __init__(self, home: Path, warm_up: tuple[str, ...], lock_memory: bool = False) -> None:
         from ard_pp_service.launcher import start_process
 
         self.token = own_service_token(home)
@@ -97,6 +98,8 @@ class OwnService:
         args += ["--db", str(home / SERVICE_DB)]
         for world in warm_up or ("none",):
             args += ["--warm-up", world]
+        if lock_memory:
+            args.append("--lock-memory")
         logger.info("starting the studio's own service over %s", home / SERVICE_DB)
         self.process, self.address, self.output = start_process(
             args, what="ard serve", env={**os.environ, "ARD_TOKEN": self.token}
@@ -166,6 +169,10 @@ def run(options: StudioOptions) -> int:
     own service is stopped too).
     """
     options.home.mkdir(parents=True, exist_ok=True)
+    if options.lock_memory:
+        from ard_pp_service.memory_lock import lock_memory
+
+        lock_memory("ard studio")
     listener = bind(options.host, options.port)
     port = listener.getsockname()[1]
     own: OwnService | None = None
@@ -173,7 +180,7 @@ def run(options: StudioOptions) -> int:
     try:
         token: str | None
         if options.service is None:
-            own = OwnService(options.home, options.warm_up)
+            own = OwnService(options.home, options.warm_up, options.lock_memory)
             address, token = own.address, own.token
         else:
             address, token = options.service, options.service_token

@@ -1,0 +1,68 @@
+"""`ComputeProcess` itself: a real child process computing from a session snapshot, cancelled at its
+first progress report, and the library's refusals arriving as themselves."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from ard_pp import design
+from ard_pp.env import make_world
+from ard_pp_service.compute_process import ComputeProcess
+from ard_pp_service.configs import design_config
+from ard_pp_service.errors import Cancelled
+from ard_pp_service.schemas import SessionSpec
+from ard_pp_service.snapshots import state_to_bytes
+
+SIZES = {"num_normalisers": 30, "num_particles": 200, "num_candidates": 64, "num_proposal_particles": 8}
+
+
+@pytest.fixture(scope="module")
+def process():
+    running = ComputeProcess(nice=0, threads=2)
+    yield running
+    running.close()
+
+
+@pytest.fixture(scope="module")
+def snapshot():
+    spec = SessionSpec(world="lavaland", **SIZES)
+    state = design.start_session(design_config(spec, make_world("lavaland")), seed=0)
+    return state_to_bytes(state), state
+
+
+def test_an_update_then_a_proposal_cancelled_at_its_first_progress_report(process, snapshot):
+    blob, state = snapshot
+    task = [float(x) for x in state.world.initial_tasks()[0]]
+    spec = {"proxy": dict(zip(state.world.features, [1.0] * len(state.world.features))), "tasks": [task]}
+    updated, summary = process.call("update", blob, 0, spec)
+    rows, _warnings = summary
+    assert [row["feature"] for row in rows] == list(state.world.features)
+
+    request = {"acquisition": "max_info", "top_k": 1, "num_candidates": 64, "seed": 3}
+    reports: list[tuple[int, int]] = []
+    whole = process.call("propose", updated, 1, request, on_progress=lambda d, t: reports.append((d, t)))
+    assert whole.tasks.shape[0] == 1 and reports[-1][0] == reports[-1][1] and len(reports) >= 2
+
+    cancel = threading.Event()
+    cut: list[tuple[int, int]] = []
+
+    def first_report(done: int, total: int) -> None:
+        cut.append((done, total))
+        cancel.set()
+
+    with pytest.raises(Cancelled):
+        process.call("propose", updated, 1, request, on_progress=first_report, cancel=cancel)
+    assert len(cut) < len(reports), (cut, reports)  # stopped before the end
+    # The process goes on answering, and the same proposal again.
+    again = process.call("propose", updated, 1, request)
+    np.testing.assert_array_equal(again.tasks, whole.tasks)
+
+
+def test_a_refusal_arrives_as_its_own_exception(process, snapshot):
+    blob, state = snapshot
+    task = [float(x) for x in state.world.initial_tasks()[0]]
+    with pytest.raises(ValueError, match="not_a_feature"):
+        process.call("update", blob, 0, {"proxy": {"not_a_feature": 1.0}, "tasks": [task]})
+    with pytest.raises(RuntimeError, match="version 5 could not be read"):
+        process.call("update", blob, 5, {"proxy": {}, "tasks": [task]})
