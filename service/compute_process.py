@@ -351,6 +351,7 @@ class ComputeProcess:
         except (ComputeProcessDied, OSError) as error:
             child.pending.pop(call_id, None)
             raise ComputeProcessDied(str(error)) from error
+        child.cancel_if_asked(call_id, pending)  # cancelled already: said right behind the call
         while True:
             try:
                 return pending.future.result(timeout=CANCEL_POLL_S)

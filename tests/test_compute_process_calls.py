@@ -1,5 +1,5 @@
-"""`ComputeProcess` itself: a real child process computing from a session snapshot, cancelled at its
-first progress report, and the library's refusals arriving as themselves."""
+"""`ComputeProcess` itself: a real child process computing from a session snapshot, a cancelled call
+stopping at its first progress report there, and the library's refusals arriving as themselves."""
 
 import threading
 
@@ -31,7 +31,7 @@ def snapshot():
     return state_to_bytes(state), state
 
 
-def test_an_update_then_a_proposal_cancelled_at_its_first_progress_report(process, snapshot):
+def test_an_update_then_a_cancelled_proposal_that_stops_at_its_first_progress_report(process, snapshot):
     blob, state = snapshot
     task = [float(x) for x in state.world.initial_tasks()[0]]
     spec = {"proxy": dict(zip(state.world.features, [1.0] * len(state.world.features))), "tasks": [task]}
@@ -44,16 +44,13 @@ def test_an_update_then_a_proposal_cancelled_at_its_first_progress_report(proces
     whole = process.call("propose", updated, 1, request, on_progress=lambda d, t: reports.append((d, t)))
     assert whole.tasks.shape[0] == 1 and reports[-1][0] == reports[-1][1] and len(reports) >= 2
 
+    # Cancelled as it starts (the cancel follows the call down the pipe): its first report there raises.
     cancel = threading.Event()
+    cancel.set()
     cut: list[tuple[int, int]] = []
-
-    def first_report(done: int, total: int) -> None:
-        cut.append((done, total))
-        cancel.set()
-
     with pytest.raises(Cancelled):
-        process.call("propose", updated, 1, request, on_progress=first_report, cancel=cancel)
-    assert len(cut) < len(reports), (cut, reports)  # stopped before the end
+        process.call("propose", updated, 1, request, on_progress=lambda d, t: cut.append((d, t)), cancel=cancel)
+    assert cut == []
     # The process goes on answering, and the same proposal again.
     again = process.call("propose", updated, 1, request)
     np.testing.assert_array_equal(again.tasks, whole.tasks)
