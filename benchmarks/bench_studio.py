@@ -335,6 +335,34 @@ class LoadSampler:
         }
 
 
+def warm_up_proposals(studio: Studio, world: str, proposers: int, seconds: float) -> int:
+    """`proposers` designs answering and proposing for `seconds` (their programs compile meanwhile);
+    returns how many proposals they made."""
+    designs = [create_design(studio, world, seed=90 + i, sizes=PROPOSER_SIZES) for i in range(proposers)]
+    stop = threading.Event()
+    made: list[float] = []
+    failures: list[str] = []
+    threads = [
+        threading.Thread(target=answer_and_propose, args=(studio, d, stop, made, failures), daemon=True)
+        for d in designs
+    ]
+    for thread in threads:
+        thread.start()
+    time.sleep(seconds)
+    stop.set()
+    for thread in threads:
+        thread.join(timeout=600)
+    if failures:
+        raise RuntimeError(f"the proposals' warm-up failed: {failures[:3]}")
+    return len(made)
+
+
+def row_label(kind: str, row: dict[str, Any]) -> str:
+    """A concurrent row's name in `meets_goal` and the ratios."""
+    label = f"{kind}, {row['asking_for_proposals']} asking for proposals"
+    return label + (", their programs compiled" if row.get("proposers_compiled") else "")
+
+
 def p95(row: dict[str, Any]) -> float:
     value: float = row["release_to_redraw"].get("p95_ms", float("inf"))
     return value
@@ -363,6 +391,16 @@ def run_suite(args: argparse.Namespace, executor: str) -> dict[str, Any]:
                     )
                     for proposers in sorted({0, args.proposers})
                 ]
+                if args.proposers and args.proposer_warm_up > 0:
+                    # A study under way: the proposers' programs (each evidence size's inference
+                    # step) compiled by earlier designs, so their rounds compute without pause.
+                    warm_up_proposals(studio, args.concurrent_world, args.proposers, args.proposer_warm_up)
+                    for rows, measure, moves in (
+                        (together, concurrent_users, args.participant_moves),
+                        (elsewhere, remote_participants, args.moves),
+                    ):
+                        row = measure(browser, studio, args.concurrent_world, args.participants, moves, args.proposers)
+                        rows.append({**row, "proposers_compiled": True})
                 browser.close()
         finally:
             studio.stop()
@@ -380,13 +418,13 @@ def run_suite(args: argparse.Namespace, executor: str) -> dict[str, Any]:
             "concurrent_browsers_elsewhere": all(p95(row) <= 2 * GOAL_SINGLE_P95_MS for row in elsewhere),
             # The stricter reading: within twice the single-user p95 measured in this run.
             "concurrent_within_2x_measured_single": {
-                f"{kind}, {row['asking_for_proposals']} asking for proposals": p95(row) <= 2 * worst_single
+                row_label(kind, row): p95(row) <= 2 * worst_single
                 for kind, rows in (("browsers here", together), ("browsers elsewhere", elsewhere))
                 for row in rows
             },
         },
         "concurrent_p95_over_single_p95": {
-            f"{kind}, {row['asking_for_proposals']} asking for proposals": round(p95(row) / worst_single, 2)
+            row_label(kind, row): round(p95(row) / worst_single, 2)
             for kind, rows in (("browsers here", together), ("browsers elsewhere", elsewhere))
             for row in rows
         },
@@ -405,6 +443,13 @@ def main() -> int:
     parser.add_argument("--participant-moves", type=int, default=12, help="releases per participant at once")
     parser.add_argument("--proposers", type=int, default=2, help="participants asking for proposals meanwhile")
     parser.add_argument("--concurrent-world", default="lavaland")
+    parser.add_argument(
+        "--proposer-warm-up",
+        type=float,
+        default=30.0,
+        help="seconds of answers and proposals on other designs before the proposals rows are measured "
+        "again with their programs compiled (0: not)",
+    )
     parser.add_argument(
         "--executors",
         default="local,processes",
@@ -440,16 +485,18 @@ def main() -> int:
                 print(f"{row['world']:>9}, 1 user: p50 {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms (n={r['n']})")
             for row in run["concurrent"]:
                 r = row["release_to_redraw"]
+                compiled = " (compiled)" if row.get("proposers_compiled") else ""
                 print(
                     f"{row['world']:>9}, {row['participants']} at once, {row['asking_for_proposals']} asking for "
-                    f"proposals: p50 {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms (n={r['n']}), "
+                    f"proposals{compiled}: p50 {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms (n={r['n']}), "
                     f"{row['proposals']['count']} proposals, {row['failed_requests']} failed requests"
                 )
             for row in run["concurrent_browsers_elsewhere"]:
                 r = row["release_to_redraw"]
+                compiled = " (compiled)" if row.get("proposers_compiled") else ""
                 print(
                     f"{row['world']:>9}, {row['participants']} at once (1 browser here), "
-                    f"{row['asking_for_proposals']} asking for proposals: p50 {r['p50_ms']:.1f} ms, p95 "
+                    f"{row['asking_for_proposals']} asking for proposals{compiled}: p50 {r['p50_ms']:.1f} ms, p95 "
                     f"{r['p95_ms']:.1f} ms (n={r['n']}), {row['proposals']['count']} proposals, "
                     f"{row['failed_requests']} failed requests"
                 )

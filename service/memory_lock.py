@@ -4,8 +4,10 @@ Some hosts take memory back from a process that is not using it: a virtual machi
 pages out "cold" memory on its own (DAMON's pageout scheme, every few seconds, even with free RAM
 and no swap: file-backed pages such as the code of libraries are dropped and read back on their
 next use). Between two slider moves a server's code for them goes cold; on this project's 2-core
-benchmark VM that cost 50-150 ms stalls every ~5 s with 8 participants at once, and the locked
-studio and service answered without them (benchmarks/results/studio_memory_lock_ab.json).
+benchmark VM that cost 50-150 ms stalls every 5-10 s with 8 participants at once; with the studio
+and its service locked, p95 with 2 proposing fell from 77-201 to 36-59 ms with all pages there
+(two alternating pairs, benchmarks/results/studio_memory_lock_ab.json; Chromium's own pages
+cannot be locked from outside).
 
 `mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)` keeps every page the process has touched, and
 will touch, resident (ONFAULT: memory reserved but never touched is not committed). Locked memory
