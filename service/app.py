@@ -35,6 +35,7 @@ import sys
 from dataclasses import dataclass, field
 
 from ard_pp.names import DEFAULT_WORLD
+from ard_pp_service.memory_lock import add_lock_memory_flag
 from ard_pp_service.remote_settings import WorldCallPolicy, parse_endpoint
 
 log = logging.getLogger(__name__)
@@ -162,13 +163,7 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         "runs --compute-nice below the server's (default; with --executor local), or 'threads', the "
         "server's own compute threads (or ARD_COMPUTE)",
     )
-    parser.add_argument(
-        "--lock-memory",
-        action=argparse.BooleanOptionalAction,
-        default=env.get("ARD_LOCK_MEMORY", "") == "1",
-        help="keep the server's pages in RAM (mlockall), where the host pages out idle memory on its own; "
-        "needs CAP_IPC_LOCK or an unlimited `ulimit -l`, else a warning (or ARD_LOCK_MEMORY=1)",
-    )
+    add_lock_memory_flag(parser, "the server's")
     parser.add_argument("--ray-address", default=env.get("ARD_RAY_ADDRESS"), help="Ray cluster (default: local)")
     parser.add_argument(
         "--allow-world-endpoint",

@@ -18,6 +18,7 @@ CAP_IPC_LOCK or an unlimited `ulimit -l`.
 
 from __future__ import annotations
 
+import argparse
 import ctypes
 import logging
 import os
@@ -28,6 +29,18 @@ log = logging.getLogger(__name__)
 
 MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4
 CAP_IPC_LOCK = 14  # its bit in /proc/self/status's CapEff
+
+
+def add_lock_memory_flag(parser: argparse.ArgumentParser, whose: str) -> None:
+    """`--lock-memory` / `--no-lock-memory` on `parser` (default: off, or ARD_LOCK_MEMORY=1); `whose`
+    names the pages in its help ("the server's")."""
+    parser.add_argument(
+        "--lock-memory",
+        action=argparse.BooleanOptionalAction,
+        default=os.environ.get("ARD_LOCK_MEMORY", "") == "1",
+        help=f"keep {whose} pages in RAM (mlockall), where the host pages out idle memory on its own; "
+        "needs CAP_IPC_LOCK or an unlimited `ulimit -l`, else a warning (or ARD_LOCK_MEMORY=1)",
+    )
 
 
 def may_lock_all() -> str | None:

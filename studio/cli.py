@@ -19,6 +19,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from ard_pp_service.memory_lock import add_lock_memory_flag
 from ard_pp_studio.launcher import StudioOptions, is_loopback
 
 DEFAULT_HOME = "~/.local/share/ard-pp/studio"
@@ -65,13 +66,7 @@ def parse_options(argv: list[str]) -> StudioOptions:
         metavar="WORLD",
         help="a world the studio's own service compiles before the studio opens (repeatable; default none)",
     )
-    parser.add_argument(
-        "--lock-memory",
-        action=argparse.BooleanOptionalAction,
-        default=env.get("ARD_LOCK_MEMORY", "") == "1",
-        help="keep the studio's pages (and its own service's) in RAM, where the host pages out idle memory "
-        "on its own; needs CAP_IPC_LOCK or an unlimited `ulimit -l` (or ARD_LOCK_MEMORY=1)",
-    )
+    add_lock_memory_flag(parser, "the studio's (and its own service's)")
     args = parser.parse_args(argv)
     if not 0 <= args.port <= 65535:
         parser.error(f"--port must be in 0..65535, got {args.port}")
