@@ -31,11 +31,14 @@ import logging
 import multiprocessing
 import os
 import pickle
+import signal
 import sys
 import threading
+import traceback
 from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -79,9 +82,10 @@ class _Worlds:
             return world
 
 
-def _update(worlds: _Worlds, blob: bytes, version: int, spec: dict[str, Any], _progress: Any) -> tuple[bytes, Any]:
+def _update(
+    worlds: _Worlds, executor: Any, blob: bytes, version: int, spec: dict[str, Any], _progress: Any
+) -> tuple[bytes, Any]:
     """The new state's snapshot and its posterior's summary (`ard_pp_service.summaries`)."""
-    from ard_pp.executors import LocalExecutor
     from ard_pp_service.schemas import UpdateSpec
     from ard_pp_service.session_compute import apply_update
     from ard_pp_service.snapshots import state_from_bytes, state_to_bytes
@@ -90,20 +94,19 @@ def _update(worlds: _Worlds, blob: bytes, version: int, spec: dict[str, Any], _p
     state = state_from_bytes(blob, worlds.resolve, version)
     if state is None:
         raise RuntimeError(f"the session's snapshot at version {version} could not be read")
-    new_state = apply_update(state, UpdateSpec(**spec), LocalExecutor())
+    new_state = apply_update(state, UpdateSpec(**spec), executor)
     assert new_state.posterior is not None  # an update always infers one
     return state_to_bytes(new_state), summary_rows(new_state.posterior)
 
 
-def _propose(worlds: _Worlds, blob: bytes, version: int, request: dict[str, Any], progress: Any) -> Any:
+def _propose(worlds: _Worlds, executor: Any, blob: bytes, version: int, request: dict[str, Any], progress: Any) -> Any:
     from ard_pp import design
-    from ard_pp.executors import LocalExecutor
     from ard_pp_service.snapshots import state_from_bytes
 
     state = state_from_bytes(blob, worlds.resolve, version)
     if state is None:
         raise RuntimeError(f"the session's snapshot at version {version} could not be read")
-    return design.propose(state, progress=progress, executor=LocalExecutor(), **request)
+    return design.propose(state, progress=progress, executor=executor, **request)
 
 
 _CALLS: dict[str, Callable[..., Any]] = {"update": _update, "propose": _propose}
@@ -119,23 +122,41 @@ def _dumped_error(error: BaseException) -> bytes:
         return pickle.dumps(RemoteError(repr(error)))
 
 
-def _child_main(connection: Connection, nice: int, threads: int, log_level: int, compilation_cache: str | None) -> None:
-    """The computing process: lower its priority before JAX starts a thread, then answer calls."""
-    if nice > 0 and hasattr(os, "setpriority"):
-        os.setpriority(os.PRIO_PROCESS, 0, min(19, os.getpriority(os.PRIO_PROCESS, 0) + nice))
+def _child_main(
+    connection: Connection,
+    niceness: int,
+    threads: int,
+    planning_threads: int | None,
+    inline: bool,
+    log_level: int,
+    compilation_cache: str | None,
+) -> None:
+    """The computing process: take `niceness` before JAX starts a thread, then answer calls."""
+    # Ctrl-C in a terminal reaches the whole process group: the server decides when this one ends.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(os, "setpriority"):
+        try:  # absolute: a process restarted from a lowered thread starts at that thread's niceness
+            os.setpriority(os.PRIO_PROCESS, 0, niceness)
+        except PermissionError:  # below the niceness it was started with: only root may
+            log.warning("the computing process keeps niceness %d", os.getpriority(os.PRIO_PROCESS, 0))
     logging.basicConfig(
         level=log_level, stream=sys.stderr, format="%(asctime)s ard compute %(levelname)s %(name)s: %(message)s"
     )
+    from ard_pp_service.app import run_computations_inline
     from ard_pp_service.errors import Cancelled
 
+    run_computations_inline(inline)  # as the server: two sessions' computations never queue
     if compilation_cache:  # the server's cache: what either compiled, the other loads
         from ard_pp.compilation_cache import enable_compilation_cache
 
         enable_compilation_cache(compilation_cache)
     import jax
 
+    from ard_pp.executors import LocalExecutor
+
     jax.numpy.zeros(1).block_until_ready()  # JAX's client and its threads, before the first call
     worlds = _Worlds()
+    executor = LocalExecutor(planning_threads)
     pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="ard-compute")
     send_lock = threading.Lock()
     cancels: dict[int, threading.Event] = {}
@@ -144,18 +165,17 @@ def _child_main(connection: Connection, nice: int, threads: int, log_level: int,
         with send_lock:
             connection.send_bytes(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
 
-    def run(call_id: int, kind: str, args: tuple[Any, ...]) -> None:
-        cancel = cancels[call_id]
-
+    def run(call_id: int, kind: str, args: tuple[Any, ...], cancel: threading.Event) -> None:
         def progress(done: int, total: int) -> None:
             if cancel.is_set():
                 raise Cancelled("the client cancelled the proposal")
             send(("progress", call_id, done, total))
 
         try:
-            result = _CALLS[kind](worlds, *args, progress)
+            result = _CALLS[kind](worlds, executor, *args, progress)
             message: tuple[Any, ...] = ("result", call_id, pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL))
-        except BaseException as error:  # every failure goes back to the server's caller
+        except Exception as error:  # every failure goes back to the server's caller, with where it was
+            error.add_note("in the computing process:\n" + traceback.format_exc())
             message = ("error", call_id, _dumped_error(error))
         finally:
             cancels.pop(call_id, None)
@@ -164,20 +184,28 @@ def _child_main(connection: Connection, nice: int, threads: int, log_level: int,
         except OSError:  # the server has gone
             os._exit(0)
 
-    send(("ready",))
-    while True:
-        try:
-            message = pickle.loads(connection.recv_bytes())
-        except (EOFError, OSError):  # the server closed its end or died: nothing is left to answer
-            os._exit(0)
-        if message[0] == "call":
-            _, call_id, kind, args = message
-            cancels[call_id] = threading.Event()
-            pool.submit(run, call_id, kind, args)
-        elif message[0] == "cancel" and message[1] in cancels:
-            cancels[message[1]].set()
-        elif message[0] == "exit":  # the server stops: calls in flight end with the process
-            os._exit(0)
+    try:
+        send(("ready",))
+        while True:
+            try:
+                message = pickle.loads(connection.recv_bytes())
+            except (EOFError, OSError):  # the server closed its end or died: nothing is left to answer
+                os._exit(0)
+            if message[0] == "call":
+                _, call_id, kind, args, cancelled = message
+                cancels[call_id] = cancel = threading.Event()
+                if cancelled:  # cancelled before it was sent: it stops at its first report
+                    cancel.set()
+                pool.submit(run, call_id, kind, args, cancel)
+            elif message[0] == "cancel":
+                event = cancels.get(message[1])
+                if event is not None:
+                    event.set()
+            elif message[0] == "exit":  # the server stops: calls in flight end with the process
+                os._exit(0)
+    except BaseException:  # never linger half alive: the server restarts a process that ended
+        log.exception("the computing process failed")
+        os._exit(1)
 
 
 # --- in the server ------------------------------------------------------------------------------
@@ -191,20 +219,41 @@ class _Pending:
         self.cancel_sent = False
 
 
+@dataclass(frozen=True)
+class _Settings:
+    """How a computing process is started (the same for each restart)."""
+
+    niceness: int  # absolute: the server's own plus --compute-nice, capped at 19
+    threads: int
+    planning_threads: int | None
+    inline: bool
+    compilation_cache: str | None
+
+
 class _Child:
     """One started computing process: its pipe, its reader thread and its calls in flight."""
 
-    def __init__(self, nice: int, threads: int, compilation_cache: str | None) -> None:
+    def __init__(self, settings: _Settings) -> None:
         context = multiprocessing.get_context("spawn")
         self.connection, child_end = context.Pipe(duplex=True)
         self.process = context.Process(
             target=_child_main,
-            args=(child_end, nice, threads, logging.getLogger().getEffectiveLevel(), compilation_cache),
+            args=(
+                child_end,
+                settings.niceness,
+                settings.threads,
+                settings.planning_threads,
+                settings.inline,
+                logging.getLogger().getEffectiveLevel(),
+                settings.compilation_cache,
+            ),
             name="ard-compute",
             daemon=True,
         )
-        self.process.start()
-        child_end.close()
+        try:
+            self.process.start()
+        finally:
+            child_end.close()
         self.ready = threading.Event()
         self.dead = False
         self.pending: dict[int, _Pending] = {}
@@ -212,42 +261,50 @@ class _Child:
         threading.Thread(target=self._read, name="ard-compute-reader", daemon=True).start()
 
     def _read(self) -> None:
-        while True:
-            try:
-                message = pickle.loads(self.connection.recv_bytes())
-            except (EOFError, OSError):
-                break
-            kind = message[0]
-            if kind == "ready":
-                self.ready.set()
-                continue
-            pending = self.pending.get(message[1])
-            if pending is None:
-                continue
-            if kind == "progress":
-                if pending.on_progress is not None:
-                    try:
-                        pending.on_progress(message[2], message[3])
-                    except Exception:  # a listener's failure must not stop the reader
-                        log.exception("a progress listener failed")
-                self.cancel_if_asked(message[1], pending)  # before the next report, not at the next poll
-                continue
-            self.pending.pop(message[1], None)
-            try:
-                value = pickle.loads(message[2])
-            except Exception as error:  # a result class this side cannot load
-                pending.future.set_exception(RemoteError(f"the computing process's answer did not load: {error!r}"))
-                continue
-            if kind == "result":
-                pending.future.set_result(value)
-            else:
-                pending.future.set_exception(value)
-        with self.lock:
-            self.dead = True
-            orphans, self.pending = list(self.pending.values()), {}
-        self.ready.set()  # wake a caller waiting for a start that will never come
-        for pending in orphans:
-            pending.future.set_exception(ComputeProcessDied("the computing process ended during the call"))
+        try:
+            while True:
+                try:
+                    message = pickle.loads(self.connection.recv_bytes())
+                except (EOFError, OSError):
+                    break
+                self._take(message)
+        except Exception:  # a bug here must not leave callers waiting: they fail below
+            log.exception("the computing process's reader failed")
+        finally:
+            with self.lock:
+                self.dead = True
+                orphans, self.pending = list(self.pending.values()), {}
+            self.ready.set()  # wake a caller waiting for a start that will never come
+            for pending in orphans:
+                pending.future.set_exception(ComputeProcessDied("the computing process ended during the call"))
+
+    def _take(self, message: tuple[Any, ...]) -> None:
+        """One message of the process: ready, a call's progress, or its outcome."""
+        kind = message[0]
+        if kind == "ready":
+            self.ready.set()
+            return
+        pending = self.pending.get(message[1])
+        if pending is None:
+            return
+        if kind == "progress":
+            if pending.on_progress is not None:
+                try:
+                    pending.on_progress(message[2], message[3])
+                except Exception:  # a listener's failure must not stop the reader
+                    log.exception("a progress listener failed")
+            self.cancel_if_asked(message[1], pending)  # before the next report, not at the next poll
+            return
+        self.pending.pop(message[1], None)
+        try:
+            value = pickle.loads(message[2])
+        except Exception as error:  # a result class this side cannot load
+            pending.future.set_exception(RemoteError(f"the computing process's answer did not load: {error!r}"))
+            return
+        if kind == "result":
+            pending.future.set_result(value)
+        else:
+            pending.future.set_exception(value)
 
     def cancel_if_asked(self, call_id: int, pending: _Pending) -> None:
         """Tell the process to stop call `call_id` once its caller cancelled it (once)."""
@@ -276,23 +333,37 @@ class _Child:
         if self.process.is_alive():
             self.process.kill()
             self.process.join(timeout=10)
+        if not self.process.is_alive():
+            self.process.close()
 
 
 class ComputeProcess:
     """The server's computing process (started at once, restarted when it dies).
 
     Args:
-      nice: how much lower than the server its threads run (0-19; Linux and macOS).
+      nice: how much lower than the creating thread (the server's main thread) every thread of the
+        process runs (0-19; Linux and macOS).
       threads: calls computed at once (different sessions); the server's `--workers`.
+      planning_threads: the threads each call plans on (`LocalExecutor(num_threads)`; None: one
+        per core); the server's `--executor-workers`.
+      inline: JAX runs each computation on the thread that asks (as `ard serve` does by default).
       compilation_cache: JAX's persistent cache folder, shared with the server (None: none).
     """
 
-    def __init__(self, nice: int, threads: int = 2, compilation_cache: str | None = None) -> None:
-        self.nice, self.threads, self.compilation_cache = nice, threads, compilation_cache
+    def __init__(
+        self,
+        nice: int,
+        threads: int = 2,
+        planning_threads: int | None = None,
+        inline: bool = True,
+        compilation_cache: str | None = None,
+    ) -> None:
+        own = os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, "getpriority") else 0
+        self._settings = _Settings(min(19, own + max(0, nice)), threads, planning_threads, inline, compilation_cache)
         self._ids = itertools.count(1)
         self._lock = threading.Lock()
-        self._closed = False
-        self._child = _Child(nice, threads, compilation_cache)
+        self._restarts = True
+        self._child = _Child(self._settings)
 
     @property
     def pid(self) -> int | None:
@@ -300,16 +371,22 @@ class ComputeProcess:
         return self._child.process.pid
 
     def _current(self) -> _Child:
-        """The live child, restarted when the last one died."""
+        """The live child, restarted when the last one died (unless the server is stopping)."""
         with self._lock:
-            if self._closed:
-                raise ComputeProcessDied("the server is shutting down")
             if self._child.dead or not self._child.process.is_alive():
+                if not self._restarts:
+                    raise ComputeProcessDied("the server is shutting down")
                 code = self._child.process.exitcode
                 log.warning("the computing process ended (exit code %s); starting a new one", code)
                 self._child.close()
-                self._child = _Child(self.nice, self.threads, self.compilation_cache)
+                self._child = _Child(self._settings)
             return self._child
+
+    def stop_restarting(self) -> None:
+        """From now on a process that ends stays ended (the server is stopping: calls in flight
+        finish on the live one)."""
+        with self._lock:
+            self._restarts = False
 
     def call(
         self,
@@ -346,12 +423,13 @@ class ComputeProcess:
         call_id = next(self._ids)
         pending = _Pending(on_progress, cancel)
         child.pending[call_id] = pending
+        cancelled = cancel is not None and cancel.is_set()  # already: it stops at its first report there
+        pending.cancel_sent = cancelled
         try:
-            child.send(("call", call_id, kind, args))
+            child.send(("call", call_id, kind, args, cancelled))
         except (ComputeProcessDied, OSError) as error:
             child.pending.pop(call_id, None)
             raise ComputeProcessDied(str(error)) from error
-        child.cancel_if_asked(call_id, pending)  # cancelled already: said right behind the call
         while True:
             try:
                 return pending.future.result(timeout=CANCEL_POLL_S)
@@ -361,5 +439,5 @@ class ComputeProcess:
     def close(self) -> None:
         """End the process (the calls in flight fail with ComputeProcessDied)."""
         with self._lock:
-            self._closed = True
+            self._restarts = False
             self._child.close()

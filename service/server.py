@@ -176,7 +176,13 @@ async def build_server(
         # with worker processes or Ray the planning leaves this process already (threads wait for it).
         from ard_pp_service.compute_process import ComputeProcess
 
-        compute_process = ComputeProcess(settings.compute_nice, settings.workers, settings.compilation_cache)
+        compute_process = ComputeProcess(
+            settings.compute_nice,
+            settings.workers,
+            settings.executor_workers,
+            inline=not settings.async_dispatch,
+            compilation_cache=settings.compilation_cache,
+        )
     manager = SessionManager(
         storage, executor, worlds, planning_executor=planning_executor, compute_process=compute_process
     )
@@ -276,6 +282,8 @@ async def serve(settings: ServerSettings) -> None:
     for signum in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(signum, stop.set)
     await stop.wait()
+    if compute_process is not None:
+        compute_process.stop_restarting()  # the calls in flight finish; none restarts it now
     await server.stop(grace=5)
     if compute_process is not None:
         compute_process.close()

@@ -44,7 +44,7 @@ def test_an_update_then_a_cancelled_proposal_that_stops_at_its_first_progress_re
     whole = process.call("propose", updated, 1, request, on_progress=lambda d, t: reports.append((d, t)))
     assert whole.tasks.shape[0] == 1 and reports[-1][0] == reports[-1][1] and len(reports) >= 2
 
-    # Cancelled as it starts (the cancel follows the call down the pipe): its first report there raises.
+    # Cancelled before it is sent (the call says so): its first report there raises.
     cancel = threading.Event()
     cancel.set()
     cut: list[tuple[int, int]] = []
@@ -59,7 +59,8 @@ def test_an_update_then_a_cancelled_proposal_that_stops_at_its_first_progress_re
 def test_a_refusal_arrives_as_its_own_exception(process, snapshot):
     blob, state = snapshot
     task = [float(x) for x in state.world.initial_tasks()[0]]
-    with pytest.raises(ValueError, match="not_a_feature"):
+    with pytest.raises(ValueError, match="not_a_feature") as refused:
         process.call("update", blob, 0, {"proxy": {"not_a_feature": 1.0}, "tasks": [task]})
+    assert "in the computing process" in "".join(refused.value.__notes__)  # where it was raised
     with pytest.raises(RuntimeError, match="version 5 could not be read"):
         process.call("update", blob, 5, {"proxy": {}, "tasks": [task]})

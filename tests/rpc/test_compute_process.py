@@ -1,6 +1,7 @@
 """Updates and proposals in the server's computing process (`ard serve --compute process`, the
 default): the same answers as on the server's threads, its threads below the server's priority, a
-SIGKILLed process replaced without the client noticing, progress streamed and cancellation obeyed."""
+SIGKILLed process replaced without the client noticing, progress streamed, and a cancelled proposal
+leaving its session free (that it stops at its next report there: tests/test_compute_process_calls.py)."""
 
 import os
 import signal
@@ -81,8 +82,8 @@ def test_the_process_answers_as_the_threads_do_and_runs_below_the_server(process
         computing_process_of(threads_server.process.pid)
 
 
-def test_a_killed_computing_process_is_replaced_and_the_session_goes_on(tmp_path):
-    running = start_server(str(tmp_path / "ard.sqlite"), "--warm-up", "none")
+def test_a_killed_computing_process_is_replaced_at_the_same_priority_and_the_session_goes_on(tmp_path):
+    running = start_server(str(tmp_path / "ard.sqlite"), "--warm-up", "none", "--compute-nice", str(NICE))
     try:
         with ArdClient(running.address) as client:
             session = client.create_session(**SMALL_SESSION)
@@ -95,14 +96,18 @@ def test_a_killed_computing_process_is_replaced_and_the_session_goes_on(tmp_path
                 time.sleep(0.05)
             second = client.update_belief(session.session_id, TRUE_PROXY, ["env-1"])
             assert (first.version, second.version) == (1, 2)
-            assert computing_process_of(running.process.pid) != child
+            replacement = computing_process_of(running.process.pid)
+            assert replacement != child
+            # Started from a lowered compute thread, it still runs NICE below the server, not 2 * NICE.
+            server_nice = os.getpriority(os.PRIO_PROCESS, running.process.pid)
+            assert os.getpriority(os.PRIO_PROCESS, replacement) == min(19, server_nice + NICE)
             assert client.propose_environment(session.session_id).proposals
         assert "starting a new one" in running.log() or "retrying an update" in running.log()
     finally:
         running.stop()
 
 
-def test_progress_streams_back_and_a_cancelled_proposal_stops_there(server):
+def test_progress_streams_back_and_a_cancelled_proposal_frees_its_session(server):
     with ArdClient(server.address) as client:
         session = client.create_session(**{**SMALL_SESSION, "num_candidates": 64})
         client.update_belief(session.session_id, TRUE_PROXY, ["env-0"])
@@ -113,8 +118,6 @@ def test_progress_streams_back_and_a_cancelled_proposal_stops_there(server):
         stream = client.propose_environment_stream(session.session_id, num_candidates=64)
         next(iter(stream))  # the first progress report: the proposal is under way
         stream.cancel()
-        # The server is free at once for the session's next call (its lock was released).
-        started = time.perf_counter()
-        client.update_belief(session.session_id, TRUE_PROXY, ["env-1"])
-        assert time.perf_counter() - started < 120
+        # The session's next call is answered (the cancelled call released its lock).
+        assert client.update_belief(session.session_id, TRUE_PROXY, ["env-1"]).version == 2
     assert "Traceback" not in server.log()

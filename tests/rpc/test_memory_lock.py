@@ -5,6 +5,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from ard_pp_service.memory_lock import may_lock_all
 from tests.studio.studio_stack import start_studio
 
@@ -43,8 +45,9 @@ def test_a_limit_the_server_would_outgrow_is_refused_without_the_capability():
     code = "from ard_pp_service.memory_lock import may_lock_all; print(may_lock_all())"
     limit = "import resource; resource.setrlimit(resource.RLIMIT_MEMLOCK, (8 << 20, 8 << 20)); "
     command = [sys.executable, "-c", limit + code]
-    if os.geteuid() == 0 and subprocess.run(["which", "setpriv"], capture_output=True).returncode == 0:
+    if os.geteuid() == 0:
+        if subprocess.run(["which", "setpriv"], capture_output=True).returncode != 0:
+            pytest.skip("root holds CAP_IPC_LOCK, and setpriv (util-linux) is not here to drop it")
         command = ["setpriv", "--inh-caps=-all", "--bounding-set=-ipc_lock", *command]
     out = subprocess.run(command, capture_output=True, text=True, check=True).stdout
-    if os.geteuid() != 0 or command[0] == "setpriv":
-        assert "CAP_IPC_LOCK" in out and "8192 KiB" in out
+    assert "CAP_IPC_LOCK" in out and "8192 KiB" in out
