@@ -550,27 +550,20 @@ class SessionManager:
                     raise Cancelled("the client cancelled the proposal")
                 on_progress(done, total)
 
+            # design.propose's arguments, the same on either path.
+            request: dict[str, Any] = {
+                "acquisition": spec.acquisition,
+                "top_k": spec.top_k,
+                "num_candidates": spec.num_candidates,
+                "seed": spec.seed,
+            }
             process = self._in_process(live)
             if process is None:
                 proposal = await self._run(
-                    lambda: design.propose(
-                        state,
-                        spec.acquisition,
-                        spec.top_k,
-                        spec.num_candidates,
-                        spec.seed,
-                        progress=progress,
-                        executor=self.planning_executor,
-                    )
+                    lambda: design.propose(state, progress=progress, executor=self.planning_executor, **request)
                 )
             else:
                 blob = await self._snapshot_of(live, state)
-                request = {
-                    "acquisition": spec.acquisition,
-                    "top_k": spec.top_k,
-                    "num_candidates": spec.num_candidates,
-                    "seed": spec.seed,
-                }
                 proposal = await self._run(
                     functools.partial(
                         process.call, "propose", blob, state.version, request, on_progress=on_progress, cancel=cancel
