@@ -74,6 +74,7 @@ class ServerSettings:
     compilation_cache: str | None = None  # JAX's persistent cache; None: none
     async_dispatch: bool = False  # JAX's CPU client dispatching asynchronously (see run_computations_inline)
     compute: str = "process"  # where updates and proposals compute: "process" (their own) or "threads"
+    hold_compute: bool = True  # the computing process is held stopped while interactive calls run
     lock_memory: bool = False  # keep the server's pages in RAM (ard_pp_service.memory_lock)
 
 
@@ -163,6 +164,13 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         "runs --compute-nice below the server's (default; with --executor local), or 'threads', the "
         "server's own compute threads (or ARD_COMPUTE)",
     )
+    parser.add_argument(
+        "--hold-compute",
+        action=argparse.BooleanOptionalAction,
+        default=env.get("ARD_HOLD_COMPUTE", "1").strip().lower() not in ("0", "false", "no", "off"),
+        help="hold the computing process stopped while a slider's plan or a scene is served, and briefly "
+        "after, at most 0.2 s at a stretch (default; --no-hold-compute or ARD_HOLD_COMPUTE=0: never)",
+    )
     add_lock_memory_flag(parser, "the server's")
     parser.add_argument("--ray-address", default=env.get("ARD_RAY_ADDRESS"), help="Ray cluster (default: local)")
     parser.add_argument(
@@ -245,6 +253,7 @@ def settings_from_args(argv: list[str] | None = None) -> ServerSettings:
         workers=args.workers,
         compute_nice=args.compute_nice,
         compute=args.compute,
+        hold_compute=args.hold_compute,
         lock_memory=args.lock_memory,
         warm_up=warm_up_worlds(parser, args),
         planner_executor=args.executor,

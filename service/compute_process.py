@@ -38,9 +38,12 @@ import traceback
 from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any
+
+from ard_pp_service.interactive_first import Hold
 
 log = logging.getLogger(__name__)
 
@@ -122,8 +125,24 @@ def _dumped_error(error: BaseException) -> bytes:
         return pickle.dumps(RemoteError(repr(error)))
 
 
+def _die_with_parent(parent: int) -> None:
+    """Be sent SIGCONT when the server dies (Linux): a process it had held stopped
+    (`ard_pp_service.interactive_first`) must go on to read the end of its pipe and exit."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGCONT), 0, 0, 0)
+        except (OSError, AttributeError):  # no prctl in this libc: the orphaned group's SIGCONT remains
+            pass
+    if os.getppid() != parent:  # it died before that: nobody is left to answer
+        os._exit(0)
+
+
 def _child_main(
     connection: Connection,
+    parent: int,
     niceness: int,
     threads: int,
     planning_threads: int | None,
@@ -134,6 +153,7 @@ def _child_main(
     """The computing process: take `niceness` before JAX starts a thread, then answer calls."""
     # Ctrl-C in a terminal reaches the whole process group: the server decides when this one ends.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent(parent)
     if hasattr(os, "setpriority"):
         try:  # absolute: a process restarted from a lowered thread starts at that thread's niceness
             os.setpriority(os.PRIO_PROCESS, 0, niceness)
@@ -240,6 +260,7 @@ class _Child:
             target=_child_main,
             args=(
                 child_end,
+                os.getpid(),
                 settings.niceness,
                 settings.threads,
                 settings.planning_threads,
@@ -258,7 +279,32 @@ class _Child:
         self.dead = False
         self.pending: dict[int, _Pending] = {}
         self.lock = threading.Lock()
+        self.stopped = False  # held with SIGSTOP (ard_pp_service.interactive_first)
+        self.closing = False
         threading.Thread(target=self._read, name="ard-compute-reader", daemon=True).start()
+
+    def stop(self) -> bool:
+        """SIGSTOP the process if it is computing anything; whether it was stopped."""
+        with self.lock:
+            if self.dead or self.closing or self.stopped or not self.pending or self.process.pid is None:
+                return False
+            try:
+                os.kill(self.process.pid, signal.SIGSTOP)
+            except ProcessLookupError:
+                return False
+            self.stopped = True
+            return True
+
+    def resume(self) -> None:
+        """SIGCONT the process if `stop` stopped it."""
+        with self.lock:
+            if not self.stopped:
+                return
+            self.stopped = False
+            try:
+                os.kill(self.process.pid, signal.SIGCONT)  # type: ignore[arg-type]  # stopped: it has one
+            except ProcessLookupError:
+                pass
 
     def _read(self) -> None:
         try:
@@ -322,6 +368,9 @@ class _Child:
             self.connection.send_bytes(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
 
     def close(self) -> None:
+        with self.lock:
+            self.closing = True
+        self.resume()  # a stopped process reads nothing
         # Said, not left to the end of the pipe: closing it while the reader thread blocks on it
         # does not end the socket, so the process would not see the server go.
         try:
@@ -348,6 +397,8 @@ class ComputeProcess:
         per core); the server's `--executor-workers`.
       inline: JAX runs each computation on the thread that asks (as `ard serve` does by default).
       compilation_cache: JAX's persistent cache folder, shared with the server (None: none).
+      hold_for_interactive: hold the process stopped while interactive calls run
+        (`interactive()`; `ard_pp_service.interactive_first`); False: it always runs.
     """
 
     def __init__(
@@ -357,6 +408,7 @@ class ComputeProcess:
         planning_threads: int | None = None,
         inline: bool = True,
         compilation_cache: str | None = None,
+        hold_for_interactive: bool = True,
     ) -> None:
         own = os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, "getpriority") else 0
         self._settings = _Settings(min(19, own + max(0, nice)), threads, planning_threads, inline, compilation_cache)
@@ -364,6 +416,29 @@ class ComputeProcess:
         self._lock = threading.Lock()
         self._restarts = True
         self._child = _Child(self._settings)
+        self._stopped: _Child | None = None
+        self._hold = Hold(self._stop, self._resume) if hold_for_interactive else None
+
+    @property
+    def hold(self) -> Hold | None:
+        """The policy holding the process while interactive calls run (None: never held)."""
+        return self._hold
+
+    def interactive(self) -> AbstractContextManager[None]:
+        """A context for an interactive call: the process is held stopped meanwhile (and briefly after)."""
+        return self._hold.interactive() if self._hold is not None else nullcontext()
+
+    def _stop(self) -> bool:
+        child = self._child
+        if child.stop():
+            self._stopped = child
+            return True
+        return False
+
+    def _resume(self) -> None:
+        child, self._stopped = self._stopped, None
+        if child is not None:
+            child.resume()
 
     @property
     def pid(self) -> int | None:
@@ -438,6 +513,9 @@ class ComputeProcess:
 
     def close(self) -> None:
         """End the process (the calls in flight fail with ComputeProcessDied)."""
+        if self._hold is not None:
+            self._hold.close()  # lets it go, and never holds it again
+            log.info("the computing process was held %d times, %.1f s in all", self._hold.holds, self._hold.held_s)
         with self._lock:
             self._restarts = False
             self._child.close()

@@ -182,6 +182,7 @@ async def build_server(
             settings.executor_workers,
             inline=not settings.async_dispatch,
             compilation_cache=settings.compilation_cache,
+            hold_for_interactive=settings.hold_compute,
         )
     manager = SessionManager(
         storage, executor, worlds, planning_executor=planning_executor, compute_process=compute_process
@@ -205,7 +206,9 @@ async def build_server(
     await health_servicer.set("", health_pb2.HealthCheckResponse.SERVING)
     if settings.warm_up:
         await health_servicer.set(SERVICE_NAME, health_pb2.HealthCheckResponse.NOT_SERVING)
-        warming = asyncio.get_running_loop().run_in_executor(executor, _warm_up, settings.warm_up, planning_executor)
+        warming = asyncio.get_running_loop().run_in_executor(
+            executor, _warm_up, settings.warm_up, planning_executor, worlds
+        )
 
         async def ready() -> None:
             try:
@@ -220,19 +223,21 @@ async def build_server(
     return server, port, storage, None, planning_executor, compute_process
 
 
-def _warm_up(world_names: tuple[str, ...], planning_executor: PlanningExecutor) -> None:
+def _warm_up(world_names: tuple[str, ...], planning_executor: PlanningExecutor, worlds: WorldCatalog) -> None:
     """Compile the default planner of each named installed world: plan its initial environments
     under w* (or unit weights where it has no true reward), in this process (where interactive
     plans run) and, where planning runs elsewhere, there too (worker processes warm themselves up:
     this waits for them); then, as interactive calls plan (inline), every bucket of up to
     `INTERACTIVE_WARM_PAIRS` pairs: a first plan of a bucket traces the planner while holding the
     GIL (a tenth of a second and more), which would stall every call of this process the first
-    time a page asks for a proposal's posterior draws."""
+    time a page asks for a proposal's posterior draws. The worlds are the catalog's, shared by the
+    sessions on them, with their candidate and deploy sets made here rather than by the first
+    proposal (on the event loop, which checks the candidates' number)."""
     import time
 
     import numpy as np
 
-    from ard_pp.env import has_true_weights, make_world, true_weight_vector
+    from ard_pp.env import has_true_weights, true_weight_vector
     from ard_pp.executors import LocalExecutor
     from ard_pp.plan import plan_trajectories
     from ard_pp.process_executor import ProcessExecutor
@@ -243,7 +248,8 @@ def _warm_up(world_names: tuple[str, ...], planning_executor: PlanningExecutor) 
     elsewhere = not isinstance(planning_executor, (LocalExecutor, ProcessExecutor))
     for name in world_names:
         started = time.perf_counter()
-        world = make_world(name)
+        world = worlds.resolve(name)
+        world.devel_tasks(), world.deploy_tasks()
         tasks = world.initial_tasks()
         weights = true_weight_vector(world) if has_true_weights(world) else np.ones(len(world.features), np.float32)
         for executor in (here, planning_executor) if elsewhere else (here,):

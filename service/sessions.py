@@ -30,6 +30,7 @@ import uuid
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Executor, ThreadPoolExecutor
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal, NamedTuple, cast
 
@@ -294,6 +295,11 @@ class SessionManager:
         context = contextvars.copy_context()
         return await asyncio.get_running_loop().run_in_executor(self.executor, context.run, fn, *args)
 
+    def _interactive_call(self) -> AbstractContextManager[None]:
+        """Around a slider's call: the computing process (if any) is held meanwhile
+        (`ard_pp_service.interactive_first`)."""
+        return self.compute_process.interactive() if self.compute_process is not None else nullcontext()
+
     async def _run_interactive[*Ts, R](self, fn: Callable[[*Ts], R], *args: *Ts) -> R:
         # Interactive calls have their own threads: never queued behind proposals and updates.
         context = contextvars.copy_context()
@@ -543,7 +549,8 @@ class SessionManager:
                 raise PreconditionFailed(
                     f"acquisition {spec.acquisition!r} needs a posterior: call UpdateBelief with a proxy first"
                 )
-            check_proposal(state.world, spec)
+            # Off the event loop: it counts the world's candidates, which a world may make lazily.
+            await self._run_interactive(check_proposal, state.world, spec)
 
             def progress(done: int, total: int) -> None:
                 if cancel.is_set():
@@ -707,17 +714,22 @@ class SessionManager:
 
     async def scene(self, owner: str, session_id: str, environment: EnvironmentSpec) -> Scene:
         """The scene of an environment of the session's world (PreconditionFailed: it has none)."""
-        live, state, _ = await self.current(owner, session_id)
-        world = state.world
-        if not has_scene(world):
-            raise PreconditionFailed(
-                f"world {world.name[:200]!r} has no scene: draw its environments with Render instead"
-            )
-        task = self._environment(live, world, environment)
-        return await self._run_interactive(world.scene, np.asarray(task, np.float32))
+        with self._interactive_call():
+            live, state, _ = await self.current(owner, session_id)
+            world = state.world
+            if not has_scene(world):
+                raise PreconditionFailed(
+                    f"world {world.name[:200]!r} has no scene: draw its environments with Render instead"
+                )
+            task = self._environment(live, world, environment)
+            return await self._run_interactive(world.scene, np.asarray(task, np.float32))
 
     async def plan_trajectories(self, owner: str, session_id: str, spec: PlanSpec) -> PlannedSet:
         """Plan the spec's weights, then its posterior draws, on one environment, as the session plans."""
+        with self._interactive_call():  # from its arrival: the session's lookup is part of the wait
+            return await self._plan_trajectories(owner, session_id, spec)
+
+    async def _plan_trajectories(self, owner: str, session_id: str, spec: PlanSpec) -> PlannedSet:
         live, state, version = await self.current(owner, session_id)
         world, planner = state.world, positions_planner(state.world, state.config.planner)
         task = self._environment(live, world, spec.environment)

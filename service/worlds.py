@@ -9,10 +9,17 @@ somewhere of its choosing (PermissionDenied, checked before anything is dialled)
 from __future__ import annotations
 
 import threading
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 from ard_pp.env import World, make_world
 from ard_pp_service.remote_world import RemoteWorld, WorldCallPolicy, WorldConnection, endpoint_of
+
+# Installed worlds kept by (name, active features), shared by every session on them: a world is a
+# frozen value, but its lazily made sets are not free (Lavaland's 20,000 candidate maps take 45 ms)
+# and would otherwise be made again for each session, on the event loop of the call that first
+# needs them.
+MAX_SHARED_WORLDS = 32
 
 
 class EndpointNotAllowed(Exception):
@@ -35,6 +42,7 @@ class WorldCatalog:
     root_certificates: bytes | None = None
     policy: WorldCallPolicy = field(default_factory=WorldCallPolicy)
     _connections: dict[str, WorldConnection] = field(default_factory=dict, repr=False)
+    _installed: OrderedDict[tuple[str, tuple[str, ...]], World] = field(default_factory=OrderedDict, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def check_allowed(self, name: str) -> str | None:
@@ -56,7 +64,7 @@ class WorldCatalog:
         """The world `name` with active `features` (the world's defaults when empty)."""
         endpoint = self.check_allowed(name)
         if endpoint is None:
-            return make_world(name, features)
+            return self._installed_world(name, tuple(features or ()))
         with self._lock:
             connection = self._connections.get(endpoint)
             if connection is None:
@@ -65,6 +73,20 @@ class WorldCatalog:
                 )
                 self._connections[endpoint] = connection
         return RemoteWorld(endpoint, tuple(features or connection.description.features), connection)
+
+    def _installed_world(self, name: str, features: tuple[str, ...]) -> World:
+        """The one shared instance of an installed world (the most recently used MAX_SHARED_WORLDS)."""
+        key = (name, features)
+        with self._lock:
+            world = self._installed.pop(key, None)
+        if world is None:  # made outside the lock: a plug-in world may take its time
+            world = make_world(name, features or None)
+        with self._lock:
+            world = self._installed.setdefault(key, world)  # another thread's, if it was first
+            self._installed.move_to_end(key)
+            while len(self._installed) > MAX_SHARED_WORLDS:
+                self._installed.popitem(last=False)
+        return world
 
     def close(self) -> None:
         with self._lock:

@@ -1,7 +1,9 @@
 """`ComputeProcess` itself: a real child process computing from a session snapshot, a cancelled call
 stopping at its first progress report there, and the library's refusals arriving as themselves."""
 
+import sys
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -64,3 +66,52 @@ def test_a_refusal_arrives_as_its_own_exception(process, snapshot):
     assert "in the computing process" in "".join(refused.value.__notes__)  # where it was raised
     with pytest.raises(RuntimeError, match="version 5 could not be read"):
         process.call("update", blob, 5, {"proxy": {}, "tasks": [task]})
+
+
+def _run_state(pid: int) -> str:
+    """The process's state letter in /proc ('T': stopped)."""
+    with open(f"/proc/{pid}/stat") as stat:
+        return stat.read().rsplit(")", 1)[1].split()[0]
+
+
+def _wait_for(predicate, seconds: float = 10.0) -> bool:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the process state from /proc")
+def test_an_interactive_call_holds_the_process_at_most_its_longest_hold_and_the_call_still_completes(
+    process, snapshot
+):
+    blob, state = snapshot
+    assert process.hold is not None
+    task = [float(x) for x in state.world.initial_tasks()[0]]
+    proxy = dict(zip(state.world.features, [1.0] * len(state.world.features)))
+    updated, _ = process.call("update", blob, 0, {"proxy": proxy, "tasks": [task]})
+    # Enough candidates that the proposal is still planning after its first report.
+    request = {"acquisition": "max_info", "top_k": 1, "num_candidates": 2000, "seed": 11}
+    outcome: list[object] = []
+    started = threading.Event()
+
+    def propose() -> None:
+        outcome.append(process.call("propose", updated, 1, request, on_progress=lambda d, t: started.set()))
+
+    calling = threading.Thread(target=propose)
+    calling.start()
+    assert started.wait(120)
+    pid = process.pid
+    assert pid is not None
+    with process.interactive():
+        assert not outcome, "the proposal ended before the interactive call: make it longer"
+        # Held at once, on this thread (the signal lands within microseconds, not quite at once).
+        assert _wait_for(lambda: _run_state(pid) == "T", process.hold.max_hold_s / 2)
+        # Held at most max_hold_s even while the interactive call goes on, then let go.
+        assert _wait_for(lambda: _run_state(pid) != "T", 2 * process.hold.max_hold_s + 1)
+    calling.join(120)
+    assert _run_state(pid) != "T"
+    alone = process.call("propose", updated, 1, request)  # the same proposal, never held
+    np.testing.assert_array_equal(outcome[0].tasks, alone.tasks)  # type: ignore[attr-defined]

@@ -147,6 +147,14 @@ def test_grid_counts_raw_and_filtered(world):
     assert np.all(highway.start_is_clear(devel.astype(np.float64)))
 
 
+def test_the_grids_are_made_once_and_shared_read_only(world):
+    # A server asks for the candidates on every proposal: made once a process, never per call.
+    assert world.devel_tasks() is HighwayWorld().devel_tasks()
+    assert world.deploy_tasks() is world.deploy_tasks()
+    with pytest.raises(ValueError, match="read-only"):
+        world.devel_tasks()[0, 0] = 1.0
+
+
 def test_filter_on_constructed_tasks():
     clear = [-1.0, -1.0, -0.16, -1.0, 0.1, -1.0]
     cases = {

@@ -115,6 +115,8 @@ def test_generator_is_seeded_and_follows_the_spec():
     assert np.all(np.sum(devel[:, :100] == lv.TARGET, axis=1) == 1)
     # Disjoint seed ranges: no deploy map is a devel map.
     assert not set(map(bytes, deploy[:500])) & set(map(bytes, devel))
+    # Made once a world and handed to every caller, so no caller may change them.
+    assert world.devel_tasks() is devel and not devel.flags.writeable and not deploy.flags.writeable
     # The hash is the documented one (a world in another language must reproduce it).
     assert [int(x) for x in lv.hash32(np.array([0, 1, 2, 123456789], np.uint32))] == [
         0x0,

@@ -10,6 +10,7 @@ Features carry the paper's sign (higher is better), so the true weights are posi
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -462,11 +463,11 @@ class HighwayWorld:
         return np.stack([CONTROL_GUESSES[n](self.horizon) for n in names]).astype(np.float32)
 
     def devel_tasks(self) -> NDArray[np.float32]:
-        """The filtered candidate-set grid, (274400, 6) float32."""
+        """The filtered candidate-set grid, (274400, 6) float32 (read-only: shared by every caller)."""
         return filtered_grid(DEVEL_GRID)
 
     def deploy_tasks(self) -> NDArray[np.float32]:
-        """The filtered deploy (held-out) grid, (91476, 6) float32."""
+        """The filtered deploy (held-out) grid, (91476, 6) float32 (read-only: shared by every caller)."""
         return filtered_grid(DEPLOY_GRID)
 
 
@@ -497,10 +498,15 @@ def start_is_clear(tasks: NDArray[np.floating[Any]]) -> NDArray[np.bool_]:
     return ~blocked
 
 
+@functools.cache
 def filtered_grid(spec: tuple[tuple[float, float, float], ...]) -> NDArray[np.float32]:
-    """The grid of `spec` with the start-state filter applied, as float32 (N, 6)."""
+    """The grid of `spec` with the start-state filter applied, as float32 (N, 6); made once per
+    process (the candidate set took 73 ms a call, and a server asks for it on every proposal) and
+    read-only, since every caller shares it."""
     tasks = grid(spec)
-    return tasks[start_is_clear(tasks)].astype(np.float32)
+    filtered = tasks[start_is_clear(tasks)].astype(np.float32)
+    filtered.flags.writeable = False
+    return filtered
 
 
 def difficulty(tasks: ArrayLike) -> NDArray[np.float64]:

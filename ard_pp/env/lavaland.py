@@ -415,6 +415,11 @@ def _rescore(world: LavalandWorld, tasks: jax.Array, controls: jax.Array) -> jax
 # --- the world -----------------------------------------------------------------------------------
 
 
+def _read_only(array: NDArray[np.float32]) -> NDArray[np.float32]:
+    array.flags.writeable = False
+    return array
+
+
 @dataclass(frozen=True)
 class LavalandWorld:
     """Lavaland with a chosen, ordered set of active features (hashable: a jit static argument).
@@ -542,13 +547,14 @@ class LavalandWorld:
                 f"environment {row} is not a Lavaland map: the start is on lava or the target", f"[{row}]"
             )
 
+    # Read-only: devel_tasks() and deploy_tasks() hand out these arrays themselves, to every caller.
     @cached_property
     def _sets_devel(self) -> NDArray[np.float32]:
-        return generate_maps(DEVEL_SEED_BASE + np.arange(NUM_DEVEL), self.size, allow_lava=True)
+        return _read_only(generate_maps(DEVEL_SEED_BASE + np.arange(NUM_DEVEL), self.size, allow_lava=True))
 
     @cached_property
     def _sets_deploy(self) -> NDArray[np.float32]:
-        return generate_maps(DEPLOY_SEED_BASE + np.arange(NUM_DEPLOY), self.size, allow_lava=True)
+        return _read_only(generate_maps(DEPLOY_SEED_BASE + np.arange(NUM_DEPLOY), self.size, allow_lava=True))
 
     @cached_property
     def _sets_initial(self) -> NDArray[np.float32]:

@@ -1,0 +1,26 @@
+"""The server's `WorldCatalog`: installed worlds shared by every session on them."""
+
+from ard_pp_service import worlds as catalog_module
+from ard_pp_service.worlds import WorldCatalog
+
+
+def test_sessions_on_the_same_world_share_one_instance_and_its_sets():
+    catalog = WorldCatalog()
+    first = catalog.resolve("lavaland")
+    assert catalog.resolve("lavaland") is first and catalog.resolve("lavaland", ()) is first
+    candidates = first.devel_tasks()
+    assert catalog.resolve("lavaland").devel_tasks() is candidates  # made once, not per session
+    augmented = catalog.resolve("lavaland", (*first.features, "near_lava"))
+    assert augmented is not first and augmented.features[-1] == "near_lava"
+    assert catalog.resolve("lavaland", tuple(augmented.features)) is augmented
+
+
+def test_the_catalog_keeps_the_most_recently_used_worlds(monkeypatch):
+    monkeypatch.setattr(catalog_module, "MAX_SHARED_WORLDS", 2)
+    catalog = WorldCatalog()
+    lavaland = catalog.resolve("lavaland")
+    highway = catalog.resolve("highway")
+    catalog.resolve("lavaland")  # used again: the highway is now the oldest
+    catalog.resolve("lavaland", ("target", "lava"))
+    assert catalog.resolve("lavaland") is lavaland
+    assert catalog.resolve("highway") is not highway  # dropped, made again
