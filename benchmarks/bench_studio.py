@@ -84,6 +84,15 @@ def moves_for(features: list[str], count: int) -> list[tuple[str, str]]:
     return [pattern[i % len(pattern)] for i in range(count)]
 
 
+def release(page: Page, feature: str, key: str) -> None:
+    """A person's key press on the feature's slider: focus it, press `key` (a release). Not
+    Playwright's `locator.press`, whose actionability checks (layout reads, hit tests) cost the
+    browser and Playwright's driver about 3 ms of CPU a move (measured with 8 pages), on the cores
+    being measured, that no person's browser spends."""
+    page.evaluate("(selector) => document.querySelector(selector).focus()", slider(feature))
+    page.keyboard.press(key)
+
+
 def single_user(browser: Browser, studio: Studio, world: str, moves: int) -> dict[str, Any]:
     design = create_design(studio, world, seed=1)
     context = browser.new_context(viewport=VIEWPORT)
@@ -99,7 +108,7 @@ def single_user(browser: Browser, studio: Studio, world: str, moves: int) -> dic
             if index == WARM_UP_MOVES:
                 failures.plans.clear()
             before = current_redraw(page)
-            page.locator(slider(feature)).press(key)
+            release(page, feature, key)
             redraw = wait_next_redraw(page, before, 60_000)
             if index >= WARM_UP_MOVES:
                 latencies.append(redraw.latency_ms)
@@ -135,7 +144,7 @@ def concurrent_users(
     for page, design in zip(pages, designs):  # warm: every page once
         for feature, key in moves_for(design["features"], 2):
             before = current_redraw(page)
-            page.locator(slider(feature)).press(key)
+            release(page, feature, key)
             wait_next_redraw(page, before, 60_000)
 
     failures.plans.clear()
@@ -157,7 +166,7 @@ def concurrent_users(
             befores = [current_redraw(page) for page in pages]
             for page, plan in zip(pages, plans):
                 feature, key = plan[step]
-                page.locator(slider(feature)).press(key)
+                release(page, feature, key)
             for page, before in zip(pages, befores):
                 latencies.append(wait_next_redraw(page, before, 120_000).latency_ms)
         compute = failures.compute_ms()
@@ -262,7 +271,7 @@ def remote_participants(
         open_design(page, studio, designs[0]["id"])
         for feature, key in moves_for(designs[0]["features"], WARM_UP_MOVES):
             before = current_redraw(page)
-            page.locator(slider(feature)).press(key)
+            release(page, feature, key)
             wait_next_redraw(page, before, 60_000)
         for thread in threads:
             thread.start()
@@ -271,7 +280,7 @@ def remote_participants(
         started = time.perf_counter()
         for feature, key in moves_for(designs[0]["features"], moves):
             before = current_redraw(page)
-            page.locator(slider(feature)).press(key)
+            release(page, feature, key)
             latencies.append(wait_next_redraw(page, before, 120_000).latency_ms)
         compute = failures.compute_ms()
     finally:

@@ -1,13 +1,12 @@
 """Keeping a server's pages in RAM (`ard serve --lock-memory`, `ard studio --lock-memory`).
 
-Some hosts take memory back from a process that is not using it: a virtual machine whose kernel
-pages out "cold" memory on its own (DAMON's pageout scheme, every few seconds, even with free RAM
-and no swap: file-backed pages such as the code of libraries are dropped and read back on their
-next use). Between two slider moves a server's code for them goes cold; on this project's 2-core
-benchmark VM that cost 50-150 ms stalls every 5-10 s with 8 participants at once; with the studio
-and its service locked, p95 with 2 proposing fell from 77-201 to 36-59 ms with all pages there
-(two alternating pairs, benchmarks/results/studio_memory_lock_ab.json; Chromium's own pages
-cannot be locked from outside).
+Some hosts take memory back from a process that is not using it (memory pressure with swap, or a
+kernel that reclaims cold pages on its own, such as a DAMON pageout scheme without filters): the
+code a slider's request runs, cold between two moves, is then read back from disk on the next one.
+The lock keeps it resident. It was added against 50-150 ms stalls on this project's benchmark VMs
+that were first put down to their DAMON scheme; that scheme turned out to reclaim only page cache
+no process maps, and the stalls found since were a world's candidate set made on the service's
+event loop (docs/studio.md). What the lock buys there is within the spread of the runs so far.
 
 `mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)` keeps every page the process has touched, and
 will touch, resident (ONFAULT: memory reserved but never touched is not committed). Locked memory
