@@ -278,7 +278,8 @@ class _Child:
         self.ready = threading.Event()
         self.dead = False
         self.pending: dict[int, _Pending] = {}
-        self.lock = threading.Lock()
+        self.lock = threading.Lock()  # the flags below: never held across the pipe's I/O
+        self.write_lock = threading.Lock()  # one message at a time into the pipe
         self.stopped = False  # held with SIGSTOP (ard_pp_service.interactive_first)
         self.closing = False
         threading.Thread(target=self._read, name="ard-compute-reader", daemon=True).start()
@@ -362,10 +363,14 @@ class _Child:
                 pass  # the reader fails the call
 
     def send(self, message: tuple[Any, ...]) -> None:
+        # The flags' lock is not held while writing: into a process held stopped a large snapshot
+        # blocks until it is let go, and letting it go (resume) takes that lock.
+        data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
         with self.lock:
             if self.dead:
                 raise ComputeProcessDied("the computing process has ended")
-            self.connection.send_bytes(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
+        with self.write_lock:
+            self.connection.send_bytes(data)
 
     def close(self) -> None:
         with self.lock:

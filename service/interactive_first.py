@@ -21,11 +21,14 @@ its own with a fake clock.
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+
+log = logging.getLogger(__name__)
 
 # Defaults, measured with benchmarks/bench_studio.py (docs/studio.md).
 GRACE_S = 0.015  # after an interactive call ends: its reply is relayed and drawn meanwhile
@@ -86,7 +89,7 @@ class Hold:
         with self._changed:
             self._active += 1
             self._settle(self._clock())  # at once, on the caller's thread: not after a thread switch
-            self._changed.notify()
+            self._changed.notify()  # (its callbacks never raise: see _call)
 
     def leave(self) -> None:
         with self._changed:
@@ -122,7 +125,11 @@ class Hold:
         self.held_s += now - self._held_since
         self._held_since = None
         self._released_at = now
-        self._resume()
+        _call(self._resume, "letting the background work go")
+
+    def _try_stop(self) -> bool:
+        stopped = _call(self._stop, "holding the background work")
+        return bool(stopped)
 
     def _settle(self, now: float) -> float | None:
         """Hold or let go as the policy says at `now`; the next time anything may change."""
@@ -138,7 +145,7 @@ class Hold:
         may_hold_at = self._released_at + self.min_run_s
         if now < may_hold_at:
             return may_hold_at
-        if self._stop():
+        if self._try_stop():
             self._held_since = now
             self.holds += 1
             return now + (self.max_hold_s if self._active else min(self.max_hold_s, self._grace_until - now))
@@ -147,6 +154,20 @@ class Hold:
     def _watch(self) -> None:
         with self._changed:
             while not self._closed:
-                wake = self._settle(self._clock())
+                try:
+                    wake = self._settle(self._clock())
+                except Exception:  # a bug here must not leave the work held with nobody to let it go
+                    log.exception("the interactive-first policy failed; looking again in %.2f s", self.max_hold_s)
+                    wake = self._clock() + self.max_hold_s
                 timeout = None if wake is None else max(0.0, wake - self._clock())
                 self._changed.wait(timeout)
+
+
+def _call(callback: Callable[[], object], doing: str) -> object:
+    """`callback()`, its failure logged rather than raised (False then): the policy's state must stay
+    what it says whatever the process does."""
+    try:
+        return callback()
+    except Exception:
+        log.exception("%s failed", doing)
+        return False

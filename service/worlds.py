@@ -75,18 +75,23 @@ class WorldCatalog:
         return RemoteWorld(endpoint, tuple(features or connection.description.features), connection)
 
     def _installed_world(self, name: str, features: tuple[str, ...]) -> World:
-        """The one shared instance of an installed world (the most recently used MAX_SHARED_WORLDS)."""
-        key = (name, features)
+        """The one shared instance of an installed world (the most recently used MAX_SHARED_WORLDS);
+        its default features named or not (a snapshot names them) give the same instance."""
         with self._lock:
-            world = self._installed.pop(key, None)
-        if world is None:  # made outside the lock: a plug-in world may take its time
-            world = make_world(name, features or None)
+            world = self._installed.get((name, features))
+            if world is not None:
+                self._installed.move_to_end((name, features))
+                return world
+        made: World = make_world(name, features or None)  # outside the lock: a plug-in world may take its time
+        keys = [(name, tuple(made.features))] + ([(name, features)] if features != tuple(made.features) else [])
         with self._lock:
-            world = self._installed.setdefault(key, world)  # another thread's, if it was first
-            self._installed.move_to_end(key)
+            shared = self._installed.get(keys[0], made)  # another thread's, if it was first
+            for key in keys:
+                self._installed[key] = shared
+                self._installed.move_to_end(key)
             while len(self._installed) > MAX_SHARED_WORLDS:
                 self._installed.popitem(last=False)
-        return world
+        return shared
 
     def close(self) -> None:
         with self._lock:

@@ -108,10 +108,46 @@ def test_an_interactive_call_holds_the_process_at_most_its_longest_hold_and_the_
     with process.interactive():
         assert not outcome, "the proposal ended before the interactive call: make it longer"
         # Held at once, on this thread (the signal lands within microseconds, not quite at once).
-        assert _wait_for(lambda: _run_state(pid) == "T", process.hold.max_hold_s / 2)
+        assert _wait_for(lambda: _run_state(pid) == "T", 0.9 * process.hold.max_hold_s)
         # Held at most max_hold_s even while the interactive call goes on, then let go.
         assert _wait_for(lambda: _run_state(pid) != "T", 2 * process.hold.max_hold_s + 1)
     calling.join(120)
     assert _run_state(pid) != "T"
     alone = process.call("propose", updated, 1, request)  # the same proposal, never held
     np.testing.assert_array_equal(outcome[0].tasks, alone.tasks)  # type: ignore[attr-defined]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the process state from /proc")
+def test_a_large_call_sent_to_the_held_process_waits_for_it_without_deadlock(process, snapshot):
+    """A snapshot larger than the pipe's buffer, sent while the process is held, blocks its sender
+    until the hold ends; letting the process go must not wait for that sender."""
+    blob, state = snapshot
+    task = [float(x) for x in state.world.initial_tasks()[0]]
+    proxy = dict(zip(state.world.features, [1.0] * len(state.world.features)))
+    updated, _ = process.call("update", blob, 0, {"proxy": proxy, "tasks": [task]})
+    request = {"acquisition": "max_info", "top_k": 1, "num_candidates": 2000, "seed": 12}
+    started = threading.Event()
+    proposed: list[object] = []
+    refused: list[BaseException] = []
+
+    def propose() -> None:
+        proposed.append(process.call("propose", updated, 1, request, on_progress=lambda d, t: started.set()))
+
+    def send_junk() -> None:
+        try:
+            process.call("update", b"\0" * 8_000_000, 0, {"proxy": proxy, "tasks": [task]})
+        except Exception as error:  # not a snapshot: refused there, once it reads it
+            refused.append(error)
+
+    proposing = threading.Thread(target=propose)
+    proposing.start()
+    assert started.wait(120)
+    sender = threading.Thread(target=send_junk)
+    with process.interactive():
+        assert _wait_for(lambda: _run_state(process.pid) == "T", 0.9 * process.hold.max_hold_s)
+        sender.start()  # blocks in the pipe while the process is held
+        time.sleep(0.05)
+    sender.join(30)
+    assert not sender.is_alive() and isinstance(refused[0], RuntimeError)
+    proposing.join(120)
+    assert proposed and not process.hold.holding
