@@ -346,6 +346,15 @@ def test_background_threads_run_below_the_interactive_ones(tmp_path, capsys, mon
         monkeypatch.setenv("ARD_ASYNC_DISPATCH", value)
         assert settings_from_args([]).async_dispatch is expected, value
 
+    monkeypatch.delenv("ARD_HOLD_COMPUTE", raising=False)
+    assert settings_from_args([]).hold_compute is True
+    assert settings_from_args(["--no-hold-compute"]).hold_compute is False
+    for value, expected in (("0", False), ("off", False), ("1", True), ("yes", True)):
+        monkeypatch.setenv("ARD_HOLD_COMPUTE", value)
+        assert settings_from_args([]).hold_compute is expected, value
+    monkeypatch.setenv("ARD_HOLD_COMPUTE", "0")
+    assert settings_from_args(["--hold-compute"]).hold_compute is True  # the flag over the variable
+
 
 # Runs a long computation after `run_computations_inline(INLINE)` and prints whether its result was
 # ready when the call returned: inline, the caller's thread computed it; dispatched, it is queued.
