@@ -35,19 +35,20 @@ import signal
 import sys
 import threading
 import traceback
-from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ard_pp_service.interactive_first import Hold
 
+if TYPE_CHECKING:  # not imported before the process lowers itself: gRPC starts threads on import
+    from ard_pp_service.worlds import WorldCatalog
+
 log = logging.getLogger(__name__)
 
-MAX_WORLDS = 16  # worlds (name, active features) the process keeps warm
 CANCEL_POLL_S = 0.1  # how often a waiting call looks at its cancel flag
 START_TIMEOUT_S = 120.0  # the longest a call waits for a (re)started process to say it is ready
 
@@ -63,30 +64,8 @@ class RemoteError(RuntimeError):
 # --- in the computing process -------------------------------------------------------------------
 
 
-class _Worlds:
-    """(name, active features) -> world, the most recently used MAX_WORLDS kept (with their planners'
-    jit caches)."""
-
-    def __init__(self) -> None:
-        self._worlds: OrderedDict[tuple[str, tuple[str, ...]], Any] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def resolve(self, name: str, features: tuple[str, ...]) -> Any:
-        from ard_pp.env import make_world
-
-        key = (name, tuple(features))
-        with self._lock:
-            world = self._worlds.pop(key, None)
-            if world is None:
-                world = make_world(name, key[1] or None)
-            self._worlds[key] = world
-            while len(self._worlds) > MAX_WORLDS:
-                self._worlds.popitem(last=False)
-            return world
-
-
 def _update(
-    worlds: _Worlds, executor: Any, blob: bytes, version: int, spec: dict[str, Any], _progress: Any
+    worlds: WorldCatalog, executor: Any, blob: bytes, version: int, spec: dict[str, Any], _progress: Any
 ) -> tuple[bytes, Any]:
     """The new state's snapshot and its posterior's summary (`ard_pp_service.summaries`)."""
     from ard_pp_service.schemas import UpdateSpec
@@ -102,7 +81,9 @@ def _update(
     return state_to_bytes(new_state), summary_rows(new_state.posterior)
 
 
-def _propose(worlds: _Worlds, executor: Any, blob: bytes, version: int, request: dict[str, Any], progress: Any) -> Any:
+def _propose(
+    worlds: WorldCatalog, executor: Any, blob: bytes, version: int, request: dict[str, Any], progress: Any
+) -> Any:
     from ard_pp import design
     from ard_pp_service.snapshots import state_from_bytes
 
@@ -175,7 +156,9 @@ def _child_main(
     from ard_pp.executors import LocalExecutor
 
     jax.numpy.zeros(1).block_until_ready()  # JAX's client and its threads, before the first call
-    worlds = _Worlds()
+    from ard_pp_service.worlds import WorldCatalog
+
+    worlds = WorldCatalog()  # installed worlds, kept warm between calls as the server keeps its own
     executor = LocalExecutor(planning_threads)
     pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="ard-compute")
     send_lock = threading.Lock()

@@ -232,7 +232,7 @@ def _warm_up(world_names: tuple[str, ...], planning_executor: PlanningExecutor, 
     GIL (a tenth of a second and more), which would stall every call of this process the first
     time a page asks for a proposal's posterior draws. The worlds are the catalog's, shared by the
     sessions on them, with their candidate and deploy sets made here rather than by the first
-    proposal (on the event loop, which checks the candidates' number)."""
+    proposal."""
     import time
 
     import numpy as np
@@ -249,7 +249,8 @@ def _warm_up(world_names: tuple[str, ...], planning_executor: PlanningExecutor, 
     for name in world_names:
         started = time.perf_counter()
         world = worlds.resolve(name)
-        world.devel_tasks(), world.deploy_tasks()
+        world.devel_tasks()  # made here, once, not by the first proposal (which counts them)
+        world.deploy_tasks()
         tasks = world.initial_tasks()
         weights = true_weight_vector(world) if has_true_weights(world) else np.ones(len(world.features), np.float32)
         for executor in (here, planning_executor) if elsewhere else (here,):
